@@ -1,0 +1,3 @@
+from a2j.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,150 @@
+"""Dataset facts, as data: joints, skeletons, intrinsics, crop sizes, normalisation.
+
+Every other module reads these records instead of branching on a dataset name.
+Numbers come from ``shared/spec/A2J.md`` §5 (the authors' test code) and
+``shared/spec/datasets.md``; where a value is not published it says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from a2j.camera import Intrinsics
+
+__all__ = ["DatasetSpec", "DATASETS", "get_spec", "dataset_names"]
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    name: str                             # canonical key, e.g. "itop-side"
+    kind: Literal["hand", "body"]         # hands: 3D centre + cube crop; bodies: 2D box crop
+    joint_names: tuple[str, ...]
+    skeleton: tuple[tuple[int, int], ...]  # edges (0-based) for drawing
+    image_size: tuple[int, int]           # (W, H) of the native depth frames
+    intrinsics: Intrinsics | None         # None: 2D-only data (K2HPD)
+    depth_unit: Literal["mm", "m", "uint8"]  # unit of the depth map and of label d
+    input_size: int                       # square crop fed to the network (176 hands, 288 bodies)
+    mean: float                           # crop normalisation (x - mean) / std, in depth_unit
+    std: float
+    # Hands: half-size of the crop cube in mm (in-plane and depth), as in the authors' test code.
+    cube_xy: float | None = None
+    cube_depth: float | None = None
+    # Depth target T_d = depth_scale * (Z - theta): hands 1 * (Z - centre depth) in mm,
+    # bodies 50 * Z with Z in metres (paper §3.2). theta is the centre depth for hands, 0 for bodies.
+    depth_scale: float = 1.0
+    is_2d: bool = False                   # no depth labels: the depth branch is removed
+    # ITOP reports mAP per left/right pair; tuples of joint indices grouped under a name.
+    joint_groups: tuple[tuple[str, tuple[int, ...]], ...] = field(default=())
+    notes: str = ""
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joint_names)
+
+
+# --------------------------------------------------------------------------- hands
+_NYU_JOINTS = (
+    "pinky tip", "pinky mid", "ring tip", "ring mid", "middle tip", "middle mid",
+    "index tip", "index mid", "thumb tip", "thumb mid", "thumb root", "wrist back",
+    "wrist", "palm",
+)
+_NYU_EDGES = ((13, 1), (1, 0), (13, 3), (3, 2), (13, 5), (5, 4), (13, 7), (7, 6),
+              (13, 10), (10, 9), (9, 8), (13, 11), (13, 12))
+
+_FINGERS_ICVL = ("thumb", "index", "middle", "ring", "pinky")
+_ICVL_JOINTS = ("palm",) + tuple(f"{f} {p}" for f in _FINGERS_ICVL for p in ("root", "mid", "tip"))
+_ICVL_EDGES = tuple(e for f in range(5) for e in ((0, 1 + 3 * f), (1 + 3 * f, 2 + 3 * f), (2 + 3 * f, 3 + 3 * f)))
+
+_FINGERS_MSRA = ("index", "middle", "ring", "little", "thumb")
+_MSRA_JOINTS = ("wrist",) + tuple(f"{f} {p}" for f in _FINGERS_MSRA for p in ("mcp", "pip", "dip", "tip"))
+_MSRA_EDGES = tuple(
+    e for f in range(5) for e in ((0, 1 + 4 * f), *((i, i + 1) for i in range(1 + 4 * f, 4 + 4 * f)))
+)
+
+# BigHand order (unverified upstream): wrist; MCP of thumb..pinky; then PIP, DIP, TIP per finger.
+_FINGERS_BH = ("thumb", "index", "middle", "ring", "pinky")
+_HANDS17_JOINTS = (
+    ("wrist",) + tuple(f"{f} mcp" for f in _FINGERS_BH)
+    + tuple(f"{f} {p}" for f in _FINGERS_BH for p in ("pip", "dip", "tip"))
+)
+_HANDS17_EDGES = tuple(
+    e for f in range(5)
+    for e in ((0, 1 + f), (1 + f, 6 + 3 * f), (6 + 3 * f, 7 + 3 * f), (7 + 3 * f, 8 + 3 * f))
+)
+
+# --------------------------------------------------------------------------- bodies
+_ITOP_JOINTS = (
+    "head", "neck", "R shoulder", "L shoulder", "R elbow", "L elbow", "R hand", "L hand",
+    "torso", "R hip", "L hip", "R knee", "L knee", "R foot", "L foot",
+)
+_ITOP_EDGES = ((0, 1), (1, 2), (1, 3), (2, 4), (3, 5), (4, 6), (5, 7), (1, 8), (8, 9), (8, 10),
+               (9, 11), (10, 12), (11, 13), (12, 14))
+_ITOP_GROUPS = (
+    ("head", (0,)), ("neck", (1,)), ("shoulders", (2, 3)), ("elbows", (4, 5)), ("hands", (6, 7)),
+    ("torso", (8,)), ("hips", (9, 10)), ("knees", (11, 12)), ("feet", (13, 14)),
+)
+# ITOP's own projection X = (u-160) Z 0.0035, Y = (120-v) Z 0.0035, i.e. f = 1/0.0035 with y up.
+_ITOP_INTRINSICS = Intrinsics(1 / 0.0035, -1 / 0.0035, 160.0, 120.0)
+
+# K2HPD joint names are not in the spec; PDJ's torso diameter uses joint 1 and the midpoint of
+# joints 9 and 12 (0-based). The names below are inferred and may be revised (see docs).
+_K2HPD_JOINTS = tuple(f"joint {i}" for i in range(19))
+_K2HPD_EDGES: tuple[tuple[int, int], ...] = ()
+
+DATASETS: dict[str, DatasetSpec] = {
+    "nyu": DatasetSpec(
+        name="nyu", kind="hand", joint_names=_NYU_JOINTS, skeleton=_NYU_EDGES,
+        image_size=(640, 480), intrinsics=Intrinsics(588.03, -587.07, 320.0, 240.0),
+        depth_unit="mm", input_size=176, mean=-0.66877532, std=28.32958208,
+        cube_xy=110.0, cube_depth=150.0,
+    ),
+    "icvl": DatasetSpec(
+        name="icvl", kind="hand", joint_names=_ICVL_JOINTS, skeleton=_ICVL_EDGES,
+        image_size=(320, 240), intrinsics=Intrinsics(240.99, 240.96, 160.0, 120.0),
+        depth_unit="mm", input_size=176, mean=4.82706137, std=16.29524411,
+        cube_xy=95.0, cube_depth=150.0,
+    ),
+    "msra": DatasetSpec(
+        name="msra", kind="hand", joint_names=_MSRA_JOINTS, skeleton=_MSRA_EDGES,
+        image_size=(320, 240), intrinsics=Intrinsics(241.42, -241.42, 160.0, 120.0),
+        depth_unit="mm", input_size=176, mean=0.0, std=25.0,
+        cube_xy=100.0, cube_depth=150.0,
+        notes="Not in the paper: crop and mean/std are not published; recompute with `a2j data stats`.",
+    ),
+    "hands2017": DatasetSpec(
+        name="hands2017", kind="hand", joint_names=_HANDS17_JOINTS, skeleton=_HANDS17_EDGES,
+        image_size=(640, 480),
+        intrinsics=Intrinsics(475.065948, 475.065857, 315.944855, 245.287079),
+        depth_unit="mm", input_size=176, mean=-6.39239157, std=25.00686072,
+        cube_xy=100.0, cube_depth=150.0,
+    ),
+    "itop-side": DatasetSpec(
+        name="itop-side", kind="body", joint_names=_ITOP_JOINTS, skeleton=_ITOP_EDGES,
+        image_size=(320, 240), intrinsics=_ITOP_INTRINSICS, depth_unit="m", input_size=288,
+        mean=3.44405131, std=0.54039816, depth_scale=50.0, joint_groups=_ITOP_GROUPS,
+    ),
+    "itop-top": DatasetSpec(
+        name="itop-top", kind="body", joint_names=_ITOP_JOINTS, skeleton=_ITOP_EDGES,
+        image_size=(320, 240), intrinsics=_ITOP_INTRINSICS, depth_unit="m", input_size=288,
+        mean=2.14307806, std=0.60997053, depth_scale=50.0, joint_groups=_ITOP_GROUPS,
+    ),
+    "k2hpd": DatasetSpec(
+        name="k2hpd", kind="body", joint_names=_K2HPD_JOINTS, skeleton=_K2HPD_EDGES,
+        image_size=(256, 212), intrinsics=None, depth_unit="uint8", input_size=288,
+        mean=88.00896856, std=67.12190293, depth_scale=1.0, is_2d=True,
+    ),
+}
+
+
+def dataset_names() -> list[str]:
+    return list(DATASETS)
+
+
+def get_spec(name: str) -> DatasetSpec:
+    """Look up a dataset by name; ``itop_side``, ``ITOP-side`` and ``itop-side`` are the same."""
+    key = name.strip().lower().replace("_", "-")
+    try:
+        return DATASETS[key]
+    except KeyError:
+        raise ValueError(f"unknown dataset {name!r}; known: {', '.join(DATASETS)}") from None

@@ -1,0 +1,24 @@
+"""Shared test fixtures."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _reference_dir() -> Path:
+    env = os.environ.get("A2J_REFERENCE")
+    return Path(env) if env else REPO.parent / "shared" / "reference"
+
+
+@pytest.fixture(scope="session")
+def reference_dir() -> Path:
+    """``../shared/reference`` (or $A2J_REFERENCE); skips the test cleanly when absent."""
+    path = _reference_dir()
+    if not path.is_dir():
+        pytest.skip(f"reference files not found at {path}")
+    return path
