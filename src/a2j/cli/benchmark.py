@@ -1,15 +1,74 @@
-"""`a2j benchmark` (not implemented yet)."""
+"""`a2j benchmark data|model`: speed of the data pipeline and of the model, next to baselines.
+
+``data`` lives in ``a2j.data.benchmark``; ``model`` in ``a2j.inference.benchmark``, which is
+imported only when ``model`` runs (it pulls in torch and the model zoo): its options are parsed
+there, so ``a2j benchmark model --help`` lists them, and a missing module says so instead of
+crashing the whole ``a2j`` command.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import sys
 
-HELP = "(not implemented yet)"
+HELP = "speed benchmarks: the data pipeline (data) and the model (model)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    sub = parser.add_subparsers(dest="benchmark", metavar="WHAT")
+    d = sub.add_parser(
+        "data", help="samples/s per core: reading, cropping, augmenting (a2j vs a plain implementation)",
+        description="Samples/s on one core for reading, cropping and crop + full training augmentation, "
+                    "a2j's pipeline next to a plain per-sample NumPy/OpenCV one, on synthetic frames.",
+    )
+    d.add_argument("--dataset", default="nyu", help="dataset whose frame size, crop and normalisation to use "
+                                                    "(default: %(default)s)")
+    d.add_argument("--frames", type=int, default=200, help="synthetic frames per pass (default: %(default)s)")
+    d.add_argument("--repeats", type=int, default=5, help="timed passes; the best is kept (default: %(default)s)")
+    d.add_argument("--seed", type=int, default=0, help="seed of frames and draws (default: %(default)s)")
+    d.add_argument("--json", dest="json_out", metavar="OUT", help="also write the figures to this JSON file")
+    d.set_defaults(_bench=_run_data)
+    # Options of `model` are defined by a2j.inference.benchmark; collect them raw here ('+' as prefix
+    # so that '--x' and '--help' reach that module's own parser unparsed).
+    m = sub.add_parser("model", help="model speed per backbone, input size, batch and backend",
+                       add_help=False, prefix_chars="+")
+    m.add_argument("model_args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    m.set_defaults(_bench=_run_model)
+    parser.set_defaults(_bench=None, _parser=parser)
+
+
+def _run_data(args: argparse.Namespace) -> int:
+    from a2j.data.benchmark import format_report, run_benchmark, write_json
+    from a2j.data.specs import get_spec
+
+    if args.frames < 1 or args.repeats < 1:
+        raise ValueError("--frames and --repeats must be >= 1")
+    result = run_benchmark(get_spec(args.dataset), frames=args.frames, repeats=args.repeats, seed=args.seed)
+    result["command"] = "a2j benchmark data " + " ".join(
+        f"--{k} {v}" for k, v in (("dataset", args.dataset), ("frames", args.frames), ("repeats", args.repeats),
+                                  ("seed", args.seed)))
+    print(format_report(result))
+    if args.json_out:
+        write_json(args.json_out, result)
+        print(f"wrote {args.json_out}")
+    return 0
+
+
+def _run_model(args: argparse.Namespace) -> int:
+    try:
+        model_benchmark = importlib.import_module("a2j.inference.benchmark")
+    except ImportError as err:
+        print(f"a2j benchmark model: not available ({err})", file=sys.stderr)
+        return 2
+    parser = argparse.ArgumentParser(prog="a2j benchmark model",
+                                     description="Model speed per backbone, input size, batch and backend.")
+    model_benchmark.add_model_arguments(parser)
+    return int(model_benchmark.run_model(parser.parse_args(args.model_args)) or 0)
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError("not implemented yet")
+    if args._bench is None:
+        args._parser.print_help()
+        return 0
+    return args._bench(args)

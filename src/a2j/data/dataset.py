@@ -1,0 +1,148 @@
+"""``A2JDataset``: reader + prior + crop (+ augmentation) -> the tensors a training step eats."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from a2j.data.augment import AugmentConfig, augment_sample
+from a2j.data.crop import CropInfo, Mode, compute_crop, crop_depth, crop_matrix, joints_to_crop
+from a2j.data.priors import NoPriorError, box_from_joints, center_from_joints, prior_for
+from a2j.data.specs import DatasetSpec
+from a2j.data.types import Sample
+
+__all__ = ["A2JDataset", "PriorSource"]
+
+PriorSource = Literal["labels", "sample"]
+
+
+class A2JDataset(Dataset):
+    """One item per frame of ``reader`` (a sequence of ``Sample``; its ``.spec`` is used when present).
+
+    Item (S crop side, K joints, C = 3, or 2 for 2D datasets):
+
+    - ``image``: float32 (1, S, S), normalised input
+    - ``target``: float32 (K, C) crop pixels (u, v) + depth target ``mu (Z - theta)`` (times the
+      augmentation's depth factor); 0 where a joint is missing
+    - ``valid``: bool (K,), False for joints the labels lack (NaN) or frames without labels
+    - ``crop``: float32 (6,) ``[x0, y0, x1, y1, center_depth, depth_scale]`` of the un-augmented
+      crop (exactly invertible with ``crop_to_image`` when ``train`` is False)
+    - ``affine``: float32 (2, 3) image pixels -> crop pixels actually applied (augmentation included)
+    - ``joints_uvd``: float32 (K, C) image labels (0 where missing)
+    - ``index``: int
+
+    ``train=True`` with an ``AugmentConfig`` augments; otherwise ``augment`` is ignored.
+    ``prior="labels"`` crops around the labels (training); ``"sample"`` uses the frame's own prior
+    (centre/box files, else one found in the depth frame; see ``a2j.data.priors.prior_for``).
+    With ``seed`` the augmentation of item i in epoch e (``set_epoch``) is reproducible whatever
+    the worker; without it, each DataLoader worker draws from a generator seeded by torch.
+    """
+
+    def __init__(
+        self,
+        reader: Sequence[Sample],
+        *,
+        train: bool,
+        augment: AugmentConfig | None = None,
+        mode: Mode = "a2j",
+        prior: PriorSource = "labels",
+        seed: int | None = None,
+    ) -> None:
+        if mode not in ("a2j", "authors"):
+            raise ValueError(f"unknown preprocessing mode {mode!r}; expected 'a2j' or 'authors'")
+        if prior not in ("labels", "sample"):
+            raise ValueError(f"unknown prior source {prior!r}; expected 'labels' or 'sample'")
+        spec = getattr(reader, "spec", None)
+        if spec is None:
+            if len(reader) == 0:
+                raise ValueError("A2JDataset: empty reader (no frames)")
+            spec = reader[0].spec
+        self.reader = reader
+        self.spec: DatasetSpec = spec
+        self.train = train
+        self.augment = augment if train else None
+        self.mode: Mode = mode
+        self.prior: PriorSource = prior
+        self.seed = seed
+        self.epoch = 0
+        self._rng: np.random.Generator | None = None
+        self._rng_key: tuple[int, int] | None = None
+
+    def __len__(self) -> int:
+        return len(self.reader)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Vary the (seeded) augmentation per epoch."""
+        self.epoch = int(epoch)
+
+    # ------------------------------------------------------------------ helpers
+    def _generator(self, index: int) -> np.random.Generator:
+        if self.seed is not None:
+            return np.random.default_rng((self.seed, self.epoch, index))
+        key = (os.getpid(), torch.initial_seed())  # differs per worker and per epoch
+        if self._rng is None or key != self._rng_key:
+            self._rng, self._rng_key = np.random.default_rng(key[1]), key
+        return self._rng
+
+    def _joints(self, sample: Sample) -> tuple[np.ndarray | None, np.ndarray]:
+        """(K, C) labels (NaN where missing) or None, and the (K,) valid mask."""
+        K, C = self.spec.num_joints, 2 if self.spec.is_2d else 3
+        if sample.joints_uvd is None:
+            return None, np.zeros(K, bool)
+        j = np.asarray(sample.joints_uvd, dtype=np.float64)
+        if j.ndim != 2 or j.shape[0] != K or j.shape[1] < C:
+            raise ValueError(f"{sample.name}: joints_uvd has shape {j.shape}, expected ({K}, {C})")
+        j = j[:, :C]
+        return j, np.isfinite(j).all(axis=1)
+
+    def _crop(self, sample: Sample, depth: np.ndarray, joints: np.ndarray | None, valid: np.ndarray) -> CropInfo:
+        spec = self.spec
+        H, W = depth.shape
+        if self.prior == "labels":
+            if joints is None or not valid.any():
+                raise NoPriorError(f"{sample.name}: prior='labels' but the frame has no valid joint labels")
+            good = joints[valid]
+            if spec.kind == "hand":
+                p = center_from_joints(good)
+            else:
+                p = box_from_joints(good, spec.box_margin or 0.0, (W, H))
+        else:
+            p = prior_for(sample, depth)
+        if spec.kind == "hand":
+            return compute_crop(spec, center=p, intrinsics=sample.intrinsics, mode=self.mode, image_size=(W, H))
+        return compute_crop(spec, box=p, mode=self.mode, image_size=(W, H))
+
+    # ------------------------------------------------------------------ item
+    def __getitem__(self, index: int) -> dict:
+        sample = self.reader[index]
+        depth = sample.load_depth()
+        if depth.ndim != 2:
+            raise ValueError(f"{sample.name}: depth frame has shape {depth.shape}, expected (H, W)")
+        joints, valid = self._joints(sample)
+        crop = self._crop(sample, depth, joints, valid)
+        filled = None if joints is None else np.where(valid[:, None], joints, 0.0)
+        if self.augment is not None:
+            img, target, matrix = augment_sample(depth, filled, crop, self.spec, self.augment,
+                                                 self._generator(index), mode=self.mode)
+        else:
+            img = crop_depth(depth, crop, self.spec, mode=self.mode)
+            target = None if filled is None else joints_to_crop(filled, crop)
+            matrix = crop_matrix(crop)
+        K, C = self.spec.num_joints, 2 if self.spec.is_2d else 3
+        if target is None:
+            target, filled = np.zeros((K, C)), np.zeros((K, C))
+        target = np.where(valid[:, None], target, 0.0)
+        return {
+            "image": torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32)[None]),
+            "target": torch.from_numpy(target.astype(np.float32)),
+            "valid": torch.from_numpy(valid),
+            "crop": torch.from_numpy(crop.to_array().astype(np.float32)),
+            "affine": torch.from_numpy(matrix.astype(np.float32)),
+            "joints_uvd": torch.from_numpy(filled.astype(np.float32)),
+            "index": int(index),
+        }
