@@ -36,7 +36,20 @@ class DatasetSpec:
     is_2d: bool = False                   # no depth labels: the depth branch is removed
     # ITOP reports mAP per left/right pair; tuples of joint indices grouped under a name.
     joint_groups: tuple[tuple[str, tuple[int, ...]], ...] = field(default=())
+    # ITOP's "10 cm rule": a joint counts as detected when its 3D error is below this (mm).
+    map_threshold_mm: float | None = None
+    # K2HPD's PDJ torso diameter: distance between the mean of the first joint group and the
+    # mean of the second (0-based), measured on the ground truth of each frame.
+    pdj_torso: tuple[tuple[int, ...], tuple[int, ...]] | None = None
     notes: str = ""
+    # Bodies: margin (pixels) added around the joints' extent when a box prior comes from labels.
+    # K2HPD: the authors' training boxes are exactly joints +/- 15 px; ITOP: same value, unverified.
+    box_margin: float | None = None
+    # Label files holding more joints than the protocol (NYU: 36): their names and skeleton, and
+    # the index of each protocol joint (``joint_names``) among them. Empty: the labels hold K joints.
+    all_joint_names: tuple[str, ...] = ()
+    all_skeleton: tuple[tuple[int, int], ...] = ()
+    joint_subset: tuple[int, ...] = ()
 
     @property
     def num_joints(self) -> int:
@@ -49,6 +62,17 @@ _NYU_JOINTS = (
     "index tip", "index mid", "thumb tip", "thumb mid", "thumb root", "wrist back",
     "wrist", "palm",
 )
+# The 36 joints of NYU's joint_data.mat, in file order (the dataset's README): per finger
+# (F1 pinky, F2 ring, F3 middle, F4 index, TH thumb) tip to base, A = bone neck, B = bone base;
+# then PALM_1..6 (outer wrist, inner wrist, inner palm, outer palm, palm middle, wrist middle).
+_NYU_FINGERS = ("F1", "F2", "F3", "F4", "TH")
+_NYU_ALL_JOINTS = tuple(
+    f"{f}_{k}_{c}" for f in _NYU_FINGERS for k in ("KNU3", "KNU2", "KNU1") for c in ("A", "B")
+) + tuple(f"PALM_{i}" for i in range(1, 7))
+_NYU_ALL_EDGES = tuple(e for f in range(5) for e in ((6 * f + i, 6 * f + i + 1) for i in range(5))) + tuple(
+    (6 * f + 5, 35) for f in range(5)
+)
+_NYU_SUBSET = (0, 3, 6, 9, 12, 15, 18, 21, 24, 25, 27, 30, 31, 32)
 _NYU_EDGES = ((13, 1), (1, 0), (13, 3), (3, 2), (13, 5), (5, 4), (13, 7), (7, 6),
               (13, 10), (10, 9), (9, 8), (13, 11), (13, 12))
 
@@ -88,9 +112,17 @@ _ITOP_GROUPS = (
 _ITOP_INTRINSICS = Intrinsics(1 / 0.0035, -1 / 0.0035, 160.0, 120.0)
 
 # K2HPD joint names are not in the spec; PDJ's torso diameter uses joint 1 and the midpoint of
-# joints 9 and 12 (0-based). The names below are inferred and may be revised (see docs).
-_K2HPD_JOINTS = tuple(f"joint {i}" for i in range(19))
-_K2HPD_EDGES: tuple[tuple[int, int], ...] = ()
+# joints 9 and 12 (0-based). The names below are INFERRED from the median layout of the authors'
+# 55,943 training labels (k2hpd_keypoints_train.mat, relative to joint 1) and may be revised:
+# "R" is the image-left side of a person facing the camera.
+_K2HPD_JOINTS = (
+    "head", "neck", "mid spine", "R shoulder", "R elbow", "R wrist", "L shoulder", "L elbow", "L wrist",
+    "R hip", "R knee", "R ankle", "L hip", "L knee", "L ankle", "upper spine", "pelvis", "R hand", "L hand",
+)
+_K2HPD_EDGES: tuple[tuple[int, int], ...] = (
+    (0, 1), (1, 15), (15, 2), (2, 16), (15, 3), (3, 4), (4, 5), (5, 17), (15, 6), (6, 7), (7, 8), (8, 18),
+    (16, 9), (9, 10), (10, 11), (16, 12), (12, 13), (13, 14),
+)
 
 DATASETS: dict[str, DatasetSpec] = {
     "nyu": DatasetSpec(
@@ -98,6 +130,7 @@ DATASETS: dict[str, DatasetSpec] = {
         image_size=(640, 480), intrinsics=Intrinsics(588.03, -587.07, 320.0, 240.0),
         depth_unit="mm", input_size=176, mean=-0.66877532, std=28.32958208,
         cube_xy=110.0, cube_depth=150.0,
+        all_joint_names=_NYU_ALL_JOINTS, all_skeleton=_NYU_ALL_EDGES, joint_subset=_NYU_SUBSET,
     ),
     "icvl": DatasetSpec(
         name="icvl", kind="hand", joint_names=_ICVL_JOINTS, skeleton=_ICVL_EDGES,
@@ -123,16 +156,19 @@ DATASETS: dict[str, DatasetSpec] = {
         name="itop-side", kind="body", joint_names=_ITOP_JOINTS, skeleton=_ITOP_EDGES,
         image_size=(320, 240), intrinsics=_ITOP_INTRINSICS, depth_unit="m", input_size=288,
         mean=3.44405131, std=0.54039816, depth_scale=50.0, joint_groups=_ITOP_GROUPS,
+        map_threshold_mm=100.0, box_margin=15.0,
     ),
     "itop-top": DatasetSpec(
         name="itop-top", kind="body", joint_names=_ITOP_JOINTS, skeleton=_ITOP_EDGES,
         image_size=(320, 240), intrinsics=_ITOP_INTRINSICS, depth_unit="m", input_size=288,
         mean=2.14307806, std=0.60997053, depth_scale=50.0, joint_groups=_ITOP_GROUPS,
+        map_threshold_mm=100.0, box_margin=15.0,
     ),
     "k2hpd": DatasetSpec(
         name="k2hpd", kind="body", joint_names=_K2HPD_JOINTS, skeleton=_K2HPD_EDGES,
         image_size=(256, 212), intrinsics=None, depth_unit="uint8", input_size=288,
         mean=88.00896856, std=67.12190293, depth_scale=1.0, is_2d=True,
+        pdj_torso=((1,), (9, 12)), box_margin=15.0,
     ),
 }
 

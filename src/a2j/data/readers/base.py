@@ -1,0 +1,162 @@
+"""The ``Reader`` every dataset reader is: a sequence of ``Sample`` over one split.
+
+A reader parses the labels of a split once, holds them as whole arrays (N frames), and loads
+depth frames only when asked. It never crops. Localisation priors are attached here, in one
+place for all datasets: an explicit prior file, else the dataset's usual prior file found in the
+root, else priors derived from the labels, else none (then ``a2j.data.priors.prior_for`` finds one
+in the depth frame).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from a2j.data.specs import DatasetSpec
+from a2j.data.types import Sample
+
+__all__ = ["Reader", "PathLike"]
+
+PathLike = str | Path
+
+
+class Reader(Sequence[Sample]):
+    """Frames of one split of one dataset.
+
+    Attributes (N frames, K joints):
+        spec: the ``DatasetSpec`` (joint names, intrinsics, crop sizes ...)
+        root, split: where and which part
+        names: (N,) frame ids, e.g. ``"test/depth_1_0000001.png"``
+        joints_uvd: (N, K, 3) u, v pixels + d in ``spec.depth_unit``; (N, K, 2) for 2D data; or None
+        joints_xyz: (N, K, 3) camera coordinates in depth units, or None
+        centers: (N, 3) u, v, d hand priors, or None;  boxes: (N, 4) x0, y0, x1, y1 body priors, or None
+        prior_source: where the priors came from: a file path, ``"labels"`` or ``"none"``
+        skipped: messages about label lines left out at open (e.g. ICVL lines without a file)
+    """
+
+    #: File names (formatted with ``split`` and the reader as ``self``) of the usual prior files,
+    #: looked for in the root when no prior file is given: centre files and box files.
+    center_files: tuple[str, ...] = ()
+    box_files: tuple[str, ...] = ()
+
+    def __init__(
+        self,
+        root: PathLike,
+        split: str,
+        spec: DatasetSpec,
+        names: Sequence[str],
+        *,
+        joints_uvd: np.ndarray | None = None,
+        joints_xyz: np.ndarray | None = None,
+        source_index: np.ndarray | None = None,
+        source_count: int | None = None,
+        skipped: Sequence[str] = (),
+        centers: PathLike | None = None,
+        boxes: PathLike | None = None,
+        label_priors: bool = True,
+    ) -> None:
+        """``source_index`` maps frames to rows of the dataset's full list (``source_count`` rows):
+        prior files may cover either the frames or that full list (e.g. all ITOP frames, valid or not)."""
+        self.root = Path(root)
+        self.split = split
+        self.spec = spec
+        self.names = list(names)
+        self.joints_uvd = joints_uvd
+        self.joints_xyz = joints_xyz
+        self.skipped = list(skipped)
+        self._source_index = source_index
+        self._source_count = source_count
+        self.centers: np.ndarray | None = None
+        self.boxes: np.ndarray | None = None
+        self.prior_source = "none"
+        self._attach_priors(centers, boxes, label_priors)
+
+    # ------------------------------------------------------------------ per dataset
+    def path(self, index: int) -> Path:
+        """The file (or container) holding frame ``index``."""
+        raise NotImplementedError
+
+    def load_depth(self, index: int) -> np.ndarray:
+        """(H, W) float32 depth of frame ``index`` in ``spec.depth_unit``; 0 = no measurement."""
+        raise NotImplementedError
+
+    def extra(self, index: int) -> dict:
+        """Reader-specific fields of one frame (e.g. ITOP's visible joints)."""
+        return {}
+
+    # ------------------------------------------------------------------ sequence
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __getitem__(self, index):  # type: ignore[override]
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        n = len(self)
+        i = int(index)
+        if not -n <= i < n:
+            raise IndexError(f"frame {index} out of range for {n} frames")
+        i %= n
+
+        def row(array: np.ndarray | None) -> np.ndarray | None:
+            # A copy: a consumer editing its sample must not edit the reader's arrays.
+            return None if array is None else array[i].copy()
+
+        return Sample(
+            name=self.names[i],
+            spec=self.spec,
+            _loader=partial(self.load_depth, i),
+            joints_uvd=row(self.joints_uvd),
+            joints_xyz=row(self.joints_xyz),
+            intrinsics=self.spec.intrinsics,
+            center=row(self.centers),
+            box=row(self.boxes),
+            extra=self.extra(i),
+        )
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(root={str(self.root)!r}, split={self.split!r}, frames={len(self)}, "
+                f"priors={self.prior_source!r})")
+
+    # ------------------------------------------------------------------ priors
+    def _attach_priors(self, centers: PathLike | None, boxes: PathLike | None, label_priors: bool) -> None:
+        from a2j.data import priors
+
+        if centers is None and boxes is None:
+            centers, boxes = self._find(self.center_files), self._find(self.box_files)
+        sources = []
+        if centers is not None:
+            self.centers = self._select_rows(Path(centers), priors.read_centers(centers))
+            sources.append(str(centers))
+        if boxes is not None:
+            self.boxes = self._select_rows(Path(boxes), priors.read_boxes(boxes))
+            sources.append(str(boxes))
+        hand = self.spec.kind == "hand"
+        needed = self.centers if hand else self.boxes
+        if needed is None and label_priors and self.joints_uvd is not None:
+            if hand:
+                self.centers = priors.center_from_joints(self.joints_uvd)
+            else:
+                self.boxes = priors.box_from_joints(self.joints_uvd, self.spec.box_margin or 0.0,
+                                                    image_size=self.spec.image_size)
+            sources.append("labels")
+        self.prior_source = ", ".join(sources) or "none"
+
+    def _find(self, patterns: tuple[str, ...]) -> Path | None:
+        for pattern in patterns:
+            candidate = self.root / pattern.format(split=self.split, self=self)
+            if candidate.is_file():
+                return candidate
+        return None
+
+    def _select_rows(self, path: Path, values: np.ndarray) -> np.ndarray:
+        """Prior rows for the frames: the file covers the frames, or the full list they came from."""
+        if len(values) == len(self):
+            return values
+        if self._source_index is not None and len(values) == self._source_count:
+            return values[self._source_index]
+        full = f" (or {self._source_count} before selection)" if self._source_count is not None else ""
+        raise ValueError(f"{path}: has {len(values)} entries, but {self.spec.name} '{self.split}' has "
+                         f"{len(self)} frames{full}")

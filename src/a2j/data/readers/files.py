@@ -1,0 +1,180 @@
+"""File-format helpers shared by the readers: PNG depth, .mat arrays, label text lines.
+
+Every error names the file and the field (or line) that did not fit, so that a user with a
+half-downloaded dataset learns what is wrong without reading code.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "read_image",
+    "read_depth_png",
+    "load_mat",
+    "mat_array",
+    "check_shape",
+    "read_label_lines",
+    "existing_files",
+    "parse_numbers",
+]
+
+
+def read_image(path: Path) -> np.ndarray:
+    """The PNG (or any OpenCV image) as stored: (H, W) or (H, W, C), original dtype."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: file not found")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ValueError(f"{path}: not a readable image (corrupt or truncated?)")
+    return img
+
+
+def read_depth_png(path: Path, image_size: tuple[int, int] | None = None) -> np.ndarray:
+    """A 16-bit single-channel depth PNG -> (H, W) float32 in the file's unit (mm)."""
+    img = read_image(path)
+    if img.ndim != 2 or img.dtype != np.uint16:
+        channels = 1 if img.ndim == 2 else img.shape[2]
+        raise ValueError(f"{path}: expected a 16-bit single-channel depth PNG, "
+                         f"got {img.dtype} with {channels} channels")
+    _check_size(path, img, image_size)
+    return img.astype(np.float32)
+
+
+def _check_size(path: Path, img: np.ndarray, image_size: tuple[int, int] | None) -> None:
+    if image_size is not None and (img.shape[1], img.shape[0]) != tuple(image_size):
+        W, H = image_size
+        raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, expected {W}x{H}")
+
+
+def load_mat(path: Path) -> dict[str, np.ndarray]:
+    """Arrays of a MATLAB file: v5/v7 through SciPy, v7.3 (HDF5) through h5py.
+
+    h5py sees MATLAB's column-major arrays with reversed axes; they are transposed back so both
+    routes give the shapes MATLAB shows.
+    """
+    import scipy.io
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found")
+    try:
+        return {k: v for k, v in scipy.io.loadmat(str(path)).items() if not k.startswith("__")}
+    except NotImplementedError:  # MATLAB v7.3 is HDF5
+        pass
+    except Exception as err:  # SciPy raises many types for a broken file
+        raise ValueError(f"{path}: not a readable .mat file ({err})") from err
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return {k: np.asarray(f[k]).T for k in f.keys() if isinstance(f[k], h5py.Dataset)}
+    except OSError as err:
+        raise ValueError(f"{path}: not a readable .mat file ({err})") from err
+
+
+def mat_array(path: Path, keys: Sequence[str] | str | None = None) -> tuple[str, np.ndarray]:
+    """One numeric array of a .mat file: the first of ``keys`` present, or the only one.
+
+    Returns ``(key, array)``.
+    """
+    content = load_mat(path)
+    wanted = [keys] if isinstance(keys, str) else list(keys or [])
+    for key in wanted:
+        if key in content:
+            return key, np.asarray(content[key])
+    numeric = [k for k, v in content.items() if isinstance(v, np.ndarray) and v.dtype.kind in "iuf"]
+    if not wanted and len(numeric) == 1:
+        return numeric[0], np.asarray(content[numeric[0]])
+    expected = f"field {' or '.join(repr(k) for k in wanted)}" if wanted else "exactly one numeric field"
+    raise ValueError(f"{path}: expected {expected}, found fields {sorted(content)}")
+
+
+def check_shape(path: Path, field: str, array: np.ndarray, expected: Sequence[int | None], text: str) -> None:
+    """Raise ``"<file>: field '<f>' has shape (...), expected <text>"`` unless ``array`` fits.
+
+    ``expected`` holds a size per axis, None for "any" (e.g. the frame count N).
+    """
+    ok = array.ndim == len(expected) and all(e is None or e == s for e, s in zip(expected, array.shape, strict=True))
+    if not ok:
+        raise ValueError(f"{path}: field '{field}' has shape {tuple(array.shape)}, expected {text}")
+
+
+def read_label_lines(
+    path: Path, num_values: int, *, allow_unlabelled: bool = False
+) -> tuple[list[str], np.ndarray | None, np.ndarray]:
+    """Lines ``<name> v1 ... vM``; blank lines and lines starting with '#' are skipped.
+
+    Returns the names, the values (N, M) float64 and the 1-based line number of each row. With
+    ``allow_unlabelled`` a file whose lines hold names only gives ``None`` values.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found")
+    names: list[str] = []
+    rests: list[str] = []
+    line_numbers: list[int] = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for number, line in enumerate(f, start=1):
+            stripped = line.strip()
+            if not stripped or stripped.startswith("#"):
+                continue
+            parts = stripped.split(None, 1)
+            names.append(parts[0])
+            rests.append(parts[1] if len(parts) > 1 else "")
+            line_numbers.append(number)
+    numbers = np.asarray(line_numbers, dtype=np.int64)
+    if allow_unlabelled and not any(rests):
+        return names, None, numbers
+    return names, parse_numbers(path, rests, line_numbers, num_values, with_name=True), numbers
+
+
+def existing_files(root: Path, relative: Sequence[str]) -> np.ndarray:
+    """(N,) bool: which ``root/relative[i]`` exist, listing each folder once (fast on 300k lines)."""
+    listing: dict[str, set[str]] = {}
+    present = np.zeros(len(relative), dtype=bool)
+    for i, rel in enumerate(relative):
+        folder, _, name = rel.rpartition("/")
+        if folder not in listing:
+            try:
+                listing[folder] = set(os.listdir(Path(root) / folder))
+            except OSError:
+                listing[folder] = set()
+        present[i] = name in listing[folder]
+    return present
+
+
+def parse_numbers(
+    path: Path, rows: Iterable[str], line_numbers: Sequence[int], num_values: int, *, with_name: bool = False
+) -> np.ndarray:
+    """Whitespace-separated numbers, ``num_values`` per row -> (N, num_values) float64.
+
+    The fast path hands all rows to NumPy's C parser; on failure the rows are scanned once to
+    name the first bad line.
+    """
+    rows = list(rows)
+    if not rows:
+        return np.zeros((0, num_values), dtype=np.float64)
+    try:
+        values = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None)
+        # loadtxt drops blank rows silently: the row count must match too.
+        if values.shape == (len(rows), num_values):
+            return values
+    except ValueError:
+        pass
+    prefix = 1 if with_name else 0
+    for row, number in zip(rows, line_numbers, strict=True):
+        tokens = row.split()
+        if len(tokens) != num_values:
+            what = f"a name and {num_values} numbers" if with_name else f"{num_values} numbers"
+            raise ValueError(f"{path}, line {number}: expected {what}, got {len(tokens) + prefix} fields")
+        try:
+            [float(t) for t in tokens]
+        except ValueError:
+            raise ValueError(f"{path}, line {number}: not a number in {row[:60]!r}") from None
+    raise ValueError(f"{path}: could not parse the numbers")  # unreachable in practice
