@@ -1,15 +1,31 @@
-"""`a2j convert-official` (not implemented yet)."""
+"""`a2j convert-official IN.pth OUT --dataset NAME`: an authors' released checkpoint → a2j's format."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "(not implemented yet)"
+HELP = "convert an authors' released A2J .pth checkpoint into a2j's .safetensors format"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("input", metavar="IN.pth", help="authors' checkpoint (NYU.pth, ICVL.pth, ..., K2HPD.pth)")
+    parser.add_argument("output", metavar="OUT", help="a2j checkpoint to write (.safetensors)")
+    parser.add_argument(
+        "--dataset", required=True,
+        help="dataset the file was trained on (nyu, icvl, hands2017, itop-side, itop-top, k2hpd)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError("not implemented yet")
+    from a2j.checkpoint import load_checkpoint, save_checkpoint
+
+    model, meta = load_checkpoint(args.input, dataset=args.dataset)
+    if meta.get("preprocessing") != "authors":
+        raise ValueError(f"{args.input}: not an authors' checkpoint (it is already in a2j's format)")
+    out = save_checkpoint(args.output, model, meta)
+    print(
+        f"wrote {out}: {meta['architecture']} A2J, {meta['num_joints']} joints, "
+        f"{'3D' if meta['depth'] else '2D'}, dataset {meta['dataset']}, input {meta['input_size']}, "
+        f"preprocessing {meta['preprocessing']}"
+    )
+    return 0

@@ -1,0 +1,248 @@
+"""The A2J network: trunk → three heads → anchors → aggregation (paper §3.1, spec §2).
+
+Shapes: B batch, S crop side (H×W when not square; multiples of 16), A anchors
+(= S/16 · S/16 · 16), K joints.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torchvision.models import WeightsEnum
+
+from a2j.models.anchors import anchor_grid, check_input_size
+from a2j.models.backbone import BACKBONES, build_trunk
+from a2j.models.heads import A2JHead
+
+__all__ = [
+    "A2J",
+    "A2JOutput",
+    "aggregate",
+    "informative_anchors",
+    "build_a2j",
+    "load_state",
+    "a2j_resnet18",
+    "a2j_resnet34",
+    "a2j_resnet50",
+    "a2j_resnet101",
+]
+
+
+class A2JOutput(NamedTuple):
+    """What ``A2J.forward`` returns; all float32 (float64 for a float64 model), also under autocast.
+
+    joints: (B, K, 3) as (u, v, d) — u column, v row in crop pixels, d in depth-target units;
+        (B, K, 2) in 2D mode.
+    anchor_logits: (B, A, K) anchor-proposal logits P_j(a) (zeros without the proposal branch).
+    offsets: (B, A, K, 2) in-plane offsets O_j(a) as (u, v) crop pixels.
+    depths: (B, A, K) per-anchor depth D_j(a), or None in 2D mode.
+    """
+
+    joints: torch.Tensor
+    anchor_logits: torch.Tensor
+    offsets: torch.Tensor
+    depths: torch.Tensor | None
+
+
+def _sum_dtype(t: torch.Tensor) -> torch.dtype:
+    # Softmax and sums over thousands of anchors need at least float32 (half precision loses pixels).
+    return torch.promote_types(t.dtype, torch.float32)
+
+
+def aggregate(
+    anchors: torch.Tensor,
+    anchor_logits: torch.Tensor,
+    offsets: torch.Tensor,
+    depths: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Anchor-to-joint aggregation: Ŝ_j = Σ_a P̃_j(a)(S(a) + O_j(a)), D̂_j = Σ_a P̃_j(a) D_j(a).
+
+    anchors (A, 2), anchor_logits (B, A, K), offsets (B, A, K, 2), depths (B, A, K) or None
+    → joints (B, K, 3) as (u, v, d), or (B, K, 2) without depths. Computed in float32 at least
+    (float64 inputs stay float64).
+    """
+    dtype = _sum_dtype(anchor_logits)
+    weights = F.softmax(anchor_logits.to(dtype), dim=1)  # P̃: softmax over anchors, (B, A, K)
+    # (B, A, K, 1) * ((1, A, 1, 2) + (B, A, K, 2)) summed over A -> (B, K, 2)
+    uv = (weights.unsqueeze(-1) * (anchors.to(dtype)[None, :, None, :] + offsets.to(dtype))).sum(dim=1)
+    if depths is None:
+        return uv
+    d = (weights * depths.to(dtype)).sum(dim=1)  # (B, K)
+    return torch.cat([uv, d.unsqueeze(-1)], dim=-1)
+
+
+def informative_anchors(anchor_logits: torch.Tensor, threshold: float = 0.02) -> torch.Tensor:
+    """Informative anchors per joint: softmax weight P̃_j(a) > ``threshold``.
+
+    anchor_logits (B, A, K) → bool (B, A, K).
+    """
+    return F.softmax(anchor_logits.to(_sum_dtype(anchor_logits)), dim=1) > threshold
+
+
+class A2J(nn.Module):
+    """A2J: ``forward(x (B, 1, H, W)) -> A2JOutput``; H, W multiples of 16 (normally H = W = S).
+
+    ``anchors`` (A, 2) as (u, v) crop pixels for ``input_size`` is a non-persistent buffer; other
+    input sizes work too (their anchors are built on the fly, see ``anchors_for``).
+
+    Ablation switches (paper Table 6): ``anchor_proposal=False`` drops the proposal branch
+    (uniform anchor weights); ``shared_regression=True`` predicts offsets and depth with one
+    head (ignored in 2D mode). The "no surrounding loss" switch lives in ``a2j.losses.A2JLoss``.
+    """
+
+    anchors: torch.Tensor
+
+    def __init__(
+        self,
+        backbone: str,
+        *,
+        num_joints: int,
+        depth: bool = True,
+        backbone_weights: WeightsEnum | str | None = None,
+        input_size: int = 176,
+        anchor_proposal: bool = True,
+        shared_regression: bool = False,
+    ) -> None:
+        super().__init__()
+        if num_joints < 1:
+            raise ValueError(f"num_joints must be >= 1, got {num_joints}")
+        check_input_size(input_size, input_size)
+        self.architecture = backbone
+        self.num_joints = num_joints
+        self.depth = depth
+        self.input_size = input_size
+        self.anchor_proposal = anchor_proposal
+        self.shared_regression = shared_regression and depth
+
+        self.backbone = build_trunk(backbone, backbone_weights)
+        c3, c4 = self.backbone.out_channels
+        # Offsets (and depth) on layer4, proposal on layer3.
+        self.offset_head = A2JHead(c4, num_joints, 3 if self.shared_regression else 2)
+        self.depth_head = A2JHead(c4, num_joints, 1) if depth and not self.shared_regression else None
+        self.proposal_head = A2JHead(c3, num_joints, 1) if anchor_proposal else None
+        self.register_buffer("anchors", anchor_grid(input_size, input_size), persistent=False)
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """Everything needed to rebuild this model with ``build_a2j(**config)``."""
+        return {
+            "architecture": self.architecture,
+            "num_joints": self.num_joints,
+            "depth": self.depth,
+            "input_size": self.input_size,
+            "anchor_proposal": self.anchor_proposal,
+            "shared_regression": self.shared_regression,
+        }
+
+    def anchors_for(self, height: int, width: int | None = None) -> torch.Tensor:
+        """Anchors (A, 2) as (u, v) for an input of ``height``×``width`` (default square)."""
+        width = height if width is None else width
+        if (height, width) == (self.input_size, self.input_size):
+            return self.anchors
+        return anchor_grid(height, width, device=self.anchors.device)
+
+    def forward(self, x: torch.Tensor) -> A2JOutput:
+        if x.dim() != 4 or x.shape[1] != 1:
+            raise ValueError(f"A2J expects a depth crop batch (B, 1, H, W); got shape {tuple(x.shape)}")
+        h, w = int(x.shape[2]), int(x.shape[3])
+        check_input_size(h, w)
+        # The ImageNet conv1 takes 3 channels: repeat the depth channel (as the authors do).
+        c3, c4 = self.backbone(x.expand(-1, 3, -1, -1))
+
+        reg = self.offset_head(c4)  # (B, A, K, 2 or 3)
+        offsets = reg[..., :2]
+        if self.shared_regression:
+            depths = reg[..., 2]
+        elif self.depth_head is not None:
+            depths = self.depth_head(c4)[..., 0]
+        else:
+            depths = None
+        if self.proposal_head is not None:
+            logits = self.proposal_head(c3)[..., 0]  # (B, A, K)
+        else:
+            logits = offsets.new_zeros(offsets.shape[:-1])  # uniform weights after softmax
+
+        anchors = self.anchors_for(h, w)
+        # Softmax and weighted sums in float32 (at least) even under autocast: low precision sums
+        # over thousands of anchors lose whole pixels.
+        device_type = x.device.type
+        no_autocast = (
+            torch.autocast(device_type=device_type, enabled=False)
+            if device_type in ("cpu", "cuda", "xpu", "mps") and torch.is_autocast_enabled(device_type)
+            else contextlib.nullcontext()
+        )
+        with no_autocast:
+            dtype = _sum_dtype(logits)
+            logits = logits.to(dtype)
+            offsets = offsets.to(dtype)
+            depths = None if depths is None else depths.to(dtype)
+            joints = aggregate(anchors, logits, offsets, depths)
+        return A2JOutput(joints, logits, offsets, depths)
+
+
+def build_a2j(architecture: str, **kwargs: Any) -> A2J:
+    """Build an A2J by backbone name (``resnet50`` or ``a2j_resnet50``); kwargs as ``A2J``."""
+    name = architecture.removeprefix("a2j_")
+    if name not in BACKBONES:
+        raise ValueError(f"unknown A2J architecture {architecture!r}; known: {', '.join(BACKBONES)}")
+    return A2J(name, **kwargs)
+
+
+def a2j_resnet18(
+    *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
+) -> A2J:
+    """A2J on a dilated ResNet-18 (switches: input_size, anchor_proposal, shared_regression)."""
+    return A2J("resnet18", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+
+
+def a2j_resnet34(
+    *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
+) -> A2J:
+    """A2J on a dilated ResNet-34 (switches: input_size, anchor_proposal, shared_regression)."""
+    return A2J("resnet34", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+
+
+def a2j_resnet50(
+    *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
+) -> A2J:
+    """A2J on a dilated ResNet-50, the paper's model (switches: input_size, anchor_proposal, shared_regression)."""
+    return A2J("resnet50", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+
+
+def a2j_resnet101(
+    *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
+) -> A2J:
+    """A2J on a dilated ResNet-101 (switches: input_size, anchor_proposal, shared_regression)."""
+    return A2J("resnet101", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+
+
+def load_state(model: A2J, state: dict[str, torch.Tensor], source: str) -> None:
+    """Strict ``model.load_state_dict(state)`` whose errors name ``source`` and the offending tensors."""
+    own = model.state_dict()
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    if missing or unexpected:
+        raise ValueError(
+            f"{source}: weights do not match {model.architecture} A2J (K={model.num_joints}, depth={model.depth}): "
+            f"missing {missing[:6]}{'...' if len(missing) > 6 else ''}, "
+            f"unexpected {unexpected[:6]}{'...' if len(unexpected) > 6 else ''}"
+        )
+    for key, value in state.items():
+        if tuple(value.shape) != tuple(own[key].shape):
+            raise ValueError(
+                f"{source}: tensor {key!r} has shape {tuple(value.shape)}, expected {tuple(own[key].shape)}"
+            )
+    # Cast to the model's dtypes (e.g. half-precision files) before strict loading.
+    state = {k: v.to(own[k].dtype) for k, v in state.items()}
+    if any(t.is_meta for t in own.values()):
+        # A model built under torch.device("meta") (no wasted random init) takes the tensors as they are.
+        model.load_state_dict(state, strict=True, assign=True)
+    else:
+        model.load_state_dict(state, strict=True)
+    if model.anchors.is_meta:
+        device = next(model.parameters()).device
+        model.anchors = anchor_grid(model.input_size, model.input_size, device=device)

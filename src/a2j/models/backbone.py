@@ -1,0 +1,131 @@
+"""ResNet trunks for A2J (paper §3.1, spec §2).
+
+conv1…layer3 form the *common trunk* (output stride 16); layer4 is the *regression trunk*
+with its stride changed from 2 to 1 and dilation 2, so its output also has stride 16.
+
+- ResNet-50/101 (Bottleneck): torchvision's ``replace_stride_with_dilation=[False, False, True]``
+  (first layer4 block stride 1 undilated, the others dilation 2 in their 3×3 conv).
+- ResNet-18/34 (BasicBlock): torchvision refuses dilation there, so the first layer4 block is
+  set to stride 1 (undilated) and only the second 3×3 conv of every later block is dilated,
+  as in the authors' code.
+
+ImageNet initialisation goes through torchvision's weights enums; when the download fails
+(offline machine) the error says which file to fetch and where to put it.
+"""
+
+from __future__ import annotations
+
+import os
+import urllib.parse
+from typing import Any
+
+import torch
+from torch import nn
+from torchvision import models as tvm
+from torchvision.models import WeightsEnum
+
+__all__ = ["ResNetTrunk", "BACKBONES", "resolve_weights", "build_trunk"]
+
+# name -> (torchvision builder, weights enum, uses Bottleneck blocks)
+BACKBONES: dict[str, tuple[Any, type[WeightsEnum], bool]] = {
+    "resnet18": (tvm.resnet18, tvm.ResNet18_Weights, False),
+    "resnet34": (tvm.resnet34, tvm.ResNet34_Weights, False),
+    "resnet50": (tvm.resnet50, tvm.ResNet50_Weights, True),
+    "resnet101": (tvm.resnet101, tvm.ResNet101_Weights, True),
+}
+
+
+class ResNetTrunk(nn.Module):
+    """A torchvision ResNet without avgpool/fc, returning the layer3 and layer4 maps.
+
+    ``forward(x (B, 3, S, S)) -> (c3 (B, C3, S/16, S/16), c4 (B, C4, S/16, S/16))``.
+    Module names match torchvision's (``conv1``, ``bn1``, ``layer1``…), so ImageNet state dicts
+    load directly once ``fc.*`` is dropped.
+    """
+
+    def __init__(self, resnet: tvm.ResNet) -> None:
+        super().__init__()
+        self.conv1 = resnet.conv1
+        self.bn1 = resnet.bn1
+        self.relu = resnet.relu
+        self.maxpool = resnet.maxpool
+        self.layer1 = resnet.layer1
+        self.layer2 = resnet.layer2
+        self.layer3 = resnet.layer3
+        self.layer4 = resnet.layer4
+        self.out_channels = (_block_out(resnet.layer3), _block_out(resnet.layer4))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
+        c3 = self.layer3(self.layer2(self.layer1(x)))
+        return c3, self.layer4(c3)
+
+
+def _block_out(layer: nn.Sequential) -> int:
+    last = layer[-1]
+    return (last.bn3 if hasattr(last, "bn3") else last.bn2).num_features
+
+
+def _dilate_basic_layer4(resnet: tvm.ResNet) -> None:
+    """Stride 1 in layer4 of a BasicBlock ResNet; dilation 2 in conv2 of every non-first block."""
+    first = resnet.layer4[0]
+    first.conv1.stride = (1, 1)
+    if first.downsample is not None:
+        first.downsample[0].stride = (1, 1)
+    for block in list(resnet.layer4)[1:]:
+        block.conv2.dilation = (2, 2)
+        block.conv2.padding = (2, 2)  # keeps the spatial size of a 3×3 conv at dilation 2
+
+
+def resolve_weights(name: str, weights: WeightsEnum | str | None) -> WeightsEnum | None:
+    """``None`` | ``"imagenet"`` | a torchvision ``WeightsEnum`` → the enum to load (or None).
+
+    ``"imagenet"`` means ``IMAGENET1K_V1``: the weights torchvision served as ``pretrained=True``
+    when the paper was written.
+    """
+    if weights is None:
+        return None
+    enum_cls = BACKBONES[name][1]
+    if isinstance(weights, str):
+        if weights.lower() == "imagenet":
+            return enum_cls.IMAGENET1K_V1
+        try:
+            return enum_cls[weights]
+        except KeyError:
+            known = ", ".join(["imagenet", *enum_cls.__members__])
+            raise ValueError(f"unknown backbone_weights {weights!r} for {name}; known: {known}") from None
+    if not isinstance(weights, enum_cls):
+        raise ValueError(f"backbone_weights {weights!r} are not {name} weights (expected a {enum_cls.__name__})")
+    return weights
+
+
+def _load_imagenet(weights: WeightsEnum) -> dict[str, torch.Tensor]:
+    filename = os.path.basename(urllib.parse.urlparse(weights.url).path)
+    target = os.path.join(torch.hub.get_dir(), "checkpoints", filename)
+    try:
+        # Uses the cached file when present, downloads otherwise.
+        return torch.hub.load_state_dict_from_url(weights.url, map_location="cpu", progress=True, weights_only=True)
+    except Exception as err:  # offline: URLError/OSError/HTTPError; corrupt file: RuntimeError/pickle error
+        raise RuntimeError(
+            f"could not load the ImageNet weights {filename} ({err}). On an offline machine, download "
+            f"{weights.url} elsewhere and put the file at {target} (set $TORCH_HOME to choose another "
+            f"cache directory), or build the model with backbone_weights=None."
+        ) from err
+
+
+def build_trunk(name: str, weights: WeightsEnum | str | None = None) -> ResNetTrunk:
+    """Build the dilated trunk ``name`` (resnet18/34/50/101), optionally ImageNet-initialised."""
+    if name not in BACKBONES:
+        raise ValueError(f"unknown backbone {name!r}; known: {', '.join(BACKBONES)}")
+    builder, _, bottleneck = BACKBONES[name]
+    enum = resolve_weights(name, weights)
+    if bottleneck:
+        resnet = builder(weights=None, replace_stride_with_dilation=[False, False, True])
+    else:
+        resnet = builder(weights=None)
+        _dilate_basic_layer4(resnet)
+    if enum is not None:
+        state = _load_imagenet(enum)
+        # fc is ImageNet's classifier; A2J does not use it.
+        resnet.load_state_dict(state, strict=True)
+    return ResNetTrunk(resnet)

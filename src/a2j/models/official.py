@@ -1,0 +1,184 @@
+"""Load the authors' released A2J checkpoints (NYU.pth, ICVL.pth, …, K2HPD.pth; spec §6).
+
+The files are plain state dicts of the authors' ResNet-50 model:
+
+- ``Backbone.model.*``: torchvision ResNet names, including the unused ``fc``
+  → ``backbone.*`` (``fc`` dropped);
+- ``regressionModel.*`` (offsets) → ``offset_head.*``; ``classificationModel.*`` (proposal)
+  → ``proposal_head.*``; ``DepthRegressionModel.*`` (depth, absent in 2D files) → ``depth_head.*``.
+
+What differs from a2j's layout, and how it is converted:
+
+- offsets channel ``(a·K + j)·2 + t`` with t = 0 the row (v) and t = 1 the column (u): a2j uses
+  the same channel order with t = 0 for u, so each (v, u) pair of output rows is swapped;
+- the in-cell anchor index a = 4r + s at (row, col) = (2 + 4r, 2 + 4s) is the same as a2j's, so
+  proposal and depth channels ``a·K + j`` map unchanged;
+- their anchor flattening puts the feature column outermost (index ((x·H_cells) + y)·16 + a);
+  a2j flattens cells row-major. That order comes from the heads' reshape, not from weights,
+  so a2j's forward produces it without any weight change.
+
+Files are read with ``torch.load(weights_only=True)``: nothing but tensors is ever unpickled.
+"""
+
+from __future__ import annotations
+
+import pickle
+import re
+from pathlib import Path
+
+import torch
+
+from a2j.models.a2j import A2J, build_a2j, load_state
+from a2j.models.anchors import ANCHORS_PER_CELL
+
+__all__ = [
+    "load_official_checkpoint",
+    "read_state_dict",
+    "inspect_official",
+    "official_to_a2j",
+    "is_official_state_dict",
+]
+
+_HEADS = {
+    "regressionModel.": "offset_head.",
+    "classificationModel.": "proposal_head.",
+    "DepthRegressionModel.": "depth_head.",
+}
+_BACKBONE = "Backbone.model."
+
+
+def read_state_dict(path: str | Path) -> dict:
+    """Read a PyTorch file with ``weights_only=True``, turning every failure into a clear error.
+
+    Returns whatever the file holds (a dict for checkpoints). Raises FileNotFoundError, or
+    ValueError naming the file for truncated/corrupt files and pickles holding Python objects.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: the file is empty")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        if "Weights only load failed" in str(err):
+            reason = str(err).strip().splitlines()[-1]
+            raise ValueError(
+                f"{path}: the file holds pickled Python objects, not a plain state dict of tensors; a2j "
+                f"never unpickles arbitrary objects (torch.load(weights_only=True) refused: {reason}). "
+                "Re-save it as a state dict (torch.save(model.state_dict(), ...)) on a machine you trust."
+            ) from None
+        raise ValueError(f"{path}: not a readable PyTorch file (truncated or corrupt?): {err}") from err
+    except Exception as err:  # zip/legacy readers raise OSError, RuntimeError, KeyError, EOFError...
+        raise ValueError(f"{path}: not a readable PyTorch file (truncated or corrupt?): {err!r}") from err
+    return obj
+
+
+def is_official_state_dict(obj: object) -> bool:
+    """True for a dict that looks like the authors' A2J state dict (``Backbone.model.*`` keys)."""
+    return isinstance(obj, dict) and any(isinstance(k, str) and k.startswith(_BACKBONE) for k in obj)
+
+
+def _strip_module_prefix(state: dict) -> dict:
+    # Files saved from nn.DataParallel carry "module." in front of every key.
+    if state and all(isinstance(k, str) and k.startswith("module.") for k in state):
+        return {k[len("module."):]: v for k, v in state.items()}
+    return state
+
+
+def _infer_backbone(state: dict, source: str) -> str:
+    blocks = {int(m.group(1)) for k in state if (m := re.match(r"Backbone\.model\.layer3\.(\d+)\.", k))}
+    bottleneck = any(k.startswith("Backbone.model.layer4.0.conv3.") for k in state)
+    name = {(True, 6): "resnet50", (True, 23): "resnet101", (False, 2): "resnet18", (False, 6): "resnet34"}.get(
+        (bottleneck, len(blocks))
+    )
+    if name is None:
+        raise ValueError(
+            f"{source}: Backbone.model.* is not a ResNet-18/34/50/101 "
+            f"(layer3 has {len(blocks)} blocks, bottleneck={bottleneck})"
+        )
+    return name
+
+
+def inspect_official(state: dict, source: str = "state dict") -> tuple[str, int, bool]:
+    """(backbone name, K, has depth branch) of an authors' state dict; ValueError when malformed."""
+    for key in ("classificationModel.output.weight", "regressionModel.output.weight"):
+        if key not in state or not isinstance(state[key], torch.Tensor):
+            raise ValueError(f"{source}: missing tensor {key!r}; not an A2J checkpoint of the authors' layout")
+    cls_out = state["classificationModel.output.weight"].shape[0]
+    reg_out = state["regressionModel.output.weight"].shape[0]
+    if cls_out % ANCHORS_PER_CELL or reg_out != 2 * cls_out:
+        raise ValueError(
+            f"{source}: classificationModel.output has {cls_out} channels and regressionModel.output {reg_out}; "
+            f"expected 16·K and 32·K"
+        )
+    has_depth = any(k.startswith("DepthRegressionModel.") for k in state)
+    return _infer_backbone(state, source), cls_out // ANCHORS_PER_CELL, has_depth
+
+
+def official_to_a2j(
+    state: dict, num_joints: int, depth: bool = True, *, source: str = "state dict"
+) -> tuple[str, dict]:
+    """Map an authors' state dict to a2j's names and layout.
+
+    Returns (backbone name, a2j state dict). Raises ValueError naming ``source`` when the file
+    has another joint count, the wrong 2D/3D kind, or keys a2j does not know.
+    """
+    state = _strip_module_prefix(state)
+    backbone, file_joints, file_depth = inspect_official(state, source)
+    if file_depth and not depth:
+        raise ValueError(
+            f"{source}: a 3D checkpoint (it has DepthRegressionModel.*) was loaded as a 2D model (depth=False)"
+        )
+    if depth and not file_depth:
+        raise ValueError(
+            f"{source}: a 2D checkpoint (no DepthRegressionModel.*, as K2HPD.pth) was loaded as a 3D model "
+            "(depth=True); use depth=False"
+        )
+    if file_joints != num_joints:
+        raise ValueError(
+            f"{source}: the checkpoint predicts {file_joints} joints (classificationModel.output has "
+            f"{16 * file_joints} = 16·{file_joints} channels), but num_joints={num_joints} was requested"
+        )
+
+    mapped: dict[str, torch.Tensor] = {}
+    unexpected = []
+    for key, value in state.items():
+        if not isinstance(value, torch.Tensor):
+            raise ValueError(f"{source}: entry {key!r} is a {type(value).__name__}, not a tensor")
+        if key.startswith(_BACKBONE):
+            rest = key[len(_BACKBONE):]
+            if not rest.startswith("fc."):  # ImageNet classifier, unused by A2J
+                mapped["backbone." + rest] = value
+            continue
+        prefix = next((p for p in _HEADS if key.startswith(p)), None)
+        if prefix is None:
+            unexpected.append(key)
+            continue
+        new_key = _HEADS[prefix] + key[len(prefix):]
+        if prefix == "regressionModel." and key.startswith("regressionModel.output."):
+            # rows (a·K + j)·2 + t: swap t so that t = 0 is u (column) and t = 1 is v (row)
+            value = value.reshape(-1, 2, *value.shape[1:]).flip(1).reshape(value.shape)
+        mapped[new_key] = value
+    if unexpected:
+        raise ValueError(f"{source}: unexpected keys not in the authors' A2J layout: {', '.join(unexpected[:8])}"
+                         + (f" (+{len(unexpected) - 8} more)" if len(unexpected) > 8 else ""))
+    return backbone, mapped
+
+
+def load_official_checkpoint(path: str | Path, num_joints: int, depth: bool = True, *, input_size: int = 176) -> A2J:
+    """Read an authors' released ``.pth`` file into an a2j ``A2J`` in eval mode.
+
+    ``num_joints`` and ``depth`` must match the file (e.g. NYU.pth: 14, True; K2HPD.pth: 19,
+    False); ``input_size`` only sets ``model.anchors`` (176 hands, 288 bodies). The returned
+    model's ``joints`` equal the authors' post-processing with (row, col) swapped to (u, v).
+    """
+    source = str(path)
+    state = read_state_dict(path)
+    if not is_official_state_dict(_strip_module_prefix(state) if isinstance(state, dict) else state):
+        raise ValueError(f"{source}: not an authors' A2J state dict (no 'Backbone.model.*' tensors)")
+    backbone, mapped = official_to_a2j(state, num_joints, depth, source=source)
+    with torch.device("meta"):  # skip the random init: every tensor comes from the file
+        model = build_a2j(backbone, num_joints=num_joints, depth=depth, input_size=input_size)
+    load_state(model, mapped, source)
+    return model.eval()
