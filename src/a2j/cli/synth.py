@@ -1,15 +1,31 @@
-"""`a2j synth` (not implemented yet)."""
+"""`a2j synth`: write a synthetic dataset in a dataset's native layout."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "(not implemented yet)"
+HELP = "generate synthetic depth frames (articulated hand or body) in a dataset's native layout"
+
+_DATASETS = ("nyu", "icvl", "msra", "hands2017", "itop-side", "itop-top", "k2hpd", "custom")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("out", metavar="OUT", help="output folder (created if missing)")
+    parser.add_argument("--dataset", required=True, choices=_DATASETS, help="native layout to write")
+    parser.add_argument("--frames", type=int, default=100, help="frames per split (default 100)")
+    parser.add_argument("--test-frames", type=int, default=None, help="frames of the test split (default: --frames)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed; same seed, same bytes (default 0)")
+    parser.add_argument("--split", choices=("train", "test", "both"), default="both",
+                        help="which split(s) to write (default both; MSRA has none and writes one set)")
+    parser.add_argument("--kind", choices=("hand", "body"), default="hand",
+                        help="custom layout only: a hand (21 joints) or a body (ITOP's 15 joints)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError("not implemented yet")
+    from a2j.data.synth import write_dataset
+
+    summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
+                            test_frames=args.test_frames, kind=args.kind, progress=not args.quiet)
+    print(summary.line())
+    return 0

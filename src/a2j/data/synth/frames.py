@@ -1,0 +1,165 @@
+"""One synthetic frame: place the model, render the depth map, add sensor effects, and
+compute the labels (joints, visibility, hand centre or body box) in the dataset's units."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from a2j.camera import uvd_to_xyz, xyz_to_uvd
+from a2j.data.specs import DatasetSpec
+from a2j.data.synth import body, hand
+from a2j.data.synth.joints import joint_set
+from a2j.data.synth.placement import place_body, place_hand
+from a2j.data.synth.render import DepthCanvas
+from a2j.data.synth.scene import ScenePreset, preset, preset_for_spec
+from a2j.data.synth.sensor import apply_sensor
+
+__all__ = ["SynthFrame", "render_frame", "synth_frame", "render_hand_frame", "render_body_frame",
+           "frame_rng", "SPLIT_CODES"]
+
+SPLIT_CODES = {"train": 0, "test": 1}
+_VISIBLE_TOLERANCE_MM = {"hand": 10.0, "body": 60.0}
+
+
+@dataclass
+class SynthFrame:
+    """A rendered frame and its labels, in the preset's units.
+
+    - ``depth`` (H, W) float32: the sensor's reading (``depth_unit``; 0 = no measurement);
+    - ``surface`` (H, W) float32: the noise-free rendered depth, 0 where no surface was hit;
+    - ``label`` (H, W) int16: -1 background; hands 1 hand, 2 forearm, 3 torso behind;
+      bodies the ITOP part index 0..14;
+    - ``joints_uvd`` (K, 3) u, v px and d (K, 2 for 8-bit 2D data); ``joints_xyz`` (K, 3)
+      camera coordinates (m for metre datasets, mm otherwise); ``points_xyz`` (P, 3) all model points;
+    - ``visible`` (K,) bool: inside the image and not hidden behind another surface;
+    - ``center`` (3,) u, v, d of the hand pixels' centre of mass (hands); ``box`` (4,)
+      x0, y0, x1, y1 (end-exclusive) of the person's pixels (bodies);
+    - ``valid``: False for frames flagged invalid (their labels are deliberately wrong)."""
+
+    depth: np.ndarray
+    surface: np.ndarray
+    label: np.ndarray
+    joints_uvd: np.ndarray
+    joints_xyz: np.ndarray
+    points_xyz: np.ndarray
+    visible: np.ndarray
+    center: np.ndarray | None
+    box: np.ndarray | None
+    valid: bool = True
+
+
+def _unit_scale(p: ScenePreset) -> float:
+    """Factor from mm to the frame's xyz / depth unit."""
+    return 1e-3 if p.depth_unit == "m" else 1.0
+
+
+def _encode_depth(depth_mm: np.ndarray, p: ScenePreset) -> np.ndarray:
+    """(H, W) mm (0 or inf = none) -> (H, W) float32 in the preset's depth unit."""
+    d = np.where(np.isfinite(depth_mm), depth_mm, 0.0)
+    if p.depth_unit == "uint8":
+        code = np.clip(np.round(d * 255.0 / p.uint8_range_mm), 1, 255)
+        return np.where(d > 0, code, 0.0).astype(np.float32)
+    return (d * _unit_scale(p)).astype(np.float32)
+
+
+def frame_rng(seed: int, split: str, index: int) -> np.random.Generator:
+    """The generator of frame ``index`` of ``split``: frames do not depend on how many are made."""
+    return np.random.default_rng([int(seed), SPLIT_CODES[split], int(index)])
+
+
+def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bool, ...] | None = None,
+                 full_rotation: bool = False, cull: bool = True) -> SynthFrame:
+    """Render one random frame of preset ``p``. ``extended`` (5 bools, thumb first) fixes which
+    fingers are open; ``full_rotation`` lets a hand take any orientation; ``cull=False`` renders
+    without bounding boxes (same frame, slower; the benchmark's baseline)."""
+    if p.kind == "hand":
+        geo = place_hand(p, rng, extended=extended, full_rotation=full_rotation)
+        radii = hand.POINT_RADII * 1.15
+    else:
+        geo = place_body(p, rng)
+        radii = body.POINT_RADII * 1.2
+    intr = p.intrinsics
+    flip = np.array([np.sign(intr.fx), np.sign(intr.fy), 1.0])  # OpenCV axes -> a2j's signed focal lengths
+    canvas = DepthCanvas(intr, p.image_size)
+    for point, normal, lab in geo.planes:
+        canvas.draw_plane(point * flip, normal * flip, lab, max_depth=2.0 * p.sensor.max_range_mm)
+    canvas.draw_capsules(geo.others.scaled_axes(flip), cull)
+    canvas.draw_capsules(geo.model.scaled_axes(flip), cull)
+    noisy_mm = apply_sensor(canvas.depth, p.sensor, rng)
+
+    points = geo.points * flip
+    js = joint_set(p.joint_set)
+    joints = js.apply(points)
+    uvd = xyz_to_uvd(joints, intr)
+    w, h = p.image_size
+    ui, vi = np.round(uvd[:, 0]).astype(int), np.round(uvd[:, 1]).astype(int)
+    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    surf = canvas.depth[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)]
+    visible = inside & (surf >= uvd[:, 2] - js.weights @ radii - _VISIBLE_TOLERANCE_MM[p.kind])
+
+    center = box = None
+    if p.kind == "hand":
+        rows, cols = np.nonzero((canvas.label == hand.LABEL_HAND) & (noisy_mm > 0))
+        if len(rows):
+            pix = np.stack([cols, rows, noisy_mm[rows, cols]], axis=1)
+            center = xyz_to_uvd(uvd_to_xyz(pix, intr).mean(axis=0), intr)
+        else:
+            center = xyz_to_uvd(points[hand.point_index("palm")], intr)
+    else:
+        rows, cols = np.nonzero((canvas.label >= 0) & (noisy_mm > 0))
+        if len(rows):
+            box = np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], dtype=np.float64)
+        else:
+            box = np.array([0.0, 0.0, w, h])
+
+    s = _unit_scale(p)
+    joints_uvd = uvd.copy()
+    if p.depth_unit == "uint8":
+        joints_uvd = uvd[:, :2].copy()   # 2D labels only
+    else:
+        joints_uvd[:, 2] *= s
+    if center is not None:
+        center = center * np.array([1.0, 1.0, s])
+    return SynthFrame(
+        depth=_encode_depth(noisy_mm, p), surface=_encode_depth(canvas.depth, p), label=canvas.label,
+        joints_uvd=joints_uvd, joints_xyz=joints * s, points_xyz=points * s, visible=visible,
+        center=center, box=box,
+    )
+
+
+def synth_frame(p: ScenePreset, seed: int, split: str, index: int, **hints) -> SynthFrame:
+    """Frame ``index`` of ``split`` for ``seed`` (deterministic); ``hints`` go to :func:`render_frame`.
+
+    With ``p.invalid_every = n``, frames ``index % n == 1`` are flagged invalid and their labels
+    are displaced by ~0.3 m, as badly annotated frames are in ITOP."""
+    rng = frame_rng(seed, split, index)
+    frame = render_frame(p, rng, **hints)
+    if p.invalid_every and index % p.invalid_every == 1:
+        frame.valid = False
+        frame.joints_xyz = frame.joints_xyz + rng.normal(0.0, 300.0, frame.joints_xyz.shape) * _unit_scale(p)
+        uvd = xyz_to_uvd(frame.joints_xyz, p.intrinsics)
+        frame.joints_uvd = uvd[:, : frame.joints_uvd.shape[1]]
+        frame.visible = np.zeros_like(frame.visible)
+    return frame
+
+
+def render_hand_frame(spec: DatasetSpec | str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A random hand frame of a hand dataset: depth (H, W) float32 in ``spec.depth_unit``,
+    joints_uvd (K, 3) and joints_xyz (K, 3) in the dataset's joint order."""
+    p = preset(spec) if isinstance(spec, str) else preset_for_spec(spec)
+    if p.kind != "hand":
+        raise ValueError(f"render_hand_frame: {p.name!r} is a body dataset; use render_body_frame")
+    f = render_frame(p, rng)
+    return f.depth, f.joints_uvd, f.joints_xyz
+
+
+def render_body_frame(spec: DatasetSpec | str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A random body frame: depth (H, W) float32 in ``spec.depth_unit``, joints_uvd (K, 3) — (K, 2)
+    for 8-bit 2D data — and joints_xyz (K, 3) (m for ITOP)."""
+    p = preset(spec) if isinstance(spec, str) else preset_for_spec(spec)
+    if p.kind != "body":
+        raise ValueError(f"render_body_frame: {p.name!r} is a hand dataset; use render_hand_frame")
+    f = render_frame(p, rng)
+    return f.depth, f.joints_uvd, f.joints_xyz

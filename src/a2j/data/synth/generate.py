@@ -1,0 +1,118 @@
+"""``write_dataset``: generate a synthetic dataset and write it in its native layout."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from a2j.data.synth.scene import preset
+from a2j.data.synth.writers import WRITERS
+from a2j.data.synth.writers.common import write_bytes
+
+__all__ = ["SynthSummary", "write_dataset", "DATASET_NAMES", "MARKER"]
+
+DATASET_NAMES: tuple[str, ...] = tuple(WRITERS)
+# Written last into every output folder: what was generated, and the files, so a rerun can replace them.
+MARKER = "a2j-synth.json"
+
+
+@dataclass(frozen=True)
+class SynthSummary:
+    """What :func:`write_dataset` wrote: frames per split, the root folder and the time taken."""
+
+    dataset: str
+    root: Path
+    frames: dict[str, int]
+    seconds: float
+
+    @property
+    def total(self) -> int:
+        return sum(self.frames.values())
+
+    def line(self) -> str:
+        parts = ", ".join(f"{k} {v}" for k, v in self.frames.items())
+        rate = self.total / self.seconds if self.seconds > 0 else float("inf")
+        return (f"wrote {self.total} synthetic {self.dataset} frames ({parts}) to {self.root} "
+                f"in {self.seconds:.1f} s ({rate:.1f} frames/s)")
+
+
+def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
+    if split not in ("train", "test", "both"):
+        raise ValueError(f"split must be train, test or both, got {split!r}")
+    if frames < 1 or (test_frames is not None and test_frames < 1):
+        raise ValueError(f"frame counts must be >= 1, got frames={frames}, test_frames={test_frames}")
+    test = frames if test_frames is None else test_frames
+    return {"train": {"train": frames}, "test": {"test": test}, "both": {"train": frames, "test": test}}[split]
+
+
+def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split: str = "both", *,
+                  test_frames: int | None = None, kind: str = "hand", progress: bool = True) -> SynthSummary:
+    """Generate ``frames`` synthetic frames per split and write them under ``out`` in the native
+    layout of dataset ``name`` (``nyu icvl msra hands2017 itop-side itop-top k2hpd custom``).
+
+    ``split``: "train", "test" or "both"; ``test_frames`` overrides the test split's count;
+    ``kind`` ("hand" | "body") is only used by ``custom``. The same arguments give
+    byte-identical files, and frame i of a split does not depend on how many are made.
+    ``out`` must be new, empty, or an earlier output of this function (whose files are replaced);
+    the folder also gets ``a2j-synth.json`` listing what was written."""
+    key = name.strip().lower().replace("_", "-")
+    if key not in WRITERS:
+        raise ValueError(f"a2j synth: unknown dataset {name!r}; known: {', '.join(WRITERS)}")
+    preset_name, writer = WRITERS[key]
+    if preset_name is None:
+        if kind not in ("hand", "body"):
+            raise ValueError(f"custom kind must be 'hand' or 'body', got {kind!r}")
+        preset_name = f"custom-{kind}"
+    splits = _splits(split, int(frames), test_frames)
+    root = Path(out)
+    _prepare(root)
+    start = time.perf_counter()
+    before = _listing(root)
+    # A marker first: an interrupted run leaves a folder that the next run may still clean up.
+    _write_marker(root, {"complete": False, "preexisting": sorted(before)})
+    written = writer(root, preset(preset_name), int(seed), splits, progress)
+    _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
+                         "kind": kind if preset_name.startswith("custom") else None,
+                         "files": sorted(_listing(root) - before)})
+    return SynthSummary(key, root, written, time.perf_counter() - start)
+
+
+def _write_marker(root: Path, record: dict) -> None:
+    write_bytes(root / MARKER, (json.dumps(record, indent=1) + "\n").encode())
+
+
+def _listing(root: Path) -> set[str]:
+    return {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file() and p.name != MARKER}
+
+
+def _prepare(root: Path) -> None:
+    """Make ``root`` ready: a new or empty folder, or one written by ``write_dataset`` before — then its
+    earlier files are removed, so that no stale frame of a larger run survives. Any other non-empty
+    folder is refused (it may be a real dataset)."""
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"output {root} exists and is not a folder")
+    root.mkdir(parents=True, exist_ok=True)
+    marker = root / MARKER
+    if not marker.is_file():
+        if any(root.iterdir()):
+            raise ValueError(f"output {root} is not empty and was not written by a2j synth (no {MARKER}); "
+                             "choose a new or empty folder")
+        return
+    try:
+        record = json.loads(marker.read_text(encoding="utf-8"))
+        # complete: the files it wrote; interrupted: everything but what was there before it began
+        old = record["files"] if record["complete"] else sorted(_listing(root) - set(record["preexisting"]))
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{marker}: unreadable ({err}); delete the folder to regenerate") from None
+    top = root.resolve()
+    folders: set[Path] = set()
+    for rel in old:
+        path = (root / rel).resolve()
+        if path.is_file() and top in path.parents:
+            path.unlink()
+            folders.update(p for p in path.parents if top in p.parents)
+    for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):  # deepest first
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()  # e.g. a gesture folder of MSRA that the new run does not fill

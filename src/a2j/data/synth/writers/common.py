@@ -1,0 +1,69 @@
+"""Helpers shared by the layout writers: deterministic, atomic label files and PNGs."""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import scipy.io
+from tqdm import tqdm
+
+from a2j.data.synth.frames import SynthFrame, synth_frame
+from a2j.data.synth.scene import ScenePreset
+
+__all__ = ["frames", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16", "fmt_row"]
+
+# MAT-file v5 header text (116 bytes): fixed, because scipy stamps the creation time there and
+# the generator promises byte-identical files for a seed.
+_MAT_HEADER = b"MATLAB 5.0 MAT-file, Platform: a2j synth, Created on: fixed for reproducibility"
+
+
+def frames(p: ScenePreset, seed: int, split: str, n: int, desc: str, progress: bool = True,
+           hints: list[dict] | None = None) -> Iterator[tuple[int, SynthFrame]]:
+    """Yield ``(index, frame)`` for frames 0..n-1 of ``split``, with a tqdm progress bar."""
+    for i in tqdm(range(n), desc=desc, unit="frame", disable=not progress, leave=False):
+        yield i, synth_frame(p, seed, split, i, **(hints[i] if hints else {}))
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` atomically (temporary file in the same folder, then ``os.replace``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def write_text(path: Path, lines: list[str]) -> None:
+    write_bytes(path, "".join(line + "\n" for line in lines).encode("ascii"))
+
+
+def save_mat(path: Path, variables: dict[str, np.ndarray]) -> None:
+    """A MATLAB v5 .mat file (readable by scipy.io.loadmat and MATLAB), written atomically."""
+    buf = io.BytesIO()
+    scipy.io.savemat(buf, variables, do_compression=False, oned_as="column")
+    data = bytearray(buf.getvalue())
+    data[:116] = _MAT_HEADER.ljust(116, b" ")
+    write_bytes(path, bytes(data))
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """A PNG of a uint8 / uint16 array (H, W) or (H, W, 3) in OpenCV's BGR channel order."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise RuntimeError(f"could not encode PNG {path}")
+    path.write_bytes(data.tobytes())
+
+
+def depth_to_uint16(depth: np.ndarray) -> np.ndarray:
+    """(H, W) float depth in mm -> uint16 mm, rounded (0 stays 0)."""
+    return np.clip(np.round(depth), 0, 65535).astype(np.uint16)
+
+
+def fmt_row(values: np.ndarray, precision: int = 4) -> str:
+    """Numbers separated by single spaces, fixed ``precision`` decimals."""
+    return " ".join(f"{v:.{precision}f}" for v in np.asarray(values, dtype=np.float64).ravel())
