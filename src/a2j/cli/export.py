@@ -1,15 +1,43 @@
-"""`a2j export` (not implemented yet)."""
+"""`a2j export`: a checkpoint to ONNX or TorchScript, decoding included, checked against PyTorch.
+
+    a2j export nyu.safetensors --format onnx nyu.onnx
+
+The exported graph maps crops (B, 1, S, S) with a dynamic batch B to ``joints`` (B, K, 3) and
+``anchor_weights`` (B, A, K); the checkpoint metadata rides along, so ``a2j predict nyu.onnx ...``
+and ``Predictor("nyu.onnx", backend="onnxruntime")`` work with the file alone.
+"""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "(not implemented yet)"
+HELP = "export a checkpoint to ONNX or TorchScript (dynamic batch, decoding included) and check it"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth")
+    parser.add_argument("out", help="output file (.onnx or .pt)")
+    parser.add_argument("--format", choices=("onnx", "torchscript"), required=True)
+    parser.add_argument("--dataset", default=None, help="dataset of an authors' .pth checkpoint (e.g. nyu)")
+    parser.add_argument("--opset", type=int, default=None, help="ONNX opset (default: the exporter's)")
+    parser.add_argument("--legacy-onnx", action="store_true",
+                        help="use the TorchScript-based ONNX exporter (dynamo=False) instead of torch.export")
+    parser.add_argument("--no-check", action="store_true", help="skip the comparison with PyTorch")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError("not implemented yet")
+    import torch
+
+    from a2j.checkpoint import load_checkpoint
+    from a2j.inference.export import check_export, export_model
+
+    torch.manual_seed(0)
+    model, meta = load_checkpoint(args.checkpoint, dataset=args.dataset)
+    options = {"opset": args.opset, "dynamo": not args.legacy_onnx} if args.format == "onnx" else {}
+    out = export_model(model, meta, args.out, args.format, **options)
+    print(f"wrote {out} ({args.format}, input crop (B, 1, {meta['input_size']}, {meta['input_size']}), dynamic B)")
+    if not args.no_check:
+        runtime = "ONNX Runtime" if args.format == "onnx" else "reloaded TorchScript"
+        diff = check_export(out, model, args.format, int(meta["input_size"]), batches=(1, 3))
+        print(f"max |joints({runtime}) - joints(PyTorch)| = {diff:.3g} (crop px / depth units, batches 1 and 3)")
+    return 0

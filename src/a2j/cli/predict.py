@@ -1,15 +1,165 @@
-"""`a2j predict` (not implemented yet)."""
+"""`a2j predict`: run a trained model on your own depth frames.
+
+    a2j predict nyu.safetensors frames/ --out results/
+    a2j predict model.onnx depth.png --intrinsics 475,475,316,245 --center 320,240,600 --out r/
+
+Reads 16-bit PNG, NYU's packed RGB PNG, .npy, ITOP .h5 (all frames) and MSRA .bin files;
+folders expand to their frames. Writes ``<frame>.json`` and ``<frame>.png`` (overlay) per frame
+and ``predictions.csv`` (or ``.npz``) for all frames.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-HELP = "(not implemented yet)"
+HELP = "predict joints on your own depth frames (PNG, NYU PNG, .npy, ITOP .h5, MSRA .bin)"
+
+
+def _numbers(text: str, n: int, what: str):
+    import numpy as np
+
+    try:
+        values = np.array([float(v) for v in text.split(",")], dtype=np.float64)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated numbers, got {text!r}") from None
+    if values.shape != (n,):
+        raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated numbers, got {text!r}")
+    return values
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth, or an exported .onnx")
+    parser.add_argument("inputs", nargs="+", metavar="INPUT", help="depth files or folders of them")
+    parser.add_argument("--out", required=True, help="output folder")
+    camera = parser.add_mutually_exclusive_group()
+    camera.add_argument("--preset", metavar="DATASET",
+                        help="frames come from this dataset's camera (its intrinsics); also names the dataset "
+                             "of an authors' .pth checkpoint")
+    camera.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="camera intrinsics in pixels (fy < 0: y up)")
+    prior = parser.add_mutually_exclusive_group()
+    prior.add_argument("--center", type=lambda t: _numbers(t, 3, "--center"), metavar="U,V,D",
+                       help="hand centre for every frame (pixels, pixels, depth unit)")
+    prior.add_argument("--box", type=lambda t: _numbers(t, 4, "--box"), metavar="X0,Y0,X1,Y1",
+                       help="body box for every frame (pixels)")
+    prior.add_argument("--centers", metavar="FILE", help="one centre per frame (.mat centre_pixel, .npy, text)")
+    prior.add_argument("--boxes", metavar="FILE", help="one box per frame (.mat FRbndbox_test/bndbox, .npy, text)")
+    parser.add_argument("--backend", choices=("auto", "torch", "torchscript", "onnxruntime"), default="auto",
+                        help="auto: onnxruntime for .onnx files, torch otherwise")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
+    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
+    parser.add_argument("--depth-scale", type=float, default=1.0,
+                        help="multiply the frames' values by this first (e.g. 1000 for metres -> mm)")
+    parser.add_argument("--png-mode", choices=("auto", "raw", "packed", "gray"), default="auto",
+                        help="PNG depth layout (auto: 16-bit raw, NYU's RGB packing, or 8-bit gray)")
+    parser.add_argument("--anchor-joint", default=None, metavar="NAME|INDEX",
+                        help="joint whose informative anchors the overlay shows (default: joint 0)")
+    parser.add_argument("--table", choices=("csv", "npz"), default="csv", help="all-frames file format")
+    parser.add_argument("--no-overlay", action="store_true", help="skip the overlay PNGs")
+    parser.add_argument("--batch-size", type=int, default=8, help="frames per network call (default: 8)")
+    parser.add_argument("--skip-bad", action="store_true",
+                        help="report unusable frames (wrong units, no object) and go on instead of stopping")
+
+
+def backend_for(path: str | Path, choice: str) -> str:
+    return ("onnxruntime" if Path(path).suffix.lower() == ".onnx" else "torch") if choice == "auto" else choice
+
+
+def authors_dataset(path: str | Path, preset: str | None) -> str | None:
+    """``--preset`` doubles as the dataset of an authors' checkpoint (they record none)."""
+    return preset if Path(path).suffix.lower() in (".pth", ".tar") else None
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError("not implemented yet")
+    import numpy as np
+    from tqdm import tqdm
+
+    from a2j.camera import Intrinsics
+    from a2j.data.specs import get_spec
+    from a2j.inference.draw import write_png
+    from a2j.inference.frames import list_frames
+    from a2j.inference.outputs import overlay_image, resolve_joint, safe_name, write_json, write_table
+    from a2j.inference.predictor import Predictor
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    predictor = Predictor(args.checkpoint, device=args.device, backend=backend_for(args.checkpoint, args.backend),
+                          dataset=authors_dataset(args.checkpoint, args.preset), batch_size=args.batch_size,
+                          threads=args.threads)
+    spec = predictor.spec
+    intrinsics = (Intrinsics.parse(args.intrinsics) if args.intrinsics
+                  else get_spec(args.preset).intrinsics if args.preset else None)
+    joint = resolve_joint(args.anchor_joint, spec.joint_names)
+    refs = list_frames(args.inputs, png_mode=args.png_mode)
+    priors = None
+    if args.centers or args.boxes:
+        from a2j.data.priors import read_boxes, read_centers
+
+        priors = read_centers(args.centers) if args.centers else read_boxes(args.boxes)
+        if len(priors) != len(refs):
+            raise ValueError(f"{args.centers or args.boxes}: {len(priors)} priors for {len(refs)} frames")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    names: dict[str, int] = {}
+    results, failures = [], []
+    bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
+    for start in range(0, len(refs), predictor.batch_size):
+        chunk = list(range(start, min(start + predictor.batch_size, len(refs))))
+        depths = [refs[i].load() * np.float32(args.depth_scale) for i in chunk]
+        frame_names = [f"{refs[i].path}" + ("" if refs[i].index is None else f"[{refs[i].index}]") for i in chunk]
+        per_frame = [(args.center if args.center is not None else priors[i] if args.centers else None,
+                      args.box if args.box is not None else priors[i] if args.boxes else None) for i in chunk]
+        try:
+            chunk_results = _predict(predictor, depths, per_frame, frame_names, intrinsics, args.skip_bad, failures)
+        finally:
+            bar.update(len(chunk))
+        for i, depth, result in zip(chunk, depths, chunk_results, strict=True):
+            if result is None:
+                continue
+            stem = safe_name(refs[i].name)
+            names[stem] = names.get(stem, 0) + 1
+            if names[stem] > 1:  # two inputs with the same stem (a.png, a.npy)
+                stem = f"{stem}_{names[stem]}"
+            result.name = stem
+            result.extra["source"] = {"path": str(refs[i].path), "index": refs[i].index}
+            result.extra["dataset"] = spec.name
+            result.extra["depth_unit"] = spec.depth_unit
+            write_json(out / f"{stem}.json", result.to_dict(spec.joint_names))
+            if not args.no_overlay:
+                write_png(out / f"{stem}.png", overlay_image(depth, result, spec, joint))
+            results.append(result)
+    bar.close()
+    if results:
+        table = write_table(out / f"predictions.{args.table}", results, spec.joint_names)
+        what = "JSON per frame" + ("" if args.no_overlay else ", overlay PNG")
+        print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})")
+    for name, message in failures:
+        print(f"skipped {name}: {message}", file=sys.stderr)
+    if not results:
+        raise ValueError(f"no frame could be predicted ({len(failures)} unusable)")
+    return 0
+
+
+def _predict(predictor, depths, priors, names, intrinsics, skip_bad, failures):
+    """The chunk batched; with ``skip_bad`` a failing chunk is retried frame by frame."""
+    centers = [p[0] for p in priors] if any(p[0] is not None for p in priors) else None
+    boxes = [p[1] for p in priors] if any(p[1] is not None for p in priors) else None
+    try:
+        return predictor.predict_batch(depths, intrinsics=intrinsics, centers=centers, boxes=boxes, names=names)
+    except ValueError:
+        if not skip_bad:
+            raise
+    results = []
+    for i, depth in enumerate(depths):
+        try:
+            results.append(predictor.predict(depth, intrinsics=intrinsics, center=priors[i][0], box=priors[i][1],
+                                             name=names[i]))
+        except ValueError as err:
+            failures.append((names[i], str(err)))
+            results.append(None)
+    return results

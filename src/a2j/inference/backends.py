@@ -1,0 +1,155 @@
+"""Ways to run an A2J forward pass + decoding on a batch of crops, for the benchmark.
+
+Each builder returns a :class:`Runner`: ``runner(crops (B, 1, S, S) float32) -> joints (B, K, 3|2)``
+as a NumPy array, with the work finished when it returns (CUDA synchronised), so wall-clock
+timing of the call is the latency.
+
+CPU: ``eager``, ``channels_last``, ``torchscript`` (traced, frozen, ``optimize_for_inference``),
+``onnxruntime``, ``onnxruntime-int8``. CUDA (when present): ``cuda``, ``cuda-fp16``,
+``cuda-bf16`` (autocast) and ``cuda-graphs`` (fp16 autocast captured once per batch size).
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
+from a2j.inference.quantize import quantize_onnx
+from a2j.inference.synthetic import synthetic_crops
+
+__all__ = ["Runner", "CPU_BACKENDS", "CUDA_BACKENDS", "build_runner"]
+
+CPU_BACKENDS = ("eager", "channels_last", "torchscript", "onnxruntime", "onnxruntime-int8")
+CUDA_BACKENDS = ("cuda", "cuda-fp16", "cuda-bf16", "cuda-graphs")
+
+
+@dataclass
+class Runner:
+    name: str
+    fn: Callable[[np.ndarray], np.ndarray]
+    device: str = "cpu"
+
+    def __call__(self, crops: np.ndarray) -> np.ndarray:
+        return self.fn(crops)
+
+
+def _eager(model: nn.Module, channels_last: bool = False) -> Callable[[np.ndarray], np.ndarray]:
+    model = copy.deepcopy(model).eval()
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    model = model.to(memory_format=fmt)
+
+    def run(crops: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            x = torch.from_numpy(crops).contiguous(memory_format=fmt)
+            return model(x).joints.numpy()
+
+    return run
+
+
+def _torchscript(model: nn.Module, input_size: int) -> Callable[[np.ndarray], np.ndarray]:
+    wrapper = DeployedA2J(copy.deepcopy(model)).eval()
+    example = torch.zeros(2, 1, input_size, input_size)
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch.jit deprecation notices
+        traced = torch.jit.trace(wrapper, example, check_trace=False)
+        # freeze folds BatchNorm into the convolutions; optimize_for_inference picks oneDNN kernels
+        module = torch.jit.optimize_for_inference(torch.jit.freeze(traced.eval()))
+
+    def run(crops: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return module(torch.from_numpy(crops))[0].numpy()
+
+    return run
+
+
+def _onnxruntime(path: Path, threads: int | None) -> Callable[[np.ndarray], np.ndarray]:
+    session = onnx_session(path, threads=threads)
+
+    def run(crops: np.ndarray) -> np.ndarray:
+        return session.run(["joints"], {"crop": crops})[0]
+
+    return run
+
+
+def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable[[np.ndarray], np.ndarray]:
+    device = torch.device("cuda")
+    model = copy.deepcopy(model).eval().to(device)
+
+    def forward(x: torch.Tensor) -> torch.Tensor:
+        with torch.autocast("cuda", dtype=dtype, enabled=dtype is not None):
+            return model(x).joints.float()
+
+    if not graphs:
+        def run(crops: np.ndarray) -> np.ndarray:
+            with torch.inference_mode():
+                out = forward(torch.from_numpy(crops).to(device, non_blocking=True))
+                return out.cpu().numpy()  # .cpu() synchronises
+
+        return run
+
+    captured: dict[tuple[int, ...], tuple[torch.cuda.CUDAGraph, torch.Tensor, torch.Tensor]] = {}
+
+    def capture(shape: tuple[int, ...]):
+        static_in = torch.zeros(shape, device=device)
+        stream = torch.cuda.Stream()
+        stream.wait_stream(torch.cuda.current_stream())
+        with torch.inference_mode(), torch.cuda.stream(stream):
+            for _ in range(3):  # warm-up on a side stream, as CUDA graph capture requires
+                forward(static_in)
+        torch.cuda.current_stream().wait_stream(stream)
+        graph = torch.cuda.CUDAGraph()
+        with torch.inference_mode(), torch.cuda.graph(graph):
+            static_out = forward(static_in)
+        return graph, static_in, static_out
+
+    def run(crops: np.ndarray) -> np.ndarray:
+        if crops.shape not in captured:
+            captured[crops.shape] = capture(crops.shape)
+        graph, static_in, static_out = captured[crops.shape]
+        static_in.copy_(torch.from_numpy(crops).to(device, non_blocking=True))
+        graph.replay()
+        return static_out.cpu().numpy()
+
+    return run
+
+
+def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Path,
+                 threads: int | None = None, calibration: np.ndarray | int = 32) -> Runner:
+    """Build backend ``backend`` for ``model``; ONNX files go to ``workdir`` (exported once per model).
+
+    ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, or a number of blob crops.
+    """
+    size = int(metadata["input_size"])
+    if backend == "eager":
+        return Runner(backend, _eager(model))
+    if backend == "channels_last":
+        return Runner(backend, _eager(model, channels_last=True))
+    if backend == "torchscript":
+        return Runner(backend, _torchscript(model, size))
+    if backend in ("onnxruntime", "onnxruntime-int8"):
+        fp32 = workdir / "model.onnx"
+        if not fp32.exists():
+            export_onnx(model, metadata, fp32)
+        if backend == "onnxruntime":
+            return Runner(backend, _onnxruntime(fp32, threads))
+        int8 = workdir / "model.int8.onnx"
+        if not int8.exists():
+            if isinstance(calibration, int):
+                calibration = synthetic_crops(calibration, size, seed=1)
+            quantize_onnx(fp32, int8, calibration)
+        return Runner(backend, _onnxruntime(int8, threads))
+    if backend in CUDA_BACKENDS:
+        if not torch.cuda.is_available():
+            raise RuntimeError(f"backend {backend} needs a CUDA device; none is available")
+        dtype = {"cuda": None, "cuda-fp16": torch.float16, "cuda-bf16": torch.bfloat16,
+                 "cuda-graphs": torch.float16}[backend]
+        return Runner(backend, _cuda(model, dtype, graphs=backend == "cuda-graphs"), device="cuda")
+    raise ValueError(f"unknown backend {backend!r}; known: {', '.join(CPU_BACKENDS + CUDA_BACKENDS)}")

@@ -1,0 +1,342 @@
+"""`a2j benchmark model`: speed of A2J per backbone, input size, batch size and backend.
+
+Per row: the paper's latency split — reading + cropping one frame (file read from disk, crop
+around the given prior, normalisation) and forward + decoding (network and anchor
+aggregation) — frames per second, GFLOP per frame (counted by ``FlopCounterMode``: a
+multiply-add is 2 FLOP) and the achieved GFLOP/s next to a large float32 matrix product timed
+in the same run as the machine's ceiling. Each backend's joints are compared with eager
+float32 on the same crops (``max_abs_diff_px``) and with a float64 evaluation of the same
+network (``max_abs_diff_fp64_px``; eager float32's own distance from it is the float32 noise
+floor), and on a labelled synthetic test set (frames
+rendered by ``a2j.data.synth``, cropped around their label-derived prior) each backend's mean 3D
+error (``mean_error_mm``) and its change against eager (``mean_error_delta_mm``). The int8
+calibration uses other rendered frames of the same kind.
+
+Models are randomly initialised (seeded) unless ``--checkpoint`` is given: speed does not depend
+on the weights, but int8 accuracy does, so int8 numbers on random weights are only indicative.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from a2j.data.specs import DATASETS, DatasetSpec
+from a2j.inference.backends import CPU_BACKENDS, CUDA_BACKENDS, build_runner
+from a2j.inference.evalset import EvalSet, mean_error_mm, synthetic_eval_set
+from a2j.inference.synthetic import synthetic_frame
+
+__all__ = ["add_model_arguments", "run_model", "count_gflop", "matmul_gflops", "time_call", "benchmark_rows",
+           "format_table"]
+
+
+def add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``a2j benchmark model`` (called by ``a2j.cli.benchmark``)."""
+    default_backends = CPU_BACKENDS + (CUDA_BACKENDS if torch.cuda.is_available() else ())
+    parser.add_argument("--backbones", default="resnet18,resnet50", help="comma-separated (default: %(default)s)")
+    parser.add_argument("--sizes", default="176,288", help="input sizes S (default: %(default)s)")
+    parser.add_argument("--batches", default="1,8", help="batch sizes (default: %(default)s)")
+    parser.add_argument("--backends", default=",".join(default_backends),
+                        help=f"comma-separated from {', '.join(CPU_BACKENDS + CUDA_BACKENDS)} (default: %(default)s); "
+                             "CUDA backends are skipped when no GPU is present")
+    parser.add_argument("--joints", type=int, default=None,
+                        help="K (default: that of the first dataset with this input size: 14 at 176, 15 at 288)")
+    parser.add_argument("--checkpoint", default=None,
+                        help="benchmark this trained checkpoint (its backbone, size and K) instead of random weights")
+    parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch and ONNX Runtime (default: 1)")
+    parser.add_argument("--warmup", type=int, default=3, help="untimed runs per row (default: %(default)s)")
+    parser.add_argument("--iters", type=int, default=10, help="timed runs per row, median reported (default: 10)")
+    parser.add_argument("--eval-crops", type=int, default=16,
+                        help="rendered test frames on which each backend is compared with eager (default: %(default)s)")
+    parser.add_argument("--calibration", type=int, default=32, help="rendered frames calibrating int8 (default: 32)")
+    parser.add_argument("--json", dest="json_out", default=None, help="write {\"rows\": [...]} to this file")
+
+
+def _csv(text: str, cast: Callable = str) -> list:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    try:
+        return [cast(t) for t in items]
+    except ValueError as err:
+        raise ValueError(f"could not parse {text!r} as a comma-separated list: {err}") from None
+
+
+def time_call(fn: Callable[[], object], *, warmup: int, iters: int) -> float:
+    """Median wall-clock seconds of ``fn()`` over ``iters`` runs after ``warmup`` runs."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(max(1, iters)):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def matmul_gflops(n: int = 2048, *, device: str = "cpu", iters: int = 5) -> float:
+    """Achieved GFLOP/s of an n×n float32 matrix product (2n³ FLOP): the ceiling for the table."""
+    a = torch.randn(n, n, device=device)
+    b = torch.randn(n, n, device=device)
+
+    def run() -> None:
+        a @ b
+        if device == "cuda":
+            torch.cuda.synchronize()
+
+    seconds = time_call(run, warmup=2, iters=iters)
+    return 2.0 * n**3 / seconds / 1e9
+
+
+def count_gflop(model: torch.nn.Module, input_size: int) -> float:
+    """GFLOP of one forward pass + decoding at batch 1 (multiply-add = 2 FLOP)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    x = torch.zeros(1, 1, input_size, input_size)
+    counter = FlopCounterMode(display=False)
+    with torch.no_grad(), counter:
+        model.eval()(x)
+    return counter.get_total_flops() / 1e9
+
+
+def _spec_for(size: int, joints: int | None) -> DatasetSpec:
+    """The first dataset whose network input is ``size`` (hands 176, bodies 288), resized if needed."""
+    spec = next((s for s in DATASETS.values() if s.input_size == size), None)
+    if spec is None:  # an unusual size: borrow the hand facts, change only the input size
+        spec = dataclasses.replace(next(iter(DATASETS.values())), input_size=size)
+    if joints is not None and joints != spec.num_joints:
+        spec = dataclasses.replace(spec, joint_names=tuple(f"joint {i}" for i in range(joints)), skeleton=())
+    return spec
+
+
+def _prep_ms(spec: DatasetSpec, workdir: Path, *, warmup: int, iters: int) -> float:
+    """ms per frame to read a native-size frame file and crop it around its prior (as the paper's 1.5 ms)."""
+    from a2j.data.crop import compute_crop, crop_depth
+    from a2j.inference.frames import read_depth
+
+    depth, center, box = synthetic_frame(spec, seed=3)
+    path = _write_native(spec, depth, workdir)
+
+    def run() -> None:
+        frame = read_depth(path)
+        crop = compute_crop(spec, center=center, box=box)
+        crop_depth(frame, crop, spec)
+
+    return 1000.0 * time_call(run, warmup=warmup, iters=iters)
+
+
+def _write_native(spec: DatasetSpec, depth: np.ndarray, workdir: Path) -> Path:
+    """The frame in its dataset's usual file: 16-bit PNG (mm), ITOP-style HDF5 (m), 8-bit PNG (uint8)."""
+    import cv2
+
+    if spec.depth_unit == "m":
+        import h5py
+
+        path = workdir / f"{spec.name}_depth_map.h5"
+        with h5py.File(path, "w") as f:
+            f.create_dataset("data", data=depth[None].astype(np.float16))
+        return path
+    path = workdir / f"{spec.name}.png"
+    dtype = np.uint16 if spec.depth_unit == "mm" else np.uint8
+    cv2.imwrite(str(path), np.round(depth).astype(dtype))
+    return path
+
+
+def _load_model(args: argparse.Namespace, backbone: str, size: int) -> tuple[torch.nn.Module, dict, DatasetSpec]:
+    from a2j.models import build_a2j
+
+    if args.checkpoint:
+        from a2j.checkpoint import load_checkpoint
+        from a2j.data.specs import get_spec
+
+        model, meta = load_checkpoint(args.checkpoint)
+        spec = dataclasses.replace(get_spec(meta["dataset"]), input_size=int(meta["input_size"]))
+        return model.eval(), meta, spec
+    spec = _spec_for(size, args.joints)
+    torch.manual_seed(0)
+    model = build_a2j(backbone, num_joints=spec.num_joints, depth=not spec.is_2d, input_size=size).eval()
+    meta = {"architecture": backbone, "input_size": size, "num_joints": spec.num_joints, "dataset": spec.name}
+    return model, meta, spec
+
+
+def float64_joints(model: torch.nn.Module, crops: np.ndarray, chunk: int = 8) -> np.ndarray:
+    """(N, K, 3|2) joints of ``model`` on ``crops`` computed in float64: trunk and heads in float64,
+    the aggregation redone here in NumPy float64 (the model's own aggregation runs in float32)."""
+    m64 = copy.deepcopy(model).double().eval()
+    anchors = m64.anchors.double().numpy()                                       # (A, 2)
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(crops), chunk):
+            o = m64(torch.from_numpy(crops[i : i + chunk]).double())
+            logits = o.anchor_logits.double().numpy()                            # (B, A, K)
+            w = np.exp(logits - logits.max(axis=1, keepdims=True))
+            w /= w.sum(axis=1, keepdims=True)
+            uv = np.einsum("bak,bakc->bkc", w, anchors[None, :, None, :] + o.offsets.double().numpy())
+            if o.depths is not None:
+                uv = np.concatenate([uv, np.einsum("bak,bak->bk", w, o.depths.double().numpy())[..., None]], -1)
+            out.append(uv)
+    return np.concatenate(out)
+
+
+def _batched(runner: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int) -> np.ndarray:
+    return np.concatenate([runner(crops[i : i + batch]) for i in range(0, len(crops), batch)])
+
+
+def _tile(crops: np.ndarray, batch: int) -> np.ndarray:
+    reps = -(-batch // len(crops))
+    return np.ascontiguousarray(np.concatenate([crops] * reps)[:batch])
+
+
+def benchmark_rows(args: argparse.Namespace, log: Callable[[str], None] = print) -> list[dict]:
+    """Run the whole grid; one dict per (backbone, size, batch, backend)."""
+    torch.set_num_threads(args.threads)
+    backends = _csv(args.backends)
+    unknown = [b for b in backends if b not in CPU_BACKENDS + CUDA_BACKENDS]
+    if unknown:
+        raise ValueError(f"unknown backend(s) {', '.join(unknown)}; known: {', '.join(CPU_BACKENDS + CUDA_BACKENDS)}")
+    if not torch.cuda.is_available():
+        skipped = [b for b in backends if b in CUDA_BACKENDS]
+        if skipped:
+            log(f"no CUDA device: skipping {', '.join(skipped)}")
+        backends = [b for b in backends if b not in CUDA_BACKENDS]
+    batches = _csv(args.batches, int)
+    grid = [(None, None)] if args.checkpoint else [(b, s) for b in _csv(args.backbones) for s in _csv(args.sizes, int)]
+    ceiling = matmul_gflops()
+    gpu_ceiling = matmul_gflops(device="cuda") if any(b in CUDA_BACKENDS for b in backends) else None
+    log(f"threads={args.threads}  float32 matmul 2048^3 ceiling: {ceiling:.1f} GFLOP/s (CPU)"
+        + (f", {gpu_ceiling:.1f} GFLOP/s (CUDA)" if gpu_ceiling else ""))
+    rows: list[dict] = []
+    for backbone, size in grid:
+        model, meta, spec = _load_model(args, backbone, size)
+        backbone, size = meta["architecture"], int(meta["input_size"])
+        gflop = count_gflop(model, size)
+        with tempfile.TemporaryDirectory(prefix="a2j-bench-") as tmp:
+            workdir = Path(tmp)
+            prep = _prep_ms(spec, workdir, warmup=args.warmup, iters=max(args.iters, 20))
+            mode = str(meta.get("preprocessing") or "a2j")
+            evalset = synthetic_eval_set(spec, args.eval_crops, seed=2, mode=mode)
+            calibration = synthetic_eval_set(spec, args.calibration, seed=1, mode=mode).crops
+            crops = evalset.crops
+            exact = float64_joints(model, crops)
+            runners, setup_s = {}, {}
+            for backend in ["eager"] + [b for b in backends if b != "eager"]:  # eager: always, as the reference
+                t0 = time.perf_counter()
+                runners[backend] = build_runner(backend, model, meta, workdir=workdir, threads=args.threads,
+                                                calibration=calibration)
+                setup_s[backend] = time.perf_counter() - t0
+            for batch in batches:
+                joints = {name: _batched(run, crops, batch) for name, run in runners.items()}
+                ms = _interleaved_ms(runners, _tile(crops, batch), warmup=args.warmup, iters=args.iters)
+                for backend in [b for b in runners if b in backends]:
+                    rows.append(_row(spec, meta, backend, batch, prep, ms[backend] / batch, gflop, ceiling,
+                                     gpu_ceiling, joints[backend], joints["eager"], ms["eager"] / batch,
+                                     setup_s[backend], args.threads, evalset, exact))
+                    log(format_table([rows[-1]], header=len(rows) == 1))
+            del runners
+    return rows
+
+
+def _interleaved_ms(runners: dict[str, Callable[[np.ndarray], np.ndarray]], x: np.ndarray, *, warmup: int,
+                    iters: int) -> dict[str, float]:
+    """Median ms per call of each runner on ``x``, the runners taking turns so that a change in the
+    machine's load (other processes) hits every backend alike."""
+    for run in runners.values():
+        for _ in range(warmup):
+            run(x)
+    times: dict[str, list[float]] = {name: [] for name in runners}
+    for _ in range(max(1, iters)):
+        for name, run in runners.items():
+            t0 = time.perf_counter()
+            run(x)
+            times[name].append(1000.0 * (time.perf_counter() - t0))
+    return {name: float(np.median(t)) for name, t in times.items()}
+
+
+def _row(spec: DatasetSpec, meta: dict, backend: str, batch: int, prep: float, fwd: float, gflop: float,
+         ceiling: float, gpu_ceiling: float | None, joints: np.ndarray, ref: np.ndarray, eager_fwd: float,
+         setup_s: float, threads: int, evalset: EvalSet, exact: np.ndarray) -> dict:
+    diff = np.abs(joints.astype(np.float64) - ref.astype(np.float64))
+    diff64 = np.abs(joints.astype(np.float64) - exact)
+    row = {
+        "backbone": meta["architecture"], "input_size": int(meta["input_size"]), "num_joints": int(ref.shape[1]),
+        "batch": batch, "backend": backend, "device": "cuda" if backend in CUDA_BACKENDS else "cpu",
+        "threads": threads, "read_crop_ms": round(prep, 3), "forward_decode_ms": round(fwd, 3),
+        "fps": round(1000.0 / (prep + fwd), 2), "model_fps": round(1000.0 / fwd, 2),
+        "speedup_vs_eager": round(eager_fwd / fwd, 3), "gflop_per_frame": round(gflop, 3),
+        "achieved_gflops": round(gflop * 1000.0 / fwd, 2),
+        "ceiling_gflops": round(gpu_ceiling if backend in CUDA_BACKENDS else ceiling, 2),
+        "max_abs_diff_px": float(diff[..., :2].max()),
+        "max_abs_diff_depth": float(diff[..., 2].max()) if diff.shape[-1] == 3 else None,
+        "max_abs_diff_fp64_px": float(diff64[..., :2].max()),
+        "eager_fp64_diff_px": float(np.abs(ref.astype(np.float64) - exact)[..., :2].max()),
+        "setup_s": round(setup_s, 2),
+    }
+    error, eager_error = mean_error_mm(evalset, joints, spec), mean_error_mm(evalset, ref, spec)
+    if error is not None:
+        row["mean_error_mm"] = round(error, 4)
+        row["mean_error_delta_mm"] = round(error - eager_error, 4)
+        # mean 3D distance between this backend's joints and eager's: bounds |delta| from above
+        row["mean_diff_mm"] = round(mean_error_mm(_as_truth(evalset, ref, spec), joints, spec), 4)
+    return row
+
+
+def _as_truth(evalset: EvalSet, joints: np.ndarray, spec: DatasetSpec) -> EvalSet:
+    """``evalset`` with ``joints`` (crop coordinates) as the ground truth."""
+    from a2j.camera import uvd_to_xyz
+    from a2j.data.crop import crop_to_image
+
+    xyz = uvd_to_xyz(crop_to_image(joints.astype(np.float64), evalset.rows, spec.input_size), evalset.intrinsics)
+    return dataclasses.replace(evalset, joints_xyz=xyz)
+
+
+_COLUMNS = (("backbone", "backbone", "{}"), ("input_size", "S", "{}"), ("batch", "B", "{}"),
+            ("backend", "backend", "{}"), ("read_crop_ms", "read+crop ms", "{:.2f}"),
+            ("forward_decode_ms", "fwd+dec ms", "{:.2f}"), ("fps", "FPS", "{:.1f}"),
+            ("model_fps", "model FPS", "{:.1f}"), ("speedup_vs_eager", "x eager", "{:.2f}"),
+            ("gflop_per_frame", "GFLOP/frame", "{:.2f}"), ("achieved_gflops", "GFLOP/s", "{:.1f}"),
+            ("ceiling_gflops", "matmul GFLOP/s", "{:.1f}"), ("max_abs_diff_px", "max|d| px", "{:.2e}"),
+            ("max_abs_diff_fp64_px", "vs fp64 px", "{:.2e}"),
+            ("mean_error_mm", "err mm", "{:.2f}"), ("mean_error_delta_mm", "d err mm", "{:+.4f}"))
+_WIDTHS = (9, 4, 3, 17, 12, 10, 7, 9, 7, 11, 8, 14, 9, 10, 8, 9)
+
+
+def format_table(rows: Sequence[dict], header: bool = True) -> str:
+    """Fixed-width text table of benchmark rows."""
+    lines = []
+    if header:
+        lines.append(" ".join(f"{title:>{w}}" for (_, title, _), w in zip(_COLUMNS, _WIDTHS, strict=True)))
+    for row in rows:
+        cells = []
+        for (key, _, fmt), w in zip(_COLUMNS, _WIDTHS, strict=True):
+            value = row.get(key)
+            cells.append(f"{'-' if value is None else fmt.format(value):>{w}}")
+        lines.append(" ".join(cells))
+    return "\n".join(lines)
+
+
+def _write_json(path: str | Path, rows: list[dict], args: argparse.Namespace) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"rows": rows, "command": "a2j benchmark model", "threads": args.threads,
+           "torch": torch.__version__, "cuda": torch.cuda.is_available()}
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(doc, f, indent=1)
+    os.replace(tmp, path)
+
+
+def run_model(args: argparse.Namespace) -> int:
+    """Entry point of ``a2j benchmark model``: print the table, optionally write ``--json``."""
+    rows = benchmark_rows(args)
+    if args.json_out:
+        _write_json(args.json_out, rows, args)
+        print(f"wrote {len(rows)} rows to {args.json_out}")
+    return 0

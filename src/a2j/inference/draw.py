@@ -1,0 +1,114 @@
+"""Overlays: the skeleton over a colour-mapped depth map, and a joint's informative anchors
+drawn as in the paper's Fig. 1 (each anchor a dot sized and coloured by its weight)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+from matplotlib import colormaps
+
+__all__ = ["colorize_depth", "draw_overlay", "write_png"]
+
+
+def colorize_depth(depth: np.ndarray, depth_range: tuple[float, float] | None = None) -> np.ndarray:
+    """(H, W) depth -> (H, W, 3) uint8 BGR; near is bright, missing (0) is black.
+
+    ``depth_range`` (near, far) defaults to the 1st-99th percentile of the valid pixels.
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    valid = depth > 0
+    if not valid.any():
+        return np.zeros((*depth.shape, 3), dtype=np.uint8)
+    near, far = depth_range or tuple(np.percentile(depth[valid], [1, 99]))
+    far = max(far, near + 1e-6)
+    # Invert so that the object in front is bright, as depth figures usually show it.
+    level = np.clip((far - depth) / (far - near), 0.0, 1.0)
+    rgb = colormaps["bone"](0.15 + 0.85 * level)[..., :3]
+    image = (rgb[..., ::-1] * 255).astype(np.uint8)
+    image[~valid] = 0
+    return image
+
+
+def draw_overlay(
+    depth: np.ndarray,
+    joints_uv: np.ndarray,
+    skeleton: Sequence[tuple[int, int]],
+    *,
+    anchors_uv: np.ndarray | None = None,
+    anchor_weights: np.ndarray | None = None,
+    highlight: int | None = None,
+    crop_box: Sequence[float] | None = None,
+    depth_range: tuple[float, float] | None = None,
+    region: Sequence[float] | None = None,
+    out_size: int | None = None,
+    label: str | None = None,
+) -> np.ndarray:
+    """Draw one frame's result; returns an (H', W', 3) uint8 BGR image.
+
+    ``joints_uv`` (K, >=2) image pixels (u column, v row); ``skeleton`` edges (i, j);
+    ``anchors_uv`` (M, 2) image pixels with ``anchor_weights`` (M,) in (0, 1], drawn under the
+    skeleton; ``highlight`` rings the joint whose anchors are shown; ``crop_box`` (x0, y0, x1, y1).
+    ``region`` (x0, y0, x1, y1) is the part of the frame to show (default: all of it), scaled so
+    that its long side is ``out_size`` pixels (default: the frame at an integer scale >= 640 px).
+    ``label`` is written in the top-left corner.
+    """
+    h, w = depth.shape
+    rx0, ry0, rx1, ry1 = (0.0, 0.0, float(w), float(h)) if region is None else (float(v) for v in region)
+    extent = max(rx1 - rx0, ry1 - ry0, 1e-6)
+    s = out_size / extent if out_size else float(max(1, int(np.ceil(640 / max(h, w)))))
+    out_w, out_h = int(round((rx1 - rx0) * s)), int(round((ry1 - ry0) * s))
+    # image pixel centre u lands on output pixel (u + 0.5 - x0)·s - 0.5
+    matrix = np.array([[s, 0.0, (0.5 - rx0) * s - 0.5], [0.0, s, (0.5 - ry0) * s - 0.5]])
+    image = cv2.warpAffine(colorize_depth(depth, depth_range), matrix, (out_w, out_h), flags=cv2.INTER_NEAREST)
+    unit = max(1, int(round(max(out_w, out_h) / 400)))  # line widths and dot sizes follow the image size
+
+    def pt(uv) -> tuple[int, int]:
+        return int(round((uv[0] + 0.5 - rx0) * s - 0.5)), int(round((uv[1] + 0.5 - ry0) * s - 0.5))
+
+    if crop_box is not None:
+        x0, y0, x1, y1 = crop_box
+        cv2.rectangle(image, pt((x0, y0)), pt((x1, y1)), (0, 200, 255), 1, cv2.LINE_AA)
+    if anchors_uv is not None and anchor_weights is not None and len(anchor_weights):
+        weights = np.asarray(anchor_weights, dtype=np.float64)
+        rel = weights / weights.max()
+        colours = colormaps["autumn"](1.0 - rel)[:, :3][:, ::-1] * 255
+        # heaviest anchors last so they stay on top
+        for i in np.argsort(weights):
+            radius = max(2, int(round(unit * (2.0 + 5.0 * np.sqrt(rel[i])))))
+            cv2.circle(image, pt(anchors_uv[i]), radius, tuple(float(c) for c in colours[i]), -1, cv2.LINE_AA)
+            cv2.circle(image, pt(anchors_uv[i]), radius, (20, 20, 20), 1, cv2.LINE_AA)
+    joints_uv = np.asarray(joints_uv, dtype=np.float64)
+    k = len(joints_uv)
+    palette = colormaps["tab20"](np.arange(max(k, 1)) % 20)[:, :3][:, ::-1] * 255
+    for a, b in skeleton:
+        if a < k and b < k:
+            cv2.line(image, pt(joints_uv[a]), pt(joints_uv[b]), (60, 220, 60), unit, cv2.LINE_AA)
+    for j in range(k):
+        cv2.circle(image, pt(joints_uv[j]), 2 + unit, tuple(float(c) for c in palette[j]), -1, cv2.LINE_AA)
+    if highlight is not None and 0 <= highlight < k:
+        cv2.circle(image, pt(joints_uv[highlight]), 5 + 2 * unit, (255, 255, 255), max(1, unit // 2), cv2.LINE_AA)
+    if label:
+        cv2.putText(image, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    return image
+
+
+def write_png(path: str | Path, image: np.ndarray) -> Path:
+    """Write an image as PNG atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    ok, buffer = cv2.imencode(".png", image)
+    if not ok:
+        raise ValueError(f"{path}: could not encode image of shape {image.shape}")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buffer.tobytes())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

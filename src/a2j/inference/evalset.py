@@ -1,0 +1,62 @@
+"""A labelled synthetic test set for comparing backends: rendered frames (``a2j.data.synth``)
+cropped around their label-derived prior, with ground-truth camera coordinates, and the mean
+3D error of a backend's joints on it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from a2j.camera import Intrinsics, uvd_to_xyz
+from a2j.data.crop import compute_crop, crop_depth, crop_to_image
+from a2j.data.specs import DatasetSpec
+
+__all__ = ["EvalSet", "synthetic_eval_set", "mean_error_mm"]
+
+# millimetres per depth unit (uint8 depth has no metric scale)
+_MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
+
+
+@dataclass
+class EvalSet:
+    """crops (N, 1, S, S) network inputs; rows (N, 6) their crop boxes; joints_xyz (N, K, 3) ground truth
+    in the depth unit (None for 2D data)."""
+
+    crops: np.ndarray
+    rows: np.ndarray
+    joints_xyz: np.ndarray | None
+    intrinsics: Intrinsics | None
+
+
+def synthetic_eval_set(spec: DatasetSpec, n: int, *, seed: int, mode: str = "a2j") -> EvalSet:
+    """``n`` rendered frames of ``spec``'s kind, cropped around the prior their labels give."""
+    from a2j.data.priors import box_from_joints, center_from_joints
+    from a2j.data.synth import render_body_frame, render_hand_frame
+
+    rng = np.random.default_rng(seed)
+    render = render_hand_frame if spec.kind == "hand" else render_body_frame
+    crops, rows, xyz = [], [], []
+    for _ in range(n):
+        depth, uvd, joints_xyz = render(spec, rng)
+        h, w = depth.shape
+        if spec.kind == "hand":
+            crop = compute_crop(spec, center=center_from_joints(uvd), mode=mode, image_size=(w, h))
+        else:
+            box = box_from_joints(uvd, spec.box_margin or 0.0, image_size=(w, h))
+            crop = compute_crop(spec, box=box, mode=mode, image_size=(w, h))
+        crops.append(crop_depth(depth, crop, spec, mode=mode))
+        rows.append(crop.to_array())
+        xyz.append(joints_xyz)
+    has_3d = not spec.is_2d and spec.intrinsics is not None
+    return EvalSet(np.stack(crops)[:, None].astype(np.float32), np.stack(rows),
+                   np.stack(xyz) if has_3d else None, spec.intrinsics)
+
+
+def mean_error_mm(evalset: EvalSet, joints_crop: np.ndarray, spec: DatasetSpec) -> float | None:
+    """Mean 3D joint error (mm) of network outputs ``joints_crop`` (N, K, 3) on ``evalset``; None for 2D data."""
+    if evalset.joints_xyz is None or spec.depth_unit not in _MM_PER_UNIT or joints_crop.shape[-1] != 3:
+        return None
+    uvd = crop_to_image(joints_crop.astype(np.float64), evalset.rows, spec.input_size)
+    xyz = uvd_to_xyz(uvd, evalset.intrinsics)
+    return float(np.linalg.norm(xyz - evalset.joints_xyz, axis=-1).mean() * _MM_PER_UNIT[spec.depth_unit])

@@ -1,0 +1,180 @@
+"""Read a user's depth frames from the formats depth datasets and cameras write.
+
+Supported files (depth is returned in the file's own unit; the predictor checks it
+against the model's unit):
+
+- ``.png`` 16-bit single channel: depth as stored (mm for ICVL, HANDS2017, most cameras);
+- ``.png`` 8-bit RGB, NYU's packing: depth = (green << 8) | blue (mm);
+- ``.png`` 8-bit gray, or RGB with three equal channels (K2HPD's 0-255 depth);
+- ``.npy``: one (H, W) frame or a stack (N, H, W);
+- ``.h5``: ITOP's ``*_depth_map.h5`` (dataset ``data`` (N, H, W) metres, names from ``id``);
+- ``.bin``: MSRA's box file: six int32 (width, height, left, top, right, bottom), then
+  float32 depth (mm) of the box ``[top:bottom, left:right]``, row-major.
+
+A folder expands to the supported files inside it (sorted, not recursive); a multi-frame
+file expands to one :class:`FrameRef` per frame, loaded lazily.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+
+# MSRA's box format is parsed by the dataset reader; one parser for both.
+from a2j.data.readers.msra import read_msra_bin
+
+__all__ = ["FrameRef", "SUFFIXES", "list_frames", "read_depth", "read_png", "read_npy", "read_itop_h5",
+           "read_msra_bin"]
+
+SUFFIXES = (".png", ".npy", ".h5", ".bin")
+PngMode = Literal["auto", "raw", "packed", "gray"]
+
+
+@dataclass(frozen=True)
+class FrameRef:
+    """One frame of a file: ``index`` is its position in a multi-frame file (.h5, (N,H,W) .npy)."""
+
+    path: Path
+    index: int | None
+    name: str
+    png_mode: PngMode = "auto"
+
+    def load(self) -> np.ndarray:
+        """(H, W) float32 depth in the file's unit; 0 = no measurement."""
+        return read_depth(self.path, self.index, png_mode=self.png_mode)
+
+
+def read_png(path: str | Path, mode: PngMode = "auto") -> np.ndarray:
+    """(H, W) float32 depth from a PNG. ``mode`` "auto" picks raw 16-bit, NYU packing or gray."""
+    path = Path(path)
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError(f"{path}: not a readable PNG image")
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = image[:, :, :3]
+    if mode == "auto":
+        if image.dtype == np.uint16 and image.ndim == 2:
+            mode = "raw"
+        elif image.dtype == np.uint8 and (image.ndim == 2 or _equal_channels(image)):
+            mode = "gray"
+        elif image.dtype == np.uint8 and image.ndim == 3:
+            mode = "packed"
+        else:
+            raise ValueError(f"{path}: unsupported PNG layout dtype={image.dtype} shape={image.shape}; "
+                             "expected 16-bit gray, NYU's packed RGB or 8-bit gray")
+    if mode == "raw":
+        if image.ndim != 2:
+            raise ValueError(f"{path}: expected a single-channel depth PNG, got shape {image.shape}")
+        return image.astype(np.float32)
+    if mode == "gray":
+        return (image if image.ndim == 2 else image[:, :, 0]).astype(np.float32)
+    if mode == "packed":
+        if image.ndim != 3 or image.dtype != np.uint8:
+            raise ValueError(f"{path}: NYU packed depth needs an 8-bit RGB PNG, got {image.dtype} {image.shape}")
+        # OpenCV returns BGR: channel 1 is green (high byte), channel 0 blue (low byte).
+        return ((image[:, :, 1].astype(np.uint16) << 8) | image[:, :, 0]).astype(np.float32)
+    raise ValueError(f"unknown PNG mode {mode!r}; use auto, raw, packed or gray")
+
+
+def _equal_channels(image: np.ndarray) -> bool:
+    return bool(np.array_equal(image[:, :, 0], image[:, :, 1]) and np.array_equal(image[:, :, 1], image[:, :, 2]))
+
+
+def read_npy(path: str | Path, index: int | None = None) -> np.ndarray:
+    """(H, W) float32 from a (H, W) or (N, H, W) ``.npy`` (frame ``index`` of a stack)."""
+    path = Path(path)
+    array = np.load(path, mmap_mode="r", allow_pickle=False)
+    if array.ndim == 2 and index in (None, 0):
+        return np.asarray(array, dtype=np.float32)
+    if array.ndim == 3:
+        if index is None or not 0 <= index < array.shape[0]:
+            raise ValueError(f"{path}: frame index {index} out of range for a stack of {array.shape[0]}")
+        return np.asarray(array[index], dtype=np.float32)
+    raise ValueError(f"{path}: expected an (H, W) or (N, H, W) depth array, got shape {array.shape}")
+
+
+def read_itop_h5(path: str | Path, index: int) -> np.ndarray:
+    """(H, W) float32 metres: frame ``index`` of an ITOP ``*_depth_map.h5`` (dataset ``data``)."""
+    import h5py
+
+    path = Path(path)
+    with h5py.File(path, "r") as f:
+        data = _h5_data(f, path)
+        if not 0 <= index < data.shape[0]:
+            raise ValueError(f"{path}: frame index {index} out of range for 'data' with {data.shape[0]} frames")
+        return np.asarray(data[index], dtype=np.float32)
+
+
+def _h5_data(f, path: Path):
+    if "data" not in f:
+        raise ValueError(f"{path}: no 'data' dataset (expected ITOP's *_depth_map.h5); keys: {list(f.keys())}")
+    data = f["data"]
+    if data.ndim != 3:
+        raise ValueError(f"{path}: 'data' must be (N, H, W), got shape {data.shape}")
+    return data
+
+
+def _itop_names(path: Path) -> list[str]:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        n = _h5_data(f, path).shape[0]
+        if "id" in f and f["id"].shape[:1] == (n,):
+            ids = [i.decode() if isinstance(i, bytes) else str(i) for i in f["id"][()]]
+            return [f"{path.stem}_{i}" for i in ids]
+        return [f"{path.stem}_{i:06d}" for i in range(n)]
+
+
+def read_depth(path: str | Path, index: int | None = None, *, png_mode: PngMode = "auto") -> np.ndarray:
+    """(H, W) float32 depth of frame ``index`` (multi-frame files) of ``path``, in the file's unit."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such depth file")
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        return read_png(path, png_mode)
+    if suffix == ".npy":
+        return read_npy(path, index)
+    if suffix == ".h5":
+        return read_itop_h5(path, 0 if index is None else index)
+    if suffix == ".bin":
+        return read_msra_bin(path)
+    raise ValueError(f"{path}: unsupported depth file type {suffix!r}; supported: {', '.join(SUFFIXES)}")
+
+
+def list_frames(inputs: Iterable[str | os.PathLike], *, png_mode: PngMode = "auto") -> list[FrameRef]:
+    """Expand files and folders to one :class:`FrameRef` per frame, in input order (folders sorted)."""
+    refs: list[FrameRef] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in SUFFIXES)
+            if not files:
+                raise FileNotFoundError(f"{path}: folder holds no depth frames ({', '.join(SUFFIXES)})")
+        elif path.is_file():
+            files = [path]
+        else:
+            raise FileNotFoundError(f"{path}: no such file or folder")
+        for file in files:
+            refs.extend(_expand(file, png_mode))
+    return refs
+
+
+def _expand(path: Path, png_mode: PngMode) -> list[FrameRef]:
+    suffix = path.suffix.lower()
+    if suffix == ".h5":
+        return [FrameRef(path, i, name) for i, name in enumerate(_itop_names(path))]
+    if suffix == ".npy":
+        shape = np.load(path, mmap_mode="r", allow_pickle=False).shape
+        if len(shape) == 3:
+            return [FrameRef(path, i, f"{path.stem}_{i:06d}") for i in range(shape[0])]
+        return [FrameRef(path, None, path.stem)]
+    if suffix not in SUFFIXES:
+        raise ValueError(f"{path}: unsupported depth file type {suffix!r}; supported: {', '.join(SUFFIXES)}")
+    return [FrameRef(path, None, path.stem, png_mode)]

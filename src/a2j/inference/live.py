@@ -1,0 +1,152 @@
+"""`a2j live`: predict continuously from a depth camera (Intel RealSense through pyrealsense2)
+or from a folder of frames replayed in order, showing or saving the overlays and printing FPS.
+
+A source is an iterator of ``(name, depth (H, W) float32, intrinsics or None)``; depth is in
+the model's unit (the RealSense source converts with the device's depth scale).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from a2j.camera import Intrinsics
+
+__all__ = ["folder_source", "realsense_source", "run_live"]
+
+Frame = tuple[str, np.ndarray, Intrinsics | None]
+# The model's depth unit in metres, to convert the camera's raw units (RealSense: depth_scale m/unit).
+_UNIT_IN_METRES = {"mm": 1e-3, "m": 1.0}
+
+
+def folder_source(path: str | Path, *, loop: bool = False, png_mode: str = "auto",
+                  depth_scale: float = 1.0) -> Iterator[Frame]:
+    """Frames of a folder (or file) in sorted order, once or looping; ``depth_scale`` multiplies values."""
+    from a2j.inference.frames import list_frames
+
+    refs = list_frames([path], png_mode=png_mode)
+    while True:
+        for ref in refs:
+            yield ref.name, ref.load() * np.float32(depth_scale), None
+        if not loop:
+            return
+
+
+def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fps: int = 30,
+                     serial: str | None = None) -> Iterator[Frame]:
+    """Depth frames from a RealSense camera, converted to ``depth_unit``; intrinsics from the stream profile."""
+    try:
+        import pyrealsense2 as rs
+    except ImportError as err:
+        raise RuntimeError("the realsense source needs pyrealsense2: pip install 'a2j[realsense]'") from err
+    if depth_unit not in _UNIT_IN_METRES:
+        raise ValueError(f"a RealSense camera gives metric depth; a model in {depth_unit!r} cannot use it")
+    pipeline, config = rs.pipeline(), rs.config()
+    if serial:
+        config.enable_device(serial)
+    config.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
+    try:
+        profile = pipeline.start(config)
+    except RuntimeError as err:
+        raise RuntimeError(f"could not start the RealSense depth stream {width}x{height}@{fps}: {err}") from err
+    try:
+        scale = profile.get_device().first_depth_sensor().get_depth_scale() / _UNIT_IN_METRES[depth_unit]
+        intr = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()
+        # RealSense image y points down, like ICVL/HANDS2017: positive fy
+        intrinsics = Intrinsics(intr.fx, intr.fy, intr.ppx, intr.ppy)
+        index = 0
+        while True:
+            frame = pipeline.wait_for_frames().get_depth_frame()
+            if not frame:
+                continue
+            depth = np.asanyarray(frame.get_data()).astype(np.float32) * np.float32(scale)
+            yield f"realsense_{index:06d}", depth, intrinsics
+            index += 1
+    finally:
+        pipeline.stop()
+
+
+def run_live(predictor, frames: Iterator[Frame], *, show: bool = False, save: str | Path | None = None,
+             joint: int = 0, max_frames: int | None = None, skip_bad: bool = True,
+             report_every: float = 1.0, log=print) -> dict:
+    """Predict frame by frame; overlays shown in a window and/or saved as PNG; FPS printed.
+
+    Returns ``{"frames", "skipped", "fps", "read_ms", "crop_ms", "forward_decode_ms"}`` (per-frame means;
+    fps counts the whole loop: reading, prediction, drawing and saving).
+    """
+    from a2j.inference.draw import write_png
+    from a2j.inference.outputs import overlay_image, safe_name
+
+    cv2 = None
+    if show:
+        import cv2
+
+        if not _has_gui(cv2):
+            raise RuntimeError("--show needs OpenCV with a GUI backend (opencv-python, not -headless); use --save DIR")
+    out = Path(save) if save else None
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+    done = skipped = window = 0
+    totals = {"read_ms": 0.0, "crop_ms": 0.0, "forward_decode_ms": 0.0}
+    start = last = time.perf_counter()
+    frames = iter(frames)
+    while max_frames is None or done < max_frames:
+        t0 = time.perf_counter()
+        item = next(frames, None)
+        if item is None:
+            break
+        name, depth, intrinsics = item
+        read_ms = 1000 * (time.perf_counter() - t0)
+        try:
+            result = predictor.predict(depth, intrinsics=intrinsics, name=name)
+        except ValueError as err:
+            if not skip_bad:
+                raise
+            skipped += 1
+            log(f"skipped {name}: {err}")
+            continue
+        done += 1
+        window += 1
+        totals["read_ms"] += read_ms
+        totals["crop_ms"] += predictor.last_timing["crop_ms"]
+        totals["forward_decode_ms"] += predictor.last_timing["forward_decode_ms"]
+        if out or show:
+            image = overlay_image(depth, result, predictor.spec, joint)
+            if out:
+                write_png(out / f"{safe_name(name)}.png", image)
+            if show:
+                cv2.imshow("a2j live", image)
+                if cv2.waitKey(1) & 0xFF in (27, ord("q")):
+                    break
+        now = time.perf_counter()
+        if now - last >= report_every:
+            log(f"{done} frames  {window / (now - last):.1f} FPS  " + _split(totals, done))
+            last, window = now, 0
+    elapsed = time.perf_counter() - start
+    if cv2 is not None:
+        cv2.destroyAllWindows()
+    stats = {"frames": done, "skipped": skipped, "fps": done / elapsed if elapsed > 0 else 0.0,
+             **{k: v / max(done, 1) for k, v in totals.items()}}
+    log(f"{done} frames ({skipped} skipped) in {elapsed:.2f} s: {stats['fps']:.1f} FPS overall "
+        + _split(totals, done))
+    return stats
+
+
+def _split(totals: dict[str, float], done: int) -> str:
+    n = max(done, 1)
+    return (f"(read {totals['read_ms'] / n:.1f} ms, prior+crop {totals['crop_ms'] / n:.1f} ms, "
+            f"forward+decode {totals['forward_decode_ms'] / n:.1f} ms per frame)")
+
+
+def _has_gui(cv2) -> bool:
+    info = cv2.getBuildInformation()
+    gui = [line for line in info.splitlines() if line.strip().startswith("GUI:")]
+    return bool(gui) and "NONE" not in gui[0].upper()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use `a2j live`")

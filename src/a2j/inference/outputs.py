@@ -1,0 +1,123 @@
+"""Result files of ``a2j predict`` / ``a2j live``: one JSON per frame, a table for all frames
+(CSV or NPZ) and the overlay PNG. Every file is written atomically (temp file + rename)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from a2j.data.specs import DatasetSpec
+from a2j.inference.draw import draw_overlay
+from a2j.inference.predictor import Prediction
+
+__all__ = ["write_atomic", "write_json", "write_table", "overlay_image", "resolve_joint", "safe_name"]
+
+
+def write_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_json(path: str | Path, record: dict) -> Path:
+    """One top-level key per line (arrays stay on their line: readable and diff-friendly)."""
+    body = ",\n".join(f" {json.dumps(key)}: {json.dumps(value)}" for key, value in record.items())
+    return write_atomic(path, ("{\n" + body + "\n}\n").encode())
+
+
+def safe_name(name: str) -> str:
+    """A frame name usable as a file name (path separators and odd characters become '_')."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "frame"
+
+
+def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Sequence[str]) -> Path:
+    """All frames' joints in one file: ``.csv`` (one row per frame) or ``.npz`` (arrays).
+
+    CSV columns: name, then per joint ``<joint>_u, _v, _d`` (image px, depth unit) and, when
+    known, ``<joint>_x, _y, _z`` (camera coordinates). NPZ keys: names (N,), joints_uvd (N, K, 3|2),
+    joints_xyz (N, K, 3) when known, crops (N, 6) ``[x0, y0, x1, y1, center_depth, depth_scale]``.
+    """
+    path = Path(path)
+    uvd = np.stack([r.joints_uvd for r in results])
+    has_xyz = all(r.joints_xyz is not None for r in results)
+    if path.suffix.lower() == ".npz":
+        buffer = io.BytesIO()
+        arrays = {"names": np.array([r.name for r in results]), "joints_uvd": uvd,
+                  "crops": np.stack([r.crop.to_array() for r in results]), "joint_names": np.array(joint_names)}
+        if has_xyz:
+            arrays["joints_xyz"] = np.stack([r.joints_xyz for r in results])
+        np.savez(buffer, **arrays)
+        return write_atomic(path, buffer.getvalue())
+    if path.suffix.lower() != ".csv":
+        raise ValueError(f"{path}: the results table must be .csv or .npz")
+    coords = "uvd"[: uvd.shape[-1]]
+    header = ["name"] + [f"{j}_{c}" for j in joint_names for c in coords]
+    if has_xyz:
+        header += [f"{j}_{c}" for j in joint_names for c in "xyz"]
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(header)
+    for r in results:
+        row = [r.name] + [f"{v:.4f}" for v in r.joints_uvd.reshape(-1)]
+        if has_xyz:
+            row += [f"{v:.4f}" for v in r.joints_xyz.reshape(-1)]
+        writer.writerow(row)
+    return write_atomic(path, text.getvalue().encode())
+
+
+def resolve_joint(joint: str | int | None, joint_names: Sequence[str]) -> int:
+    """``--anchor-joint``: a joint index or (case-insensitive) name -> index; None -> 0."""
+    if joint is None:
+        return 0
+    text = str(joint).strip()
+    if text.lstrip("-").isdigit():
+        index = int(text)
+        if not 0 <= index < len(joint_names):
+            raise ValueError(f"--anchor-joint {index} out of range: the model has {len(joint_names)} joints")
+        return index
+    lowered = [n.lower() for n in joint_names]
+    if text.lower() not in lowered:
+        raise ValueError(f"--anchor-joint {text!r} is not a joint name; known: {', '.join(joint_names)}")
+    return lowered.index(text.lower())
+
+
+def overlay_image(depth: np.ndarray, result: Prediction, spec: DatasetSpec, joint: int) -> np.ndarray:
+    """BGR overlay: the whole frame (skeleton, crop box) and, to its right, the crop enlarged with
+    the informative anchors of ``joint`` (dots sized and coloured by weight, as the paper's Fig. 1)."""
+    uv, w = result.anchors_of(joint)
+    depth_range = None
+    if spec.kind == "hand" and spec.cube_depth:
+        # colour range from the pixels inside the crop cube, so the hand spans the whole colour map
+        in_cube = depth[(depth > 0) & (np.abs(depth - result.crop.center_depth) < spec.cube_depth)]
+        if in_cube.size:
+            near, far = np.percentile(in_cube, [1, 99])
+            # a margin behind the farthest hand pixel keeps it brighter than the background
+            depth_range = (float(near), float(far + max(10.0, 0.3 * (far - near))))
+    crop = result.crop
+    box = (crop.x0, crop.y0, crop.x1, crop.y1)
+    full = draw_overlay(depth, result.joints_uvd, spec.skeleton, crop_box=box, depth_range=depth_range,
+                        label=result.name)
+    zoom = draw_overlay(depth, result.joints_uvd, spec.skeleton, anchors_uv=uv, anchor_weights=w, highlight=joint,
+                        depth_range=depth_range, region=box, out_size=full.shape[0],
+                        label=f"{spec.joint_names[joint]}: {len(w)} informative anchors")
+    pad = np.zeros((full.shape[0], max(0, full.shape[0] - zoom.shape[1]), 3), np.uint8)
+    zoom = zoom[: full.shape[0]]
+    if zoom.shape[0] < full.shape[0]:
+        zoom = np.vstack([zoom, np.zeros((full.shape[0] - zoom.shape[0], zoom.shape[1], 3), np.uint8)])
+    return np.hstack([full, zoom, pad])

@@ -1,0 +1,282 @@
+"""`a2j.Predictor`: a trained A2J applied to a user's own depth frames.
+
+    >>> from a2j import Predictor
+    >>> p = Predictor("nyu.safetensors")
+    >>> result = p.predict(depth)                 # (H, W) in mm; centre found automatically
+    >>> result.joints_uvd, result.joints_xyz      # (K, 3) image px + mm, (K, 3) camera mm
+
+Per frame: check the depth unit → localisation prior (given, or ``a2j.data.priors``' automatic
+one: the nearest object for hands, the foreground box for bodies) → crop → network (PyTorch,
+a TorchScript file or an ONNX Runtime session of an exported ``.onnx``) → joints mapped back to
+image pixels and camera coordinates, and the informative anchors (weight > 0.02).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from a2j.camera import Intrinsics, uvd_to_xyz
+from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, crop_to_image, warp_depth
+from a2j.data.specs import DatasetSpec, get_spec
+
+__all__ = ["Predictor", "Prediction", "check_depth_units", "spec_from_metadata"]
+
+# Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
+_UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
+_UNIT_HINT = {"mm": "millimetres", "m": "metres", "uint8": "8-bit depth (0-255)"}
+_UNIT_MAX = {"mm": 1e6, "m": 1e3, "uint8": 255.0}  # no single pixel of a frame in that unit exceeds this
+# Fraction of the crop that must hold the object (valid depth, within the cube for hands).
+_MIN_OBJECT_FRACTION = 0.005
+
+
+@dataclass
+class Prediction:
+    """One frame's result.
+
+    joints_uvd (K, 3): u, v image pixels + d in the model's depth unit ((K, 2) for 2D models);
+    joints_xyz (K, 3) camera coordinates in the depth unit, None without intrinsics / in 2D;
+    joints_crop (K, 3|2): the network's output in crop pixels + depth target;
+    crop: the image box fed to the network; prior: the centre (3,) or box (4,) it came from;
+    anchor_joint (M,), anchor_uv (M, 2) image px, anchor_weight (M,): the informative anchors of
+    all joints (weight > threshold), M <= K / threshold.
+    """
+
+    name: str
+    joints_uvd: np.ndarray
+    joints_xyz: np.ndarray | None
+    joints_crop: np.ndarray
+    crop: CropInfo
+    prior: np.ndarray
+    anchor_joint: np.ndarray
+    anchor_uv: np.ndarray
+    anchor_weight: np.ndarray
+    threshold: float = 0.02
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def anchors_of(self, joint: int) -> tuple[np.ndarray, np.ndarray]:
+        """Informative anchors of ``joint``: positions (M, 2) image px and weights (M,)."""
+        keep = self.anchor_joint == joint
+        return self.anchor_uv[keep], self.anchor_weight[keep]
+
+    def to_dict(self, joint_names: Sequence[str] | None = None) -> dict[str, Any]:
+        """JSON-ready record (lists of floats)."""
+        k = len(self.joints_uvd)
+        names = list(joint_names) if joint_names is not None else [str(j) for j in range(k)]
+        anchors = []
+        for j in range(k):
+            uv, w = self.anchors_of(j)
+            anchors.append({"joint": names[j], "anchors_uvw": np.column_stack([uv, w]).round(4).tolist()})
+        prior_key = "center" if len(self.prior) == 3 else "box"
+        return {
+            "name": self.name,
+            "joint_names": names,
+            "joints_uvd": self.joints_uvd.round(4).tolist(),
+            "joints_xyz": None if self.joints_xyz is None else self.joints_xyz.round(4).tolist(),
+            "crop": {"box": [self.crop.x0, self.crop.y0, self.crop.x1, self.crop.y1], "size": self.crop.size,
+                     "center_depth": self.crop.center_depth, "depth_scale": self.crop.depth_scale},
+            "prior": {prior_key: self.prior.tolist()},
+            "informative_anchors": {"threshold": self.threshold, "joints": anchors},
+            **self.extra,
+        }
+
+
+def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None) -> DatasetSpec:
+    """The dataset spec with the checkpoint's own crop, normalisation and joint facts applied."""
+    name = dataset or meta.get("dataset")
+    if not name:
+        raise ValueError("the checkpoint metadata names no dataset; pass dataset= (CLI: --preset)")
+    spec = get_spec(str(name))
+    changes: dict[str, Any] = {}
+    if meta.get("input_size") is not None:
+        changes["input_size"] = int(meta["input_size"])
+    for key in ("mean", "std", "cube_xy", "cube_depth", "depth_scale"):
+        if meta.get(key) is not None:
+            changes[key] = float(meta[key])
+    if meta.get("joint_names") and len(meta["joint_names"]) != spec.num_joints:
+        changes["joint_names"] = tuple(meta["joint_names"])
+        changes["skeleton"] = tuple(tuple(e) for e in meta.get("skeleton") or ())
+    return dataclasses.replace(spec, **changes)
+
+
+def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame") -> np.ndarray:
+    """Raise ValueError when ``depth`` (H, W) is empty or not in ``spec.depth_unit``; returns the valid mask."""
+    if depth.ndim != 2:
+        raise ValueError(f"{name}: expected an (H, W) depth frame, got shape {depth.shape}")
+    valid = np.isfinite(depth) & (depth > 0)
+    if not valid.any():
+        raise ValueError(f"{name}: the frame holds no depth (all pixels 0 or invalid)")
+    lo, hi = _UNIT_RANGE[spec.depth_unit]
+    median = float(np.median(depth[valid]))
+    unit = _UNIT_HINT[spec.depth_unit]
+    if not lo <= median <= hi or float(depth[valid].max()) > _UNIT_MAX[spec.depth_unit]:
+        guess = next((_UNIT_HINT[u] for u, (a, b) in _UNIT_RANGE.items() if u != spec.depth_unit and a <= median <= b),
+                     "another unit")
+        raise ValueError(
+            f"{name}: median depth {median:g} is implausible in {unit} (expected {lo:g}..{hi:g}); the frame "
+            f"looks like {guess}. The {spec.name} model expects {unit}: rescale it (CLI: --depth-scale)"
+        )
+    return valid
+
+
+class Predictor:
+    """Run a trained A2J on depth frames.
+
+    ``checkpoint``: an a2j ``.safetensors``, a Lightning ``.ckpt`` or an authors' ``.pth`` (backend
+    "torch"), an exported ``.onnx`` (backend "onnxruntime") or TorchScript ``.pt`` ("torchscript").
+    ``dataset`` is needed only for the authors' files. ``threshold``: informative-anchor weight.
+    """
+
+    def __init__(self, checkpoint: str | Path, device: str = "cpu", backend: str = "torch", *,
+                 dataset: str | None = None, threshold: float = 0.02, batch_size: int = 16,
+                 threads: int | None = None) -> None:
+        self.path = Path(checkpoint)
+        self.device = torch.device(device)
+        self.backend = backend
+        self.threshold = threshold
+        self.batch_size = max(1, int(batch_size))
+        self.last_timing: dict[str, float] = {}
+        if backend == "torch":
+            from a2j.checkpoint import load_checkpoint
+            from a2j.inference.export import DeployedA2J
+
+            model, meta = load_checkpoint(self.path, dataset=dataset, map_location=self.device)
+            self._module = DeployedA2J(model).eval()
+            self._run = self._run_module
+        elif backend == "torchscript":
+            from a2j.inference.export import read_torchscript
+
+            module, meta = read_torchscript(self.path)
+            self._module = module.to(self.device)
+            self._run = self._run_module
+        elif backend == "onnxruntime":
+            from a2j.inference.export import onnx_session, read_onnx_metadata
+
+            meta = read_onnx_metadata(self.path)
+            providers = ["CPUExecutionProvider"]
+            if self.device.type == "cuda":
+                providers.insert(0, "CUDAExecutionProvider")
+            self._session = onnx_session(self.path, threads=threads, providers=providers)
+            self._run = self._run_onnx
+        else:
+            raise ValueError(f"unknown backend {backend!r}; use torch, torchscript or onnxruntime")
+        self.metadata = meta
+        self.spec = spec_from_metadata(meta, dataset)
+        self.mode = str(meta.get("preprocessing") or "a2j")
+        from a2j.models.anchors import anchor_grid
+
+        self.anchors = anchor_grid(self.spec.input_size, self.spec.input_size).numpy().astype(np.float64)
+
+    # ------------------------------------------------------------------ network
+    def _run_module(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        with torch.inference_mode():
+            joints, weights = self._module(torch.from_numpy(crops).to(self.device))
+        return joints.float().cpu().numpy(), weights.float().cpu().numpy()
+
+    def _run_onnx(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        joints, weights = self._session.run(["joints", "anchor_weights"], {"crop": crops})
+        return joints, weights
+
+    def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Network + decoding on normalised crops (B, 1, S, S) -> joints (B, K, 3|2) crop coords, weights (B, A, K)."""
+        crops = np.ascontiguousarray(crops, dtype=np.float32)
+        parts = [self._run(crops[i : i + self.batch_size]) for i in range(0, len(crops), self.batch_size)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    # ------------------------------------------------------------------ frames
+    def prepare(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
+                box: np.ndarray | None = None, name: str = "frame") -> tuple[np.ndarray, CropInfo, np.ndarray]:
+        """One frame -> (normalised crop (S, S) float32, CropInfo, prior used (3,) or (4,))."""
+        from a2j.data.priors import auto_box, auto_center
+
+        spec = self.spec
+        depth = np.asarray(depth, dtype=np.float32)
+        check_depth_units(depth, spec, name)
+        intr = intrinsics or spec.intrinsics
+        if spec.kind == "hand":
+            if box is not None and center is None:
+                raise ValueError(f"{name}: the {spec.name} model crops around a centre (u, v, d), not a box")
+            prior = np.asarray(center, np.float64) if center is not None else auto_center(depth, spec, intr, name=name)
+        else:
+            if center is not None and box is None:
+                raise ValueError(f"{name}: the {spec.name} model crops a box (x0, y0, x1, y1), not a centre")
+            prior = np.asarray(box, np.float64) if box is not None else auto_box(depth, spec, name=name)
+        h, w = depth.shape
+        crop = compute_crop(spec, center=prior if spec.kind == "hand" else None,
+                            box=prior if spec.kind == "body" else None, intrinsics=intr, mode=self.mode,
+                            image_size=(w, h))
+        self._check_object(depth, crop, name)
+        return crop_depth(depth, crop, spec, mode=self.mode), crop, prior
+
+    def _check_object(self, depth: np.ndarray, crop: CropInfo, name: str) -> None:
+        """A crop with (almost) nothing in range would give a pose of noise: refuse it."""
+        raw = warp_depth(depth, crop_matrix(crop), crop.size)
+        inside = raw > 0
+        if self.spec.kind == "hand":
+            inside &= np.abs(raw - crop.center_depth) < self.spec.cube_depth
+        fraction = float(inside.mean())
+        if fraction < _MIN_OBJECT_FRACTION:
+            where = (f"within ±{self.spec.cube_depth:g} of depth {crop.center_depth:g}" if self.spec.kind == "hand"
+                     else "with valid depth")
+            raise ValueError(f"{name}: no object in range: only {100 * fraction:.2f}% of the crop box "
+                             f"{[round(v, 1) for v in (crop.x0, crop.y0, crop.x1, crop.y1)]} is {where}")
+
+    def predict(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
+                box: np.ndarray | None = None, name: str = "frame") -> Prediction | list[Prediction]:
+        """(H, W) depth -> Prediction; (N, H, W) -> list (then ``center`` (N, 3) / ``box`` (N, 4))."""
+        depth = np.asarray(depth)
+        if depth.ndim == 3:
+            n = len(depth)
+            return self.predict_batch(list(depth), intrinsics=intrinsics, centers=center, boxes=box,
+                                      names=[f"{name}_{i:06d}" for i in range(n)])
+        return self.predict_batch([depth], intrinsics=intrinsics, centers=None if center is None else [center],
+                                  boxes=None if box is None else [box], names=[name])[0]
+
+    def predict_batch(self, depths: Sequence[np.ndarray], *, intrinsics: Intrinsics | None = None,
+                      centers: Sequence | np.ndarray | None = None, boxes: Sequence | np.ndarray | None = None,
+                      names: Sequence[str] | None = None) -> list[Prediction]:
+        """Many frames (each (H, W)); priors per frame or found automatically; the network runs batched."""
+        n = len(depths)
+        names = list(names) if names is not None else [f"frame_{i:06d}" for i in range(n)]
+        for what, given in (("centers", centers), ("boxes", boxes)):
+            if given is not None and len(given) != n:
+                raise ValueError(f"predict_batch: {len(given)} {what} for {n} frames")
+        t0 = time.perf_counter()
+        prepared = [self.prepare(d, intrinsics=intrinsics, name=names[i],
+                                 center=None if centers is None else centers[i],
+                                 box=None if boxes is None else boxes[i]) for i, d in enumerate(depths)]
+        t1 = time.perf_counter()
+        crops = np.stack([p[0] for p in prepared])[:, None]
+        joints_crop, weights = self.run_crops(crops)
+        t2 = time.perf_counter()
+        # per-frame means of this call: prior + crop, and network + decoding
+        self.last_timing = {"crop_ms": 1000 * (t1 - t0) / max(n, 1), "forward_decode_ms": 1000 * (t2 - t1) / max(n, 1)}
+        return self._results(names, prepared, joints_crop, weights, intrinsics)
+
+    def _results(self, names, prepared, joints_crop, weights, intrinsics) -> list[Prediction]:
+        size = self.spec.input_size
+        rows = np.stack([p[1].to_array() for p in prepared])                         # (B, 6)
+        joints_uvd = crop_to_image(joints_crop.astype(np.float64), rows, size)        # (B, K, C)
+        intr = intrinsics or self.spec.intrinsics
+        xyz = uvd_to_xyz(joints_uvd, intr) if joints_uvd.shape[-1] == 3 and intr is not None else None
+        anchors_img = crop_to_image(np.broadcast_to(self.anchors, (len(rows), *self.anchors.shape)), rows, size)
+        b_idx, a_idx, k_idx = np.nonzero(weights > self.threshold)                    # C order: sorted by frame
+        bounds = np.searchsorted(b_idx, np.arange(len(rows) + 1))
+        results = []
+        for b, name in enumerate(names):
+            sl = slice(bounds[b], bounds[b + 1])
+            a, k = a_idx[sl], k_idx[sl]
+            results.append(Prediction(
+                name=name, joints_uvd=joints_uvd[b], joints_xyz=None if xyz is None else xyz[b],
+                joints_crop=joints_crop[b], crop=prepared[b][1], prior=prepared[b][2], anchor_joint=k,
+                anchor_uv=anchors_img[b, a], anchor_weight=weights[b, a, k].astype(np.float64),
+                threshold=self.threshold,
+            ))
+        return results

@@ -1,0 +1,120 @@
+"""Export round trips: ONNX (ONNX Runtime) and TorchScript (reloaded) joints vs eager PyTorch,
+dynamic batch 1 and 3, self-describing metadata, and the Predictor on the ONNX Runtime backend."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from a2j import Predictor
+from a2j.checkpoint import metadata_for, save_checkpoint
+from a2j.cli import main
+from a2j.data.specs import get_spec
+from a2j.inference.export import DeployedA2J, read_onnx_metadata, read_torchscript
+from a2j.inference.synthetic import synthetic_crops, synthetic_frame
+from a2j.models import a2j_resnet18
+
+S = 64
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A tiny NYU checkpoint exported through the CLI to both formats (the CLI prints the check)."""
+    root = tmp_path_factory.mktemp("export")
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=14, input_size=S).eval()
+    ckpt = save_checkpoint(root / "tiny.safetensors", model, metadata_for(get_spec("nyu"), "resnet18", input_size=S))
+    assert main(["export", str(ckpt), str(root / "tiny.onnx"), "--format", "onnx"]) == 0
+    assert main(["export", str(ckpt), str(root / "tiny.pt"), "--format", "torchscript"]) == 0
+    return root, model
+
+
+def _eager(model, crops):
+    with torch.no_grad():
+        joints, weights = DeployedA2J(model)(torch.from_numpy(crops))
+    return joints.numpy(), weights.numpy()
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_onnxruntime_matches_eager(exported, batch):
+    import onnxruntime as ort
+
+    root, model = exported
+    crops = synthetic_crops(batch, S, seed=batch)
+    session = ort.InferenceSession(str(root / "tiny.onnx"), providers=["CPUExecutionProvider"])
+    joints, weights = session.run(["joints", "anchor_weights"], {"crop": crops})
+    ref_joints, ref_weights = _eager(model, crops)
+    assert joints.shape == (batch, 14, 3) and weights.shape == (batch, (S // 16) ** 2 * 16, 14)
+    assert np.abs(joints - ref_joints).max() < 1e-4
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-5)  # softmax over anchors
+    np.testing.assert_allclose(weights, ref_weights, atol=1e-6)
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_torchscript_reload_matches_eager(exported, batch):
+    root, model = exported
+    module, meta = read_torchscript(root / "tiny.pt")
+    crops = synthetic_crops(batch, S, seed=10 + batch)
+    with torch.no_grad():
+        joints = module(torch.from_numpy(crops))[0].numpy()
+    assert np.abs(joints - _eager(model, crops)[0]).max() < 1e-4
+    assert meta["dataset"] == "nyu" and meta["input_size"] == S
+
+
+def test_export_cli_reports_difference(exported, tmp_path, capsys):
+    root, _ = exported
+    assert main(["export", str(root / "tiny.safetensors"), str(tmp_path / "t.pt"), "--format", "torchscript"]) == 0
+    out = capsys.readouterr().out
+    line = next(s for s in out.splitlines() if s.startswith("max |joints"))
+    assert float(line.split("=")[1].split()[0]) < 1e-4
+
+
+def test_onnx_metadata_and_predictor_backend(exported):
+    root, _ = exported
+    meta = read_onnx_metadata(root / "tiny.onnx")
+    assert meta["dataset"] == "nyu" and meta["input_size"] == S and meta["cube_xy"] == 110.0
+    torch_p = Predictor(root / "tiny.safetensors")
+    onnx_p = Predictor(root / "tiny.onnx", backend="onnxruntime")
+    assert onnx_p.spec == torch_p.spec
+    depth, center, _ = synthetic_frame(torch_p.spec, seed=4)
+    a, b = torch_p.predict(depth, center=center), onnx_p.predict(depth, center=center)
+    np.testing.assert_allclose(b.joints_uvd, a.joints_uvd, atol=1e-3)
+    np.testing.assert_allclose(b.joints_xyz, a.joints_xyz, atol=1e-3)
+
+
+def test_int8_copy_keeps_metadata_and_stays_close(exported, tmp_path):
+    import onnxruntime as ort
+
+    from a2j.inference.quantize import quantize_onnx
+
+    root, model = exported
+    int8 = quantize_onnx(root / "tiny.onnx", tmp_path / "tiny.int8.onnx", synthetic_crops(8, S, seed=1))
+    assert read_onnx_metadata(int8)["dataset"] == "nyu"
+    session = ort.InferenceSession(str(int8), providers=["CPUExecutionProvider"])
+    ops = {node.op_type for node in __import__("onnx").load(str(int8)).graph.node}
+    assert "QuantizeLinear" in ops and "DequantizeLinear" in ops
+    crops = synthetic_crops(4, S, seed=7)
+    joints = session.run(["joints"], {"crop": crops})[0]
+    # int8 rounding moves the joints a little (0.04 px here); calibrating on zeros instead moves them 1.4 px
+    assert np.abs(joints - _eager(model, crops)[0]).max() < 0.3
+
+
+def test_onnx_file_without_metadata_is_refused(tmp_path):
+    import onnx
+    from onnx import TensorProto, helper
+
+    graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g",
+                              [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
+                              [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])])
+    onnx.save(helper.make_model(graph), str(tmp_path / "plain.onnx"))
+    with pytest.raises(ValueError, match=r"plain\.onnx: ONNX file has no 'a2j' metadata"):
+        Predictor(tmp_path / "plain.onnx", backend="onnxruntime")

@@ -1,0 +1,63 @@
+"""`a2j live` with the folder source: N frames processed, overlays saved, bad frames skipped."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from a2j import Predictor
+from a2j.checkpoint import metadata_for, save_checkpoint
+from a2j.cli import main
+from a2j.data.specs import get_spec
+from a2j.inference.live import folder_source, realsense_source, run_live
+from a2j.inference.synthetic import synthetic_frame
+from a2j.models import a2j_resnet18
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("live")
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=16, input_size=64)
+    ckpt = save_checkpoint(root / "icvl.safetensors", model, metadata_for(get_spec("icvl"), "resnet18", input_size=64))
+    frames = root / "frames"
+    frames.mkdir()
+    for i in range(4):
+        cv2.imwrite(str(frames / f"image_{i:04d}.png"), synthetic_frame(get_spec("icvl"), seed=i)[0].astype(np.uint16))
+    cv2.imwrite(str(frames / "image_0002b.png"), np.zeros((240, 320), np.uint16))  # an empty frame
+    return ckpt, frames
+
+
+def test_folder_source_processes_every_frame(setup, tmp_path):
+    ckpt, frames = setup
+    logs: list[str] = []
+    stats = run_live(Predictor(ckpt), folder_source(frames), save=tmp_path, log=logs.append)
+    assert stats["frames"] == 4 and stats["skipped"] == 1 and stats["fps"] > 0
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [f"image_{i:04d}.png" for i in range(4)]
+    assert any("image_0002b" in line and "no depth" in line for line in logs)
+    assert "FPS overall" in logs[-1]
+
+
+def test_cli_loop_stops_after_max_frames(setup, tmp_path, capsys):
+    ckpt, frames = setup
+    assert main(["live", str(ckpt), "--source", "folder", "--path", str(frames), "--loop", "--max-frames", "6",
+                 "--save", str(tmp_path)]) == 0
+    assert "6 frames (1 skipped)" in capsys.readouterr().out  # 4 + 2 of the second pass, one empty skipped
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pyrealsense2") is not None, reason="pyrealsense2 installed")
+def test_realsense_without_package_says_how_to_install():
+    with pytest.raises(RuntimeError, match=r"pip install 'a2j\[realsense\]'"):
+        next(realsense_source("mm"))

@@ -1,0 +1,109 @@
+"""`a2j predict` on files of every supported layout, written here: outputs and error messages."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from a2j.checkpoint import metadata_for, save_checkpoint
+from a2j.cli import main
+from a2j.data.specs import get_spec
+from a2j.inference.synthetic import synthetic_frame
+from a2j.models import a2j_resnet18
+
+S = 64
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _ckpt(path, dataset):
+    spec = get_spec(dataset)
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=spec.num_joints, depth=not spec.is_2d, input_size=S)
+    return str(save_checkpoint(path, model, metadata_for(spec, "resnet18", input_size=S)))
+
+
+def test_hand_folder_of_mixed_formats(tmp_path):
+    ckpt = _ckpt(tmp_path / "nyu.safetensors", "nyu")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    spec = get_spec("nyu")
+    d0, _, _ = synthetic_frame(spec, seed=0)
+    cv2.imwrite(str(frames / "a_raw.png"), d0.astype(np.uint16))
+    d1, _, _ = synthetic_frame(spec, seed=1)
+    v = d1.astype(np.uint16)
+    cv2.imwrite(str(frames / "b_packed.png"), np.stack([v & 255, v >> 8, np.zeros_like(v)], -1).astype(np.uint8))
+    np.save(frames / "c_stack.npy", np.stack([synthetic_frame(spec, seed=s)[0] for s in (2, 3)]))
+    d4, _, _ = synthetic_frame(get_spec("msra"), seed=4)  # 320x240 like MSRA; the box holds the hand + wall
+    header = np.array([320, 240, 60, 30, 260, 200], dtype="<i4")  # width, height, left, top, right, bottom
+    (frames / "000000_depth.bin").write_bytes(header.tobytes() + d4[30:200, 60:260].astype("<f4").tobytes())
+    out = tmp_path / "out"
+    assert main(["predict", ckpt, str(frames), "--out", str(out), "--anchor-joint", "palm", "--threads", "1"]) == 0
+    names = ["000000_depth", "a_raw", "b_packed", "c_stack_000000", "c_stack_000001"]
+    for name in names:
+        record = json.loads((out / f"{name}.json").read_text())
+        assert len(record["joints_uvd"]) == 14 and len(record["joints_xyz"]) == 14
+        assert record["dataset"] == "nyu" and record["depth_unit"] == "mm"
+        overlay = cv2.imread(str(out / f"{name}.png"))
+        assert overlay.shape[2] == 3 and overlay.shape[1] >= 640
+    with open(out / "predictions.csv") as f:
+        rows = list(csv.reader(f))
+    assert [r[0] for r in rows[1:]] == names
+    assert rows[0][1:4] == ["pinky tip_u", "pinky tip_v", "pinky tip_d"] and len(rows[0]) == 1 + 14 * 6
+    # the packed PNG decoded to mm: its crop is centred at the hand's depth (~450 mm)
+    packed = json.loads((out / "b_packed.json").read_text())
+    assert 380 < packed["crop"]["center_depth"] < 520
+
+
+def test_body_h5_with_box_and_npz_table(tmp_path):
+    ckpt = _ckpt(tmp_path / "itop.safetensors", "itop-side")
+    spec = get_spec("itop-side")
+    depth, _, box = synthetic_frame(spec, seed=0)
+    path = tmp_path / "ITOP_side_test_depth_map.h5"
+    with h5py.File(path, "w") as f:
+        f.create_dataset("data", data=np.stack([depth, depth]).astype(np.float16))
+    out = tmp_path / "out"
+    box_arg = ",".join(f"{b:.1f}" for b in box)
+    assert main(["predict", ckpt, str(path), "--box", box_arg, "--out", str(out), "--table", "npz",
+                 "--no-overlay"]) == 0
+    table = np.load(out / "predictions.npz")
+    assert table["joints_uvd"].shape == (2, 15, 3) and table["joints_xyz"].shape == (2, 15, 3)
+    np.testing.assert_allclose(table["crops"][:, :4], np.round(np.stack([box, box]), 1))
+    assert not list(out.glob("*.png"))
+
+
+def test_wrong_units_message_and_exit_code(tmp_path, capsys):
+    ckpt = _ckpt(tmp_path / "nyu.safetensors", "nyu")
+    depth, _, _ = synthetic_frame(get_spec("nyu"), seed=0)
+    np.save(tmp_path / "metres.npy", depth / 1000.0)
+    assert main(["predict", ckpt, str(tmp_path / "metres.npy"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "metres.npy" in err and "expects millimetres" in err
+    # the suggested fix works
+    assert main(["predict", ckpt, str(tmp_path / "metres.npy"), "--out", str(tmp_path / "o"),
+                 "--depth-scale", "1000"]) == 0
+
+
+def test_skip_bad_goes_on_and_reports(tmp_path, capsys):
+    ckpt = _ckpt(tmp_path / "nyu.safetensors", "nyu")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "empty.png"), np.zeros((480, 640), np.uint16))
+    cv2.imwrite(str(frames / "hand.png"), synthetic_frame(get_spec("nyu"), seed=0)[0].astype(np.uint16))
+    assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o")]) == 2
+    assert "empty.png" in capsys.readouterr().err
+    assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o"), "--skip-bad"]) == 0
+    assert "skipped" in capsys.readouterr().err and (tmp_path / "o" / "hand.json").is_file()
+    assert not (tmp_path / "o" / "empty.json").exists()

@@ -1,0 +1,147 @@
+"""`a2j.Predictor` end to end on synthetic frames with tiny (R-18, 64×64) untrained models."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from a2j import Predictor
+from a2j.checkpoint import metadata_for, save_checkpoint
+from a2j.data.specs import get_spec
+from a2j.inference.synthetic import synthetic_frame
+from a2j.models import a2j_resnet18
+
+S = 64
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _checkpoint(path, dataset, *, peaked_anchor=None):
+    """A tiny model saved for ``dataset``; ``peaked_anchor`` a puts all proposal weight on in-cell anchor a."""
+    spec = get_spec(dataset)
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=spec.num_joints, depth=not spec.is_2d, input_size=S)
+    if peaked_anchor is not None:
+        out = model.proposal_head.output
+        with torch.no_grad():
+            out.weight.zero_()
+            out.bias.fill_(-30.0)
+            k = spec.num_joints
+            out.bias[peaked_anchor * k : (peaked_anchor + 1) * k] = 0.0  # channel c = a·K + j
+    return save_checkpoint(path, model, metadata_for(spec, "resnet18", input_size=S))
+
+
+@pytest.fixture(scope="module")
+def nyu(tmp_path_factory):
+    return Predictor(_checkpoint(tmp_path_factory.mktemp("ckpt") / "nyu.safetensors", "nyu"))
+
+
+def test_hand_crop_follows_given_center_and_maps_back(nyu):
+    spec = nyu.spec
+    depth, center, _ = synthetic_frame(spec, seed=1)
+    result = nyu.predict(depth, center=center)
+    fx, fy = spec.intrinsics.fx, abs(spec.intrinsics.fy)
+    crop = result.crop
+    # hand-computed cube box: u ± cube_xy·fx/d, v ± cube_xy·|fy|/d
+    np.testing.assert_allclose([crop.x0, crop.x1], center[0] + np.array([-1, 1]) * spec.cube_xy * fx / center[2])
+    np.testing.assert_allclose([crop.y0, crop.y1], center[1] + np.array([-1, 1]) * spec.cube_xy * fy / center[2])
+    assert crop.center_depth == pytest.approx(center[2])
+    # joints: crop pixels -> image pixels linearly, depth target + centre depth
+    jc = result.joints_crop.astype(np.float64)
+    np.testing.assert_allclose(result.joints_uvd[:, 0], crop.x0 + jc[:, 0] * (crop.x1 - crop.x0) / S, atol=1e-6)
+    np.testing.assert_allclose(result.joints_uvd[:, 1], crop.y0 + jc[:, 1] * (crop.y1 - crop.y0) / S, atol=1e-6)
+    np.testing.assert_allclose(result.joints_uvd[:, 2], center[2] + jc[:, 2], atol=1e-6)
+    # an untrained model still returns joints inside its crop
+    assert np.all((result.joints_uvd[:, 0] > crop.x0) & (result.joints_uvd[:, 0] < crop.x1))
+    assert np.all((result.joints_uvd[:, 1] > crop.y0) & (result.joints_uvd[:, 1] < crop.y1))
+    # camera coordinates by the pinhole model with NYU's y-up fy
+    u, v, d = result.joints_uvd.T
+    intr = spec.intrinsics
+    np.testing.assert_allclose(result.joints_xyz, np.stack([(u - intr.cx) * d / intr.fx,
+                                                            (v - intr.cy) * d / intr.fy, d], -1))
+
+
+def test_automatic_center_finds_the_hand(nyu):
+    depth, center, _ = synthetic_frame(nyu.spec, seed=2)
+    result = nyu.predict(depth)
+    # the nearest object is the hand; its centre lies within a finger length of the palm centre
+    assert np.hypot(*(result.prior[:2] - center[:2])) < 40
+    assert abs(result.prior[2] - center[2]) < 20
+
+
+def test_batch_equals_single_frames(nyu):
+    frames = [synthetic_frame(nyu.spec, seed=s)[0] for s in (3, 4, 5)]
+    batch = nyu.predict(np.stack(frames))
+    assert len(batch) == 3
+    for frame, result in zip(frames, batch, strict=True):
+        single = nyu.predict(frame)
+        np.testing.assert_allclose(result.joints_uvd, single.joints_uvd, atol=1e-3)
+        np.testing.assert_allclose(result.crop.to_array(), single.crop.to_array())
+
+
+def test_informative_anchors_positions_and_weights(tmp_path):
+    # all weight on in-cell anchor a = 5 (row r = 1, col s = 1): 16 cells -> 16 anchors of weight 1/16
+    predictor = Predictor(_checkpoint(tmp_path / "peak.safetensors", "nyu", peaked_anchor=5))
+    depth, center, _ = synthetic_frame(predictor.spec, seed=1)
+    result = predictor.predict(depth, center=center)
+    uv, w = result.anchors_of(3)
+    assert len(w) == 16
+    np.testing.assert_allclose(w, 1 / 16, rtol=1e-6)
+    cells = np.arange(4) * 16 + 2 + 4 * 1
+    expected_crop = np.array([(cu, cv) for cv in cells for cu in cells], dtype=np.float64)
+    crop = result.crop
+    expected = np.column_stack([crop.x0 + expected_crop[:, 0] * (crop.x1 - crop.x0) / S,
+                                crop.y0 + expected_crop[:, 1] * (crop.y1 - crop.y0) / S])
+    np.testing.assert_allclose(np.sort(uv, axis=0), np.sort(expected, axis=0), atol=1e-6)
+    assert len(result.anchor_joint) == 16 * predictor.spec.num_joints
+    record = result.to_dict(predictor.spec.joint_names)
+    assert len(record["informative_anchors"]["joints"][3]["anchors_uvw"]) == 16
+
+
+def test_body_box_given_and_automatic(tmp_path):
+    predictor = Predictor(_checkpoint(tmp_path / "itop.safetensors", "itop-side"))
+    depth, _, box = synthetic_frame(predictor.spec, seed=0)
+    given = predictor.predict(depth, box=box)
+    np.testing.assert_allclose(given.crop.to_array()[:4], box)
+    assert given.crop.depth_scale == 50.0
+    auto = predictor.predict(depth)
+    # the foreground box grown by the spec's margin contains the object's box
+    assert auto.prior[0] <= box[0] + 1 and auto.prior[2] >= box[2] - 1
+    assert auto.joints_xyz.shape == (15, 3)
+
+
+def test_2d_model_has_no_camera_coordinates(tmp_path):
+    predictor = Predictor(_checkpoint(tmp_path / "k2hpd.safetensors", "k2hpd"))
+    depth, _, box = synthetic_frame(predictor.spec, seed=0)
+    result = predictor.predict(depth, box=box)
+    assert result.joints_uvd.shape == (19, 2) and result.joints_xyz is None
+
+
+def test_wrong_units_and_empty_frames_are_refused(nyu, tmp_path):
+    depth, center, _ = synthetic_frame(nyu.spec, seed=1)
+    with pytest.raises(ValueError, match=r"metres.*expects millimetres.*--depth-scale"):
+        nyu.predict(depth / 1000.0, name="in_metres.png")
+    with pytest.raises(ValueError, match=r"empty\.png: the frame holds no depth"):
+        nyu.predict(np.zeros_like(depth), name="empty.png")
+    far = center.copy()
+    far[2] += 1000.0  # a centre 1 m behind the hand: nothing inside the cube
+    with pytest.raises(ValueError, match=r"no object in range"):
+        nyu.predict(depth, center=far)
+    body = Predictor(_checkpoint(tmp_path / "itop.safetensors", "itop-side"))
+    body_depth, _, _ = synthetic_frame(body.spec, seed=0)
+    with pytest.raises(ValueError, match=r"millimetres.*expects metres"):
+        body.predict(body_depth * 1000.0)
+
+
+def test_spec_from_metadata_applies_checkpoint_facts(nyu):
+    assert nyu.spec == dataclasses.replace(get_spec("nyu"), input_size=S)
+    assert nyu.mode == "a2j"
