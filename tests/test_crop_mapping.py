@@ -55,6 +55,18 @@ def test_bad_hand_prior_is_a_clear_error(bad):
         compute_crop(NYU, **bad)
 
 
+def test_prior_wholly_outside_the_image_is_refused():
+    # ITOP frames are 320x240: a box right of the frame, and a NYU centre left of it (110 mm at 800 mm
+    # is 81 px, so u = -100 reaches at most u = -19), crop nothing of the frame.
+    with pytest.raises(ValueError, match=r"itop-side: crop box \[330.0, 10.0, 400.0, 200.0\] lies outside the 320x240"):
+        compute_crop(ITOP, box=np.array([330.0, 10.0, 400.0, 200.0]))
+    with pytest.raises(ValueError, match="nyu: crop box .* lies outside the 640x480 image"):
+        compute_crop(NYU, center=np.array([-100.0, 240.0, 800.0]))
+    # Overlapping the frame by part of a pixel is still a crop (a2j mode keeps the unclipped box).
+    assert compute_crop(ITOP, box=np.array([319.5, 10.0, 400.0, 200.0])).x0 == 319.5
+    assert compute_crop(NYU, center=np.array([-60.0, 240.0, 800.0])).x1 > 0
+
+
 @pytest.mark.parametrize("spec", [NYU, ICVL, ITOP, K2HPD], ids=lambda s: s.name)
 def test_round_trip_image_crop_image_batched(spec):
     rng = np.random.default_rng(0)

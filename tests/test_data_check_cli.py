@@ -77,6 +77,14 @@ def test_unreadable_labels_are_a_problem_not_a_crash(icvl_root):
     assert main(["data", "check", "--dataset", "icvl", "--split", "test", "--no-progress", str(root)]) == 1
 
 
+def test_unknown_dataset_is_a_usage_error(icvl_root, capsys):
+    root, _ = icvl_root
+    with pytest.raises(ValueError, match="unknown dataset 'icvI'; known: nyu, icvl"):
+        check_dataset("icvI", root, "test", progress=False)
+    assert main(["data", "check", "--dataset", "icvI", "--split", "test", "--no-progress", str(root)]) == 2
+    assert "unknown dataset 'icvI'" in capsys.readouterr().err
+
+
 def test_empty_and_nan_frames_and_bad_label_depth(tmp_path):
     (tmp_path / "depth").mkdir()
     np.save(tmp_path / "depth" / "empty.npy", np.zeros((60, 80), np.float32))

@@ -94,3 +94,26 @@ def test_top_view_files(tmp_path):
     assert reader.spec.name == "itop-top" and len(reader) == 3
     with pytest.raises(FileNotFoundError, match=r"ITOP_side_train_depth_map\.h5: file not found"):
         open_dataset("itop-side", tmp_path, "train")
+
+
+def test_unreadable_files_are_named(itop_root, tmp_path):
+    root, _ = itop_root
+    depth_file = root / "ITOP_side_test_depth_map.h5"
+    # A damaged compressed chunk shows only when that frame is read: the error names file, field and row.
+    with h5py.File(depth_file, "w") as f:
+        f.create_dataset("data", data=np.full((N, H, W), 2.5, np.float16), chunks=(1, H, W), compression="gzip")
+        f["id"] = np.array([f"{i // 2:02d}_{i:05d}".encode() for i in range(N)])
+    with h5py.File(depth_file, "r") as f:
+        info = f["data"].id.get_chunk_info(2)  # row 2 = valid frame 1
+    raw = bytearray(depth_file.read_bytes())
+    raw[info.byte_offset + 8: info.byte_offset + 40] = b"\xff" * 32
+    depth_file.write_bytes(bytes(raw))
+    reader = open_dataset("itop-side", root, "test")
+    assert reader.load_depth(0)[0, 0] == 2.5
+    with pytest.raises(ValueError, match=r"ITOP_side_test_depth_map\.h5: field 'data' row 2 \(01_00002\) is not"):
+        reader.load_depth(1)
+    # A truncated depth file is named as such (not the labels file next to it).
+    depth_file.write_bytes(bytes(raw[:1000]))
+    del reader  # HDF5 would reuse the open handle of the same path
+    with pytest.raises(ValueError, match=r"ITOP_side_test_depth_map\.h5: not a readable HDF5 file"):
+        open_dataset("itop-side", root, "test")

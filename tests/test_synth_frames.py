@@ -83,6 +83,20 @@ def test_hand_centre_sits_on_the_hand_and_noise_and_holes_are_present():
     assert ((f.surface > 0) & (f.depth == 0)).sum() > 100  # holes: dropout and edges
 
 
+@pytest.mark.parametrize("name, indices", [("itop-side", (0, 4, 11, 15, 24)), ("itop-top", (0, 3, 4, 8, 9)),
+                                           ("custom-body", (35, 48))])
+def test_body_joints_stay_inside_the_image(name, indices):
+    """Every labelled joint of a valid body frame projects inside the image, as `a2j data check`
+    demands (these frames of seed 0 once put a foot, an elbow or a hand outside)."""
+    p = preset(name)
+    w, h = p.image_size
+    for i in indices:
+        f = synth_frame(p, 0, "train", i)
+        assert f.valid
+        u, v = f.joints_uvd[:, 0], f.joints_uvd[:, 1]
+        assert ((u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)).all(), (name, i, f.joints_uvd[:, :2])
+
+
 def test_itop_flags_some_frames_invalid():
     p = preset("itop-top")
     flags = [synth_frame(p, 0, "train", i).valid for i in range(3)]

@@ -56,6 +56,19 @@ def test_same_seed_gives_byte_identical_files(roots, tmp_path):
     assert (tmp_path / "nyu2" / png).read_bytes() == (roots["nyu"] / png).read_bytes()
 
 
+def test_every_layout_passes_data_check(roots):
+    """What a new user runs first: `a2j synth` then `a2j data check` finds nothing wrong."""
+    from a2j.data.check import check_dataset
+
+    for name, root in roots.items():
+        dataset = "custom" if name.startswith("custom") else name
+        splits, options = (("all",), {}) if name == "msra" else (("train", "test"), {})
+        for split in splits:
+            report = check_dataset(dataset, root, split, progress=False, **options)
+            assert report.ok, (name, split, [str(p) for p in report.problems])
+            assert report.checked == report.frames > 0
+
+
 def test_nyu_files_and_round_trip(roots):
     root, spec = roots["nyu"], get_spec("nyu")
     for split in ("train", "test"):

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from a2j.data.readers import open_dataset
+from a2j.data.readers import open_dataset, reader_options
 from a2j.data.readers.base import Reader
 from a2j.data.stats import frame_selection
 
@@ -84,7 +84,9 @@ class CheckReport:
 def check_dataset(
     name: str, root: str | Path, split: str = "test", *, limit: int | None = None, progress: bool = True, **options
 ) -> CheckReport:
-    """Open and check one split. A dataset that cannot even be opened gives a report with that problem."""
+    """Open and check one split. A dataset that cannot even be opened gives a report with that problem;
+    an unknown dataset name is a usage error (ValueError), not a finding about the folder."""
+    reader_options(name)
     try:
         reader = open_dataset(name, root, split, **options)
     except (ValueError, FileNotFoundError, OSError) as err:

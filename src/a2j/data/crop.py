@@ -123,8 +123,8 @@ def compute_crop(
     """The crop of one frame from its localisation prior.
 
     Hands need ``center`` (3,) as (u, v, d) and intrinsics (default ``spec.intrinsics``); bodies
-    need ``box`` (4,) as (x0, y0, x1, y1). ``image_size`` (W, H) defaults to ``spec.image_size``
-    and is used only by the authors' clipping.
+    need ``box`` (4,) as (x0, y0, x1, y1). ``image_size`` (W, H) defaults to ``spec.image_size``;
+    it is used by the authors' clipping and to refuse a box that lies wholly outside the image.
     """
     _check_mode(mode)
     size = spec.input_size
@@ -152,6 +152,10 @@ def compute_crop(
         crop = CropInfo(float(b[0]), float(b[1]), float(b[2]), float(b[3]), size, 0.0, float(spec.depth_scale))
     if not (crop.width > 0 and crop.height > 0):
         raise ValueError(f"{spec.name}: empty crop box {crop.to_array()[:4].tolist()} (prior outside the image?)")
+    if crop.x1 <= 0 or crop.y1 <= 0 or crop.x0 >= W or crop.y0 >= H:
+        # Such a crop would show nothing of the frame: refuse it rather than feed the network a blank.
+        raise ValueError(f"{spec.name}: crop box {[round(float(v), 2) for v in crop.to_array()[:4]]} lies outside the "
+                         f"{W}x{H} image: unusable prior")
     return crop
 
 

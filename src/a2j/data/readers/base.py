@@ -76,8 +76,8 @@ class Reader(Sequence[Sample]):
 
     # ------------------------------------------------------------------ per dataset
     def path(self, index: int) -> Path:
-        """The file (or container) holding frame ``index``."""
-        raise NotImplementedError
+        """The file (or container) holding frame ``index``; by default ``root / names[index]``."""
+        return self.root / self.names[index]
 
     def load_depth(self, index: int) -> np.ndarray:
         """(H, W) float32 depth of frame ``index`` in ``spec.depth_unit``; 0 = no measurement."""
@@ -91,7 +91,7 @@ class Reader(Sequence[Sample]):
     def __len__(self) -> int:
         return len(self.names)
 
-    def __getitem__(self, index):  # type: ignore[override]
+    def __getitem__(self, index: int | slice) -> Sample | list[Sample]:  # type: ignore[override]
         if isinstance(index, slice):
             return [self[i] for i in range(*index.indices(len(self)))]
         n = len(self)

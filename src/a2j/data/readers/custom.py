@@ -23,7 +23,7 @@ import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import read_depth_png, read_label_lines
+from a2j.data.readers.files import check_image_size, read_depth_png, read_label_lines
 from a2j.data.specs import DatasetSpec
 
 __all__ = ["CustomReader", "load_meta", "read_meta", "spec_from_meta", "read_custom_depth"]
@@ -137,9 +137,7 @@ def read_custom_depth(path: Path, unit: str, image_size: tuple[int, int] | None 
             raise ValueError(f"{path}: not a readable .npy file ({err})") from None
         if depth.ndim != 2 or depth.dtype.kind != "f":
             raise ValueError(f"{path}: expected an (H, W) float array, got {depth.dtype} with shape {depth.shape}")
-        if image_size is not None and (depth.shape[1], depth.shape[0]) != tuple(image_size):
-            raise ValueError(f"{path}: image is {depth.shape[1]}x{depth.shape[0]}, expected "
-                             f"{image_size[0]}x{image_size[1]}")
+        check_image_size(path, depth, image_size)
         return depth.astype(np.float32)
     raise ValueError(f"{path}: unsupported depth file type {suffix!r} (use a 16-bit .png in mm or a float .npy)")
 
@@ -180,9 +178,6 @@ class CustomReader(Reader):
             xyz = uvd_to_xyz(uvd, spec.intrinsics)
         super().__init__(root, split, spec, names, joints_uvd=uvd, joints_xyz=xyz,
                          centers=centers, boxes=boxes, label_priors=label_priors)
-
-    def path(self, index: int) -> Path:
-        return self.root / self.names[index]
 
     def load_depth(self, index: int) -> np.ndarray:
         return read_custom_depth(self.path(index), self.spec.depth_unit, self.spec.image_size)

@@ -16,6 +16,8 @@ import numpy as np
 __all__ = [
     "read_image",
     "read_depth_png",
+    "check_image_size",
+    "check_split",
     "load_mat",
     "mat_array",
     "check_shape",
@@ -42,14 +44,21 @@ def read_depth_png(path: Path, image_size: tuple[int, int] | None = None) -> np.
         channels = 1 if img.ndim == 2 else img.shape[2]
         raise ValueError(f"{path}: expected a 16-bit single-channel depth PNG, "
                          f"got {img.dtype} with {channels} channels")
-    _check_size(path, img, image_size)
+    check_image_size(path, img, image_size)
     return img.astype(np.float32)
 
 
-def _check_size(path: Path, img: np.ndarray, image_size: tuple[int, int] | None) -> None:
+def check_image_size(path: Path, img: np.ndarray, image_size: tuple[int, int] | None) -> None:
+    """Raise ``"<file>: image is WxH, expected W'xH'"`` unless ``img`` (H, W, ...) is ``image_size`` (W, H)."""
     if image_size is not None and (img.shape[1], img.shape[0]) != tuple(image_size):
         W, H = image_size
         raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, expected {W}x{H}")
+
+
+def check_split(dataset: str, split: str, splits: Sequence[str]) -> None:
+    """Raise ``"<dataset>: unknown split ..."`` unless ``split`` is one of ``splits``."""
+    if split not in splits:
+        raise ValueError(f"{dataset}: unknown split {split!r}; expected one of {tuple(splits)}")
 
 
 def load_mat(path: Path) -> dict[str, np.ndarray]:

@@ -21,7 +21,7 @@ import numpy as np
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import read_depth_png, read_label_lines
+from a2j.data.readers.files import check_split, read_depth_png, read_label_lines
 from a2j.data.specs import get_spec
 
 __all__ = ["Hands2017Reader"]
@@ -47,8 +47,7 @@ class Hands2017Reader(Reader):
     ) -> None:
         spec = get_spec("hands2017")
         root = Path(root)
-        if split not in _SPLITS:
-            raise ValueError(f"hands2017: unknown split {split!r}; expected one of {tuple(_SPLITS)}")
+        check_split("hands2017", split, tuple(_SPLITS))
         folder, annotation = _SPLITS[split]
         label_file = root / folder / annotation
         uvd = xyz = None
@@ -66,9 +65,6 @@ class Hands2017Reader(Reader):
                 raise FileNotFoundError(f"{images}: no image_D*.png frames")
         super().__init__(root, split, spec, names, joints_uvd=uvd, joints_xyz=xyz,
                          centers=centers, boxes=boxes, label_priors=label_priors)
-
-    def path(self, index: int) -> Path:
-        return self.root / self.names[index]
 
     def load_depth(self, index: int) -> np.ndarray:
         return read_depth_png(self.path(index), self.spec.image_size)

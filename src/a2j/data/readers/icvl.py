@@ -19,7 +19,7 @@ import numpy as np
 
 from a2j.camera import uvd_to_xyz
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import existing_files, read_depth_png, read_label_lines
+from a2j.data.readers.files import check_split, existing_files, read_depth_png, read_label_lines
 from a2j.data.specs import get_spec
 
 __all__ = ["ICVLReader"]
@@ -42,8 +42,7 @@ class ICVLReader(Reader):
         boxes: PathLike | None = None,
         label_priors: bool = True,
     ) -> None:
-        if split not in _SPLITS:
-            raise ValueError(f"icvl: unknown split {split!r}; expected one of {tuple(_SPLITS)}")
+        check_split("icvl", split, tuple(_SPLITS))
         spec = get_spec("icvl")
         folder, label_names = _SPLITS[split]
         self.depth_dir = Path(root) / folder / "Depth"

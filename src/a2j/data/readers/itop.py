@@ -22,7 +22,7 @@ import numpy as np
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import check_shape
+from a2j.data.readers.files import check_shape, check_split
 from a2j.data.specs import get_spec
 
 __all__ = ["ITOPReader", "ITOPSideReader", "ITOPTopReader"]
@@ -34,6 +34,10 @@ def _field(path: Path, f, name: str) -> np.ndarray:
     if name not in f:
         raise ValueError(f"{path}: field '{name}' missing; found {sorted(f.keys())}")
     return np.asarray(f[name])
+
+
+def _unreadable(path: Path, err: OSError) -> ValueError:
+    return ValueError(f"{path}: not a readable HDF5 file ({err})")
 
 
 def _ids(values: np.ndarray) -> list[str]:
@@ -58,8 +62,7 @@ class ITOPReader(Reader):
     ) -> None:
         import h5py
 
-        if split not in _SPLITS:
-            raise ValueError(f"itop: unknown split {split!r}; expected one of {_SPLITS}")
+        check_split("itop", split, _SPLITS)
         spec = get_spec(f"itop-{self.view}")
         root = Path(root)
         self.depth_file = root / f"ITOP_{self.view}_{split}_depth_map.h5"
@@ -77,6 +80,9 @@ class ITOPReader(Reader):
                 xyz = _field(label_file, f, "real_world_coordinates").astype(np.float64)
                 image_uv = _field(label_file, f, "image_coordinates")
                 visible = _field(label_file, f, "visible_joints")
+        except OSError as err:  # h5py's errors do not always carry the file name
+            raise _unreadable(label_file, err) from err
+        try:
             with h5py.File(self.depth_file, "r") as f:
                 data = f["data"] if "data" in f else None
                 if data is None:
@@ -84,7 +90,7 @@ class ITOPReader(Reader):
                 check_shape(self.depth_file, "data", data, (n, H, W), f"({n}, {H}, {W}) like the labels' is_valid")
                 depth_ids = _field(self.depth_file, f, "id")
         except OSError as err:
-            raise ValueError(f"{err.filename or label_file}: not a readable HDF5 file ({err})") from err
+            raise _unreadable(self.depth_file, err) from err
         check_shape(label_file, "real_world_coordinates", xyz, (n, K, 3), f"({n}, {K}, 3)")
         check_shape(label_file, "image_coordinates", image_uv, (n, K, 2), f"({n}, {K}, 2)")
         check_shape(label_file, "visible_joints", visible, (n, K), f"({n}, {K})")
@@ -110,10 +116,15 @@ class ITOPReader(Reader):
         import h5py
 
         # One handle per process: HDF5 handles must not cross a fork (DataLoader workers).
-        if self._h5 is None or self._h5_pid != os.getpid():
-            self._h5 = h5py.File(self.depth_file, "r")
-            self._h5_pid = os.getpid()
-        return np.asarray(self._h5["data"][int(self._rows[index])], dtype=np.float32)
+        row = int(self._rows[index])
+        try:
+            if self._h5 is None or self._h5_pid != os.getpid():
+                self._h5 = h5py.File(self.depth_file, "r")
+                self._h5_pid = os.getpid()
+            return np.asarray(self._h5["data"][row], dtype=np.float32)
+        except OSError as err:  # e.g. a truncated download: the damaged chunk is found only when read
+            raise ValueError(f"{self.depth_file}: field 'data' row {row} ({self.names[index]}) is not readable "
+                             f"({err})") from err
 
     def extra(self, index: int) -> dict:
         return {"visible_joints": self._visible[index], "image_coordinates": self._image_uv[index],

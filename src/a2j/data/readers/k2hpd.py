@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import check_shape, mat_array, read_image
+from a2j.data.readers.files import check_image_size, check_shape, check_split, mat_array, read_image
 from a2j.data.specs import get_spec
 
 __all__ = ["K2HPDReader"]
@@ -51,8 +51,7 @@ class K2HPDReader(Reader):
         boxes: PathLike | None = None,
         label_priors: bool = True,
     ) -> None:
-        if split not in _SPLITS:
-            raise ValueError(f"k2hpd: unknown split {split!r}; expected one of {_SPLITS}")
+        check_split("k2hpd", split, _SPLITS)
         spec = get_spec("k2hpd")
         root = Path(root)
         annos = _find(root, f"{split}_annos.txt")
@@ -83,7 +82,5 @@ class K2HPDReader(Reader):
             img = img[:, :, 0]  # three identical channels
         if img.dtype != np.uint8:
             raise ValueError(f"{path}: expected an 8-bit depth PNG, got {img.dtype}")
-        W, H = self.spec.image_size
-        if img.shape != (H, W):
-            raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, expected {W}x{H}")
+        check_image_size(path, img, self.spec.image_size)
         return img.astype(np.float32)

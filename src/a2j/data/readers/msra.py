@@ -22,7 +22,7 @@ import numpy as np
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import parse_numbers
+from a2j.data.readers.files import check_split, parse_numbers
 from a2j.data.specs import get_spec
 
 __all__ = ["MSRAReader", "read_msra_bin", "SUBJECTS", "GESTURES"]
@@ -93,12 +93,12 @@ class MSRAReader(Reader):
         boxes: PathLike | None = None,
         label_priors: bool = True,
     ) -> None:
-        if split not in ("train", "test", "all"):
-            raise ValueError(f"msra: unknown split {split!r}; expected 'train', 'test' or 'all'")
+        check_split("msra", split, ("train", "test", "all"))
         if split != "all":
             if test_subject is None or int(test_subject) not in range(9):
-                raise ValueError(f"msra: split {split!r} needs test_subject=0..8 (the left-out subject of the "
-                                 f"leave-one-subject-out fold), got {test_subject!r}")
+                raise ValueError(f"msra: split {split!r} needs the option test_subject=0..8 (the left-out subject "
+                                 f"of the leave-one-subject-out fold; `a2j data`: -o test_subject=N), got "
+                                 f"{test_subject!r}; split 'all' reads every subject")
             held_out = f"P{int(test_subject)}"
             subjects = (held_out,) if split == "test" else tuple(s for s in subjects if s != held_out)
         self.test_subject = test_subject
@@ -126,9 +126,6 @@ class MSRAReader(Reader):
         uvd = xyz_to_uvd(xyz, spec.intrinsics)
         super().__init__(root, split, spec, names, joints_uvd=uvd, joints_xyz=xyz,
                          centers=centers, boxes=boxes, label_priors=label_priors)
-
-    def path(self, index: int) -> Path:
-        return self.root / self.names[index]
 
     def load_depth(self, index: int) -> np.ndarray:
         return read_msra_bin(self.path(index), self.spec.image_size)

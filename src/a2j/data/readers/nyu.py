@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import check_shape, load_mat, read_image
+from a2j.data.readers.files import check_image_size, check_shape, check_split, load_mat, read_image
 from a2j.data.specs import get_spec
 
 __all__ = ["NYUReader"]
@@ -52,8 +52,7 @@ class NYUReader(Reader):
         boxes: PathLike | None = None,
         label_priors: bool = True,
     ) -> None:
-        if split not in _SPLITS:
-            raise ValueError(f"nyu: unknown split {split!r}; expected one of {_SPLITS}")
+        check_split("nyu", split, _SPLITS)
         if int(kinect) not in (1, 2, 3):
             raise ValueError(f"nyu: kinect must be 1, 2 or 3, got {kinect!r}")
         if joints not in ("protocol", "all"):
@@ -86,18 +85,13 @@ class NYUReader(Reader):
         super().__init__(root, split, spec, names, joints_uvd=uvd, joints_xyz=xyz,
                          centers=centers, boxes=boxes, label_priors=label_priors)
 
-    def path(self, index: int) -> Path:
-        return self.root / self.names[index]
-
     def load_depth(self, index: int) -> np.ndarray:
         path = self.path(index)
         img = read_image(path)
         if img.ndim != 3 or img.shape[2] < 3 or img.dtype != np.uint8:
             raise ValueError(f"{path}: expected an 8-bit RGB PNG (depth in green/blue), got {img.dtype} "
                              f"with shape {img.shape}")
-        W, H = self.spec.image_size
-        if img.shape[:2] != (H, W):
-            raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, expected {W}x{H}")
+        check_image_size(path, img, self.spec.image_size)
         # OpenCV gives BGR: channel 1 is green (high byte), channel 0 blue (low byte).
         depth = (img[:, :, 1].astype(np.uint16) << 8) | img[:, :, 0]
         return depth.astype(np.float32)

@@ -126,6 +126,7 @@ def place_hand(preset: ScenePreset, rng: np.random.Generator, extended: tuple[bo
 # World (x, y up, z) -> OpenCV camera axes for a ceiling camera looking down.
 _TOP_BASE = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 _REQUIRED = ("head", "neck", "spine", "pelvis")
+_BODY_DRAWS = 20  # poses tried before a frame keeps one that does not fit
 
 
 def _look_at(cam: np.ndarray, target: np.ndarray, roll: float) -> np.ndarray:
@@ -150,30 +151,39 @@ def _body_camera(preset: ScenePreset, rng: np.random.Generator, target: np.ndarr
 
 
 def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
-    """A random body pose on the floor, seen from the front/side or from above, with walls."""
+    """A random body pose on the floor, seen from the front/side or from above, with walls.
+
+    The required joints (all labelled ones with ``preset.require_all_joints``) must project inside
+    the image: up to 40 positions are tried per drawn pose, distance and heading, and when none
+    fits (a near person or outstretched arms) a new pose is drawn, up to ``_BODY_DRAWS`` times."""
     intr = _abs_intrinsics(preset.intrinsics)
     w, h = preset.image_size
-    pose = body.sample_body_pose(rng)
-    pts, caps = body.build_body(pose, height_scale=rng.uniform(0.86, 1.1), girth=rng.uniform(0.85, 1.2))
-    if preset.require_all_joints:
-        required = list(np.flatnonzero(joint_set(preset.joint_set).weights.any(axis=0)))
-    else:
-        required = [body.point_index(n) for n in _REQUIRED]
     top = preset.view == "top"
-    yaw = rng.uniform(-180, 180) if (top or rng.random() < 0.2) else 180.0 + rng.normal(0, 35)
-    r_body = rot_y(deg(yaw))
-    dist = rng.uniform(*preset.distance_mm)
     pos = np.zeros(3)
     rot_c, cam = np.eye(3), np.zeros(3)
-    for attempt in range(40):
-        spread = 1.0 if attempt < 30 else 0.2
-        if top:
-            pos = np.array([rng.uniform(-450, 450), 0.0, rng.uniform(-450, 450)]) * spread
+    for _ in range(_BODY_DRAWS):
+        pose = body.sample_body_pose(rng)
+        pts, caps = body.build_body(pose, height_scale=rng.uniform(0.86, 1.1), girth=rng.uniform(0.85, 1.2))
+        if preset.require_all_joints:
+            required = list(np.flatnonzero(joint_set(preset.joint_set).weights.any(axis=0)))
         else:
-            pos = np.array([rng.uniform(-0.3, 0.3) * dist * spread, 0.0, dist])
-        rot_c, cam = _body_camera(preset, rng, pts[body.point_index("spine")] @ r_body.T + pos)
-        cam_pts = (pts @ r_body.T + pos - cam) @ rot_c.T
-        if _inside(_project(cam_pts[required], intr), (w, h), 2.0):
+            required = [body.point_index(n) for n in _REQUIRED]
+        yaw = rng.uniform(-180, 180) if (top or rng.random() < 0.2) else 180.0 + rng.normal(0, 35)
+        r_body = rot_y(deg(yaw))
+        dist = rng.uniform(*preset.distance_mm)
+        fits = False
+        for attempt in range(40):
+            spread = 1.0 if attempt < 30 else 0.2
+            if top:
+                pos = np.array([rng.uniform(-450, 450), 0.0, rng.uniform(-450, 450)]) * spread
+            else:
+                pos = np.array([rng.uniform(-0.3, 0.3) * dist * spread, 0.0, dist])
+            rot_c, cam = _body_camera(preset, rng, pts[body.point_index("spine")] @ r_body.T + pos)
+            cam_pts = (pts @ r_body.T + pos - cam) @ rot_c.T
+            fits = _inside(_project(cam_pts[required], intr), (w, h), 2.0)
+            if fits:
+                break
+        if fits:
             break
     points = (pts @ r_body.T + pos - cam) @ rot_c.T
     model = caps.transformed(r_body, pos).transformed(np.eye(3), -cam).transformed(rot_c, np.zeros(3))

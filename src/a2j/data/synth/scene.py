@@ -58,9 +58,9 @@ _PRESETS: dict[str, tuple[str | None, dict]] = {
     "hands2017": ("hands2017", dict(kind="hand", view="front", joint_set="hands2017", distance_mm=(300.0, 650.0),
                                     sensor=_HAND_SENSOR)),
     "itop-side": ("itop-side", dict(kind="body", view="side", joint_set="itop", distance_mm=(1800.0, 4000.0),
-                                    sensor=_BODY_SENSOR, invalid_every=16)),
+                                    sensor=_BODY_SENSOR, invalid_every=16, require_all_joints=True)),
     "itop-top": ("itop-top", dict(kind="body", view="top", joint_set="itop", distance_mm=(2600.0, 3400.0),
-                                  sensor=_BODY_SENSOR, invalid_every=16)),
+                                  sensor=_BODY_SENSOR, invalid_every=16, require_all_joints=True)),
     "k2hpd": ("k2hpd", dict(kind="body", view="side", joint_set="k2hpd", distance_mm=(2000.0, 4000.0),
                             sensor=replace(_BODY_SENSOR, max_range_mm=4500.0), intrinsics=_K2HPD_CAMERA,
                             require_all_joints=True)),
@@ -69,7 +69,7 @@ _PRESETS: dict[str, tuple[str | None, dict]] = {
                                depth_unit="mm")),
     "custom-body": (None, dict(kind="body", view="side", joint_set="custom-body", distance_mm=(1800.0, 4000.0),
                                sensor=_BODY_SENSOR, intrinsics=_CUSTOM_CAMERA, image_size=(640, 480),
-                               depth_unit="mm")),
+                               depth_unit="mm", require_all_joints=True)),
 }
 PRESET_NAMES: tuple[str, ...] = tuple(_PRESETS)
 
