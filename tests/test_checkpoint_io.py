@@ -135,3 +135,28 @@ def test_bad_files(model, tmp_path) -> None:
     torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pth")
     with pytest.raises(ValueError, match="neither an a2j Lightning checkpoint nor an authors'"):
         load_checkpoint(tmp_path / "other.pth")
+
+
+def test_written_file_has_normal_permissions(model, tmp_path) -> None:
+    # The temporary file of an atomic write is private (0600); the checkpoint must follow the umask.
+    old = os.umask(0o022)
+    try:
+        path = save_checkpoint(tmp_path / "shared.safetensors", model, metadata_for("nyu", "resnet18"))
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_bad_metadata_fields_name_the_file(model, tmp_path) -> None:
+    import json
+
+    from safetensors.torch import save_file
+
+    state = {k: v.contiguous() for k, v in model.state_dict().items()}
+    for field, value, match in [("architecture", "resnet99", "unknown A2J architecture 'resnet99'"),
+                                ("num_joints", "many", "must be integers")]:
+        meta = dict(metadata_for("nyu", "resnet18"), **{field: value})
+        path = tmp_path / f"bad_{field}.safetensors"
+        save_file(state, str(path), metadata={"a2j_format": "1", "a2j_metadata": json.dumps(meta)})
+        with pytest.raises(ValueError, match=rf"bad_{field}\.safetensors: .*{match}"):
+            load_checkpoint(path)

@@ -64,6 +64,8 @@ def test_compare_writes_sorted_tables_and_figures(tmp_path, capsys):
              or line.startswith("| 2 ") or line.startswith("| 3 ")][:3]
     assert order == ["method 1", "method 2", "mine"]  # 3, 6, 9 mm: best first
     assert "| 1 | method 1 | **3.000** |" in md and "SR ≤10 mm (%)" in md
+    # rank, method and file left-aligned; mean error and the four success rates right-aligned
+    assert "|---|---|---:|---:|---:|---:|---:|---|" in md.splitlines()
     results = json.loads((out / "results.json").read_text())
     assert results["mine"]["mean_error_mm"] == pytest.approx(9.0, abs=1e-4)
     for name in ("success_rate.png", "per_joint_error.png", "mean_error.png"):

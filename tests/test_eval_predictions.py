@@ -146,3 +146,21 @@ def test_itop_labels_h5_keeps_valid_frames(tmp_path):
     assert kp.coords == "xyz" and len(kp) == 4 and kp.valid.tolist() == [True, False, True, True, False, True]
     np.testing.assert_array_equal(kp.values, xyz[valid.astype(bool)].astype(np.float64))
     assert kp.frames == ["00_00000", "02_00002", "03_00003", "05_00005"]
+
+
+def test_a2j_npz_for_a_custom_dataset_spec(tmp_path):
+    # Custom datasets (meta.json) are DatasetSpec objects outside DATASETS: write and evaluate by spec.
+    from dataclasses import replace
+
+    from a2j.data.specs import get_spec
+    from a2j.evaluation import evaluate_files
+
+    spec = replace(get_spec("icvl"), name="my-hands", joint_names=tuple(f"j{i}" for i in range(16)))
+    uvd = _uvd(n=3, k=16) * [0.5, 0.4, 1.0]  # inside a 320x240 frame
+    path = tmp_path / "custom.npz"
+    P.write_a2j_predictions(path, uvd, dataset=spec)
+    meta = P.read_keypoints(path).metadata
+    assert meta["dataset"] == "my-hands" and meta["joint_names"][3] == "j3"
+    assert evaluate_files(spec, path, path)["mean_error_mm"] == 0.0
+    with pytest.raises(ValueError, match="unknown dataset 'my-hands'"):
+        P.write_a2j_predictions(path, uvd, dataset="my-hands")  # a name alone cannot be looked up

@@ -8,7 +8,7 @@ import scipy.io as sio
 
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import get_spec
-from a2j.evaluation import evaluate, evaluate_files
+from a2j.evaluation import evaluate, evaluate_files, load_uvd
 from a2j.evaluation.predictions import write_hands2017, write_result_uvd_mat, write_uvd_txt
 
 
@@ -238,3 +238,49 @@ def test_named_frames_are_matched_by_name(tmp_path):
     write_hands2017(tmp_path / "part.txt", xyz[:3], frames=names[:3])
     with pytest.raises(ValueError, match=r"part.txt: no prediction for 1 ground-truth frame\(s\), first 'image_D0+4"):
         evaluate_files("hands2017", tmp_path / "part.txt", tmp_path / "gt.txt")
+
+
+# --------------------------------------------------------------------------- pixel <-> camera
+# Each dataset's projection, typed from A2J.md §5 (not read from a2j's specs): u, v, Z -> X, Y.
+_PROJECTIONS = {
+    "nyu": lambda u, v, z: ((u - 320) * z / 588.03, (v - 240) * z / -587.07),
+    "icvl": lambda u, v, z: ((u - 160) * z / 240.99, (v - 120) * z / 240.96),
+    "hands2017": lambda u, v, z: ((u - 315.944855) * z / 475.065948, (v - 245.287079) * z / 475.065857),
+    "itop-side": lambda u, v, z: ((u - 160) * z * 0.0035, (120 - v) * z * 0.0035),
+    "itop-top": lambda u, v, z: ((u - 160) * z * 0.0035, (120 - v) * z * 0.0035),
+}
+
+
+@pytest.mark.parametrize("name", list(_PROJECTIONS))
+def test_camera_coordinates_are_projected_with_the_datasets_intrinsics(name, tmp_path):
+    spec = get_spec(name)
+    rng = np.random.default_rng(7)
+    w, h = spec.image_size
+    u = rng.uniform(0.3 * w, 0.7 * w, (6, spec.num_joints))
+    v = rng.uniform(0.3 * h, 0.7 * h, (6, spec.num_joints))
+    z = rng.uniform(2.5, 3.5, u.shape) if spec.depth_unit == "m" else rng.uniform(500, 800, u.shape)
+    x, y = _PROJECTIONS[name](u, v, z)
+    np.savetxt(tmp_path / "xyz.txt", np.stack([x, y, z], -1).reshape(6, -1), fmt="%.12g")
+    kp = load_uvd(name, tmp_path / "xyz.txt", coords="xyz")
+    np.testing.assert_allclose(kp.values, np.stack([u, v, z], -1), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", list(_PROJECTIONS))
+def test_pixel_error_becomes_mm_with_the_datasets_focal_lengths(name):
+    # One frame per depth; every joint at the principal point, the prediction 10 px off in u (then v).
+    spec = get_spec(name)
+    depths = [2.5, 3.0] if spec.depth_unit == "m" else [500.0, 800.0]
+    cx, cy = (spec.intrinsics.cx, spec.intrinsics.cy)
+    gt = np.array([[[cx, cy, z]] * spec.num_joints for z in depths])
+    for axis in (0, 1):
+        pred = gt.copy()
+        pred[..., axis] += 10.0
+        # the 3D error of a 10 px step at depth z, from the typed projection (metres -> mm for ITOP)
+        step = [abs(_PROJECTIONS[name](cx + 10 * (axis == 0), cy + 10 * (axis == 1), z)[axis]
+                    - _PROJECTIONS[name](cx, cy, z)[axis]) for z in depths]
+        mm = [s * (1000.0 if spec.depth_unit == "m" else 1.0) for s in step]
+        r = evaluate(name, pred, gt)
+        assert r["mean_error_mm"] == pytest.approx(np.mean(mm), rel=1e-12)
+        if spec.map_threshold_mm is not None:
+            # ITOP: 10 px is 35 mm per metre of depth: 87.5 mm (hit) at 2.5 m, 105 mm (miss) at 3 m
+            assert mm == pytest.approx([87.5, 105.0]) and r["map"] == pytest.approx(0.5)

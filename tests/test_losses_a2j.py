@@ -114,3 +114,19 @@ def test_shape_errors() -> None:
         A2JLoss()(_output(1, 1), torch.tensor([[OFF]]), ANCHORS[:1])
     with pytest.raises(ValueError, match="variant"):
         A2JLoss("fancy")
+
+
+@pytest.mark.parametrize("variant, scale", [("paper", 1.0), ("authors", 0.5)])
+def test_surrounding_loss_trains_the_anchor_weights(variant: str, scale: float) -> None:
+    """Paper eq. (3): loss2 depends on the network only through P̃ = softmax(P), which is not
+    detached (else loss2 would have no gradient at all). By hand, fixture "off", one joint:
+    Σ P̃ S − T = (2, −0.6); dL_1/dx = (1, −0.6); d(Σ P̃ S)_u / dP_a = P̃_a (S_u(a) − 3) = (−0.75, 0.75),
+    d(Σ P̃ S)_v / dP_a = 0 (both anchors at v = 0). "authors" averages the two coordinates: × 0.5."""
+    out = _output(1, 1)
+    logits = out.anchor_logits.requires_grad_()
+    terms = A2JLoss(variant)(out, torch.tensor([[OFF]]), ANCHORS)
+    (grad,) = torch.autograd.grad(terms["surrounding"], logits)
+    assert grad.view(-1).tolist() == pytest.approx([-0.75 * scale, 0.75 * scale])
+    # the joint terms use the fixture's fixed joints: all of the logits' gradient here is loss2's
+    (grad_total,) = torch.autograd.grad(A2JLoss(variant)(out, torch.tensor([[OFF]]), ANCHORS)["total"], logits)
+    torch.testing.assert_close(grad_total, grad)

@@ -198,6 +198,15 @@ def test_official_via_load_checkpoint_and_cli(nyu_file, tmp_path, capsys) -> Non
     x = torch.randn(1, 1, 32, 32)
     with torch.no_grad():
         torch.testing.assert_close(converted(x).joints, model(x).joints, rtol=0, atol=0)
+    assert out.stat().st_mode & 0o044  # a normal file others may read, not the temp file's 0600
+    # An a2j file (even this conversion's own output) is not an authors' checkpoint.
+    assert cli_main(["convert-official", str(out), str(tmp_path / "again.safetensors"), "--dataset", "nyu"]) == 2
+    assert "nyu.safetensors: already an a2j .safetensors checkpoint" in capsys.readouterr().err
+    # The wrong dataset: the message names the file, the mismatch and the dataset the user typed.
+    assert cli_main(["convert-official", str(path), str(tmp_path / "icvl.safetensors"), "--dataset", "icvl"]) == 2
+    err = capsys.readouterr().err
+    assert "NYU.pth: the checkpoint predicts 14 joints" in err and "dataset 'icvl': 16 joints, 3D" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nyu.safetensors"]
 
 
 # ----------------------------------------------------------------------------- errors
@@ -211,8 +220,8 @@ def test_2d_file_as_3d_and_back(nyu_file, k2hpd_file) -> None:
         load_official_checkpoint(k2hpd_file[0], 19, depth=True)
     with pytest.raises(ValueError, match=r"NYU\.pth: a 3D checkpoint"):
         load_official_checkpoint(nyu_file[0], 14, depth=False)
-    with pytest.raises(ValueError, match="2D checkpoint"):  # a 2D file given a 3D dataset's spec
-        load_checkpoint(k2hpd_file[0], dataset="itop-side")
+    with pytest.raises(ValueError, match=r"2D checkpoint.*\(dataset 'itop-side': 15 joints, 3D\)"):
+        load_checkpoint(k2hpd_file[0], dataset="itop-side")  # a 2D file given a 3D dataset's spec
 
 
 @pytest.mark.parametrize("which", ["nyu", "k2hpd"])  # zip and legacy formats

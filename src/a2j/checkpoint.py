@@ -28,7 +28,9 @@ from a2j.data.specs import DatasetSpec, get_spec
 from a2j.models.a2j import A2J, build_a2j, load_state
 from a2j.models.official import is_official_state_dict, official_to_a2j, read_state_dict
 
-__all__ = ["FORMAT_VERSION", "metadata_for", "save_checkpoint", "load_checkpoint", "read_metadata"]
+__all__ = [
+    "FORMAT_VERSION", "metadata_for", "save_checkpoint", "load_checkpoint", "read_metadata", "checkpoint_format",
+]
 
 FORMAT_VERSION = "1"
 _REQUIRED = ("architecture", "num_joints", "depth")
@@ -103,12 +105,24 @@ def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> P
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; a checkpoint is a normal, shareable file
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def checkpoint_format(path: str | Path) -> str:
+    """What a file holds, from its first bytes: "safetensors", "torch" (zip or legacy pickle) or "unknown"."""
+    return _file_kind(Path(path))
 
 
 def _file_kind(path: Path) -> str:
@@ -149,16 +163,28 @@ def _check_metadata(meta: Any, path: Path) -> dict[str, Any]:
     return meta
 
 
-def _build(meta: dict[str, Any]) -> A2J:
+def _build(meta: dict[str, Any], path: Path) -> A2J:
+    """An A2J (meta device) as the metadata describes; ValueError naming ``path`` and the bad field."""
     options = {k: v for k, v in (meta.get("model_options") or {}).items() if k in _OPTION_KEYS}
-    with torch.device("meta"):  # skip the random init; load_state fills every tensor
-        return build_a2j(
-        str(meta["architecture"]),
-        num_joints=int(meta["num_joints"]),
-        depth=bool(meta["depth"]),
-        input_size=int(meta.get("input_size") or 176),
-        **options,
-    )
+    try:
+        num_joints = int(meta["num_joints"])
+        input_size = int(meta.get("input_size") or 176)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{path}: a2j_metadata fields num_joints={meta['num_joints']!r} / input_size={meta.get('input_size')!r} "
+            "must be integers"
+        ) from None
+    try:
+        with torch.device("meta"):  # skip the random init; load_state fills every tensor
+            return build_a2j(
+                str(meta["architecture"]),
+                num_joints=num_joints,
+                depth=bool(meta["depth"]),
+                input_size=input_size,
+                **options,
+            )
+    except ValueError as err:
+        raise ValueError(f"{path}: a2j_metadata does not describe a buildable model: {err}") from None
 
 
 def _check_dataset(meta: dict[str, Any], dataset: str | None, path: Path) -> None:
@@ -184,7 +210,7 @@ def load_checkpoint(
     if kind == "safetensors":
         meta = read_metadata(path)
         _check_dataset(meta, dataset, path)
-        model = _build(meta)
+        model = _build(meta, path)
         try:
             with safe_open(str(path), framework="pt", device="cpu") as f:
                 state = {k: f.get_tensor(k) for k in f.keys()}
@@ -204,7 +230,7 @@ def load_checkpoint(
             }
             if not state:
                 raise ValueError(f"{path}: Lightning checkpoint has no 'model.*' entries in its state_dict")
-            model = _build(meta)
+            model = _build(meta, path)
             load_state(model, state, str(path))
         elif isinstance(obj, dict) and isinstance(obj.get("state_dict"), dict):
             raise ValueError(f"{path}: a Lightning checkpoint without 'a2j_metadata'; was it written by `a2j train`?")
@@ -217,9 +243,14 @@ def load_checkpoint(
                     "(e.g. 'nyu', 'itop-side', 'k2hpd')"
                 )
             spec = get_spec(dataset)
-            arch, state = official_to_a2j(obj, spec.num_joints, not spec.is_2d, source=str(path))
+            try:
+                arch, state = official_to_a2j(obj, spec.num_joints, not spec.is_2d, source=str(path))
+            except ValueError as err:
+                # Say which dataset asked for those joints: the user typed a dataset, not a joint count.
+                kind = "2D" if spec.is_2d else "3D"
+                raise ValueError(f"{err} (dataset {spec.name!r}: {spec.num_joints} joints, {kind})") from None
             meta = metadata_for(spec, arch, preprocessing="authors", source=path.name)
-            model = _build(meta)
+            model = _build(meta, path)
             load_state(model, state, str(path))
         else:
             raise ValueError(f"{path}: a PyTorch file that is neither an a2j Lightning checkpoint nor an authors' A2J")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 HELP = "convert an authors' released A2J .pth checkpoint into a2j's .safetensors format"
 
@@ -17,11 +18,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.checkpoint import load_checkpoint, save_checkpoint
+    from a2j.checkpoint import checkpoint_format, load_checkpoint, save_checkpoint
 
-    model, meta = load_checkpoint(args.input, dataset=args.dataset)
+    source = Path(args.input)
+    if not source.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {source}")
+    if checkpoint_format(source) == "safetensors":  # also an earlier conversion: nothing to convert
+        raise ValueError(f"{source}: already an a2j .safetensors checkpoint, not an authors' .pth file")
+    model, meta = load_checkpoint(source, dataset=args.dataset)
     if meta.get("preprocessing") != "authors":
-        raise ValueError(f"{args.input}: not an authors' checkpoint (it is already in a2j's format)")
+        raise ValueError(f"{source}: not an authors' checkpoint (it is an a2j training checkpoint)")
     out = save_checkpoint(args.output, model, meta)
     print(
         f"wrote {out}: {meta['architecture']} A2J, {meta['num_joints']} joints, "

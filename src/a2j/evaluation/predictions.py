@@ -26,9 +26,12 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from a2j.data.specs import DatasetSpec
 
 __all__ = [
     "Keypoints",
@@ -311,14 +314,17 @@ def write_a2j_predictions(
     path: str | Path,
     uvd: np.ndarray,
     *,
-    dataset: str,
+    dataset: str | DatasetSpec,
     frames: Sequence[str] | None = None,
     metadata: dict[str, Any] | None = None,
 ) -> None:
-    """Write a2j's ``.npz``: ``uvd`` (N, K, C) in image pixels + the dataset's depth unit, atomically."""
-    from a2j.data.specs import get_spec
+    """Write a2j's ``.npz``: ``uvd`` (N, K, C) in image pixels + the dataset's depth unit, atomically.
 
-    spec = get_spec(dataset)
+    ``dataset``: a name in ``DATASETS`` or a ``DatasetSpec`` (custom datasets read from a meta.json).
+    """
+    from a2j.data.specs import DatasetSpec, get_spec
+
+    spec = dataset if isinstance(dataset, DatasetSpec) else get_spec(dataset)
     uvd = np.asarray(uvd, dtype=np.float64)
     if uvd.ndim != 3 or uvd.shape[1] != spec.num_joints or not np.isfinite(uvd).all():
         raise ValueError(

@@ -123,7 +123,8 @@ def _sort_key(result: dict[str, Any]) -> float:
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]], best: dict[int, int]) -> list[str]:
     """Markdown table; ``best`` maps a column to the row whose cell is set in bold."""
-    align = ["---" if i < 2 else "---:" for i in range(len(header))]  # numbers right-aligned
+    # numbers right-aligned; rank, method and file name left-aligned
+    align = ["---" if i < 2 or name == "File" else "---:" for i, name in enumerate(header)]
     out = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
     for r, row in enumerate(rows):
         cells = [f"**{c}**" if best.get(j) == r and len(rows) > 1 else c for j, c in enumerate(row)]
@@ -171,7 +172,7 @@ def markdown_report(spec: DatasetSpec, results: Sequence[MethodResult], gt_path:
             for i, r in enumerate(results)]
     lines += ["## Summary", "", *_table(header, rows, best), ""]
     if _reports_success(spec):
-        lines += ["SR ≤t: fraction of frames whose maximum joint error is at most t.", ""]
+        lines += ["SR ≤t: percentage of frames whose maximum joint error is at most t mm.", ""]
 
     if "per_group_map" in results[0].metrics:
         groups = list(results[0].metrics["per_group_map"])

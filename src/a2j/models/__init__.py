@@ -10,6 +10,8 @@ Example::
 
 from __future__ import annotations
 
+from typing import Any
+
 from a2j.models.a2j import (
     A2J,
     A2JOutput,
@@ -38,7 +40,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     # The official-checkpoint loader is imported on first use only.
     if name == "load_official_checkpoint":
         from a2j.models.official import load_official_checkpoint
