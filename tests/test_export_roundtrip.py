@@ -91,6 +91,38 @@ def test_onnx_metadata_and_predictor_backend(exported):
     np.testing.assert_allclose(b.joints_xyz, a.joints_xyz, atol=1e-3)
 
 
+def test_backend_follows_the_file_by_default(exported, tmp_path, capsys):
+    # a new user passes the exported file alone: no backend= / --backend needed
+    root, _ = exported
+    assert Predictor(root / "tiny.safetensors").backend == "torch"
+    assert Predictor(root / "tiny.onnx").backend == "onnxruntime"
+    assert Predictor(root / "tiny.pt").backend == "torchscript"
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    np.save(frames / "hand.npy", synthetic_frame(get_spec("nyu"), seed=4)[0])
+    assert main(["predict", str(root / "tiny.pt"), str(frames), "--out", str(tmp_path / "o"), "--no-overlay"]) == 0
+    assert (tmp_path / "o" / "hand.json").is_file()
+    capsys.readouterr()
+
+
+def test_exported_and_predicted_files_have_normal_permissions(exported, tmp_path):
+    # atomic writes go through mkstemp (mode 0600); the published files must follow the umask
+    import os
+
+    root, _ = exported
+    old = os.umask(0o022)
+    try:
+        np.save(tmp_path / "hand.npy", synthetic_frame(get_spec("nyu"), seed=4)[0])
+        assert main(["predict", str(root / "tiny.safetensors"), str(tmp_path / "hand.npy"), "--out",
+                     str(tmp_path / "o")]) == 0
+    finally:
+        os.umask(old)
+    for path in (tmp_path / "o").iterdir():  # JSON, overlay PNG, CSV
+        assert path.stat().st_mode & 0o777 == 0o644, path
+    for path in (root / "tiny.onnx", root / "tiny.pt"):  # exported by the fixture under the process umask
+        assert path.stat().st_mode & 0o777 == 0o666 & ~old, path
+
+
 def test_int8_copy_keeps_metadata_and_stays_close(exported, tmp_path):
     import onnxruntime as ort
 

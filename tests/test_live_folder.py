@@ -46,8 +46,26 @@ def test_folder_source_processes_every_frame(setup, tmp_path):
     stats = run_live(Predictor(ckpt), folder_source(frames), save=tmp_path, log=logs.append)
     assert stats["frames"] == 4 and stats["skipped"] == 1 and stats["fps"] > 0
     assert sorted(p.name for p in tmp_path.glob("*.png")) == [f"image_{i:04d}.png" for i in range(4)]
-    assert any("image_0002b" in line and "no depth" in line for line in logs)
+    skipped = [line for line in logs if "image_0002b" in line]
+    assert len(skipped) == 1 and "no depth" in skipped[0] and skipped[0].count("image_0002b") == 1  # named once
     assert "FPS overall" in logs[-1]
+
+
+def test_unreadable_frame_is_skipped_and_the_replay_goes_on(setup, tmp_path):
+    ckpt, frames = setup
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a_levels.png"), np.full((240, 320), 90, np.uint8))  # 8-bit: not mm
+    (folder / "b_cut.npy").write_bytes(b"\x93NUMPY")                            # a truncated file
+    cv2.imwrite(str(folder / "c_hand.png"), cv2.imread(str(frames / "image_0000.png"), cv2.IMREAD_UNCHANGED))
+    logs: list[str] = []
+    predictor = Predictor(ckpt)
+    stats = run_live(predictor, folder_source(folder, unit="mm"), log=logs.append)
+    assert stats["frames"] == 1 and stats["skipped"] == 2
+    assert any("a_levels.png: an 8-bit gray PNG" in line for line in logs)
+    assert any("b_cut.npy: not a readable .npy" in line for line in logs)
+    with pytest.raises(ValueError, match=r"a_levels\.png"):  # --stop-on-bad
+        run_live(predictor, folder_source(folder, unit="mm"), skip_bad=False, log=logs.append)
 
 
 def test_cli_loop_stops_after_max_frames(setup, tmp_path, capsys):

@@ -107,3 +107,36 @@ def test_skip_bad_goes_on_and_reports(tmp_path, capsys):
     assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o"), "--skip-bad"]) == 0
     assert "skipped" in capsys.readouterr().err and (tmp_path / "o" / "hand.json").is_file()
     assert not (tmp_path / "o" / "empty.json").exists()
+
+
+def test_error_stands_on_its_own_line_after_the_progress_bar(tmp_path, capsys):
+    ckpt = _ckpt(tmp_path / "itop.safetensors", "itop-side")
+    depth, _, _ = synthetic_frame(get_spec("itop-side"), seed=0)
+    path = tmp_path / "ITOP_side_test_depth_map.h5"
+    with h5py.File(path, "w") as f:
+        f.create_dataset("data", data=np.stack([depth, depth]).astype(np.float16))
+    # a box right of the 320x240 frame: refused, and the message names the frame of the file
+    assert main(["predict", ckpt, str(path), "--box", "400,20,500,230", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    pieces = err.replace("\r", "\n").split("\n")
+    assert any(p.startswith(f"a2j predict: error: {path}[0]: itop-side: crop box") for p in pieces), err
+    assert "100%" not in err  # the bar does not claim to have finished
+
+
+def test_skip_bad_also_skips_unreadable_and_8bit_frames(tmp_path, capsys):
+    ckpt = _ckpt(tmp_path / "nyu.safetensors", "nyu")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "hand.png"), synthetic_frame(get_spec("nyu"), seed=0)[0].astype(np.uint16))
+    cv2.imwrite(str(frames / "levels.png"), np.full((480, 640), 100, np.uint8))  # 8-bit: not mm
+    assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o")]) == 2
+    assert "levels.png: an 8-bit gray PNG" in capsys.readouterr().err
+    (frames / "cut.npy").write_bytes(b"\x93NUMPY")  # a truncated download
+    assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o")]) == 2
+    assert "cut.npy: not a readable .npy" in capsys.readouterr().err  # found while listing the inputs
+    assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o"), "--skip-bad"]) == 0
+    err = capsys.readouterr().err
+    line = next(s for s in err.splitlines() if "levels.png" in s)
+    assert line.startswith("skipped: ") and line.count("levels.png") == 1  # named once
+    assert any(s.startswith("skipped: ") and "cut.npy: not a readable" in s for s in err.splitlines())
+    assert (tmp_path / "o" / "hand.json").is_file() and not (tmp_path / "o" / "levels.json").exists()

@@ -28,3 +28,31 @@ def test_zoomed_region_places_joint_and_anchor():
 def test_full_frame_scale_for_small_frames():
     image = draw_overlay(np.ones((240, 320), np.float32), np.zeros((0, 2)), ())
     assert image.shape == (480, 640, 3)  # integer scale 2 brings the long side to >= 640
+
+
+def test_anchor_panel_marks_joint_anchors_and_grid_like_the_paper():
+    # Fig. 1 / Fig. 5 conventions: grey anchor grid, red informative anchors, yellow square joint.
+    depth = np.full((100, 200), 500.0, dtype=np.float32)  # a flat object: the depth colour is uniform
+    image = draw_overlay(depth, np.array([[70.0, 30.0], [90.0, 50.0]]), ((0, 1),), anchors_uv=np.array([[90.0, 30.0]]),
+                         anchor_weights=np.array([0.5]), highlight=0, grid_uv=np.array([[64.0, 52.0]]),
+                         faint_skeleton=True, region=(60, 20, 100, 60), out_size=400)
+
+    def at(u, v):  # output pixel of image point (u, v) at scale 10
+        return image[int(round((v + 0.5 - 20) * 10 - 0.5)), int(round((u + 0.5 - 60) * 10 - 0.5))].astype(int)
+
+    b, g, r = at(70, 30)
+    assert (b, g, r) == (0, 255, 255)                        # the joint: a yellow square (BGR)
+    b, g, r = at(90, 30)
+    assert r > 150 and r > g + 80 and r > b + 80             # its informative anchor: red
+    assert tuple(at(64, 52)) == (120, 120, 120)              # an anchor of the grid: grey
+    background = tuple(at(80, 58))
+    assert background != (120, 120, 120) and sum(background) > 0  # the depth colour elsewhere
+
+
+def test_label_band_stays_readable_on_bright_depth():
+    image = draw_overlay(np.full((50, 50), 500.0, np.float32), np.zeros((0, 2)), (), depth_range=(500.0, 900.0),
+                         label=["first line", "second line"], out_size=400)
+    band = image[8:24, 6:60].reshape(-1, 3).astype(int)
+    # dark band behind white text, whatever the depth colour (here the nearest, brightest one)
+    assert (band.sum(axis=1) < 120).mean() > 0.5 and (band.min(axis=1) > 200).any()
+    assert (image[29:45, 6:60].reshape(-1, 3).sum(axis=1) < 120).mean() > 0.5  # the second line's band

@@ -96,3 +96,46 @@ def test_unsupported_and_missing_inputs(tmp_path):
         list_frames([tmp_path / "missing.png"])
     with pytest.raises(FileNotFoundError, match="holds no depth frames"):
         list_frames([tmp_path])
+
+
+def test_8bit_gray_png_is_refused_for_metric_models(tmp_path):
+    # 0-255 levels read as mm would pass the unit check (a "hand" at 100 mm) and give a garbage pose
+    cv2.imwrite(str(tmp_path / "k2hpd.png"), np.full((4, 5), 120, np.uint8))
+    for unit in ("mm", "m"):
+        message = rf"k2hpd\.png: an 8-bit gray PNG holds 0-255 depth levels, not depth in {unit};"
+        with pytest.raises(ValueError, match=message):
+            read_depth(tmp_path / "k2hpd.png", unit=unit)
+    assert read_depth(tmp_path / "k2hpd.png", unit="uint8")[0, 0] == 120.0  # K2HPD's own unit
+    ref = list_frames([tmp_path])[0]
+    assert ref.load()[0, 0] == 120.0  # no unit given: read as stored
+
+
+def test_broken_npy_and_h5_files_name_the_file(tmp_path):
+    np.save(tmp_path / "good.npy", np.ones((4, 5), np.float32))
+    (tmp_path / "cut.npy").write_bytes((tmp_path / "good.npy").read_bytes()[:60])
+    with pytest.raises(ValueError, match=r"cut\.npy: not a readable \.npy depth array"):
+        list_frames([tmp_path / "cut.npy"])
+    np.save(tmp_path / "objects.npy", np.array([{"a": 1}], dtype=object))
+    with pytest.raises(ValueError, match=r"objects\.npy: not a readable \.npy"):
+        read_depth(tmp_path / "objects.npy")
+    with h5py.File(tmp_path / "full.h5", "w") as f:
+        f.create_dataset("data", data=np.ones((2, 4, 5), np.float16))
+    (tmp_path / "cut.h5").write_bytes((tmp_path / "full.h5").read_bytes()[:1000])
+    with pytest.raises(ValueError, match=r"cut\.h5: not a readable HDF5 file"):
+        list_frames([tmp_path / "cut.h5"])
+    with pytest.raises(ValueError, match=r"cut\.h5: not a readable HDF5 file"):
+        read_depth(tmp_path / "cut.h5", 0)
+
+
+def test_frames_and_nyu_reader_decode_packed_png_alike(tmp_path):
+    # one decoder for both: an RGB PNG read by `a2j predict` and by the NYU dataset reader agree
+    from a2j.data.readers.nyu import unpack_nyu_depth
+
+    rng = np.random.default_rng(0)
+    bgr = rng.integers(0, 256, size=(3, 4, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "depth_1_0000001.png"), bgr)
+    expected = bgr[:, :, 1].astype(np.float32) * 256 + bgr[:, :, 0]  # green high byte, blue low byte
+    np.testing.assert_array_equal(read_png(tmp_path / "depth_1_0000001.png", "packed"), expected)
+    np.testing.assert_array_equal(unpack_nyu_depth(bgr, "x.png"), expected)
+    with pytest.raises(ValueError, match=r"x\.png: expected an 8-bit RGB PNG"):
+        unpack_nyu_depth(np.zeros((3, 4), np.uint16), "x.png")

@@ -136,6 +136,9 @@ def test_wrong_units_and_empty_frames_are_refused(nyu, tmp_path):
     far[2] += 1000.0  # a centre 1 m behind the hand: nothing inside the cube
     with pytest.raises(ValueError, match=r"no object in range"):
         nyu.predict(depth, center=far)
+    outside = np.array([-500.0, 100.0, center[2]])  # a given centre whose cube lies left of the image
+    with pytest.raises(ValueError, match=r"^left\.png: nyu: crop box .* lies outside the 640x480 image"):
+        nyu.predict(depth, center=outside, name="left.png")
     body = Predictor(_checkpoint(tmp_path / "itop.safetensors", "itop-side"))
     body_depth, _, _ = synthetic_frame(body.spec, seed=0)
     with pytest.raises(ValueError, match=r"millimetres.*expects metres"):

@@ -34,7 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.cli.predict import backend_for
     from a2j.inference.live import folder_source, realsense_source, run_live
     from a2j.inference.outputs import resolve_joint
     from a2j.inference.predictor import Predictor
@@ -45,11 +44,12 @@ def run(args: argparse.Namespace) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    predictor = Predictor(args.checkpoint, device=args.device, backend=backend_for(args.checkpoint, args.backend),
+    predictor = Predictor(args.checkpoint, device=args.device, backend=args.backend,
                           dataset=args.dataset, threads=args.threads)
     joint = resolve_joint(args.anchor_joint, predictor.spec.joint_names)
     if args.source == "folder":
-        frames = folder_source(args.path, loop=args.loop, depth_scale=args.depth_scale)
+        frames = folder_source(args.path, loop=args.loop, depth_scale=args.depth_scale,
+                               unit=predictor.spec.depth_unit if args.depth_scale == 1.0 else None)
     else:
         frames = realsense_source(predictor.spec.depth_unit, width=args.width, height=args.height, fps=args.fps,
                                   serial=args.serial)

@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     prior.add_argument("--centers", metavar="FILE", help="one centre per frame (.mat centre_pixel, .npy, text)")
     prior.add_argument("--boxes", metavar="FILE", help="one box per frame (.mat FRbndbox_test/bndbox, .npy, text)")
     parser.add_argument("--backend", choices=("auto", "torch", "torchscript", "onnxruntime"), default="auto",
-                        help="auto: onnxruntime for .onnx files, torch otherwise")
+                        help="auto: onnxruntime for .onnx files, torchscript for exported .pt files, torch otherwise")
     parser.add_argument("--threads", type=int, default=None,
                         help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
     parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
@@ -63,61 +63,94 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="report unusable frames (wrong units, no object) and go on instead of stopping")
 
 
-def backend_for(path: str | Path, choice: str) -> str:
-    return ("onnxruntime" if Path(path).suffix.lower() == ".onnx" else "torch") if choice == "auto" else choice
-
-
 def authors_dataset(path: str | Path, preset: str | None) -> str | None:
     """``--preset`` doubles as the dataset of an authors' checkpoint (they record none)."""
     return preset if Path(path).suffix.lower() in (".pth", ".tar") else None
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
     from tqdm import tqdm
 
     from a2j.camera import Intrinsics
     from a2j.data.specs import get_spec
-    from a2j.inference.draw import write_png
     from a2j.inference.frames import list_frames
-    from a2j.inference.outputs import overlay_image, resolve_joint, safe_name, write_json, write_table
+    from a2j.inference.outputs import resolve_joint, write_table
     from a2j.inference.predictor import Predictor
 
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
-    predictor = Predictor(args.checkpoint, device=args.device, backend=backend_for(args.checkpoint, args.backend),
+    predictor = Predictor(args.checkpoint, device=args.device, backend=args.backend,
                           dataset=authors_dataset(args.checkpoint, args.preset), batch_size=args.batch_size,
                           threads=args.threads)
     spec = predictor.spec
     intrinsics = (Intrinsics.parse(args.intrinsics) if args.intrinsics
                   else get_spec(args.preset).intrinsics if args.preset else None)
     joint = resolve_joint(args.anchor_joint, spec.joint_names)
-    refs = list_frames(args.inputs, png_mode=args.png_mode)
+    refs = list_frames(args.inputs, png_mode=args.png_mode, defer_errors=args.skip_bad)
     priors = None
     if args.centers or args.boxes:
         from a2j.data.priors import read_boxes, read_centers
 
         priors = read_centers(args.centers) if args.centers else read_boxes(args.boxes)
         if len(priors) != len(refs):
-            raise ValueError(f"{args.centers or args.boxes}: {len(priors)} priors for {len(refs)} frames")
+            raise ValueError(f"{args.centers or args.boxes}: {len(priors)} priors for {len(refs)} frames (one per "
+                             "input frame, in order; a dataset's prior file listing only its valid or test frames "
+                             "fits `a2j test`, not the raw depth file)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
+    # With --depth-scale the user vouches for the values' unit; without it, 8-bit PNGs are refused for metric models.
+    unit = spec.depth_unit if args.depth_scale == 1.0 else None
     names: dict[str, int] = {}
     results, failures = [], []
     bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
+    try:
+        _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures)
+    except BaseException:
+        bar.leave = False  # clear the bar, so that the error message stands on its own line
+        bar.close()
+        raise
+    bar.close()
+    if results:
+        table = write_table(out / f"predictions.{args.table}", results, spec.joint_names)
+        what = "JSON per frame" + ("" if args.no_overlay else ", overlay PNG")
+        print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})")
+    for name, message in failures:
+        # the messages name the frame already
+        print(f"skipped: {message}" if message.startswith(name) else f"skipped {name}: {message}", file=sys.stderr)
+    if not results:
+        raise ValueError(f"no frame could be predicted ({len(failures)} unusable)")
+    return 0
+
+
+def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures) -> None:
+    """Predict ``refs`` chunk by chunk; write each frame's JSON and overlay; collect results / failures."""
+    import numpy as np
+
+    from a2j.inference.draw import write_png
+    from a2j.inference.outputs import overlay_image, safe_name, write_json
+
+    spec = predictor.spec
     for start in range(0, len(refs), predictor.batch_size):
-        chunk = list(range(start, min(start + predictor.batch_size, len(refs))))
-        depths = [refs[i].load() * np.float32(args.depth_scale) for i in chunk]
-        frame_names = [f"{refs[i].path}" + ("" if refs[i].index is None else f"[{refs[i].index}]") for i in chunk]
+        chunk, depths = [], []
+        for i in range(start, min(start + predictor.batch_size, len(refs))):
+            try:
+                depths.append(refs[i].load(unit) * np.float32(args.depth_scale))
+                chunk.append(i)
+            except ValueError as err:  # unreadable file, or 8-bit levels for a metric model
+                if not args.skip_bad:
+                    raise
+                failures.append((_frame_name(refs[i]), str(err)))
+        frame_names = [_frame_name(refs[i]) for i in chunk]
         per_frame = [(args.center if args.center is not None else priors[i] if args.centers else None,
                       args.box if args.box is not None else priors[i] if args.boxes else None) for i in chunk]
         try:
-            chunk_results = _predict(predictor, depths, per_frame, frame_names, intrinsics, args.skip_bad, failures)
+            chunk_results = (_predict(predictor, depths, per_frame, frame_names, intrinsics, args.skip_bad, failures)
+                             if chunk else [])
         finally:
-            bar.update(len(chunk))
+            bar.update(min(start + predictor.batch_size, len(refs)) - start)
         for i, depth, result in zip(chunk, depths, chunk_results, strict=True):
             if result is None:
                 continue
@@ -133,16 +166,11 @@ def run(args: argparse.Namespace) -> int:
             if not args.no_overlay:
                 write_png(out / f"{stem}.png", overlay_image(depth, result, spec, joint))
             results.append(result)
-    bar.close()
-    if results:
-        table = write_table(out / f"predictions.{args.table}", results, spec.joint_names)
-        what = "JSON per frame" + ("" if args.no_overlay else ", overlay PNG")
-        print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})")
-    for name, message in failures:
-        print(f"skipped {name}: {message}", file=sys.stderr)
-    if not results:
-        raise ValueError(f"no frame could be predicted ({len(failures)} unusable)")
-    return 0
+
+
+def _frame_name(ref) -> str:
+    """``path`` or ``path[index]`` for a frame of a multi-frame file: how messages name it."""
+    return f"{ref.path}" + ("" if ref.index is None else f"[{ref.index}]")
 
 
 def _predict(predictor, depths, priors, names, intrinsics, skip_bad, failures):

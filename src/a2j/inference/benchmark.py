@@ -22,7 +22,6 @@ import argparse
 import copy
 import dataclasses
 import json
-import os
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -323,14 +322,12 @@ def format_table(rows: Sequence[dict], header: bool = True) -> str:
 
 
 def _write_json(path: str | Path, rows: list[dict], args: argparse.Namespace) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from a2j.evaluation.predictions import atomic_write
+
     doc = {"rows": rows, "command": "a2j benchmark model", "threads": args.threads,
            "torch": torch.__version__, "cuda": torch.cuda.is_available()}
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
+    with atomic_write(path, "w") as f:  # temporary file + rename; removed if writing fails
         json.dump(doc, f, indent=1)
-    os.replace(tmp, path)
 
 
 def run_model(args: argparse.Namespace) -> int:

@@ -1,16 +1,17 @@
 """Overlays: the skeleton over a colour-mapped depth map, and a joint's informative anchors
-drawn as in the paper's Fig. 1 (each anchor a dot sized and coloured by its weight)."""
+drawn as in the paper's Fig. 1 / Fig. 5: the anchor grid as grey dots, the informative anchors
+(weight > 0.02) as red dots sized and shaded by weight, the joint they serve as a yellow square."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 from matplotlib import colormaps
+
+from a2j.evaluation.predictions import atomic_write
 
 __all__ = ["colorize_depth", "draw_overlay", "write_png"]
 
@@ -28,7 +29,7 @@ def colorize_depth(depth: np.ndarray, depth_range: tuple[float, float] | None = 
     far = max(far, near + 1e-6)
     # Invert so that the object in front is bright, as depth figures usually show it.
     level = np.clip((far - depth) / (far - near), 0.0, 1.0)
-    rgb = colormaps["bone"](0.15 + 0.85 * level)[..., :3]
+    rgb = colormaps["bone"](0.15 + 0.7 * level)[..., :3]  # stop short of white: dots stay visible on the object
     image = (rgb[..., ::-1] * 255).astype(np.uint8)
     image[~valid] = 0
     return image
@@ -42,20 +43,25 @@ def draw_overlay(
     anchors_uv: np.ndarray | None = None,
     anchor_weights: np.ndarray | None = None,
     highlight: int | None = None,
+    grid_uv: np.ndarray | None = None,
+    faint_skeleton: bool = False,
     crop_box: Sequence[float] | None = None,
     depth_range: tuple[float, float] | None = None,
     region: Sequence[float] | None = None,
     out_size: int | None = None,
-    label: str | None = None,
+    label: str | Sequence[str] | None = None,
 ) -> np.ndarray:
     """Draw one frame's result; returns an (H', W', 3) uint8 BGR image.
 
     ``joints_uv`` (K, >=2) image pixels (u column, v row); ``skeleton`` edges (i, j);
-    ``anchors_uv`` (M, 2) image pixels with ``anchor_weights`` (M,) in (0, 1], drawn under the
-    skeleton; ``highlight`` rings the joint whose anchors are shown; ``crop_box`` (x0, y0, x1, y1).
+    ``anchors_uv`` (M, 2) image pixels with ``anchor_weights`` (M,) in (0, 1]: the informative
+    anchors, red dots whose size and shade grow with the weight (the paper's red dots);
+    ``grid_uv`` (A, 2): every anchor, small grey dots (the paper's anchor grid); ``highlight``:
+    the joint those anchors serve, a yellow square; ``faint_skeleton`` draws the skeleton
+    half-transparent so the anchors stay readable; ``crop_box`` (x0, y0, x1, y1).
     ``region`` (x0, y0, x1, y1) is the part of the frame to show (default: all of it), scaled so
     that its long side is ``out_size`` pixels (default: the frame at an integer scale >= 640 px).
-    ``label`` is written in the top-left corner.
+    ``label``: one line or several, written top-left on a dark band.
     """
     h, w = depth.shape
     rx0, ry0, rx1, ry1 = (0.0, 0.0, float(w), float(h)) if region is None else (float(v) for v in region)
@@ -73,28 +79,56 @@ def draw_overlay(
     if crop_box is not None:
         x0, y0, x1, y1 = crop_box
         cv2.rectangle(image, pt((x0, y0)), pt((x1, y1)), (0, 200, 255), 1, cv2.LINE_AA)
-    if anchors_uv is not None and anchor_weights is not None and len(anchor_weights):
-        weights = np.asarray(anchor_weights, dtype=np.float64)
-        rel = weights / weights.max()
-        colours = colormaps["autumn"](1.0 - rel)[:, :3][:, ::-1] * 255
-        # heaviest anchors last so they stay on top
-        for i in np.argsort(weights):
-            radius = max(2, int(round(unit * (2.0 + 5.0 * np.sqrt(rel[i])))))
-            cv2.circle(image, pt(anchors_uv[i]), radius, tuple(float(c) for c in colours[i]), -1, cv2.LINE_AA)
-            cv2.circle(image, pt(anchors_uv[i]), radius, (20, 20, 20), 1, cv2.LINE_AA)
+    if grid_uv is not None and len(grid_uv):
+        _grid_dots(image, (np.asarray(grid_uv, np.float64) + 0.5 - (rx0, ry0)) * s - 0.5, unit)
     joints_uv = np.asarray(joints_uv, dtype=np.float64)
     k = len(joints_uv)
+    layer = image.copy() if faint_skeleton else image
     palette = colormaps["tab20"](np.arange(max(k, 1)) % 20)[:, :3][:, ::-1] * 255
     for a, b in skeleton:
         if a < k and b < k:
-            cv2.line(image, pt(joints_uv[a]), pt(joints_uv[b]), (60, 220, 60), unit, cv2.LINE_AA)
+            cv2.line(layer, pt(joints_uv[a]), pt(joints_uv[b]), (60, 220, 60), unit, cv2.LINE_AA)
     for j in range(k):
-        cv2.circle(image, pt(joints_uv[j]), 2 + unit, tuple(float(c) for c in palette[j]), -1, cv2.LINE_AA)
+        cv2.circle(layer, pt(joints_uv[j]), 2 + unit, tuple(float(c) for c in palette[j]), -1, cv2.LINE_AA)
+    if faint_skeleton:
+        cv2.addWeighted(layer, 0.4, image, 0.6, 0.0, dst=image)
+    if anchors_uv is not None and anchor_weights is not None and len(anchor_weights):
+        weights = np.asarray(anchor_weights, dtype=np.float64)
+        rel = weights / weights.max()
+        colours = colormaps["Reds"](0.4 + 0.4 * rel)[:, :3][:, ::-1] * 255  # salmon to strong red, never dark
+        for i in np.argsort(weights):  # heaviest anchors last so they stay on top
+            radius = max(2, int(round(unit * (2.0 + 5.0 * np.sqrt(rel[i])))))
+            cv2.circle(image, pt(anchors_uv[i]), radius, tuple(float(c) for c in colours[i]), -1, cv2.LINE_AA)
+            cv2.circle(image, pt(anchors_uv[i]), radius, (0, 0, 0), 1, cv2.LINE_AA)
     if highlight is not None and 0 <= highlight < k:
-        cv2.circle(image, pt(joints_uv[highlight]), 5 + 2 * unit, (255, 255, 255), max(1, unit // 2), cv2.LINE_AA)
-    if label:
-        cv2.putText(image, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        u, v = pt(joints_uv[highlight])
+        half = 4 + 2 * unit
+        cv2.rectangle(image, (u - half, v - half), (u + half, v + half), (0, 255, 255), -1)
+        cv2.rectangle(image, (u - half, v - half), (u + half, v + half), (0, 0, 0), max(1, unit // 2))
+    for row, text in enumerate([label] if isinstance(label, str) else list(label or [])):
+        _text(image, text, row)
     return image
+
+
+def _grid_dots(image: np.ndarray, points: np.ndarray, unit: int) -> None:
+    """Grey dots at ``points`` (A, 2) output pixels, vectorised (thousands of anchors)."""
+    h, w = image.shape[:2]
+    centre = np.round(points).astype(np.int64)
+    r = max(1, unit // 2)  # 3x3 dots at least: single pixels vanish in the depth texture
+    for dv in range(-r, r + 1):
+        for du in range(-r, r + 1):
+            u, v = centre[:, 0] + du, centre[:, 1] + dv
+            ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            image[v[ok], u[ok]] = (120, 120, 120)
+
+
+def _text(image: np.ndarray, text: str, row: int) -> None:
+    """White text on a dark band at line ``row`` of the top-left corner: readable on any depth colour."""
+    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.5
+    (tw, th), base = cv2.getTextSize(text, font, scale, 1)
+    y = 6 + row * (th + base + 6)
+    cv2.rectangle(image, (4, y), (12 + tw, y + th + base + 4), (30, 30, 30), -1)
+    cv2.putText(image, text, (8, y + th + 2), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
 def write_png(path: str | Path, image: np.ndarray) -> Path:
@@ -103,12 +137,6 @@ def write_png(path: str | Path, image: np.ndarray) -> Path:
     ok, buffer = cv2.imencode(".png", image)
     if not ok:
         raise ValueError(f"{path}: could not encode image of shape {image.shape}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buffer.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as f:
+        f.write(buffer.tobytes())
     return path

@@ -18,17 +18,19 @@ faster to run; both give the same graph outputs within float32 rounding (checked
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import torch
 from torch import nn
+
+if TYPE_CHECKING:
+    import onnxruntime
 
 __all__ = ["DeployedA2J", "export_onnx", "export_torchscript", "export_model", "check_export",
            "read_onnx_metadata", "read_torchscript", "onnx_session", "METADATA_KEY"]
@@ -40,20 +42,13 @@ OUTPUT_NAMES = ("joints", "anchor_weights")
 class DeployedA2J(nn.Module):
     """``crop`` (B, 1, S, S) -> (joints (B, K, 3|2), anchor_weights (B, A, K)): forward + decoding."""
 
-    def __init__(self, model: nn.Module):
+    def __init__(self, model: nn.Module) -> None:
         super().__init__()
         self.model = model
 
     def forward(self, crop: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.model(crop)
         return out.joints, torch.softmax(out.anchor_logits, dim=1)
-
-
-def _atomic_target(out: Path) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    return Path(tmp)
 
 
 def _example(input_size: int, batch: int = 2) -> torch.Tensor:
@@ -66,55 +61,53 @@ def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int
     """Write ``model`` (with decoding) as ONNX with a dynamic batch; metadata in ``metadata_props``."""
     import onnx
 
+    from a2j.evaluation.predictions import atomic_write
+
     out = Path(out)
     wrapper = DeployedA2J(model).eval()
     example = _example(int(metadata["input_size"]))
-    tmp = _atomic_target(out)
-    try:
-        with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # exporter chatter (deprecations, onnxscript notes)
-            if dynamo:
-                program = torch.onnx.export(
-                    wrapper, (example,), dynamo=True, input_names=["crop"], output_names=list(OUTPUT_NAMES),
-                    dynamic_shapes=({0: torch.export.Dim("batch", min=1, max=4096)},), opset_version=opset,
-                    verbose=False,
-                )
-                proto = program.model_proto
-            else:
-                torch.onnx.export(
-                    wrapper, (example,), str(tmp), dynamo=False, input_names=["crop"],
-                    output_names=list(OUTPUT_NAMES), opset_version=opset or 17,
-                    dynamic_axes={"crop": {0: "batch"}, "joints": {0: "batch"}, "anchor_weights": {0: "batch"}},
-                )
-                proto = onnx.load(str(tmp))
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = METADATA_KEY, json.dumps(metadata)
-        onnx.save(proto, str(tmp))
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # exporter chatter (deprecations, onnxscript notes)
+        if dynamo:
+            program = torch.onnx.export(
+                wrapper, (example,), dynamo=True, input_names=["crop"], output_names=list(OUTPUT_NAMES),
+                dynamic_shapes=({0: torch.export.Dim("batch", min=1, max=4096)},), opset_version=opset,
+                verbose=False,
+            )
+            proto = program.model_proto
+        else:
+            buffer = io.BytesIO()
+            torch.onnx.export(
+                wrapper, (example,), buffer, dynamo=False, input_names=["crop"],
+                output_names=list(OUTPUT_NAMES), opset_version=opset or 17,
+                dynamic_axes={"crop": {0: "batch"}, "joints": {0: "batch"}, "anchor_weights": {0: "batch"}},
+            )
+            proto = onnx.load_from_string(buffer.getvalue())
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, json.dumps(metadata)
+    with atomic_write(out) as f:  # temporary file + rename, normal file permissions
+        f.write(proto.SerializeToString())  # A2J stays far below protobuf's 2 GB limit
     return out
 
 
 def export_torchscript(model: nn.Module, metadata: dict, out: str | Path) -> Path:
     """Trace ``model`` (with decoding) to TorchScript; metadata stored as extra file ``a2j.json``."""
+    from a2j.evaluation.predictions import atomic_write
+
     out = Path(out)
     wrapper = DeployedA2J(model).eval()
     example = _example(int(metadata["input_size"]))
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # torch.jit deprecation notices
         traced = torch.jit.trace(wrapper, example, check_trace=False)
-        tmp = _atomic_target(out)
-        try:
-            torch.jit.save(traced, str(tmp), _extra_files={"a2j.json": json.dumps(metadata)})
-            os.replace(tmp, out)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with atomic_write(out) as f:
+            torch.jit.save(traced, f, _extra_files={"a2j.json": json.dumps(metadata)})
     return out
 
 
 def export_model(model: nn.Module, metadata: dict, out: str | Path, fmt: Literal["onnx", "torchscript"],
                  **options) -> Path:
+    """Write ``model`` as ``fmt``; ``options`` go to :func:`export_onnx` (opset, dynamo)."""
     if fmt == "onnx":
         return export_onnx(model, metadata, out, **options)
     if fmt == "torchscript":
@@ -136,7 +129,8 @@ def read_onnx_metadata(path: str | Path) -> dict:
     raise ValueError(f"{path}: ONNX file has no '{METADATA_KEY}' metadata_props entry; export it with `a2j export`")
 
 
-def onnx_session(path: str | Path, *, threads: int | None = None, providers: Sequence[str] | None = None):
+def onnx_session(path: str | Path, *, threads: int | None = None,
+                 providers: Sequence[str] | None = None) -> onnxruntime.InferenceSession:
     """An ONNX Runtime session with full graph optimisation (``threads`` intra-op threads)."""
     import onnxruntime as ort
 

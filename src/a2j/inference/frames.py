@@ -23,14 +23,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 
-# MSRA's box format is parsed by the dataset reader; one parser for both.
+# The dataset readers' parsers and checks are reused, so a file reads the same in both places.
+from a2j.data.readers.files import read_image
 from a2j.data.readers.msra import read_msra_bin
+from a2j.data.readers.nyu import unpack_nyu_depth
 
 __all__ = ["FrameRef", "SUFFIXES", "list_frames", "read_depth", "read_png", "read_npy", "read_itop_h5",
-           "read_msra_bin"]
+           "read_msra_bin", "png_layout"]
 
 SUFFIXES = (".png", ".npy", ".h5", ".bin")
 PngMode = Literal["auto", "raw", "packed", "gray"]
@@ -45,41 +46,53 @@ class FrameRef:
     name: str
     png_mode: PngMode = "auto"
 
-    def load(self) -> np.ndarray:
-        """(H, W) float32 depth in the file's unit; 0 = no measurement."""
-        return read_depth(self.path, self.index, png_mode=self.png_mode)
+    def load(self, unit: str | None = None) -> np.ndarray:
+        """(H, W) float32 depth in the file's unit; 0 = no measurement.
+
+        ``unit``: the depth unit the caller expects ("mm", "m", "uint8"); an 8-bit gray PNG, which
+        can only hold 0-255 levels, is then refused for a metric unit instead of read as mm.
+        """
+        return read_depth(self.path, self.index, png_mode=self.png_mode, unit=unit)
 
 
-def read_png(path: str | Path, mode: PngMode = "auto") -> np.ndarray:
-    """(H, W) float32 depth from a PNG. ``mode`` "auto" picks raw 16-bit, NYU packing or gray."""
+def png_layout(image: np.ndarray, path: str | Path, mode: PngMode = "auto") -> str:
+    """The depth layout of a decoded PNG (H, W[, C]): "raw" 16-bit, NYU's "packed" RGB or 8-bit "gray"."""
+    if mode != "auto":
+        if mode not in ("raw", "packed", "gray"):
+            raise ValueError(f"unknown PNG mode {mode!r}; use auto, raw, packed or gray")
+        return mode
+    if image.dtype == np.uint16 and image.ndim == 2:
+        return "raw"
+    if image.dtype == np.uint8 and (image.ndim == 2 or _equal_channels(image)):
+        return "gray"
+    if image.dtype == np.uint8 and image.ndim == 3:
+        return "packed"
+    raise ValueError(f"{path}: unsupported PNG layout dtype={image.dtype} shape={image.shape}; "
+                     "expected 16-bit gray, NYU's packed RGB or 8-bit gray")
+
+
+def read_png(path: str | Path, mode: PngMode = "auto", *, unit: str | None = None) -> np.ndarray:
+    """(H, W) float32 depth from a PNG. ``mode`` "auto" picks raw 16-bit, NYU packing or gray.
+
+    ``unit`` (optional): the depth unit expected; an 8-bit gray PNG for "mm" or "m" is an error.
+    """
     path = Path(path)
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise ValueError(f"{path}: not a readable PNG image")
+    image = read_image(path)
     if image.ndim == 3 and image.shape[2] == 4:
         image = image[:, :, :3]
-    if mode == "auto":
-        if image.dtype == np.uint16 and image.ndim == 2:
-            mode = "raw"
-        elif image.dtype == np.uint8 and (image.ndim == 2 or _equal_channels(image)):
-            mode = "gray"
-        elif image.dtype == np.uint8 and image.ndim == 3:
-            mode = "packed"
-        else:
-            raise ValueError(f"{path}: unsupported PNG layout dtype={image.dtype} shape={image.shape}; "
-                             "expected 16-bit gray, NYU's packed RGB or 8-bit gray")
-    if mode == "raw":
+    layout = png_layout(image, path, mode)
+    if layout == "raw":
         if image.ndim != 2:
             raise ValueError(f"{path}: expected a single-channel depth PNG, got shape {image.shape}")
         return image.astype(np.float32)
-    if mode == "gray":
+    if layout == "gray":
+        if unit in ("mm", "m"):
+            # 0-255 levels read as mm would pass as a (very near) metric frame and give a garbage pose
+            raise ValueError(f"{path}: an 8-bit gray PNG holds 0-255 depth levels, not depth in {unit}; "
+                             "the model needs metric depth (16-bit PNG, NYU's packed RGB PNG, .npy); if the "
+                             "levels are a known step, rescale them (CLI: --depth-scale)")
         return (image if image.ndim == 2 else image[:, :, 0]).astype(np.float32)
-    if mode == "packed":
-        if image.ndim != 3 or image.dtype != np.uint8:
-            raise ValueError(f"{path}: NYU packed depth needs an 8-bit RGB PNG, got {image.dtype} {image.shape}")
-        # OpenCV returns BGR: channel 1 is green (high byte), channel 0 blue (low byte).
-        return ((image[:, :, 1].astype(np.uint16) << 8) | image[:, :, 0]).astype(np.float32)
-    raise ValueError(f"unknown PNG mode {mode!r}; use auto, raw, packed or gray")
+    return unpack_nyu_depth(image, path)
 
 
 def _equal_channels(image: np.ndarray) -> bool:
@@ -89,7 +102,7 @@ def _equal_channels(image: np.ndarray) -> bool:
 def read_npy(path: str | Path, index: int | None = None) -> np.ndarray:
     """(H, W) float32 from a (H, W) or (N, H, W) ``.npy`` (frame ``index`` of a stack)."""
     path = Path(path)
-    array = np.load(path, mmap_mode="r", allow_pickle=False)
+    array = _load_npy(path)
     if array.ndim == 2 and index in (None, 0):
         return np.asarray(array, dtype=np.float32)
     if array.ndim == 3:
@@ -99,21 +112,40 @@ def read_npy(path: str | Path, index: int | None = None) -> np.ndarray:
     raise ValueError(f"{path}: expected an (H, W) or (N, H, W) depth array, got shape {array.shape}")
 
 
-def read_itop_h5(path: str | Path, index: int) -> np.ndarray:
-    """(H, W) float32 metres: frame ``index`` of an ITOP ``*_depth_map.h5`` (dataset ``data``)."""
+def _load_npy(path: Path) -> np.ndarray:
+    """The array of a ``.npy`` (memory-mapped); a broken or pickled file is a ValueError naming it."""
+    try:
+        return np.load(path, mmap_mode="r", allow_pickle=False)
+    except (ValueError, OSError, EOFError) as err:
+        raise ValueError(f"{path}: not a readable .npy depth array ({err})") from err
+
+
+def _open_h5(path: Path):
+    """An h5py file; h5py's OSError (truncated, not HDF5) becomes a ValueError naming the file."""
     import h5py
 
+    try:
+        return h5py.File(path, "r")
+    except OSError as err:
+        raise ValueError(f"{path}: not a readable HDF5 file ({err})") from err
+
+
+def read_itop_h5(path: str | Path, index: int) -> np.ndarray:
+    """(H, W) float32 metres: frame ``index`` of an ITOP ``*_depth_map.h5`` (dataset ``data``)."""
     path = Path(path)
-    with h5py.File(path, "r") as f:
+    with _open_h5(path) as f:
         data = _h5_data(f, path)
         if not 0 <= index < data.shape[0]:
             raise ValueError(f"{path}: frame index {index} out of range for 'data' with {data.shape[0]} frames")
-        return np.asarray(data[index], dtype=np.float32)
+        try:
+            return np.asarray(data[index], dtype=np.float32)
+        except OSError as err:  # a damaged chunk shows only when read
+            raise ValueError(f"{path}: field 'data' frame {index} is not readable ({err})") from err
 
 
 def _h5_data(f, path: Path):
     if "data" not in f:
-        raise ValueError(f"{path}: no 'data' dataset (expected ITOP's *_depth_map.h5); keys: {list(f.keys())}")
+        raise ValueError(f"{path}: field 'data' missing (expected ITOP's *_depth_map.h5); found {sorted(f.keys())}")
     data = f["data"]
     if data.ndim != 3:
         raise ValueError(f"{path}: 'data' must be (N, H, W), got shape {data.shape}")
@@ -121,9 +153,7 @@ def _h5_data(f, path: Path):
 
 
 def _itop_names(path: Path) -> list[str]:
-    import h5py
-
-    with h5py.File(path, "r") as f:
+    with _open_h5(path) as f:
         n = _h5_data(f, path).shape[0]
         if "id" in f and f["id"].shape[:1] == (n,):
             ids = [i.decode() if isinstance(i, bytes) else str(i) for i in f["id"][()]]
@@ -131,14 +161,18 @@ def _itop_names(path: Path) -> list[str]:
         return [f"{path.stem}_{i:06d}" for i in range(n)]
 
 
-def read_depth(path: str | Path, index: int | None = None, *, png_mode: PngMode = "auto") -> np.ndarray:
-    """(H, W) float32 depth of frame ``index`` (multi-frame files) of ``path``, in the file's unit."""
+def read_depth(path: str | Path, index: int | None = None, *, png_mode: PngMode = "auto",
+               unit: str | None = None) -> np.ndarray:
+    """(H, W) float32 depth of frame ``index`` (multi-frame files) of ``path``, in the file's unit.
+
+    ``unit``: the depth unit expected, used to refuse 8-bit gray PNGs for metric models.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such depth file")
     suffix = path.suffix.lower()
     if suffix == ".png":
-        return read_png(path, png_mode)
+        return read_png(path, png_mode, unit=unit)
     if suffix == ".npy":
         return read_npy(path, index)
     if suffix == ".h5":
@@ -148,8 +182,14 @@ def read_depth(path: str | Path, index: int | None = None, *, png_mode: PngMode 
     raise ValueError(f"{path}: unsupported depth file type {suffix!r}; supported: {', '.join(SUFFIXES)}")
 
 
-def list_frames(inputs: Iterable[str | os.PathLike], *, png_mode: PngMode = "auto") -> list[FrameRef]:
-    """Expand files and folders to one :class:`FrameRef` per frame, in input order (folders sorted)."""
+def list_frames(inputs: Iterable[str | os.PathLike], *, png_mode: PngMode = "auto",
+                defer_errors: bool = False) -> list[FrameRef]:
+    """Expand files and folders to one :class:`FrameRef` per frame, in input order (folders sorted).
+
+    A multi-frame file that cannot be opened raises here, unless ``defer_errors``: then it stays one
+    :class:`FrameRef` whose ``load()`` raises the same error, so that a caller skipping bad frames
+    can skip it and go on.
+    """
     refs: list[FrameRef] = []
     for item in inputs:
         path = Path(item)
@@ -162,7 +202,12 @@ def list_frames(inputs: Iterable[str | os.PathLike], *, png_mode: PngMode = "aut
         else:
             raise FileNotFoundError(f"{path}: no such file or folder")
         for file in files:
-            refs.extend(_expand(file, png_mode))
+            try:
+                refs.extend(_expand(file, png_mode))
+            except ValueError:
+                if not defer_errors or file.suffix.lower() not in SUFFIXES:
+                    raise
+                refs.append(FrameRef(file, None, file.stem, png_mode))
     return refs
 
 
@@ -171,7 +216,7 @@ def _expand(path: Path, png_mode: PngMode) -> list[FrameRef]:
     if suffix == ".h5":
         return [FrameRef(path, i, name) for i, name in enumerate(_itop_names(path))]
     if suffix == ".npy":
-        shape = np.load(path, mmap_mode="r", allow_pickle=False).shape
+        shape = _load_npy(path).shape
         if len(shape) == 3:
             return [FrameRef(path, i, f"{path.stem}_{i:06d}") for i in range(shape[0])]
         return [FrameRef(path, None, path.stem)]

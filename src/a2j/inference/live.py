@@ -2,36 +2,49 @@
 or from a folder of frames replayed in order, showing or saving the overlays and printing FPS.
 
 A source is an iterator of ``(name, depth (H, W) float32, intrinsics or None)``; depth is in
-the model's unit (the RealSense source converts with the device's depth scale).
+the model's unit (the RealSense source converts with the device's depth scale). A frame that
+could not be read comes as a ``ValueError`` in place of the depth, so that the loop can skip it
+and go on (a generator that raised could not).
 """
 
 from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from a2j.camera import Intrinsics
 
+if TYPE_CHECKING:
+    from a2j.inference.predictor import Predictor
+
 __all__ = ["folder_source", "realsense_source", "run_live"]
 
-Frame = tuple[str, np.ndarray, Intrinsics | None]
+Frame = tuple[str, np.ndarray | ValueError, Intrinsics | None]
 # The model's depth unit in metres, to convert the camera's raw units (RealSense: depth_scale m/unit).
 _UNIT_IN_METRES = {"mm": 1e-3, "m": 1.0}
 
 
 def folder_source(path: str | Path, *, loop: bool = False, png_mode: str = "auto",
-                  depth_scale: float = 1.0) -> Iterator[Frame]:
-    """Frames of a folder (or file) in sorted order, once or looping; ``depth_scale`` multiplies values."""
+                  depth_scale: float = 1.0, unit: str | None = None) -> Iterator[Frame]:
+    """Frames of a folder (or file) in sorted order, once or looping; ``depth_scale`` multiplies values.
+
+    ``unit``: the model's depth unit, to refuse 8-bit PNGs for a metric model (see ``FrameRef.load``).
+    """
     from a2j.inference.frames import list_frames
 
-    refs = list_frames([path], png_mode=png_mode)
+    refs = list_frames([path], png_mode=png_mode, defer_errors=True)  # a broken file comes as its error
     while True:
         for ref in refs:
-            yield ref.name, ref.load() * np.float32(depth_scale), None
+            try:
+                depth: np.ndarray | ValueError = ref.load(unit) * np.float32(depth_scale)
+            except ValueError as err:  # unreadable file, 8-bit levels for a metric model
+                depth = err
+            yield ref.name, depth, None
         if not loop:
             return
 
@@ -70,9 +83,9 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
         pipeline.stop()
 
 
-def run_live(predictor, frames: Iterator[Frame], *, show: bool = False, save: str | Path | None = None,
+def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = False, save: str | Path | None = None,
              joint: int = 0, max_frames: int | None = None, skip_bad: bool = True,
-             report_every: float = 1.0, log=print) -> dict:
+             report_every: float = 1.0, log: Callable[[str], None] = print) -> dict:
     """Predict frame by frame; overlays shown in a window and/or saved as PNG; FPS printed.
 
     Returns ``{"frames", "skipped", "fps", "read_ms", "crop_ms", "forward_decode_ms"}`` (per-frame means;
@@ -102,12 +115,14 @@ def run_live(predictor, frames: Iterator[Frame], *, show: bool = False, save: st
         name, depth, intrinsics = item
         read_ms = 1000 * (time.perf_counter() - t0)
         try:
+            if isinstance(depth, ValueError):
+                raise depth
             result = predictor.predict(depth, intrinsics=intrinsics, name=name)
         except ValueError as err:
             if not skip_bad:
                 raise
             skipped += 1
-            log(f"skipped {name}: {err}")
+            log(f"skipped: {err}" if str(err).startswith(name) else f"skipped {name}: {err}")
             continue
         done += 1
         window += 1

@@ -6,33 +6,27 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from a2j.data.crop import crop_to_image
 from a2j.data.specs import DatasetSpec
+from a2j.evaluation.predictions import atomic_write
 from a2j.inference.draw import draw_overlay
 from a2j.inference.predictor import Prediction
+from a2j.models.anchors import anchor_grid
 
 __all__ = ["write_atomic", "write_json", "write_table", "overlay_image", "resolve_joint", "safe_name"]
 
 
 def write_atomic(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``data`` to ``path`` through a temporary file in the same folder (normal permissions)."""
+    with atomic_write(path) as f:
+        f.write(data)
+    return Path(path)
 
 
 def write_json(path: str | Path, record: dict) -> Path:
@@ -98,8 +92,10 @@ def resolve_joint(joint: str | int | None, joint_names: Sequence[str]) -> int:
 
 
 def overlay_image(depth: np.ndarray, result: Prediction, spec: DatasetSpec, joint: int) -> np.ndarray:
-    """BGR overlay: the whole frame (skeleton, crop box) and, to its right, the crop enlarged with
-    the informative anchors of ``joint`` (dots sized and coloured by weight, as the paper's Fig. 1)."""
+    """BGR overlay of ``depth`` (H, W): the whole frame (skeleton, crop box) and, to its right, the
+    crop enlarged as the paper's Fig. 1 shows anchors: the anchor grid in grey, the informative
+    anchors of ``joint`` as red dots sized and shaded by weight, the joint a yellow square, the
+    rest of the skeleton faint."""
     uv, w = result.anchors_of(joint)
     depth_range = None
     if spec.kind == "hand" and spec.cube_depth:
@@ -113,11 +109,15 @@ def overlay_image(depth: np.ndarray, result: Prediction, spec: DatasetSpec, join
     box = (crop.x0, crop.y0, crop.x1, crop.y1)
     full = draw_overlay(depth, result.joints_uvd, spec.skeleton, crop_box=box, depth_range=depth_range,
                         label=result.name)
+    grid = crop_to_image(anchor_grid(crop.size, crop.size).numpy().astype(np.float64), crop)   # (A, 2) image px
+    largest = f", max {w.max():.2f}" if len(w) else ""
+    legend = [f"{spec.joint_names[joint]}: {len(w)} informative anchors (w > {result.threshold:g}{largest})",
+              "yellow: joint  red: informative (size ~ w)  grey: anchors"]
     zoom = draw_overlay(depth, result.joints_uvd, spec.skeleton, anchors_uv=uv, anchor_weights=w, highlight=joint,
-                        depth_range=depth_range, region=box, out_size=full.shape[0],
-                        label=f"{spec.joint_names[joint]}: {len(w)} informative anchors")
-    pad = np.zeros((full.shape[0], max(0, full.shape[0] - zoom.shape[1]), 3), np.uint8)
+                        grid_uv=grid, faint_skeleton=True, depth_range=depth_range, region=box,
+                        out_size=full.shape[0], label=legend)
     zoom = zoom[: full.shape[0]]
     if zoom.shape[0] < full.shape[0]:
         zoom = np.vstack([zoom, np.zeros((full.shape[0] - zoom.shape[0], zoom.shape[1], 3), np.uint8)])
+    pad = np.zeros((full.shape[0], max(0, full.shape[0] - zoom.shape[1]), 3), np.uint8)
     return np.hstack([full, zoom, pad])

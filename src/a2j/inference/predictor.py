@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +28,9 @@ from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, crop_to_image, warp_depth
 from a2j.data.specs import DatasetSpec, get_spec
 
-__all__ = ["Predictor", "Prediction", "check_depth_units", "spec_from_metadata"]
+__all__ = ["Predictor", "Prediction", "BACKENDS", "backend_for", "check_depth_units", "spec_from_metadata"]
+
+BACKENDS = ("auto", "torch", "torchscript", "onnxruntime")
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -106,6 +109,24 @@ def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None) -> Data
     return dataclasses.replace(spec, **changes)
 
 
+def backend_for(path: str | Path, backend: str = "auto") -> str:
+    """The backend that runs ``path``: ``backend`` itself, or for "auto" by file content —
+    ``.onnx`` -> "onnxruntime", a TorchScript archive (``torch.jit.save``) -> "torchscript", else "torch"."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; use {', '.join(BACKENDS)}")
+    if backend != "auto":
+        return backend
+    path = Path(path)
+    if path.suffix.lower() == ".onnx":
+        return "onnxruntime"
+    if zipfile.is_zipfile(path):
+        # torch.save archives (.ckpt, .pth) are zips too; only TorchScript ones hold compiled code
+        with zipfile.ZipFile(path) as archive:
+            if any("/code/" in n or n.endswith("/constants.pkl") for n in archive.namelist()):
+                return "torchscript"
+    return "torch"
+
+
 def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame") -> np.ndarray:
     """Raise ValueError when ``depth`` (H, W) is empty or not in ``spec.depth_unit``; returns the valid mask."""
     if depth.ndim != 2:
@@ -130,15 +151,19 @@ class Predictor:
     """Run a trained A2J on depth frames.
 
     ``checkpoint``: an a2j ``.safetensors``, a Lightning ``.ckpt`` or an authors' ``.pth`` (backend
-    "torch"), an exported ``.onnx`` (backend "onnxruntime") or TorchScript ``.pt`` ("torchscript").
+    "torch"), an exported ``.onnx`` (backend "onnxruntime") or TorchScript ``.pt`` ("torchscript");
+    the default "auto" picks the backend from the file (:func:`backend_for`).
     ``dataset`` is needed only for the authors' files. ``threshold``: informative-anchor weight.
     """
 
-    def __init__(self, checkpoint: str | Path, device: str = "cpu", backend: str = "torch", *,
+    def __init__(self, checkpoint: str | Path, device: str = "cpu", backend: str = "auto", *,
                  dataset: str | None = None, threshold: float = 0.02, batch_size: int = 16,
                  threads: int | None = None) -> None:
         self.path = Path(checkpoint)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"checkpoint not found: {self.path}")
         self.device = torch.device(device)
+        backend = backend_for(self.path, backend)
         self.backend = backend
         self.threshold = threshold
         self.batch_size = max(1, int(batch_size))
@@ -209,9 +234,12 @@ class Predictor:
                 raise ValueError(f"{name}: the {spec.name} model crops a box (x0, y0, x1, y1), not a centre")
             prior = np.asarray(box, np.float64) if box is not None else auto_box(depth, spec, name=name)
         h, w = depth.shape
-        crop = compute_crop(spec, center=prior if spec.kind == "hand" else None,
-                            box=prior if spec.kind == "body" else None, intrinsics=intr, mode=self.mode,
-                            image_size=(w, h))
+        try:
+            crop = compute_crop(spec, center=prior if spec.kind == "hand" else None,
+                                box=prior if spec.kind == "body" else None, intrinsics=intr, mode=self.mode,
+                                image_size=(w, h))
+        except ValueError as err:  # a2j.data.crop names the dataset; the user needs the frame too
+            raise ValueError(f"{name}: {err}") from err
         self._check_object(depth, crop, name)
         return crop_depth(depth, crop, spec, mode=self.mode), crop, prior
 
@@ -260,7 +288,9 @@ class Predictor:
         self.last_timing = {"crop_ms": 1000 * (t1 - t0) / max(n, 1), "forward_decode_ms": 1000 * (t2 - t1) / max(n, 1)}
         return self._results(names, prepared, joints_crop, weights, intrinsics)
 
-    def _results(self, names, prepared, joints_crop, weights, intrinsics) -> list[Prediction]:
+    def _results(self, names: Sequence[str], prepared: Sequence[tuple[np.ndarray, CropInfo, np.ndarray]],
+                 joints_crop: np.ndarray, weights: np.ndarray, intrinsics: Intrinsics | None) -> list[Prediction]:
+        """Network outputs joints_crop (B, K, 3|2), weights (B, A, K) -> one Prediction per frame."""
         size = self.spec.input_size
         rows = np.stack([p[1].to_array() for p in prepared])                         # (B, 6)
         joints_uvd = crop_to_image(joints_crop.astype(np.float64), rows, size)        # (B, K, C)

@@ -21,7 +21,7 @@ from a2j.data.readers.base import PathLike, Reader
 from a2j.data.readers.files import check_image_size, check_shape, check_split, load_mat, read_image
 from a2j.data.specs import get_spec
 
-__all__ = ["NYUReader"]
+__all__ = ["NYUReader", "unpack_nyu_depth"]
 
 _SPLITS = ("train", "test")
 _NUM_KINECTS, _NUM_JOINTS = 3, 36
@@ -88,10 +88,18 @@ class NYUReader(Reader):
     def load_depth(self, index: int) -> np.ndarray:
         path = self.path(index)
         img = read_image(path)
-        if img.ndim != 3 or img.shape[2] < 3 or img.dtype != np.uint8:
-            raise ValueError(f"{path}: expected an 8-bit RGB PNG (depth in green/blue), got {img.dtype} "
-                             f"with shape {img.shape}")
+        depth = unpack_nyu_depth(img, path)
         check_image_size(path, img, self.spec.image_size)
-        # OpenCV gives BGR: channel 1 is green (high byte), channel 0 blue (low byte).
-        depth = (img[:, :, 1].astype(np.uint16) << 8) | img[:, :, 0]
-        return depth.astype(np.float32)
+        return depth
+
+
+def unpack_nyu_depth(img: np.ndarray, path: PathLike) -> np.ndarray:
+    """NYU's packed depth: an 8-bit RGB image (H, W, 3|4) as OpenCV reads it -> (H, W) float32 mm.
+
+    Shared with ``a2j predict``'s frame reader, so both read NYU PNGs the same way.
+    """
+    if img.ndim != 3 or img.shape[2] < 3 or img.dtype != np.uint8:
+        raise ValueError(f"{path}: expected an 8-bit RGB PNG (depth in green/blue), got {img.dtype} "
+                         f"with shape {img.shape}")
+    # OpenCV gives BGR: channel 1 is green (high byte), channel 0 blue (low byte).
+    return ((img[:, :, 1].astype(np.uint16) << 8) | img[:, :, 0]).astype(np.float32)
