@@ -67,7 +67,7 @@ def test_flop_count_matches_conv_hook_count():
 
 def test_float64_reference_agrees_with_float32_model():
     from a2j.inference.benchmark import float64_joints
-    from a2j.inference.synthetic import synthetic_crops
+    from a2j.inference.evalset import synthetic_crops
 
     torch.manual_seed(1)
     model = a2j_resnet18(num_joints=5, input_size=32).eval()

@@ -11,11 +11,17 @@ from a2j import Predictor
 from a2j.checkpoint import metadata_for, save_checkpoint
 from a2j.cli import main
 from a2j.data.specs import get_spec
+from a2j.data.synth import preset, synth_frame
+from a2j.inference.evalset import synthetic_crops
 from a2j.inference.export import DeployedA2J, read_onnx_metadata, read_torchscript
-from a2j.inference.synthetic import synthetic_crops, synthetic_frame
 from a2j.models import a2j_resnet18
 
 S = 64
+
+
+def _hand_frame():
+    """A synthetic NYU test frame (a2j.data.synth): depth (480, 640) mm and the true hand centre."""
+    return synth_frame(preset("nyu"), 0, "test", 4)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -85,8 +91,8 @@ def test_onnx_metadata_and_predictor_backend(exported):
     torch_p = Predictor(root / "tiny.safetensors")
     onnx_p = Predictor(root / "tiny.onnx", backend="onnxruntime")
     assert onnx_p.spec == torch_p.spec
-    depth, center, _ = synthetic_frame(torch_p.spec, seed=4)
-    a, b = torch_p.predict(depth, center=center), onnx_p.predict(depth, center=center)
+    f = _hand_frame()
+    a, b = torch_p.predict(f.depth, center=f.center), onnx_p.predict(f.depth, center=f.center)
     np.testing.assert_allclose(b.joints_uvd, a.joints_uvd, atol=1e-3)
     np.testing.assert_allclose(b.joints_xyz, a.joints_xyz, atol=1e-3)
 
@@ -99,7 +105,7 @@ def test_backend_follows_the_file_by_default(exported, tmp_path, capsys):
     assert Predictor(root / "tiny.pt").backend == "torchscript"
     frames = tmp_path / "frames"
     frames.mkdir()
-    np.save(frames / "hand.npy", synthetic_frame(get_spec("nyu"), seed=4)[0])
+    np.save(frames / "hand.npy", _hand_frame().depth)
     assert main(["predict", str(root / "tiny.pt"), str(frames), "--out", str(tmp_path / "o"), "--no-overlay"]) == 0
     assert (tmp_path / "o" / "hand.json").is_file()
     capsys.readouterr()
@@ -112,7 +118,7 @@ def test_exported_and_predicted_files_have_normal_permissions(exported, tmp_path
     root, _ = exported
     old = os.umask(0o022)
     try:
-        np.save(tmp_path / "hand.npy", synthetic_frame(get_spec("nyu"), seed=4)[0])
+        np.save(tmp_path / "hand.npy", _hand_frame().depth)
         assert main(["predict", str(root / "tiny.safetensors"), str(tmp_path / "hand.npy"), "--out",
                      str(tmp_path / "o")]) == 0
     finally:
@@ -129,14 +135,14 @@ def test_int8_copy_keeps_metadata_and_stays_close(exported, tmp_path):
     from a2j.inference.quantize import quantize_onnx
 
     root, model = exported
-    int8 = quantize_onnx(root / "tiny.onnx", tmp_path / "tiny.int8.onnx", synthetic_crops(8, S, seed=1))
+    int8 = quantize_onnx(root / "tiny.onnx", tmp_path / "tiny.int8.onnx", synthetic_crops(32, S, seed=1))
     assert read_onnx_metadata(int8)["dataset"] == "nyu"
     session = ort.InferenceSession(str(int8), providers=["CPUExecutionProvider"])
     ops = {node.op_type for node in __import__("onnx").load(str(int8)).graph.node}
     assert "QuantizeLinear" in ops and "DequantizeLinear" in ops
     crops = synthetic_crops(4, S, seed=7)
     joints = session.run(["joints"], {"crop": crops})[0]
-    # int8 rounding moves the joints a little (0.04 px here); calibrating on zeros instead moves them 1.4 px
+    # int8 rounding moves the joints a little (0.16 px here); calibrating on zeros instead moves them 1.9 px
     assert np.abs(joints - _eager(model, crops)[0]).max() < 0.3
 
 

@@ -13,8 +13,8 @@ from a2j import Predictor
 from a2j.checkpoint import metadata_for, save_checkpoint
 from a2j.cli import main
 from a2j.data.specs import get_spec
+from a2j.data.synth import preset, synth_frame
 from a2j.inference.live import folder_source, realsense_source, run_live
-from a2j.inference.synthetic import synthetic_frame
 from a2j.models import a2j_resnet18
 
 
@@ -35,7 +35,8 @@ def setup(tmp_path_factory):
     frames = root / "frames"
     frames.mkdir()
     for i in range(4):
-        cv2.imwrite(str(frames / f"image_{i:04d}.png"), synthetic_frame(get_spec("icvl"), seed=i)[0].astype(np.uint16))
+        depth = synth_frame(preset("icvl"), 0, "test", i).depth
+        cv2.imwrite(str(frames / f"image_{i:04d}.png"), depth.astype(np.uint16))
     cv2.imwrite(str(frames / "image_0002b.png"), np.zeros((240, 320), np.uint16))  # an empty frame
     return ckpt, frames
 

@@ -14,10 +14,15 @@ import torch
 from a2j.checkpoint import metadata_for, save_checkpoint
 from a2j.cli import main
 from a2j.data.specs import get_spec
-from a2j.inference.synthetic import synthetic_frame
+from a2j.data.synth import preset, synth_frame
 from a2j.models import a2j_resnet18
 
 S = 64
+
+
+def _frame(dataset: str, index: int):
+    """Test frame ``index`` of the synthetic ``dataset`` (a2j.data.synth, seed 0): depth, true centre/box."""
+    return synth_frame(preset(dataset), 0, "test", index)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -39,16 +44,16 @@ def test_hand_folder_of_mixed_formats(tmp_path):
     ckpt = _ckpt(tmp_path / "nyu.safetensors", "nyu")
     frames = tmp_path / "frames"
     frames.mkdir()
-    spec = get_spec("nyu")
-    d0, _, _ = synthetic_frame(spec, seed=0)
-    cv2.imwrite(str(frames / "a_raw.png"), d0.astype(np.uint16))
-    d1, _, _ = synthetic_frame(spec, seed=1)
-    v = d1.astype(np.uint16)
+    cv2.imwrite(str(frames / "a_raw.png"), _frame("nyu", 0).depth.astype(np.uint16))
+    f1 = _frame("nyu", 1)
+    v = f1.depth.astype(np.uint16)
     cv2.imwrite(str(frames / "b_packed.png"), np.stack([v & 255, v >> 8, np.zeros_like(v)], -1).astype(np.uint8))
-    np.save(frames / "c_stack.npy", np.stack([synthetic_frame(spec, seed=s)[0] for s in (2, 3)]))
-    d4, _, _ = synthetic_frame(get_spec("msra"), seed=4)  # 320x240 like MSRA; the box holds the hand + wall
-    header = np.array([320, 240, 60, 30, 260, 200], dtype="<i4")  # width, height, left, top, right, bottom
-    (frames / "000000_depth.bin").write_bytes(header.tobytes() + d4[30:200, 60:260].astype("<f4").tobytes())
+    np.save(frames / "c_stack.npy", np.stack([_frame("nyu", i).depth for i in (2, 3)]))
+    d4 = _frame("msra", 4).depth  # 320x240, a segmented hand like MSRA's; the file holds its bounding box
+    rows, cols = np.nonzero(d4 > 0)
+    left, top, right, bottom = cols.min(), rows.min(), cols.max() + 1, rows.max() + 1
+    header = np.array([320, 240, left, top, right, bottom], dtype="<i4")  # width, height, left, top, right, bottom
+    (frames / "000000_depth.bin").write_bytes(header.tobytes() + d4[top:bottom, left:right].astype("<f4").tobytes())
     out = tmp_path / "out"
     assert main(["predict", ckpt, str(frames), "--out", str(out), "--anchor-joint", "palm", "--threads", "1"]) == 0
     names = ["000000_depth", "a_raw", "b_packed", "c_stack_000000", "c_stack_000001"]
@@ -62,15 +67,15 @@ def test_hand_folder_of_mixed_formats(tmp_path):
         rows = list(csv.reader(f))
     assert [r[0] for r in rows[1:]] == names
     assert rows[0][1:4] == ["pinky tip_u", "pinky tip_v", "pinky tip_d"] and len(rows[0]) == 1 + 14 * 6
-    # the packed PNG decoded to mm: its crop is centred at the hand's depth (~450 mm)
+    # the packed PNG decoded to mm: its crop is centred at the hand's depth
     packed = json.loads((out / "b_packed.json").read_text())
-    assert 380 < packed["crop"]["center_depth"] < 520
+    assert abs(packed["crop"]["center_depth"] - f1.center[2]) < 30
 
 
 def test_body_h5_with_box_and_npz_table(tmp_path):
     ckpt = _ckpt(tmp_path / "itop.safetensors", "itop-side")
-    spec = get_spec("itop-side")
-    depth, _, box = synthetic_frame(spec, seed=0)
+    frame = _frame("itop-side", 0)
+    depth, box = frame.depth, frame.box
     path = tmp_path / "ITOP_side_test_depth_map.h5"
     with h5py.File(path, "w") as f:
         f.create_dataset("data", data=np.stack([depth, depth]).astype(np.float16))
@@ -86,8 +91,7 @@ def test_body_h5_with_box_and_npz_table(tmp_path):
 
 def test_wrong_units_message_and_exit_code(tmp_path, capsys):
     ckpt = _ckpt(tmp_path / "nyu.safetensors", "nyu")
-    depth, _, _ = synthetic_frame(get_spec("nyu"), seed=0)
-    np.save(tmp_path / "metres.npy", depth / 1000.0)
+    np.save(tmp_path / "metres.npy", _frame("nyu", 0).depth / 1000.0)
     assert main(["predict", ckpt, str(tmp_path / "metres.npy"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "metres.npy" in err and "expects millimetres" in err
@@ -101,7 +105,7 @@ def test_skip_bad_goes_on_and_reports(tmp_path, capsys):
     frames = tmp_path / "frames"
     frames.mkdir()
     cv2.imwrite(str(frames / "empty.png"), np.zeros((480, 640), np.uint16))
-    cv2.imwrite(str(frames / "hand.png"), synthetic_frame(get_spec("nyu"), seed=0)[0].astype(np.uint16))
+    cv2.imwrite(str(frames / "hand.png"), _frame("nyu", 0).depth.astype(np.uint16))
     assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o")]) == 2
     assert "empty.png" in capsys.readouterr().err
     assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o"), "--skip-bad"]) == 0
@@ -111,7 +115,7 @@ def test_skip_bad_goes_on_and_reports(tmp_path, capsys):
 
 def test_error_stands_on_its_own_line_after_the_progress_bar(tmp_path, capsys):
     ckpt = _ckpt(tmp_path / "itop.safetensors", "itop-side")
-    depth, _, _ = synthetic_frame(get_spec("itop-side"), seed=0)
+    depth = _frame("itop-side", 0).depth
     path = tmp_path / "ITOP_side_test_depth_map.h5"
     with h5py.File(path, "w") as f:
         f.create_dataset("data", data=np.stack([depth, depth]).astype(np.float16))
@@ -127,7 +131,7 @@ def test_skip_bad_also_skips_unreadable_and_8bit_frames(tmp_path, capsys):
     ckpt = _ckpt(tmp_path / "nyu.safetensors", "nyu")
     frames = tmp_path / "frames"
     frames.mkdir()
-    cv2.imwrite(str(frames / "hand.png"), synthetic_frame(get_spec("nyu"), seed=0)[0].astype(np.uint16))
+    cv2.imwrite(str(frames / "hand.png"), _frame("nyu", 0).depth.astype(np.uint16))
     cv2.imwrite(str(frames / "levels.png"), np.full((480, 640), 100, np.uint8))  # 8-bit: not mm
     assert main(["predict", ckpt, str(frames), "--out", str(tmp_path / "o")]) == 2
     assert "levels.png: an 8-bit gray PNG" in capsys.readouterr().err

@@ -9,12 +9,18 @@ import pytest
 import torch
 
 from a2j import Predictor
+from a2j.camera import uvd_to_xyz
 from a2j.checkpoint import metadata_for, save_checkpoint
 from a2j.data.specs import get_spec
-from a2j.inference.synthetic import synthetic_frame
+from a2j.data.synth import preset, synth_frame
 from a2j.models import a2j_resnet18
 
 S = 64
+
+
+def _frame(dataset: str, index: int):
+    """Test frame ``index`` of the synthetic ``dataset`` (a2j.data.synth, seed 0): depth, true centre/box."""
+    return synth_frame(preset(dataset), 0, "test", index)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -47,7 +53,8 @@ def nyu(tmp_path_factory):
 
 def test_hand_crop_follows_given_center_and_maps_back(nyu):
     spec = nyu.spec
-    depth, center, _ = synthetic_frame(spec, seed=1)
+    f = _frame("nyu", 1)
+    depth, center = f.depth, f.center
     result = nyu.predict(depth, center=center)
     fx, fy = spec.intrinsics.fx, abs(spec.intrinsics.fy)
     crop = result.crop
@@ -71,15 +78,15 @@ def test_hand_crop_follows_given_center_and_maps_back(nyu):
 
 
 def test_automatic_center_finds_the_hand(nyu):
-    depth, center, _ = synthetic_frame(nyu.spec, seed=2)
-    result = nyu.predict(depth)
-    # the nearest object is the hand; its centre lies within a finger length of the palm centre
-    assert np.hypot(*(result.prior[:2] - center[:2])) < 40
-    assert abs(result.prior[2] - center[2]) < 20
+    f = _frame("nyu", 2)
+    result = nyu.predict(f.depth)
+    # the prior found in the frame lies within 30 mm of the true hand centre (the hand pixels' centroid)
+    intr = nyu.spec.intrinsics
+    assert np.linalg.norm(uvd_to_xyz(result.prior, intr) - uvd_to_xyz(f.center, intr)) < 30
 
 
 def test_batch_equals_single_frames(nyu):
-    frames = [synthetic_frame(nyu.spec, seed=s)[0] for s in (3, 4, 5)]
+    frames = [_frame("nyu", i).depth for i in (3, 4, 5)]
     batch = nyu.predict(np.stack(frames))
     assert len(batch) == 3
     for frame, result in zip(frames, batch, strict=True):
@@ -91,8 +98,8 @@ def test_batch_equals_single_frames(nyu):
 def test_informative_anchors_positions_and_weights(tmp_path):
     # all weight on in-cell anchor a = 5 (row r = 1, col s = 1): 16 cells -> 16 anchors of weight 1/16
     predictor = Predictor(_checkpoint(tmp_path / "peak.safetensors", "nyu", peaked_anchor=5))
-    depth, center, _ = synthetic_frame(predictor.spec, seed=1)
-    result = predictor.predict(depth, center=center)
+    f = _frame("nyu", 1)
+    result = predictor.predict(f.depth, center=f.center)
     uv, w = result.anchors_of(3)
     assert len(w) == 16
     np.testing.assert_allclose(w, 1 / 16, rtol=1e-6)
@@ -109,7 +116,8 @@ def test_informative_anchors_positions_and_weights(tmp_path):
 
 def test_body_box_given_and_automatic(tmp_path):
     predictor = Predictor(_checkpoint(tmp_path / "itop.safetensors", "itop-side"))
-    depth, _, box = synthetic_frame(predictor.spec, seed=0)
+    f = _frame("itop-side", 0)
+    depth, box = f.depth, f.box
     given = predictor.predict(depth, box=box)
     np.testing.assert_allclose(given.crop.to_array()[:4], box)
     assert given.crop.depth_scale == 50.0
@@ -121,26 +129,27 @@ def test_body_box_given_and_automatic(tmp_path):
 
 def test_2d_model_has_no_camera_coordinates(tmp_path):
     predictor = Predictor(_checkpoint(tmp_path / "k2hpd.safetensors", "k2hpd"))
-    depth, _, box = synthetic_frame(predictor.spec, seed=0)
-    result = predictor.predict(depth, box=box)
+    f = _frame("k2hpd", 0)
+    result = predictor.predict(f.depth, box=f.box)
     assert result.joints_uvd.shape == (19, 2) and result.joints_xyz is None
 
 
 def test_wrong_units_and_empty_frames_are_refused(nyu, tmp_path):
-    depth, center, _ = synthetic_frame(nyu.spec, seed=1)
+    f = _frame("nyu", 1)
+    depth, center = f.depth, f.center
     with pytest.raises(ValueError, match=r"metres.*expects millimetres.*--depth-scale"):
         nyu.predict(depth / 1000.0, name="in_metres.png")
     with pytest.raises(ValueError, match=r"empty\.png: the frame holds no depth"):
         nyu.predict(np.zeros_like(depth), name="empty.png")
     far = center.copy()
-    far[2] += 1000.0  # a centre 1 m behind the hand: nothing inside the cube
+    far[2] += 4000.0  # a centre 4 m behind the hand, beyond the sensor's range: nothing inside the cube
     with pytest.raises(ValueError, match=r"no object in range"):
         nyu.predict(depth, center=far)
     outside = np.array([-500.0, 100.0, center[2]])  # a given centre whose cube lies left of the image
     with pytest.raises(ValueError, match=r"^left\.png: nyu: crop box .* lies outside the 640x480 image"):
         nyu.predict(depth, center=outside, name="left.png")
     body = Predictor(_checkpoint(tmp_path / "itop.safetensors", "itop-side"))
-    body_depth, _, _ = synthetic_frame(body.spec, seed=0)
+    body_depth = _frame("itop-side", 0).depth
     with pytest.raises(ValueError, match=r"millimetres.*expects metres"):
         body.predict(body_depth * 1000.0)
 

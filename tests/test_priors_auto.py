@@ -42,6 +42,34 @@ def test_sloped_object_depth_is_its_mean():
     np.testing.assert_allclose(auto_center(depth, NYU), [300, 200, 600], atol=1e-4)
 
 
+def test_table_nearer_than_the_hand_is_set_aside():
+    # a table plane rising from the frame's bottom edge (350 mm there) to meet the wall (1500 mm) at
+    # row 296, nearer than the disc: the nearest object would be the table, but it is background
+    depth = _disc_scene()
+    v = np.arange(480, dtype=np.float64)[:, None]
+    table = np.where(v > 240, 350.0 * (479 - 240) / np.maximum(v - 240, 1e-9), np.inf)
+    depth = np.minimum(depth, table).astype(np.float32)
+    assert depth[479, 0] == pytest.approx(350.0) and depth[300:].max() < 1500
+    np.testing.assert_allclose(auto_center(depth, NYU), [300, 200, 600], atol=1e-9)
+
+
+def test_floor_under_the_person_is_not_foreground():
+    # ITOP side view: a floor whose depth rises from 2 m at the bottom row to 4 m (the wall) at row 180,
+    # and a person-sized block at 2.5 m standing on it (feet on row 219, where the floor is 2.5 m)
+    v = np.arange(240, dtype=np.float64)[:, None]
+    horizon = 180 - 4.0 * (239 - 180) / (4.0 - 2.0) / 2.0  # 1/depth linear in v through both rows
+    floor = np.where(v > horizon, 2.0 * (239 - horizon) / np.maximum(v - horizon, 1e-9), np.inf)
+    depth = np.minimum(np.full((240, 320), 4.0), floor)
+    assert depth[239, 0] == pytest.approx(2.0) and depth[180, 0] == pytest.approx(4.0)
+    feet = int(np.argmin(np.abs(depth[:, 0] - 2.5)))
+    depth[40:feet + 1, 100:180] = 2.5
+    depth = depth.astype(np.float32)
+    box = auto_box(depth, ITOP, margin=0)
+    # the floor is dropped; only the block's lowest rows, on the floor within the 3 % plane tolerance, go too
+    np.testing.assert_array_equal(box[:3], [100, 40, 180])
+    assert feet + 1 - 6 <= box[3] <= feet + 1
+
+
 def test_body_box_is_the_foreground_extent():
     depth = np.full((240, 320), 4.0, np.float32)
     depth[40:220, 100:180] = 2.5  # a person-sized block in front of a wall

@@ -19,7 +19,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from a2j.camera import Intrinsics
+from a2j.camera import Intrinsics, uvd_to_xyz
+from a2j.data.planes import background_mask, smooth_depth
 from a2j.data.readers.files import mat_array, parse_numbers
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
@@ -108,8 +109,60 @@ def box_from_joints(
 
 
 # --------------------------------------------------------------------------- depth frames
+# Hand search, as fractions of the crop cube's half-size ``cube_xy``: the mean-shift kernel that
+# finds the hand's densest blob, the window of its boundary-length score, the final window.
+_MODE_RADIUS = 0.5
+_SCORE_RADIUS = 1.0
+_FINAL_RADIUS = 0.8
+_MODE_SAMPLES = 2000  # region pixels the mode search looks at (a grid sample)
+
+
 def _valid(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
+
+
+def _nearest_region(depth: np.ndarray, smooth: np.ndarray, usable: np.ndarray, slab: float, name: str) -> np.ndarray:
+    """(H, W) bool: the connected pixels within ``slab`` behind the nearest usable depth that hold it.
+
+    The nearest depth is taken from the 5x5 median, among pixels whose 5x5 neighbourhood is mostly
+    usable: flying pixels and the specks a removed plane leaves behind do not count."""
+    support = cv2.blur(usable.astype(np.float32), (5, 5))
+    masked = np.where(usable & (smooth > 0) & (support > 0.5), smooth, np.inf)
+    if not np.isfinite(masked).any():  # nothing but specks: take them
+        masked = np.where(usable & (smooth > 0), smooth, np.inf)
+    if not np.isfinite(masked).any():
+        raise NoPriorError(f"{name}: no valid depth pixel: cannot locate a hand (give a centre file)")
+    nearest = np.unravel_index(int(np.argmin(masked)), depth.shape)
+    near = usable & (depth <= masked[nearest] + slab)
+    _, labels = cv2.connectedComponents(near.astype(np.uint8), connectivity=8)
+    if labels[nearest] == 0:  # its raw depth lies behind the slab (a spike the filter removed)
+        return near
+    return labels == labels[nearest]
+
+
+def _mean_shift(points: np.ndarray, weights: np.ndarray, start: np.ndarray, radius: float) -> np.ndarray:
+    """(N, 3) points, (N,) weights, (3,) start -> (3,) the weighted mean of the points within ``radius``,
+    iterated from ``start`` to a fixed point (a local mode of the point density)."""
+    c = start
+    for _ in range(30):
+        inside = np.einsum("ij,ij->i", points - c, points - c) <= radius * radius
+        if not inside.any():
+            break
+        new = np.average(points[inside], axis=0, weights=weights[inside])
+        moved = float(np.linalg.norm(new - c))
+        c = new
+        if moved < 0.5:
+            break
+    return c
+
+
+def _boundary_length(us: np.ndarray, vs: np.ndarray) -> float:
+    """Outer boundary length (px) of the pixel set (us, vs) (N,): contour lengths of its parts."""
+    u0, v0 = int(us.min()), int(vs.min())
+    mask = np.zeros((int(vs.max()) - v0 + 3, int(us.max()) - u0 + 3), np.uint8)
+    mask[vs - v0 + 1, us - u0 + 1] = 1
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return float(sum(cv2.arcLength(c, True) for c in contours))
 
 
 def auto_center(
@@ -120,83 +173,120 @@ def auto_center(
     name: str = "frame",
     iterations: int = 10,
 ) -> np.ndarray:
-    """(H, W) depth -> (3,) centre (u, v, d) of the nearest object (a hand held in front).
+    """(H, W) depth -> (3,) centre (u, v, d) of the hand nearest to the camera.
 
-    1. The nearest depth is taken after a 5x5 median filter, so single flying pixels do not count.
-    2. The object is the connected region within ``cube_depth`` behind that depth which contains
-       the nearest pixel; its centre of mass starts the search.
-    3. Refinement: the centre of mass of the valid pixels inside the crop cube around the current
-       centre (``±cube_xy`` in-plane, ``±cube_depth`` in depth), repeated until it settles.
+    1. Background planes (walls, tables: :mod:`a2j.data.planes`) are set aside.
+    2. The object is the connected region within ``cube_depth`` behind the nearest depth (after a
+       5x5 median, so single flying pixels do not count) that contains it: a hand, often with its
+       forearm.
+    3. Hand or forearm: a mean-shift in camera space (kernel ``0.5 cube_xy``, weighted by metric
+       pixel area) runs from both ends of the region's main axis to the densest blob near each;
+       the palm makes the hand denser than the forearm, and where both ends settle apart the one
+       whose surroundings (``cube_xy``) have the longer outline -- fingers -- is the hand (a forearm
+       ends in a smooth cap or leaves the frame along a straight cut).
+    4. Refinement: the centre of mass of the region's pixels within ``0.8 cube_xy`` (3D) of the
+       current centre, repeated (at most ``iterations`` times) until it settles. The result is the
+       mean (u, v, d) of those pixels.
     """
     intr = intrinsics or spec.intrinsics
     if intr is None or spec.cube_xy is None or spec.cube_depth is None:
         raise ValueError(f"{spec.name}: automatic hand centres need intrinsics and the crop cube in the spec")
     depth = np.asarray(depth, dtype=np.float32)
     valid = _valid(depth)
-    smooth = cv2.medianBlur(np.where(valid, depth, 0).astype(np.float32), 5)
-    smooth_valid = valid & (smooth > 0)
-    if not smooth_valid.any():
+    if not valid.any():
         raise NoPriorError(f"{name}: no valid depth pixel: cannot locate a hand (give a centre file)")
-    masked = np.where(smooth_valid, smooth, np.inf)
-    nearest = np.unravel_index(int(np.argmin(masked)), depth.shape)
-    near = valid & (depth <= masked[nearest] + spec.cube_depth)
-    _, labels = cv2.connectedComponents(near.astype(np.uint8), connectivity=8)
-    region = labels == labels[nearest]
-    if labels[nearest] == 0:  # its raw depth lies behind the slab (a spike the filter removed)
-        region = near
+    smooth = smooth_depth(depth, valid)
+    background, planes = background_mask(depth, valid, smooth=smooth)
+    usable = valid & ~background if planes and (valid & ~background).any() else valid
+    region = _nearest_region(depth, smooth, usable, spec.cube_depth, name)
+
     vs, us = np.nonzero(region)
-    center = np.array([us.mean(), vs.mean(), depth[vs, us].astype(np.float64).mean()])
-    H, W = depth.shape
-    for _ in range(iterations):
-        ru = spec.cube_xy * abs(intr.fx) / center[2]
-        rv = spec.cube_xy * abs(intr.fy) / center[2]
-        # Only the cube's image window is looked at: a slice, not a full-frame mask.
-        u0, u1 = max(int(np.ceil(center[0] - ru)), 0), min(int(np.floor(center[0] + ru)) + 1, W)
-        v0, v1 = max(int(np.ceil(center[1] - rv)), 0), min(int(np.floor(center[1] + rv)) + 1, H)
-        if u0 >= u1 or v0 >= v1:
+    ds = depth[vs, us].astype(np.float64)
+    xyz = uvd_to_xyz(np.stack([us, vs, ds], axis=1).astype(np.float64), intr)  # (N, 3)
+    cube = spec.cube_xy
+    center = _hand_mode(xyz, us, vs, ds, cube, abs(intr.fx))
+    inside = np.ones(len(ds), dtype=bool)
+    for _ in range(max(iterations, 1)):
+        near = np.einsum("ij,ij->i", xyz - center, xyz - center) <= (_FINAL_RADIUS * cube) ** 2
+        if not near.any():
             break
-        patch = depth[v0:v1, u0:u1]
-        inside = valid[v0:v1, u0:u1] & (np.abs(patch - center[2]) <= spec.cube_depth)
-        if not inside.any():
-            break
-        vs, us = np.nonzero(inside)
-        new = np.array([us.mean() + u0, vs.mean() + v0, patch[inside].astype(np.float64).mean()])
-        moved = np.abs(new - center)
+        inside = near
+        new = xyz[inside].mean(axis=0)
+        moved = float(np.linalg.norm(new - center))
         center = new
-        if np.all(moved < 0.1):
+        if moved < 0.1:
             break
-    return center
+    return np.array([us[inside].mean(), vs[inside].mean(), ds[inside].mean()])
+
+
+def _hand_mode(xyz: np.ndarray, us: np.ndarray, vs: np.ndarray, ds: np.ndarray, cube: float, focal: float
+               ) -> np.ndarray:
+    """(N, 3) region points (and their pixels (N,) us, vs, depths ds) -> (3,) a start inside the hand:
+    step 3 of :func:`auto_center`."""
+    step = max(1, int(np.sqrt(len(ds) / _MODE_SAMPLES)))
+    pick = (us % step == 0) & (vs % step == 0)
+    pts, weights = xyz[pick], ds[pick] ** 2              # metric area of a pixel ~ d^2
+    if len(pts) < 3:
+        return xyz.mean(axis=0)
+    mean = np.average(pts, axis=0, weights=weights)
+    axis = np.linalg.eigh(np.cov((pts - mean).T, aweights=weights))[1][:, -1]
+    s = (pts - mean) @ axis
+    modes = [_mean_shift(pts, weights, pts[i], _MODE_RADIUS * cube) for i in (int(np.argmin(s)), int(np.argmax(s)))]
+    if np.linalg.norm(modes[0] - modes[1]) < _MODE_RADIUS * cube:
+        return (modes[0] + modes[1]) / 2.0
+    scores = []
+    for m in modes:
+        near = np.einsum("ij,ij->i", xyz - m, xyz - m) <= (_SCORE_RADIUS * cube) ** 2
+        scores.append(_boundary_length(us[near], vs[near]) * m[2] / focal)  # px -> mm at the mode's depth
+    return modes[int(np.argmax(scores))]
 
 
 def auto_box(depth: np.ndarray, spec: DatasetSpec, *, margin: float | None = None, name: str = "frame") -> np.ndarray:
     """(H, W) depth -> (4,) box (x0, y0, x1, y1) of the foreground: a person in front of a background.
 
-    The valid depths are split in two by Otsu's threshold (unit-free, so it serves metres and
-    8-bit depth alike); the largest connected region of the nearer part is the foreground. Its
-    pixel extent (x1, y1 exclusive) grows by ``margin`` (default ``spec.box_margin``) and is
-    clipped to the frame. A frame with one depth layer only is all foreground.
+    1. Background planes (floor, walls: :mod:`a2j.data.planes`) are removed; what is left is the
+       foreground. A frame without such planes is split in two by Otsu's threshold on depth
+       (unit-free, so it serves metres and 8-bit depth alike) and the nearer part is the foreground.
+    2. Of the connected foreground regions at least a tenth the size of the largest, the nearest
+       (mean depth) is the person -- so that a far wall left over at the sensor's range limit does
+       not win by size. Regions of 3 px or more within 2 px of it and not more than 10 % behind it
+       join it (limbs broken off by missing pixels; an arm reaching towards the camera is nearer).
+    3. Its pixel extent (x1, y1 exclusive) grows by ``margin`` (default ``spec.box_margin``) and is
+       clipped to the frame.
     """
     depth = np.asarray(depth, dtype=np.float32)
     valid = _valid(depth)
     if not valid.any():
         raise NoPriorError(f"{name}: no valid depth pixel: cannot find a body (give a box file)")
-    lo, hi = float(depth[valid].min()), float(depth[valid].max())
-    if hi - lo > 1e-6 * max(abs(hi), 1.0):
-        scaled = np.zeros(depth.shape, np.uint8)
-        scaled[valid] = np.round((depth[valid] - lo) / (hi - lo) * 254 + 1).astype(np.uint8)
-        level, _ = cv2.threshold(scaled[valid].reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        fg = valid & (scaled <= level)
-    else:
-        fg = valid
+    background, planes = background_mask(depth, valid)
+    fg = valid & ~background if planes else _otsu_foreground(depth, valid)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
     if count < 2:
         raise NoPriorError(f"{name}: no foreground found: cannot find a body (give a box file)")
-    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    x, y, w, h = (int(stats[best, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
-                                               cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    area[0] = 0.0
+    mean_depth = np.bincount(labels[fg], weights=depth[fg], minlength=count) / np.maximum(area, 1.0)
+    best = int(np.argmin(np.where(area >= 0.1 * area.max(), mean_depth, np.inf)))
+    # pieces broken off by missing pixels: near it in the image and not behind it (an arm reaching out)
+    near = cv2.dilate((labels == best).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & fg
+    touching = np.unique(labels[near])
+    join = touching[(area[touching] >= 3) & (mean_depth[touching] <= 1.1 * mean_depth[best])]
+    vs, us = np.nonzero(np.isin(labels, join))
     m = (spec.box_margin or 0.0) if margin is None else margin
     H, W = depth.shape
-    return np.array([max(x - m, 0.0), max(y - m, 0.0), min(x + w + m, W), min(y + h + m, H)], dtype=np.float64)
+    return np.array([max(us.min() - m, 0.0), max(vs.min() - m, 0.0),
+                     min(us.max() + 1 + m, W), min(vs.max() + 1 + m, H)], dtype=np.float64)
+
+
+def _otsu_foreground(depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the valid pixels nearer than Otsu's threshold; all valid pixels of a one-layer frame."""
+    lo, hi = float(depth[valid].min()), float(depth[valid].max())
+    if hi - lo <= 1e-6 * max(abs(hi), 1.0):
+        return valid
+    scaled = np.zeros(depth.shape, np.uint8)
+    scaled[valid] = np.round((depth[valid] - lo) / (hi - lo) * 254 + 1).astype(np.uint8)
+    level, _ = cv2.threshold(scaled[valid].reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    return valid & (scaled <= level)
 
 
 def prior_for(sample: Sample, depth: np.ndarray | None = None) -> np.ndarray:

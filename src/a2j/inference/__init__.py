@@ -3,7 +3,7 @@
 Modules: ``predictor`` (``Predictor``, ``Prediction``), ``frames`` (depth file readers),
 ``draw`` (overlays), ``outputs`` (result files), ``export`` (ONNX / TorchScript),
 ``quantize`` (int8 ONNX), ``backends`` and ``benchmark`` (``a2j benchmark model``),
-``evalset`` and ``synthetic`` (synthetic inputs), ``live`` (``a2j live``).
+``evalset`` (synthetic inputs rendered by ``a2j.data.synth``), ``live`` (``a2j live``).
 Submodules are imported on use, so ``import a2j.inference`` stays light.
 """
 

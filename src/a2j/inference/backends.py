@@ -21,9 +21,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from a2j.data.specs import DATASETS
+from a2j.inference.evalset import synthetic_crops
 from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
 from a2j.inference.quantize import quantize_onnx
-from a2j.inference.synthetic import synthetic_crops
 
 __all__ = ["Runner", "CPU_BACKENDS", "CUDA_BACKENDS", "build_runner"]
 
@@ -125,7 +126,7 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
                  threads: int | None = None, calibration: np.ndarray | int = 32) -> Runner:
     """Build backend ``backend`` for ``model``; ONNX files go to ``workdir`` (exported once per model).
 
-    ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, or a number of blob crops.
+    ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, or a number of rendered crops.
     """
     size = int(metadata["input_size"])
     if backend == "eager":
@@ -142,8 +143,10 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
             return Runner(backend, _onnxruntime(fp32, threads))
         int8 = workdir / "model.int8.onnx"
         if not int8.exists():
-            if isinstance(calibration, int):
-                calibration = synthetic_crops(calibration, size, seed=1)
+            if isinstance(calibration, int):  # rendered frames of the model's dataset where a2j.data.synth has it
+                dataset = metadata.get("dataset")
+                calibration = synthetic_crops(calibration, size, seed=1,
+                                              dataset=dataset if dataset in DATASETS else "icvl")
             quantize_onnx(fp32, int8, calibration)
         return Runner(backend, _onnxruntime(int8, threads))
     if backend in CUDA_BACKENDS:

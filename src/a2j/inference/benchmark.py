@@ -33,7 +33,6 @@ import torch
 from a2j.data.specs import DATASETS, DatasetSpec
 from a2j.inference.backends import CPU_BACKENDS, CUDA_BACKENDS, build_runner
 from a2j.inference.evalset import EvalSet, mean_error_mm, synthetic_eval_set
-from a2j.inference.synthetic import synthetic_frame
 
 __all__ = ["add_model_arguments", "run_model", "count_gflop", "matmul_gflops", "time_call", "benchmark_rows",
            "format_table"]
@@ -119,10 +118,13 @@ def _spec_for(size: int, joints: int | None) -> DatasetSpec:
 def _prep_ms(spec: DatasetSpec, workdir: Path, *, warmup: int, iters: int) -> float:
     """ms per frame to read a native-size frame file and crop it around its prior (as the paper's 1.5 ms)."""
     from a2j.data.crop import compute_crop, crop_depth
+    from a2j.data.synth import synth_frame
+    from a2j.data.synth.scene import preset_for_spec
     from a2j.inference.frames import read_depth
 
-    depth, center, box = synthetic_frame(spec, seed=3)
-    path = _write_native(spec, depth, workdir)
+    frame = synth_frame(preset_for_spec(spec), 3, "test", 0)
+    center, box = frame.center, frame.box  # hands: centre; bodies: box
+    path = _write_native(spec, frame.depth, workdir)
 
     def run() -> None:
         frame = read_depth(path)

@@ -1,9 +1,13 @@
-"""A labelled synthetic test set for comparing backends: rendered frames (``a2j.data.synth``)
-cropped around their label-derived prior, with ground-truth camera coordinates, and the mean
-3D error of a backend's joints on it."""
+"""Synthetic network inputs without a dataset: frames rendered by ``a2j.data.synth``, cropped by
+``a2j.data.crop`` around their label-derived prior.
+
+- :func:`synthetic_eval_set`: a labelled test set (crops, crop boxes, ground-truth camera
+  coordinates) for comparing backends, and :func:`mean_error_mm` of a backend's joints on it;
+- :func:`synthetic_crops`: just the normalised crops at any size (int8 calibration, tests)."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +16,7 @@ from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.crop import compute_crop, crop_depth, crop_to_image
 from a2j.data.specs import DatasetSpec
 
-__all__ = ["EvalSet", "synthetic_eval_set", "mean_error_mm"]
+__all__ = ["EvalSet", "synthetic_eval_set", "synthetic_crops", "mean_error_mm"]
 
 # millimetres per depth unit (uint8 depth has no metric scale)
 _MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
@@ -51,6 +55,17 @@ def synthetic_eval_set(spec: DatasetSpec, n: int, *, seed: int, mode: str = "a2j
     has_3d = not spec.is_2d and spec.intrinsics is not None
     return EvalSet(np.stack(crops)[:, None].astype(np.float32), np.stack(rows),
                    np.stack(xyz) if has_3d else None, spec.intrinsics)
+
+
+def synthetic_crops(n: int, size: int, *, seed: int = 0, dataset: str = "icvl") -> np.ndarray:
+    """(n, 1, S, S) float32 normalised crops of ``n`` rendered frames of ``dataset`` (a hand dataset by
+    default: ICVL's 320x240 frames render fastest), with the crop side changed to ``size``.
+
+    Used to calibrate int8 ranges and to compare backends when no data is given."""
+    from a2j.data.specs import get_spec
+
+    spec = dataclasses.replace(get_spec(dataset), input_size=int(size))
+    return synthetic_eval_set(spec, n, seed=seed).crops
 
 
 def mean_error_mm(evalset: EvalSet, joints_crop: np.ndarray, spec: DatasetSpec) -> float | None:
