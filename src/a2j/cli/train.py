@@ -1,15 +1,85 @@
-"""`a2j train` (not implemented yet)."""
+"""`a2j train`: train A2J with a preset or a config file, on one or many GPUs, resumable."""
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
-HELP = "(not implemented yet)"
+HELP = "train A2J with a paper preset or a config file (one GPU, several, several nodes); resumable"
+
+_EPILOG = """\
+examples:
+  a2j train --config nyu data.root=/data/nyu_hand_dataset_v2
+  a2j train --config itop-side data.root=/data/itop trainer.devices=4 trainer.strategy=ddp
+  a2j train --config my.yaml optim.lr=1e-4 trainer.run_dir=runs/exp2
+  a2j train --config nyu data.root=/data/nyu --resume        # continue runs/nyu after a crash
+  a2j train --resume runs/nyu                                 # the same, config from runs/nyu/config.json
+  a2j train --list-presets
+See docs/training.md for multi-GPU, torchrun and SLURM commands.
+"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = _EPILOG
+    parser.add_argument("--config", "-c", metavar="CONFIG",
+                        help="a preset name (see --list-presets) or a YAML/JSON config file")
+    parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                        help="dotted overrides, e.g. optim.lr=1e-3 data.root=/data/nyu (unknown keys are errors)")
+    parser.add_argument("--resume", nargs="?", const=True, default=False, metavar="RUN_DIR",
+                        help="continue from the run folder's checkpoints/last.ckpt (the config's "
+                             "trainer.run_dir, or RUN_DIR with its saved config.json)")
+    parser.add_argument("--list-presets", action="store_true", help="print the presets and exit")
+    parser.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
+
+
+def _resolve(args: argparse.Namespace):
+    from a2j.training.config import TrainConfig, apply_overrides, load_config
+
+    resume_dir = args.resume if isinstance(args.resume, str) else None
+    if args.config:
+        config = load_config(args.config, args.overrides)
+        if resume_dir is not None and Path(config.trainer.run_dir) != Path(resume_dir):
+            # The folder named on the command line wins over the config's default.
+            config.trainer.run_dir = resume_dir
+    elif resume_dir is not None:
+        saved = Path(resume_dir) / "config.json"
+        if not saved.is_file():
+            raise FileNotFoundError(f"--resume {resume_dir}: {saved} not found; pass --config as well")
+        config = TrainConfig.from_dict(json.loads(saved.read_text()), source=str(saved))
+        config.trainer.run_dir = resume_dir
+        config = apply_overrides(config, args.overrides)
+    else:
+        raise ValueError("--config is required (a preset such as nyu, or a YAML/JSON file); see --list-presets")
+    return config
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError("not implemented yet")
+    if args.list_presets:
+        from a2j.data.specs import get_spec
+        from a2j.training.config import TrainConfig
+        from a2j.training.presets import PRESETS, preset_dict
+
+        print(f"{'preset':<12} {'dataset':<10} {'model':<9} {'input':>5} {'epochs':>6} {'decay':>12}  loss")
+        for name in PRESETS:
+            c = TrainConfig.from_dict(preset_dict(name))
+            size = c.data.input_size or get_spec(c.data.dataset).input_size
+            decay = f"x{c.optim.decay_factor:g}/{c.optim.decay_every}ep"
+            print(f"{name:<12} {c.data.dataset:<10} {c.model.architecture:<9} {size!s:>5} {c.optim.epochs:>6} "
+                  f"{decay:>12}  {c.loss.variant}")
+        return 0
+    config = _resolve(args)
+    if args.print_config:
+        print(json.dumps(config.to_dict(), indent=2))
+        return 0
+
+    from a2j.training.run import train
+
+    result = train(config, resume=bool(args.resume))
+    best = f"{result.monitor} = {result.best_score:.4g} ({result.best_checkpoint})" if result.best_score is not None \
+        else "no validation metric recorded"
+    print(f"a2j train: done at epoch {result.epoch}, step {result.global_step}; best {best}")
+    for kind, path in result.exported.items():
+        print(f"a2j train: {kind} weights: {path}")
+    return 0

@@ -1,0 +1,87 @@
+"""Training throughput on the CPU: what bfloat16 autocast and the frame cache buy (``a2j demo``'s settings).
+
+    python -m a2j.training.benchmark [--frames 256] [--steps 24] [--input-size 96] [--batch-size 32]
+
+Renders a small synthetic NYU-layout set once, then runs real ``a2j train`` steps (Lightning,
+data loader with one worker, augmentation, validation off) for each setting in turn and prints
+the training samples/s measured between the end of step 4 and the last step; the baseline is
+float32 without the cache, in the same run. Prints a JSON line per setting with ``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+__all__ = ["measure", "main"]
+
+SETTINGS = {
+    "float32, no cache (baseline)": ("32-true", False),
+    "bf16-mixed, no cache": ("bf16-mixed", False),
+    "bf16-mixed + frame cache": ("bf16-mixed", True),
+}
+
+
+def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: int, input_size: int,
+            batch_size: int, threads: int) -> float:
+    """Training samples/s of ``steps`` steps (the first 4 are warm-up)."""
+    import torch
+    from lightning.pytorch.callbacks import Callback
+
+    from a2j.training.config import load_config
+    from a2j.training.run import train
+
+    class Clock(Callback):
+        def __init__(self) -> None:
+            self.times: list[float] = []
+
+        def on_train_batch_end(self, *args) -> None:
+            self.times.append(time.perf_counter())
+
+    torch.set_num_threads(threads)
+    clock = Clock()
+    config = load_config("synth-hand", [
+        f"data.root={root}", f"data.input_size={input_size}", f"data.batch_size={batch_size}", "data.num_workers=1",
+        f"data.cache_frames={str(cache).lower()}", "data.val_fraction=0", "model.pretrained=false",
+        f"trainer.run_dir={run_dir}", "trainer.accelerator=cpu", "trainer.devices=1", f"trainer.precision={precision}",
+        f"trainer.max_steps={steps}", "trainer.progress_bar=false", "trainer.tensorboard=false", "trainer.export=false",
+        "trainer.checkpoint_every_n_steps=0", "optim.epochs=1000",
+    ])
+    train(config, callbacks=(clock,), log=lambda *_: None)
+    warm = 4
+    return (len(clock.times) - 1 - warm) * batch_size / (clock.times[-1] - clock.times[warm])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=256)
+    parser.add_argument("--steps", type=int, default=24)
+    parser.add_argument("--input-size", type=int, default=96)
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    from a2j.data.synth import write_dataset
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "data"
+        write_dataset("nyu", root, frames=args.frames, split="train", progress=False)
+        rates = {}
+        for i, (name, (precision, cache)) in enumerate(SETTINGS.items()):
+            rates[name] = measure(root, Path(tmp) / f"run{i}", precision=precision, cache=cache, steps=args.steps,
+                                  input_size=args.input_size, batch_size=args.batch_size, threads=args.threads)
+        base = rates["float32, no cache (baseline)"]
+        print(f"A2J ResNet-18 training at {args.input_size}x{args.input_size}, batch {args.batch_size}, "
+              f"{args.threads} threads + 1 loader worker, synthetic NYU frames (640x480 PNG)")
+        for name, rate in rates.items():
+            print(f"  {name:<30} {rate:7.1f} samples/s   {rate / base:4.2f}x")
+            if args.json:
+                print(json.dumps({"setting": name, "samples_per_s": rate, "speedup": rate / base}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

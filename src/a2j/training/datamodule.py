@@ -1,0 +1,198 @@
+"""The Lightning data module: one reader, a deterministic train/validation split, two datasets.
+
+The validation frames are carved out of the *training* split (``data.val_fraction``, fixed by
+``data.val_seed``), so model selection never sees the test set. Both halves read the same
+reader; only the training half is augmented.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from a2j.data.specs import DatasetSpec
+from a2j.data.types import Sample
+from a2j.training.config import TrainConfig
+from a2j.training.module import resolve_spec
+
+__all__ = ["A2JDataModule", "FrameView", "cache_margin_for", "split_indices", "open_training_reader", "augment_config"]
+
+
+class FrameView(Sequence[Sample]):
+    """Frames ``indices`` of ``reader``, seen with ``spec`` (e.g. another input size).
+
+    ``A2JDataset`` crops with ``view.spec``; the reader is left untouched. With ``cache_margin``
+    (see ``cache_margin_for``) each frame's depth is decoded once: the part around its crop,
+    ``cache_margin`` times the crop's half-size from its centre, is kept in memory and later
+    loads return the frame with zeros elsewhere — pixels no crop or augmentation can reach.
+    """
+
+    def __init__(self, reader: Sequence[Sample], indices: np.ndarray, spec: DatasetSpec, *,
+                 cache_margin: float | None = None, cache_pad: float = 0.0) -> None:
+        self.reader = reader
+        self.indices = np.asarray(indices, dtype=np.int64)
+        self.spec = spec
+        self.cache_margin = cache_margin
+        self.cache_pad = cache_pad
+        # frame -> (region x0, y0, x1, y1, frame shape, kept pixels); per process (DataLoader worker)
+        self._cache: dict[int, tuple[tuple[int, int, int, int], tuple[int, int], np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        sample = self.reader[int(self.indices[i])]
+        if self.cache_margin is None:
+            return sample
+        return replace(sample, _loader=partial(self._depth, int(i), sample))
+
+    def _depth(self, i: int, sample: Sample) -> np.ndarray:
+        if i in self._cache:
+            (x0, y0, x1, y1), shape, kept = self._cache[i]
+            depth = np.zeros(shape, np.float32)
+            depth[y0:y1, x0:x1] = kept
+            return depth
+        from a2j.data.crop import compute_crop
+        from a2j.data.priors import prior_for
+
+        depth = sample.load_depth()
+        H, W = depth.shape
+        p = prior_for(sample, depth)
+        hand = self.spec.kind == "hand"
+        crop = compute_crop(self.spec, center=p if hand else None, box=None if hand else p,
+                            intrinsics=sample.intrinsics, image_size=(W, H))
+        cu, cv = (crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2
+        hw = self.cache_margin * crop.width / 2 + self.cache_pad
+        hh = self.cache_margin * crop.height / 2 + self.cache_pad
+        x0, y0 = max(0, int(np.floor(cu - hw)) - 1), max(0, int(np.floor(cv - hh)) - 1)
+        x1, y1 = min(W, int(np.ceil(cu + hw)) + 2), min(H, int(np.ceil(cv + hh)) + 2)
+        kept = depth[y0:y1, x0:x1]
+        as_u16 = kept.astype(np.uint16)
+        # Integer millimetres (every 16-bit PNG) take half the memory, losslessly.
+        self._cache[i] = ((x0, y0, x1, y1), (H, W), as_u16 if np.array_equal(as_u16, kept) else kept.copy())
+        return depth
+
+
+def cache_margin_for(augment) -> tuple[float, float]:
+    """(margin, pad px) such that every pixel an augmented crop samples lies within ``margin`` x
+    the crop's half-size (+ ``pad``) of its centre: zoom out by 1/scale_lo, a rotated square's
+    corners (cos + sin of the largest angle up to 45 degrees), box jitter."""
+    if augment is None:
+        return 1.0, 2.0
+    angle = np.deg2rad(min(float(augment.rotation), 45.0))
+    spread = np.cos(angle) + np.sin(angle) if augment.rotation < 45 else np.sqrt(2.0)
+    return float(spread / min(augment.scale[0], 1.0)), float(augment.jitter) * 2.0 + 2.0
+
+
+def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic split of frames 0..n-1 → (train indices, validation indices), both sorted.
+
+    ``round(n * val_fraction)`` frames (at least one when the fraction is positive and n >= 2)
+    drawn by a permutation seeded with ``seed``: the same n, fraction and seed, the same split.
+    """
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"data.val_fraction must lie in [0, 1), got {val_fraction}")
+    n_val = int(round(n * val_fraction))
+    if val_fraction > 0 and n >= 2:
+        n_val = max(n_val, 1)
+    perm = np.random.default_rng(seed).permutation(n)
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def open_training_reader(config: TrainConfig, split: str | None = None):
+    """Open ``data.dataset`` at ``data.root`` (split ``data.split``), with clear errors."""
+    from a2j.data.readers import open_dataset
+
+    d = config.data
+    split = split or d.split
+    if not d.root:
+        raise ValueError("data.root is not set: pass data.root=/path/to/dataset (the folder in its native layout)")
+    root = Path(d.root).expanduser()
+    if not root.exists():
+        raise FileNotFoundError(f"data.root {str(root)!r}: folder not found")
+    options: dict[str, Any] = dict(d.reader_options)
+    if d.centers:
+        options["centers"] = d.centers
+    if d.boxes:
+        options["boxes"] = d.boxes
+    reader = open_dataset(d.dataset, root, split=split, **options)
+    if len(reader) == 0:
+        raise ValueError(f"{root}: the {split!r} split of {d.dataset} has no frames (empty dataset)")
+    return reader
+
+
+def augment_config(config: TrainConfig):
+    """The ``AugmentConfig`` of the training half, or None when augmentation is off."""
+    from a2j.data.augment import AugmentConfig
+
+    a = config.augment
+    if not a.enabled:
+        return None
+    values = config.to_dict()["augment"]
+    values.pop("enabled")
+    values["scale"], values["erase_area"] = tuple(values["scale"]), tuple(values["erase_area"])
+    return AugmentConfig(**values, name=config.name)
+
+
+class A2JDataModule(L.LightningDataModule):
+    """Train/validation loaders of ``A2JDataset`` over one reader (opened at construction, so the
+    dataset spec — joints, intrinsics — is known before the model is built)."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        super().__init__()
+        self.cfg = config
+        d = config.data
+        reader = open_training_reader(config)
+        if getattr(reader, "joints_uvd", None) is None:
+            raise ValueError(f"{d.root}: the {d.split!r} split of {d.dataset} has no joint labels; cannot train on it")
+        self.reader = reader
+        self.spec = resolve_spec(reader.spec, config)
+        n = len(reader) if d.max_frames <= 0 else min(len(reader), d.max_frames)
+        self.train_indices, self.val_indices = split_indices(n, d.val_fraction, d.val_seed)
+        if len(self.train_indices) == 0:
+            raise ValueError(f"{d.root}: no training frames left after holding out data.val_fraction={d.val_fraction}")
+
+    def _dataset(self, indices: np.ndarray, train: bool):
+        from a2j.data.dataset import A2JDataset
+
+        augment = augment_config(self.cfg) if train else None
+        margin, pad = cache_margin_for(augment) if self.cfg.data.cache_frames else (None, 0.0)
+        view = FrameView(self.reader, indices, self.spec, cache_margin=margin, cache_pad=pad)
+        # "sample": the reader's priors (its centre/box file, else priors from the labels).
+        return A2JDataset(view, train=train, augment=augment, mode=self.cfg.data.preprocessing, prior="sample")
+
+    def _loader(self, dataset, *, shuffle: bool, drop_last: bool, sampler=None) -> DataLoader:
+        d = self.cfg.data
+        return DataLoader(
+            dataset, batch_size=d.batch_size, shuffle=shuffle if sampler is None else None, sampler=sampler,
+            drop_last=drop_last, num_workers=d.num_workers, persistent_workers=d.num_workers > 0,
+            pin_memory=torch.cuda.is_available(),
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        trainer = self.trainer
+        world = trainer.world_size if trainer is not None else 1
+        # A last batch of one frame breaks BatchNorm's batch statistics: drop the remainder
+        # whenever at least one full batch per process remains.
+        drop_last = len(self.train_indices) >= self.cfg.data.batch_size * world
+        dataset = self._dataset(self.train_indices, True)
+        sampler = None
+        if world > 1 and not self.cfg.data.shuffle:
+            # Lightning's own distributed sampler always shuffles training data; keep the order.
+            from torch.utils.data import DistributedSampler
+
+            sampler = DistributedSampler(dataset, num_replicas=world, rank=trainer.global_rank, shuffle=False)
+        return self._loader(dataset, shuffle=self.cfg.data.shuffle, drop_last=drop_last, sampler=sampler)
+
+    def val_dataloader(self) -> DataLoader | list:
+        if len(self.val_indices) == 0:
+            return []
+        return self._loader(self._dataset(self.val_indices, False), shuffle=False, drop_last=False)

@@ -1,0 +1,213 @@
+"""The Lightning module: A2J + its loss, Adam with step decay, validation with the protocol metrics.
+
+The A2J network is the attribute ``model`` so that checkpoint keys read ``model.*`` (what
+``a2j.checkpoint.load_checkpoint`` expects). Checkpoints hold only plain values: the resolved
+config as a dict (``a2j_config``) and the a2j metadata (``a2j_metadata``), never pickled
+objects, so they load with ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+
+from a2j.data.specs import DatasetSpec
+from a2j.losses import A2JLoss
+from a2j.models.a2j import A2J, build_a2j
+from a2j.training.config import TrainConfig
+
+__all__ = ["A2JModule", "NonFiniteLossError", "monitor_for", "resolve_spec", "build_model", "checkpoint_metadata"]
+
+
+class NonFiniteLossError(RuntimeError):
+    """The training loss became NaN or infinite; training stops, earlier checkpoints stay."""
+
+
+def resolve_spec(spec: DatasetSpec, config: TrainConfig) -> DatasetSpec:
+    """The dataset spec with the config's overrides (input size, normalisation, crop cube)."""
+    d = config.data
+    changes: dict[str, Any] = {}
+    if d.input_size:
+        changes["input_size"] = d.input_size
+    for key in ("mean", "std", "cube_xy", "cube_depth"):
+        value = getattr(d, key)
+        if value is not None:
+            changes[key] = value
+    return replace(spec, **changes) if changes else spec
+
+
+def monitor_for(spec: DatasetSpec, monitor: str = "auto", mode: str = "auto") -> tuple[str, str]:
+    """The validation metric that picks the best checkpoint, and whether lower is better.
+
+    From the dataset's protocol: mean error (mm) for 3D data, mAP where the spec has a
+    detection threshold (ITOP), the average PDJ for 2D data (K2HPD).
+    """
+    if monitor == "auto":
+        if spec.intrinsics is None:
+            monitor = "val/pdj_average"
+        elif spec.map_threshold_mm is not None:
+            monitor = "val/map"
+        else:
+            monitor = "val/mean_error_mm"
+    if mode == "auto":
+        mode = "max" if any(word in monitor for word in ("map", "pdj", "success")) else "min"
+    return monitor, mode
+
+
+def build_model(config: TrainConfig, spec: DatasetSpec) -> A2J:
+    m = config.model
+    return build_a2j(
+        m.architecture,
+        num_joints=spec.num_joints,
+        depth=not spec.is_2d,
+        backbone_weights="imagenet" if m.pretrained else None,
+        input_size=spec.input_size,
+        anchor_proposal=m.anchor_proposal,
+        shared_regression=m.shared_regression,
+    )
+
+
+def checkpoint_metadata(model: A2J, spec: DatasetSpec, config: TrainConfig) -> dict[str, Any]:
+    """The ``a2j_metadata`` record (docs/architecture.md) for this model, spec and config."""
+    from a2j.checkpoint import metadata_for
+
+    options = model.config
+    return metadata_for(
+        spec,
+        model.architecture,
+        input_size=spec.input_size,
+        preprocessing=config.data.preprocessing,
+        model_options={k: options[k] for k in ("anchor_proposal", "shared_regression")},
+        config=config.to_dict(),
+    )
+
+
+class A2JModule(L.LightningModule):
+    """Training and validation of one A2J on one dataset.
+
+    Batches are the dicts of ``a2j.data.dataset.A2JDataset``: ``image`` (B, 1, S, S), ``target``
+    (B, K, C), ``crop`` (B, 6), ``joints_uvd`` (B, K, C) image labels, ``index`` (B,).
+    """
+
+    def __init__(self, config: dict[str, Any] | TrainConfig, spec: DatasetSpec) -> None:
+        super().__init__()
+        self.cfg = config if isinstance(config, TrainConfig) else TrainConfig.from_dict(config)
+        self.spec = spec
+        self.model = build_model(self.cfg, spec)
+        lc = self.cfg.loss
+        self.criterion = A2JLoss(lc.variant, surrounding=lc.surrounding, alpha=lc.alpha, lam=lc.lam,
+                                 tau1=lc.tau1, tau2=lc.tau2)
+        self.monitor, self.monitor_mode = monitor_for(spec, self.cfg.trainer.monitor, self.cfg.trainer.monitor_mode)
+        self._val: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+
+    # ------------------------------------------------------------------ train
+    def train(self, mode: bool = True) -> A2JModule:
+        super().train(mode)
+        if mode:
+            self._freeze_bn()
+        return self
+
+    def _freeze_bn(self) -> None:
+        if self.cfg.model.freeze_bn:
+            # Running statistics instead of batch statistics; affine weights keep training.
+            for m in self.model.modules():
+                if isinstance(m, nn.modules.batchnorm._BatchNorm):
+                    m.eval()
+
+    def on_train_epoch_start(self) -> None:
+        # Lightning does not call train() at the start of fit (it restores per-module modes
+        # after validation), so the frozen BatchNorm is (re)applied here.
+        self._freeze_bn()
+
+    def forward(self, x: torch.Tensor):  # noqa: D401 - the model's output record
+        return self.model(x)
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        out = self.model(batch["image"])
+        terms = self.criterion(out, batch["target"], self.model.anchors)
+        loss = terms["total"]
+        self._check_finite(loss, terms)
+        n = int(batch["image"].shape[0])
+        self.log("loss", loss.detach(), prog_bar=True, logger=False, batch_size=n)
+        sync = self.trainer.world_size > 1  # epoch means over all processes, not rank 0's share
+        for name, value in terms.items():
+            self.log(f"train/{name}", value.detach(), on_step=True, on_epoch=True, batch_size=n, sync_dist=sync)
+        return loss
+
+    def _check_finite(self, loss: torch.Tensor, terms: dict[str, torch.Tensor]) -> None:
+        bad = not bool(torch.isfinite(loss.detach()).item())
+        # Every rank must stop together, or the others wait forever in the next all-reduce.
+        bad = bool(self.trainer.strategy.reduce_boolean_decision(bad, all=False))
+        if not bad:
+            return
+        values = ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in terms.items())
+        last = next((cb.a2j_last_written for cb in self.trainer.callbacks
+                     if getattr(cb, "a2j_last_written", None) is not None), None)
+        kept = f"the last good checkpoint is kept: {last}" if last else "no checkpoint had been written yet"
+        raise NonFiniteLossError(
+            f"non-finite training loss at epoch {self.current_epoch}, step {self.global_step} ({values}); "
+            f"training stopped and {kept}. Lower optim.lr, check the data (`a2j data stats`) or use "
+            "trainer.precision=32-true."
+        )
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        o = self.cfg.optim
+        opt = torch.optim.Adam(self.model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=o.decay_every, gamma=o.decay_factor)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+
+    # ------------------------------------------------------------------ validation
+    def on_validation_epoch_start(self) -> None:
+        self._val = []
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        from a2j.data.crop import crop_to_image
+
+        out = self.model(batch["image"])
+        pred = crop_to_image(out.joints.float(), batch["crop"].float(), size=self.spec.input_size)
+        self._val.append((batch["index"].detach(), pred.detach(), batch["joints_uvd"].detach().float()))
+
+    def on_validation_epoch_end(self) -> None:
+        if not self._val:
+            return
+        index = torch.cat([v[0] for v in self._val])
+        pred = torch.cat([v[1] for v in self._val])
+        gt = torch.cat([v[2] for v in self._val])
+        self._val = []
+        if self.trainer.world_size > 1:
+            # DistributedSampler pads with repeated frames: gather everything, keep each frame once.
+            index, pred, gt = (t.reshape(-1, *t.shape[2:]) for t in self.all_gather((index, pred, gt)))
+        order = np.unique(index.cpu().numpy(), return_index=True)[1]
+        metrics = self.validation_metrics(pred.cpu().numpy()[order], gt.cpu().numpy()[order])
+        for key, value in metrics.items():
+            self.log(key, value, prog_bar=key == self.monitor, sync_dist=False)
+
+    def validation_metrics(self, pred_uvd: np.ndarray, gt_uvd: np.ndarray) -> dict[str, float]:
+        """The protocol's scalar metrics as ``val/<name>`` (N, K, C image-space arrays in)."""
+        from a2j.evaluation.protocol import evaluate
+
+        try:
+            # No unit checks: early in training predictions may lie off the image.
+            result = evaluate(self.spec, pred_uvd.astype(np.float64), gt_uvd.astype(np.float64), check_units=False)
+        except ValueError as err:
+            # E.g. shapes that do not fit the spec: record the worst value instead of stopping the run.
+            self.print(f"validation metrics unavailable this epoch: {err}")
+            worst = float("inf") if self.monitor_mode == "min" else float("-inf")
+            return {self.monitor: worst}
+        out = {f"val/{k}": float(v) for k, v in result.items()
+               if isinstance(v, int | float) and not isinstance(v, bool) and k not in ("num_frames", "num_joints")}
+        for key in ("pdj", "success_rate"):
+            for threshold, value in (result.get(key) or {}).items():
+                if key == "pdj" or threshold in ("10", "20", "40"):
+                    out[f"val/{key}@{threshold}"] = float(value)
+        return out
+
+    # ------------------------------------------------------------------ checkpoints
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["a2j_config"] = self.cfg.to_dict()
+        checkpoint["a2j_metadata"] = checkpoint_metadata(self.model, self.spec, self.cfg)

@@ -1,0 +1,296 @@
+"""Build the Lightning trainer (callbacks, loggers, atomic checkpoints) and run ``a2j train``.
+
+Run directory (``trainer.run_dir``)::
+
+    config.json                 the resolved config (also inside every checkpoint)
+    checkpoints/last.ckpt       every ``trainer.checkpoint_every_n_steps`` steps and each epoch end
+    checkpoints/best-*.ckpt     best validation metric so far (Lightning's ModelCheckpoint)
+    csv/version_N/metrics.csv   CSV log (one version per start or resume)
+    tensorboard/version_N/      TensorBoard log (when tensorboard is installed)
+    best.safetensors, last.safetensors   a2j checkpoints exported at the end
+
+Every checkpoint file is written to a temporary file in the same folder and renamed over the
+target (``os.replace``), so a run killed at any moment (``kill -9`` included) leaves either the
+previous or the new file, never half of one; ``--resume`` continues from ``last.ckpt``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from datetime import timedelta
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Checkpoint, LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.callbacks.callback import Callback
+from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from a2j.training.config import TrainConfig
+from a2j.training.datamodule import A2JDataModule
+from a2j.training.module import A2JModule, checkpoint_metadata
+
+__all__ = [
+    "AtomicCheckpointIO", "LastCheckpoint", "Throughput", "TrainResult", "build_trainer", "train",
+    "write_json_atomic", "last_checkpoint_path",
+]
+
+
+def write_json_atomic(path: Path, value: Any) -> None:
+    """JSON to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(value, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """``torch.save`` into a temporary file in the target's folder, fsync, then ``os.replace``.
+
+    Lightning's own save writes the target file in place (through fsspec), which a kill can
+    leave truncated; a rename within one folder is atomic on POSIX and Windows.
+    """
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None) -> None:
+        if storage_options is not None:
+            raise TypeError("AtomicCheckpointIO.save_checkpoint does not take storage_options")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                torch.save(checkpoint, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+class LastCheckpoint(Checkpoint):
+    """``last.ckpt`` every ``every_n_steps`` optimiser steps and at the end of every epoch.
+
+    A ``Checkpoint`` subclass so that Lightning runs it after the best-model ``ModelCheckpoint``
+    at epoch end: the saved file then already knows this epoch's best checkpoint. (Lightning's
+    ``ModelCheckpoint(save_last=True)`` writes ``last`` only when it also wrote a top-k file.)
+    """
+
+    def __init__(self, path: Path, every_n_steps: int = 0) -> None:
+        self.path = Path(path)
+        self.every_n_steps = int(every_n_steps)
+        self._saved_step = -1
+        self.a2j_last_written: Path | None = None
+
+    def _save(self, trainer: L.Trainer, *, epoch_end: bool = False) -> None:
+        # At an epoch end save even when this step was just saved: validation and the best
+        # checkpoint have moved on since, and the loop state then marks the epoch as done.
+        if trainer.sanity_checking or (trainer.global_step == self._saved_step and not epoch_end):
+            return
+        trainer.save_checkpoint(self.path, weights_only=False)  # via the strategy: rank 0 writes, all wait
+        self._saved_step = trainer.global_step
+        self.a2j_last_written = self.path
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        # Named by the non-finite-loss error; on resume the file from before counts.
+        self.a2j_last_written = self.path if self.path.is_file() else None
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args: Any) -> None:
+        if self.every_n_steps > 0 and trainer.global_step % self.every_n_steps == 0:
+            self._save(trainer)
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._save(trainer, epoch_end=True)
+
+
+class Throughput(Callback):
+    """Training samples per second (all processes together) in the progress bar and the logs.
+
+    Measured between consecutive batch ends, so data loading counts; smoothed over ~10 batches.
+    """
+
+    def __init__(self, smoothing: float = 0.1) -> None:
+        self.smoothing = smoothing
+        self._last: float | None = None
+        self._rate: float | None = None
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._last = None  # the gap across validation is not training time
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
+                           batch_idx: int) -> None:
+        now = time.perf_counter()
+        if self._last is not None and now > self._last:
+            n = int(batch["image"].shape[0]) * trainer.world_size
+            rate = n / (now - self._last)
+            self._rate = rate if self._rate is None else (1 - self.smoothing) * self._rate + self.smoothing * rate
+            pl_module.log("samples/s", self._rate, prog_bar=True, on_step=True, on_epoch=False, batch_size=1)
+        self._last = now
+
+
+def _loggers(run_dir: Path, tensorboard: bool) -> list:
+    from lightning.pytorch.loggers import CSVLogger
+
+    loggers: list = [CSVLogger(save_dir=str(run_dir), name="csv")]
+    if tensorboard:
+        try:
+            import tensorboard as _tb  # noqa: F401 - optional dependency: CSV only without it
+            from lightning.pytorch.loggers import TensorBoardLogger
+
+            loggers.append(TensorBoardLogger(save_dir=str(run_dir), name="tensorboard", default_hp_metric=False))
+        except ImportError:
+            pass
+    return loggers
+
+
+def _devices(text: str) -> int | str | list[int]:
+    text = text.strip()
+    if text == "auto" or text == "-1":
+        return text if text == "auto" else -1
+    if "," in text:
+        return [int(t) for t in text.split(",") if t.strip()]
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"trainer.devices: expected auto, a count or a list like 0,1; got {text!r}") from None
+
+
+def last_checkpoint_path(run_dir: str | Path) -> Path:
+    return Path(run_dir) / "checkpoints" / "last.ckpt"
+
+
+def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = True,
+                  callbacks: tuple[Callback, ...] = ()) -> L.Trainer:
+    """The Lightning ``Trainer`` for ``config``: DDP/precision from ``trainer.*``, best (when
+    ``validate``) + last checkpoints, CSV (+ TensorBoard) logs, a progress bar with loss and samples/s."""
+    t = config.trainer
+    run_dir = Path(t.run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    all_callbacks: list[Callback] = [Throughput(), LearningRateMonitor(logging_interval="epoch")]
+    if validate:
+        all_callbacks.append(ModelCheckpoint(
+            dirpath=str(ckpt_dir), filename="best-epoch{epoch:03d}-step{step}", monitor=module.monitor,
+            mode=module.monitor_mode, save_top_k=1, save_last=False, auto_insert_metric_name=False,
+            enable_version_counter=False,
+        ))
+    all_callbacks += [LastCheckpoint(ckpt_dir / "last.ckpt", t.checkpoint_every_n_steps), *callbacks]
+    if t.progress_bar:
+        all_callbacks.append(TQDMProgressBar(refresh_rate=1))
+    limit = t.limit_train_batches
+    return L.Trainer(
+        accelerator=t.accelerator, devices=_devices(t.devices), num_nodes=t.num_nodes, strategy=t.strategy,
+        precision=t.precision, sync_batchnorm=t.sync_batchnorm, max_epochs=config.optim.epochs,
+        max_steps=t.max_steps, max_time=timedelta(minutes=t.max_minutes) if t.max_minutes > 0 else None,
+        limit_train_batches=int(limit) if limit > 1 else limit,
+        default_root_dir=str(run_dir), logger=_loggers(run_dir, t.tensorboard), callbacks=all_callbacks,
+        plugins=[AtomicCheckpointIO()], log_every_n_steps=t.log_every_n_steps,
+        enable_progress_bar=t.progress_bar, num_sanity_val_steps=0, enable_model_summary=t.progress_bar,
+        limit_val_batches=None if validate else 0,
+    )
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    last_checkpoint: Path | None
+    best_checkpoint: Path | None
+    best_score: float | None
+    monitor: str
+    epoch: int
+    global_step: int
+    exported: dict[str, Path]
+
+
+def _clean_partial_files(ckpt_dir: Path) -> None:
+    # Left by a kill during a save; the real checkpoints are intact (atomic rename).
+    for tmp in ckpt_dir.glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
+def _config_changes(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for key in sorted(set(saved) | set(current)):
+        a, b = saved.get(key), current.get(key)
+        if isinstance(a, dict) and isinstance(b, dict) and key != "reader_options":
+            out += _config_changes(a, b, f"{prefix}{key}.")
+        elif a != b:
+            out.append(f"{prefix}{key}: {a!r} -> {b!r}")
+    return out
+
+
+def train(config: TrainConfig, *, resume: bool = False, callbacks: tuple[Callback, ...] = (),
+          log: Any = print) -> TrainResult:
+    """Train (or with ``resume`` continue) the run described by ``config``.
+
+    Raises FileNotFoundError / ValueError for a missing data root, an empty dataset, a run
+    folder that already holds checkpoints without ``resume`` (or none with it), and
+    ``NonFiniteLossError`` when the loss diverges (the last good checkpoint stays).
+    """
+    run_dir = Path(config.trainer.run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    last = last_checkpoint_path(run_dir)
+    if resume:
+        if not last.is_file():
+            raise FileNotFoundError(f"--resume: no checkpoint to resume from at {last}")
+        _clean_partial_files(ckpt_dir)
+        saved = run_dir / "config.json"
+        if saved.is_file():
+            changes = _config_changes(json.loads(saved.read_text()), config.to_dict())
+            if changes:
+                log("resuming with a changed config: " + "; ".join(changes))
+    elif last.is_file():
+        raise ValueError(
+            f"{run_dir} already holds a run ({last}); continue it with --resume, or choose another "
+            "trainer.run_dir=..."
+        )
+
+    L.seed_everything(config.trainer.seed, workers=True, verbose=False)
+    data = A2JDataModule(config)
+    module = A2JModule(config, data.spec)
+    trainer = build_trainer(config, module, validate=len(data.val_indices) > 0, callbacks=callbacks)
+    if trainer.is_global_zero:
+        write_json_atomic(run_dir / "config.json", config.to_dict())
+        log(f"a2j train: {config.name}: {data.spec.name}, {len(data.train_indices)} training / "
+            f"{len(data.val_indices)} validation frames, {config.model.architecture} at "
+            f"{data.spec.input_size}x{data.spec.input_size}, run dir {run_dir}")
+    # weights_only: a2j checkpoints hold plain values only, so resuming never unpickles objects.
+    trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume else None, weights_only=True)
+
+    best_cb = next((cb for cb in trainer.callbacks if isinstance(cb, ModelCheckpoint)), None)
+    best_path = Path(best_cb.best_model_path) if best_cb is not None and best_cb.best_model_path else None
+    score = best_cb.best_model_score if best_cb is not None else None
+    exported: dict[str, Path] = {}
+    if trainer.is_global_zero and config.trainer.export and not trainer.interrupted:
+        exported = export_run(run_dir, module, best_path)
+    return TrainResult(
+        run_dir=run_dir, last_checkpoint=last if last.is_file() else None, best_checkpoint=best_path,
+        best_score=None if score is None else float(score), monitor=module.monitor,
+        epoch=trainer.current_epoch, global_step=trainer.global_step, exported=exported,
+    )
+
+
+def export_run(run_dir: Path, module: A2JModule, best_path: Path | None) -> dict[str, Path]:
+    """``last.safetensors`` (the final weights) and ``best.safetensors`` (best validation) in a2j's format."""
+    from a2j.checkpoint import save_checkpoint
+    from a2j.models.a2j import load_state
+
+    meta = checkpoint_metadata(module.model, module.spec, module.cfg)
+    out = {"last": save_checkpoint(run_dir / "last.safetensors", module.model, meta)}
+    if best_path is not None and best_path.is_file():
+        state = torch.load(best_path, map_location="cpu", weights_only=True)["state_dict"]
+        model = copy.deepcopy(module.model).cpu()  # not a rebuild: that would fetch ImageNet weights again
+        load_state(model, {k[len("model."):]: v for k, v in state.items() if k.startswith("model.")}, str(best_path))
+        out["best"] = save_checkpoint(run_dir / "best.safetensors", model, meta)
+    return out

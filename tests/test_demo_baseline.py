@@ -1,0 +1,41 @@
+"""The demo's trivial baseline (mean training pose in crop coordinates, mapped back through each
+test crop), checked on poses whose answer is known by construction."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from a2j.camera import xyz_to_uvd
+from a2j.data.specs import get_spec
+from a2j.evaluation.protocol import evaluate
+from a2j.training.demo import mean_pose_baseline
+
+SPEC = get_spec("nyu")
+rng = np.random.default_rng(0)
+# One fixed, flat hand pose (mm around its centre, all joints at the centre's depth): its crop
+# coordinates are then the same wherever and however deep the hand is (a joint in front of or
+# behind the centre would shift with perspective off the optical axis).
+OFFSETS = np.concatenate([rng.uniform(-60, 60, (14, 2)), np.zeros((14, 1))], axis=1)
+
+
+def _frames(n: int, pose: np.ndarray) -> SimpleNamespace:
+    """Hands of the same metric pose at random places and depths: centre + pose, projected."""
+    centres = np.stack([rng.uniform(-150, 150, n), rng.uniform(-100, 100, n), rng.uniform(450, 900, n)], axis=1)
+    joints = xyz_to_uvd(centres[:, None, :] + pose[None], SPEC.intrinsics)
+    return SimpleNamespace(centers=xyz_to_uvd(centres, SPEC.intrinsics), joints_uvd=joints)
+
+
+def test_same_pose_everywhere_is_predicted_exactly() -> None:
+    train, test = _frames(20, OFFSETS), _frames(5, OFFSETS)
+    pred = mean_pose_baseline(train, test, SPEC)
+    assert evaluate("nyu", pred, test.joints_uvd)["mean_error_mm"] < 1e-6
+
+
+def test_a_test_pose_moved_back_by_20_mm_costs_20_mm() -> None:
+    train = _frames(20, OFFSETS)
+    test = _frames(5, OFFSETS + [0.0, 0.0, 20.0])  # joints 20 mm behind, centre prior where it was
+    pred = mean_pose_baseline(train, test, SPEC)
+    assert evaluate("nyu", pred, test.joints_uvd)["mean_error_mm"] == pytest.approx(20.0, abs=1e-6)

@@ -1,0 +1,50 @@
+"""`a2j demo` end to end in a tiny setting (a few frames, one epoch): every promised file is
+written, and `a2j test` on the demo's checkpoint reproduces the demo's own test number."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import pytest
+
+from a2j.checkpoint import load_checkpoint
+from a2j.cli import main
+from a2j.evaluation.predictions import read_uvd_txt
+
+
+@pytest.mark.slow
+def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--frames", "12", "--test-frames", "3", "--epochs", "1",
+                 "--input-size", "64", "--batch-size", "4", "--minutes", "3", "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "[a2j demo] 1/5" in printed and "[a2j demo] 5/5" in printed
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["test_frames"] == 3
+    assert metrics["mean_error_mm"] > 0 and metrics["baseline_mean_error_mm"] > 0
+    assert metrics["improvement_factor"] == pytest.approx(
+        metrics["baseline_mean_error_mm"] / metrics["mean_error_mm"])
+    for png in ("success_rate.png", "predictions.png"):
+        image = cv2.imread(str(out / png))
+        assert image is not None and image.shape[0] > 100 and image.shape[1] > 100
+
+    model, meta = load_checkpoint(out / "a2j_demo.safetensors")
+    assert (meta["architecture"], meta["input_size"], meta["dataset"]) == ("resnet18", 64, "nyu")
+
+    pred = out / "again.txt"
+    assert main(["test", "--dataset", "nyu", "--data-root", str(out / "data"), "--checkpoint",
+                 str(out / "a2j_demo.safetensors"), "--out", str(pred), "--metrics-json", str(out / "again.json"),
+                 "--workers", "0"]) == 0
+    again = json.loads((out / "again.json").read_text())
+    assert again["mean_error_mm"] == pytest.approx(metrics["mean_error_mm"], rel=1e-9)
+    assert read_uvd_txt(pred, 14).values == pytest.approx(read_uvd_txt(out / "predictions_test.txt", 14).values)
+
+    from a2j.data.readers import open_dataset
+
+    reader = open_dataset("nyu", out / "data", split="test")
+    centre = ",".join(f"{v:.3f}" for v in reader.centers[0])
+    assert main(["predict", str(out / "a2j_demo.safetensors"), str(reader.path(0)), "--preset", "nyu",
+                 "--center", centre, "--out", str(tmp_path / "predict")]) == 0
+    assert any((tmp_path / "predict").iterdir())
