@@ -22,3 +22,14 @@ def reference_dir() -> Path:
     if not path.is_dir():
         pytest.skip(f"reference files not found at {path}")
     return path
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Run a module's tests on one torch thread (the 2 CI cores are shared with data workers)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -17,13 +17,7 @@ from a2j.data.synth import preset, synth_frame
 from a2j.inference.live import folder_source, realsense_source, run_live
 from a2j.models import a2j_resnet18
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -25,12 +25,7 @@ def _frame(dataset: str, index: int):
     return synth_frame(preset(dataset), 0, "test", index)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _ckpt(path, dataset):
