@@ -25,6 +25,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save as safetensors_bytes
 
 from a2j.data.specs import DatasetSpec, get_spec
+from a2j.fileio import umask
 from a2j.models.a2j import A2J, build_a2j, load_state
 from a2j.models.official import is_official_state_dict, official_to_a2j, read_state_dict
 
@@ -105,19 +106,13 @@ def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> P
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; a checkpoint is a normal, shareable file
+        os.chmod(tmp, 0o666 & ~umask())  # mkstemp creates 0600; a checkpoint is a normal, shareable file
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def checkpoint_format(path: str | Path) -> str:

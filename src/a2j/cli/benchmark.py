@@ -39,8 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_data(args: argparse.Namespace) -> int:
-    from a2j.data.benchmark import format_report, run_benchmark, write_json
+    from a2j.data.benchmark import format_report, run_benchmark
     from a2j.data.specs import get_spec
+    from a2j.fileio import write_json_atomic
 
     if args.frames < 1 or args.repeats < 1:
         raise ValueError("--frames and --repeats must be >= 1")
@@ -50,7 +51,7 @@ def _run_data(args: argparse.Namespace) -> int:
                                   ("seed", args.seed)))
     print(format_report(result))
     if args.json_out:
-        write_json(args.json_out, result)
+        write_json_atomic(args.json_out, result)
         print(f"wrote {args.json_out}")
     return 0
 

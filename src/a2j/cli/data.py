@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
+
+from a2j.fileio import write_json_atomic
 
 HELP = "dataset tools: `stats` (crop mean/std for normalisation), `check` (what is wrong in a folder)"
 
@@ -61,15 +61,6 @@ def reader_options(args: argparse.Namespace) -> dict:
     if args.boxes:
         options["boxes"] = args.boxes
     return options
-
-
-def write_json_atomic(path: str | Path, payload: dict) -> None:
-    """Write JSON atomically (the project's temporary-file-then-rename writer)."""
-    from a2j.evaluation.predictions import atomic_write
-
-    with atomic_write(path, "w") as f:
-        json.dump(payload, f, indent=2)
-        f.write("\n")
 
 
 def _stats(args: argparse.Namespace) -> int:

@@ -11,13 +11,10 @@ machine hits both alike; the best pass of each is reported.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -30,7 +27,7 @@ from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
 __all__ = ["SyntheticFrame", "synthetic_frames", "decode_png", "baseline_sample", "run_benchmark", "format_report",
-           "write_json", "BENCH_AUGMENT"]
+           "BENCH_AUGMENT"]
 
 #: The full training augmentation timed: the paper's recipe plus random erasing.
 BENCH_AUGMENT = AugmentConfig.paper_hand().with_(erase_prob=0.5, name="paper-hand+erasing")
@@ -230,16 +227,3 @@ def format_report(r: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(path: str | Path, result: dict) -> None:
-    """Write ``result`` atomically (temporary file in the same folder, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(result, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

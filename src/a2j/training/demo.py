@@ -184,8 +184,9 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     from a2j.checkpoint import load_checkpoint
     from a2j.data.readers import open_dataset
     from a2j.evaluation.protocol import evaluate
+    from a2j.fileio import write_json_atomic
     from a2j.training.predict_split import predict_split, write_predictions
-    from a2j.training.run import train, write_json_atomic
+    from a2j.training.run import train
 
     t_start = time.perf_counter()
     torch.set_num_threads(max(1, s.threads))

@@ -32,28 +32,15 @@ from lightning.pytorch.callbacks import Checkpoint, LearningRateMonitor, ModelCh
 from lightning.pytorch.callbacks.callback import Callback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from a2j.fileio import write_json_atomic
 from a2j.training.config import TrainConfig
 from a2j.training.datamodule import A2JDataModule
 from a2j.training.module import A2JModule, checkpoint_metadata
 
 __all__ = [
     "AtomicCheckpointIO", "LastCheckpoint", "Throughput", "TrainResult", "build_trainer", "train",
-    "write_json_atomic", "last_checkpoint_path",
+    "last_checkpoint_path",
 ]
-
-
-def write_json_atomic(path: Path, value: Any) -> None:
-    """JSON to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(value, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):

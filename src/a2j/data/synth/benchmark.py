@@ -11,12 +11,13 @@ the whole ``write_dataset`` (render, sensor, PNG/label files).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 import time
 
 import numpy as np
+
+from a2j.fileio import write_json_atomic
 
 __all__ = ["run_benchmark", "main"]
 
@@ -72,10 +73,7 @@ def main(argv: list[str] | None = None) -> int:
           f"({r['write_frames_per_s_wall']:.1f} wall)")
     print(f"  speed-up {r['speedup_cpu']:.1f}x")
     if args.json:
-        tmp = f"{args.json}.tmp"
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(r, f, indent=2)
-        os.replace(tmp, args.json)
+        write_json_atomic(args.json, r)
     return 0
 
 

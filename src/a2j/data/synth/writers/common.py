@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from tqdm import tqdm
 
 from a2j.data.synth.frames import SynthFrame, synth_frame
 from a2j.data.synth.scene import ScenePreset
+from a2j.fileio import atomic_write
 
 __all__ = ["frames", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16", "fmt_row"]
 
@@ -31,10 +31,8 @@ def frames(p: ScenePreset, seed: int, split: str, n: int, desc: str, progress: b
 
 def write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` atomically (temporary file in the same folder, then ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    with atomic_write(path, "wb") as f:
+        f.write(data)
 
 
 def write_text(path: Path, lines: list[str]) -> None:
