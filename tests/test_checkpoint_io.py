@@ -69,7 +69,8 @@ def test_ablation_switches_survive_the_round_trip(tmp_path) -> None:
     save_checkpoint(tmp_path / "abl.safetensors", m, metadata_for("nyu", "resnet18"))
     loaded, meta = load_checkpoint(tmp_path / "abl.safetensors")
     assert loaded.proposal_head is None and loaded.depth_head is None and loaded.shared_regression
-    assert loaded.input_size == 176  # from the metadata: the dataset's crop size
+    # The model config is stored as is: the crop size is the one the network was built for.
+    assert loaded.input_size == 32 and meta["input_size"] == 32 and meta["model"]["input_size"] == 32
     _same_weights(m, loaded)
 
 
@@ -153,8 +154,8 @@ def test_bad_metadata_fields_name_the_file(model, tmp_path) -> None:
     from safetensors.torch import save_file
 
     state = {k: v.contiguous() for k, v in model.state_dict().items()}
-    for field, value, match in [("architecture", "resnet99", "unknown A2J architecture 'resnet99'"),
-                                ("num_joints", "many", "must be integers")]:
+    for field, value, match in [("architecture", "resnet99", "field 'architecture' is 'resnet99'"),
+                                ("num_joints", "many", "field 'num_joints' must be an integer")]:
         meta = dict(metadata_for("nyu", "resnet18"), **{field: value})
         path = tmp_path / f"bad_{field}.safetensors"
         save_file(state, str(path), metadata={"a2j_format": "1", "a2j_metadata": json.dumps(meta)})

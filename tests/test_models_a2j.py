@@ -303,5 +303,19 @@ def test_builders_are_keyword_only_and_return_a2j() -> None:
         a2j_resnet18(3)  # type: ignore[misc]
     model = a2j_resnet18(num_joints=3, input_size=32)
     assert isinstance(model, A2J)
-    assert model.config == {"architecture": "resnet18", "num_joints": 3, "depth": True, "input_size": 32,
-                            "anchor_proposal": True, "shared_regression": False}
+    assert model.config.to_dict() == {"backbone": "resnet18", "num_joints": 3, "depth": True, "input_size": 32,
+                                      "anchor_proposal": True, "shared_regression": False, "pretrained": False}
+    # The config rebuilds the same network: same tensors, same shapes.
+    rebuilt = A2J(model.config)
+    assert {k: v.shape for k, v in rebuilt.state_dict().items()} == {k: v.shape for k, v in model.state_dict().items()}
+
+
+def test_config_refuses_bad_fields_by_name() -> None:
+    from a2j.models import A2JConfig
+
+    for field, value in [("input_size", 100000), ("input_size", 100), ("num_joints", -1), ("backbone", "vgg"),
+                         ("depth", "yes")]:
+        with pytest.raises(ValueError, match=field):
+            A2JConfig(**{field: value})
+    with pytest.raises(ValueError, match="unknown model field"):
+        A2JConfig.from_dict({"backbone": "resnet18", "heads": 3})

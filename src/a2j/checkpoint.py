@@ -4,7 +4,8 @@ Format: one ``.safetensors`` file. Tensors = the ``A2J`` state dict; the header'
 holds ``a2j_format`` ("1") and ``a2j_metadata``, a JSON object with at least:
 ``architecture`` (resnet18/34/50/101), ``num_joints``, ``depth``, ``dataset``, ``joint_names``,
 ``input_size``, ``mean``, ``std``, ``cube_xy``, ``cube_depth``, ``depth_scale``, ``kind``,
-``preprocessing`` ("a2j" | "authors"), ``model_options`` (ablation switches) and optionally
+``preprocessing`` ("a2j" | "authors"), ``model`` (the ``A2JConfig`` as a dict; older files have
+``model_options`` with the ablation switches instead) and optionally
 ``config`` (the training config). Build it with ``metadata_for``.
 
 ``load_checkpoint`` also reads a Lightning ``.ckpt`` written by ``a2j train`` (``state_dict``
@@ -17,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +28,8 @@ from safetensors.torch import save as safetensors_bytes
 
 from a2j.data.specs import DatasetSpec, get_spec
 from a2j.fileio import umask
-from a2j.models.a2j import A2J, build_a2j, load_state
+from a2j.models.a2j import A2J, load_state
+from a2j.models.config import A2JConfig
 from a2j.models.official import is_official_state_dict, official_to_a2j, read_state_dict
 
 __all__ = [
@@ -86,15 +89,18 @@ def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> P
     path = Path(path)
     meta = dict(metadata)
     config = model.config
+    flat = {"architecture": config.backbone, "num_joints": config.num_joints, "depth": config.depth}
     for key in _REQUIRED:
-        given = meta.get(key, config[key])
+        given = meta.get(key, flat[key])
         if key == "architecture" and isinstance(given, str):
             given = given.removeprefix("a2j_")
-        if given != config[key]:
-            raise ValueError(f"save_checkpoint({path}): metadata {key}={given!r} but the model has {config[key]!r}")
+        if given != flat[key]:
+            raise ValueError(f"save_checkpoint({path}): metadata {key}={given!r} but the model has {flat[key]!r}")
         meta[key] = given
-    meta["model_options"] = {k: config[k] for k in _OPTION_KEYS}
-    meta.setdefault("input_size", config["input_size"])
+    # The model config as is (A2JConfig); the flat fields above stay for older readers.
+    meta["model"] = replace(config, pretrained=False).to_dict()
+    meta["model_options"] = {k: getattr(config, k) for k in _OPTION_KEYS}
+    meta["input_size"] = config.input_size
     header = {"a2j_format": FORMAT_VERSION, "a2j_metadata": json.dumps(meta, default=_json_default)}
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
     data = safetensors_bytes(tensors, metadata=header)
@@ -160,26 +166,9 @@ def _check_metadata(meta: Any, path: Path) -> dict[str, Any]:
 
 def _build(meta: dict[str, Any], path: Path) -> A2J:
     """An A2J (meta device) as the metadata describes; ValueError naming ``path`` and the bad field."""
-    options = {k: v for k, v in (meta.get("model_options") or {}).items() if k in _OPTION_KEYS}
-    try:
-        num_joints = int(meta["num_joints"])
-        input_size = int(meta.get("input_size") or 176)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{path}: a2j_metadata fields num_joints={meta['num_joints']!r} / input_size={meta.get('input_size')!r} "
-            "must be integers"
-        ) from None
-    try:
-        with torch.device("meta"):  # skip the random init; load_state fills every tensor
-            return build_a2j(
-                str(meta["architecture"]),
-                num_joints=num_joints,
-                depth=bool(meta["depth"]),
-                input_size=input_size,
-                **options,
-            )
-    except ValueError as err:
-        raise ValueError(f"{path}: a2j_metadata does not describe a buildable model: {err}") from None
+    config = A2JConfig.from_metadata(meta, source=str(path))
+    with torch.device("meta"):  # skip the random init; load_state fills every tensor
+        return A2J(config)
 
 
 def _check_dataset(meta: dict[str, Any], dataset: str | None, path: Path) -> None:

@@ -24,9 +24,11 @@ from a2j.models.a2j import (
     informative_anchors,
 )
 from a2j.models.anchors import anchor_grid
+from a2j.models.config import A2JConfig
 
 __all__ = [
     "A2J",
+    "A2JConfig",
     "A2JOutput",
     "a2j_resnet18",
     "a2j_resnet34",

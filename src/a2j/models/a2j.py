@@ -7,6 +7,7 @@ Shapes: B batch, S crop side (H×W when not square; multiples of 16), A anchors
 from __future__ import annotations
 
 import contextlib
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import torch
@@ -15,11 +16,13 @@ from torch import nn
 from torchvision.models import WeightsEnum
 
 from a2j.models.anchors import anchor_grid, check_input_size
-from a2j.models.backbone import BACKBONES, build_trunk
+from a2j.models.backbone import build_trunk
+from a2j.models.config import A2JConfig
 from a2j.models.heads import A2JHead
 
 __all__ = [
     "A2J",
+    "A2JConfig",
     "A2JOutput",
     "aggregate",
     "informative_anchors",
@@ -84,59 +87,70 @@ def informative_anchors(anchor_logits: torch.Tensor, threshold: float = 0.02) ->
 
 
 class A2J(nn.Module):
-    """A2J: ``forward(x (B, 1, H, W)) -> A2JOutput``; H, W multiples of 16 (normally H = W = S).
+    """A2J built from an ``A2JConfig``: ``forward(x (B, 1, H, W)) -> A2JOutput``; H, W multiples of 16
+    (normally H = W = S = ``config.input_size``).
 
     ``anchors`` (A, 2) as (u, v) crop pixels for ``input_size`` is a non-persistent buffer; other
     input sizes work too (their anchors are built on the fly, see ``anchors_for``).
 
-    Ablation switches (paper Table 6): ``anchor_proposal=False`` drops the proposal branch
-    (uniform anchor weights); ``shared_regression=True`` predicts offsets and depth with one
-    head (ignored in 2D mode). The "no surrounding loss" switch lives in ``a2j.losses.A2JLoss``.
+    Ablation switches (paper Table 6, fields of ``A2JConfig``): ``anchor_proposal=False`` drops the
+    proposal branch (uniform anchor weights); ``shared_regression=True`` predicts offsets and depth
+    with one head (ignored in 2D mode). The "no surrounding loss" switch lives in ``a2j.losses.A2JLoss``.
     """
 
     anchors: torch.Tensor
 
-    def __init__(
-        self,
-        backbone: str,
-        *,
-        num_joints: int,
-        depth: bool = True,
-        backbone_weights: WeightsEnum | str | None = None,
-        input_size: int = 176,
-        anchor_proposal: bool = True,
-        shared_regression: bool = False,
-    ) -> None:
+    def __init__(self, config: A2JConfig, *, backbone_weights: WeightsEnum | str | None = None) -> None:
         super().__init__()
-        if num_joints < 1:
-            raise ValueError(f"num_joints must be >= 1, got {num_joints}")
-        check_input_size(input_size, input_size)
-        self.architecture = backbone
-        self.num_joints = num_joints
-        self.depth = depth
-        self.input_size = input_size
-        self.anchor_proposal = anchor_proposal
-        self.shared_regression = shared_regression and depth
+        if not isinstance(config, A2JConfig):
+            raise TypeError(f"A2J(config) takes an A2JConfig, got {type(config).__name__}; see a2j.models.a2j_resnet50")
+        if not config.is_resolved:
+            raise ValueError(f"A2J: the config must set num_joints, depth and input_size, got {config}")
+        if backbone_weights is None and config.pretrained:
+            backbone_weights = "imagenet"
+        config = replace(config, backbone=config.backbone.removeprefix("a2j_"),
+                         shared_regression=config.shared_regression and bool(config.depth))
+        check_input_size(config.input_size, config.input_size)
+        self._config = config
+        num_joints = config.num_joints
 
-        self.backbone = build_trunk(backbone, backbone_weights)
+        self.backbone = build_trunk(config.backbone, backbone_weights)
         c3, c4 = self.backbone.out_channels
         # Offsets (and depth) on layer4, proposal on layer3.
-        self.offset_head = A2JHead(c4, num_joints, 3 if self.shared_regression else 2)
-        self.depth_head = A2JHead(c4, num_joints, 1) if depth and not self.shared_regression else None
-        self.proposal_head = A2JHead(c3, num_joints, 1) if anchor_proposal else None
-        self.register_buffer("anchors", anchor_grid(input_size, input_size), persistent=False)
+        self.offset_head = A2JHead(c4, num_joints, 3 if config.shared_regression else 2)
+        self.depth_head = A2JHead(c4, num_joints, 1) if config.depth and not config.shared_regression else None
+        self.proposal_head = A2JHead(c3, num_joints, 1) if config.anchor_proposal else None
+        self.register_buffer("anchors", anchor_grid(config.input_size, config.input_size), persistent=False)
 
     @property
-    def config(self) -> dict[str, Any]:
-        """Everything needed to rebuild this model with ``build_a2j(**config)``."""
-        return {
-            "architecture": self.architecture,
-            "num_joints": self.num_joints,
-            "depth": self.depth,
-            "input_size": self.input_size,
-            "anchor_proposal": self.anchor_proposal,
-            "shared_regression": self.shared_regression,
-        }
+    def config(self) -> A2JConfig:
+        """The network's description; ``A2J(model.config)`` rebuilds it (``pretrained`` as built)."""
+        return self._config
+
+    # Read-only shortcuts used throughout the library.
+    @property
+    def architecture(self) -> str:
+        return self._config.backbone
+
+    @property
+    def num_joints(self) -> int:
+        return self._config.num_joints
+
+    @property
+    def depth(self) -> bool:
+        return bool(self._config.depth)
+
+    @property
+    def input_size(self) -> int:
+        return self._config.input_size
+
+    @property
+    def anchor_proposal(self) -> bool:
+        return self._config.anchor_proposal
+
+    @property
+    def shared_regression(self) -> bool:
+        return self._config.shared_regression
 
     def anchors_for(self, height: int, width: int | None = None) -> torch.Tensor:
         """Anchors (A, 2) as (u, v) for an input of ``height``×``width`` (default square)."""
@@ -184,40 +198,46 @@ class A2J(nn.Module):
         return A2JOutput(joints, logits, offsets, depths)
 
 
-def build_a2j(architecture: str, **kwargs: Any) -> A2J:
-    """Build an A2J by backbone name (``resnet50`` or ``a2j_resnet50``); kwargs as ``A2J``."""
-    name = architecture.removeprefix("a2j_")
-    if name not in BACKBONES:
-        raise ValueError(f"unknown A2J architecture {architecture!r}; known: {', '.join(BACKBONES)}")
-    return A2J(name, **kwargs)
+def build_a2j(architecture: str, *, backbone_weights: WeightsEnum | str | None = None, **fields: Any) -> A2J:
+    """Build an A2J by backbone name (``resnet50`` or ``a2j_resnet50``); ``fields`` as ``A2JConfig``."""
+    fields.setdefault("input_size", 176)
+    fields.setdefault("depth", True)
+    return A2J(A2JConfig(backbone=architecture.removeprefix("a2j_"), **fields), backbone_weights=backbone_weights)
+
+
+def _a2j(
+    backbone: str, *, num_joints: int, depth: bool, backbone_weights: WeightsEnum | str | None, switches: dict[str, Any]
+) -> A2J:
+    # The one builder behind the public a2j_<backbone> functions (torchvision's pattern).
+    return build_a2j(backbone, num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
 
 
 def a2j_resnet18(
     *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
 ) -> A2J:
-    """A2J on a dilated ResNet-18 (switches: input_size, anchor_proposal, shared_regression)."""
-    return A2J("resnet18", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+    """A2J on a dilated ResNet-18 (switches: the other ``A2JConfig`` fields, e.g. input_size)."""
+    return _a2j("resnet18", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
 
 
 def a2j_resnet34(
     *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
 ) -> A2J:
-    """A2J on a dilated ResNet-34 (switches: input_size, anchor_proposal, shared_regression)."""
-    return A2J("resnet34", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+    """A2J on a dilated ResNet-34 (switches: the other ``A2JConfig`` fields, e.g. input_size)."""
+    return _a2j("resnet34", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
 
 
 def a2j_resnet50(
     *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
 ) -> A2J:
-    """A2J on a dilated ResNet-50, the paper's model (switches: input_size, anchor_proposal, shared_regression)."""
-    return A2J("resnet50", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+    """A2J on a dilated ResNet-50, the paper's model (switches: the other ``A2JConfig`` fields)."""
+    return _a2j("resnet50", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
 
 
 def a2j_resnet101(
     *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
 ) -> A2J:
-    """A2J on a dilated ResNet-101 (switches: input_size, anchor_proposal, shared_regression)."""
-    return A2J("resnet101", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+    """A2J on a dilated ResNet-101 (switches: the other ``A2JConfig`` fields, e.g. input_size)."""
+    return _a2j("resnet101", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
 
 
 def load_state(model: A2J, state: dict[str, torch.Tensor], source: str) -> None:

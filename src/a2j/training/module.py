@@ -18,7 +18,8 @@ from torch import nn
 
 from a2j.data.specs import DatasetSpec
 from a2j.losses import A2JLoss
-from a2j.models.a2j import A2J, build_a2j
+from a2j.models.a2j import A2J
+from a2j.models.config import A2JConfig
 from a2j.training.config import TrainConfig
 
 __all__ = ["A2JModule", "NonFiniteLossError", "monitor_for", "resolve_spec", "build_model", "checkpoint_metadata"]
@@ -61,28 +62,23 @@ def monitor_for(spec: DatasetSpec, monitor: str = "auto", mode: str = "auto") ->
 
 def build_model(config: TrainConfig, spec: DatasetSpec) -> A2J:
     m = config.model
-    return build_a2j(
-        m.architecture,
-        num_joints=spec.num_joints,
-        depth=not spec.is_2d,
-        backbone_weights="imagenet" if m.pretrained else None,
-        input_size=spec.input_size,
-        anchor_proposal=m.anchor_proposal,
-        shared_regression=m.shared_regression,
+    model_config = A2JConfig(
+        backbone=m.architecture, num_joints=spec.num_joints, depth=not spec.is_2d, input_size=spec.input_size,
+        anchor_proposal=m.anchor_proposal, shared_regression=m.shared_regression, pretrained=m.pretrained,
     )
+    return A2J(model_config)
 
 
 def checkpoint_metadata(model: A2J, spec: DatasetSpec, config: TrainConfig) -> dict[str, Any]:
     """The ``a2j_metadata`` record (docs/architecture.md) for this model, spec and config."""
     from a2j.checkpoint import metadata_for
 
-    options = model.config
     return metadata_for(
         spec,
         model.architecture,
         input_size=spec.input_size,
         preprocessing=config.data.preprocessing,
-        model_options={k: options[k] for k in ("anchor_proposal", "shared_regression")},
+        model=replace(model.config, pretrained=False).to_dict(),
         config=config.to_dict(),
     )
 
