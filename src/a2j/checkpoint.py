@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save as safetensors_bytes
 
 from a2j.data.specs import DatasetSpec, get_spec
-from a2j.fileio import umask
+from a2j.fileio import atomic_write
 from a2j.models.a2j import A2J, load_state
 from a2j.models.config import A2JConfig
 from a2j.models.official import is_official_state_dict, official_to_a2j, read_state_dict
@@ -105,19 +104,8 @@ def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> P
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
     data = safetensors_bytes(tensors, metadata=header)
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~umask())  # mkstemp creates 0600; a checkpoint is a normal, shareable file
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path, "wb", fsync=True) as f:
+        f.write(data)
     return path
 
 

@@ -14,8 +14,13 @@ __all__ = ["atomic_write", "write_json_atomic", "umask"]
 
 
 @contextmanager
-def atomic_write(path: str | Path, mode: str = "wb") -> Iterator[IO]:
-    """Open a temporary file next to ``path``; on success move it onto ``path`` atomically."""
+def atomic_write(path: str | Path, mode: str = "wb", *, fsync: bool = False) -> Iterator[IO]:
+    """Open a temporary file next to ``path``; on success move it onto ``path`` atomically.
+
+    The only way a2j writes a file a user keeps (results, reports, checkpoints, run files): a
+    crash leaves the old file or the new one, never half of one. ``fsync`` flushes the data to
+    disk before the rename, for files that a power cut or ``kill -9`` must not lose (checkpoints).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -23,6 +28,9 @@ def atomic_write(path: str | Path, mode: str = "wb") -> Iterator[IO]:
         kwargs = {} if "b" in mode else {"encoding": "utf-8", "newline": "\n"}
         with os.fdopen(fd, mode, **kwargs) as handle:
             yield handle
+            if fsync:
+                handle.flush()
+                os.fsync(handle.fileno())
         os.chmod(tmp, 0o666 & ~umask())  # mkstemp creates 0600; give the file normal permissions
         os.replace(tmp, path)
     except BaseException:

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass
 from datetime import timedelta
@@ -32,7 +30,7 @@ from lightning.pytorch.callbacks import Checkpoint, LearningRateMonitor, ModelCh
 from lightning.pytorch.callbacks.callback import Callback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from a2j.fileio import write_json_atomic
+from a2j.fileio import atomic_write, write_json_atomic
 from a2j.training.config import TrainConfig
 from a2j.training.datamodule import A2JDataModule
 from a2j.training.module import A2JModule, checkpoint_metadata
@@ -44,7 +42,7 @@ __all__ = [
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
-    """``torch.save`` into a temporary file in the target's folder, fsync, then ``os.replace``.
+    """``torch.save`` through ``a2j.fileio.atomic_write`` (temporary file, fsync, rename).
 
     Lightning's own save writes the target file in place (through fsspec), which a kill can
     leave truncated; a rename within one folder is atomic on POSIX and Windows.
@@ -53,18 +51,8 @@ class AtomicCheckpointIO(TorchCheckpointIO):
     def save_checkpoint(self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None) -> None:
         if storage_options is not None:
             raise TypeError("AtomicCheckpointIO.save_checkpoint does not take storage_options")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                torch.save(checkpoint, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_write(path, "wb", fsync=True) as f:
+            torch.save(checkpoint, f)
 
 
 class LastCheckpoint(Checkpoint):
