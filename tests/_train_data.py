@@ -50,7 +50,8 @@ def tiny_overrides(root: Path, run_dir: Path, **extra: object) -> list[str]:
     """key=value overrides for a seconds-long CPU run on the tiny dataset."""
     values = {
         "data.dataset": "custom", "data.root": str(root), "data.batch_size": 4, "data.num_workers": 0,
-        "data.val_fraction": 0.25, "model.architecture": "resnet18", "model.pretrained": "false",
+        "data.val_fraction": 0.25, "data.label_priors": "true", "model.backbone": "resnet18",
+        "model.pretrained": "false",
         "optim.epochs": 2, "optim.lr": 1e-3, "trainer.run_dir": str(run_dir), "trainer.accelerator": "cpu",
         "trainer.devices": 1, "trainer.progress_bar": "false", "trainer.tensorboard": "false",
         "trainer.log_every_n_steps": 1, "augment.rotation": 10,

@@ -20,6 +20,12 @@ Their later ITOP code corresponds to ``A2JLoss("authors", alpha=1.0, lam=5.0)``.
 
 2D mode (no depth branch, targets (B, K, 2)) drops the depth term. ``surrounding=False`` is
 the paper's "no surrounding loss" ablation (Table 6).
+
+Missing joints (mmpose's ``mask=`` convention): ``mask`` (B, K) bool marks the labelled joints.
+A masked joint adds nothing to any term and is left out of every average: per sample the terms
+are summed ("paper") or averaged ("authors") over its valid joints only, and the batch mean runs
+over the samples with at least one valid joint. A batch without any valid joint gives 0 (with a
+graph, so the step is a no-op apart from weight decay). Without a mask every joint counts.
 """
 
 from __future__ import annotations
@@ -69,13 +75,21 @@ class A2JLoss(nn.Module):
         self.tau1 = tau1
         self.tau2 = tau2
 
-    def _reduce(self, per_coord: torch.Tensor) -> torch.Tensor:
-        # (B, K[, C]) -> scalar: paper sums over joints/coordinates, authors average; both average the batch.
-        per_sample = per_coord.flatten(1)
-        per_sample = per_sample.sum(1) if self.variant == "paper" else per_sample.mean(1)
-        return per_sample.mean()
+    def _reduce(self, per_coord: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        # (B, K[, C]) and (B, K) weights -> scalar: paper sums over valid joints/coordinates, authors
+        # average over them; both then average over the samples that have a valid joint.
+        per_joint = per_coord if per_coord.dim() == 2 else per_coord.sum(-1)
+        coords = 1 if per_coord.dim() == 2 else per_coord.shape[-1]
+        count = mask.sum(1)                                   # (B,) valid joints per sample
+        per_sample = (per_joint * mask).sum(1)
+        if self.variant == "authors":
+            per_sample = per_sample / (count.clamp(min=1) * coords)
+        used = count > 0
+        return (per_sample * used).sum() / used.sum().clamp(min=1)
 
-    def forward(self, output: A2JOutput, target: torch.Tensor, anchors: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(self, output: A2JOutput, target: torch.Tensor, anchors: torch.Tensor,
+                mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """``mask`` (B, K) bool: False for joints without a label (see the module docstring)."""
         dtype = torch.promote_types(output.joints.dtype, torch.float32)  # float32 at least
         joints = output.joints.to(dtype)
         target = target.to(device=joints.device, dtype=dtype)
@@ -90,22 +104,31 @@ class A2JLoss(nn.Module):
                 f"A2JLoss: anchors {tuple(anchors.shape)} do not match {output.anchor_logits.shape[1]} anchors "
                 "in the output (pass model.anchors_for(H, W) for the input size used)"
             )
+        if mask is None:
+            weight = torch.ones(joints.shape[:2], dtype=dtype, device=joints.device)
+        else:
+            if mask.shape != joints.shape[:2]:
+                raise ValueError(f"A2JLoss: mask shape {tuple(mask.shape)} does not fit joints "
+                                 f"{tuple(joints.shape[:2])}")
+            weight = mask.to(device=joints.device, dtype=dtype)
+        # Masked targets may hold anything (NaN included): replace them before any arithmetic.
+        target = torch.where(weight[..., None] > 0, target, torch.zeros_like(target))
         gt_uv = target[..., :2]
         terms: dict[str, torch.Tensor] = {}
-        terms["inplane"] = self._reduce(smooth_l_tau(joints[..., :2] - gt_uv, self.tau1))
+        terms["inplane"] = self._reduce(smooth_l_tau(joints[..., :2] - gt_uv, self.tau1), weight)
         joint_loss = self.alpha * terms["inplane"]
         if has_depth:
             diff = joints[..., 2] - target[..., 2]
             # The authors' code back-propagates a plain mean |x| for depth.
             per_joint = diff.abs() if self.variant == "authors" else smooth_l_tau(diff, self.tau2)
-            terms["depth"] = self._reduce(per_joint)
+            terms["depth"] = self._reduce(per_joint, weight)
             joint_loss = joint_loss + terms["depth"]
         total = self.lam * joint_loss
         if self.surrounding:
             weights = F.softmax(output.anchor_logits.to(dtype), dim=1)  # (B, A, K)
             # Σ_a P̃_j(a) S(a): (B, A, K, 1) * (1, A, 1, 2) summed over A -> (B, K, 2)
             centre = (weights.unsqueeze(-1) * anchors.to(device=joints.device, dtype=dtype)[None, :, None, :]).sum(1)
-            terms["surrounding"] = self._reduce(smooth_l_tau(centre - gt_uv, self.tau1))
+            terms["surrounding"] = self._reduce(smooth_l_tau(centre - gt_uv, self.tau1), weight)
             total = total + terms["surrounding"]
         terms["total"] = total
         return terms

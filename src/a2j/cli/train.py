@@ -30,7 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", nargs="?", const=True, default=False, metavar="RUN_DIR",
                         help="continue from the run folder's checkpoints/last.ckpt (the config's "
                              "trainer.run_dir, or RUN_DIR with its saved config.json)")
-    parser.add_argument("--list-presets", action="store_true", help="print the presets and exit")
+    parser.add_argument("--list-presets", nargs="?", const="all", default=None, metavar="PRESET",
+                        help="print the presets, value by value with where each value comes from, and exit "
+                             "(one preset when named)")
     parser.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
 
 
@@ -47,7 +49,11 @@ def _resolve(args: argparse.Namespace):
         saved = Path(resume_dir) / "config.json"
         if not saved.is_file():
             raise FileNotFoundError(f"--resume {resume_dir}: {saved} not found; pass --config as well")
-        config = TrainConfig.from_dict(json.loads(saved.read_text()), source=str(saved))
+        try:
+            values = json.loads(saved.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as err:
+            raise ValueError(f"--resume {resume_dir}: {saved} is not a JSON config ({err})") from None
+        config = TrainConfig.from_dict(values, source=str(saved))
         config.trainer.run_dir = resume_dir
         config = apply_overrides(config, args.overrides)
     else:
@@ -56,18 +62,8 @@ def _resolve(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.list_presets:
-        from a2j.data.specs import get_spec
-        from a2j.training.config import TrainConfig
-        from a2j.training.presets import PRESETS, preset_dict
-
-        print(f"{'preset':<12} {'dataset':<10} {'model':<9} {'input':>5} {'epochs':>6} {'decay':>12}  loss")
-        for name in PRESETS:
-            c = TrainConfig.from_dict(preset_dict(name))
-            size = c.data.input_size or get_spec(c.data.dataset).input_size
-            decay = f"x{c.optim.decay_factor:g}/{c.optim.decay_every}ep"
-            print(f"{name:<12} {c.data.dataset:<10} {c.model.architecture:<9} {size!s:>5} {c.optim.epochs:>6} "
-                  f"{decay:>12}  {c.loss.variant}")
+    if args.list_presets is not None:
+        print_presets(None if args.list_presets == "all" else args.list_presets)
         return 0
     config = _resolve(args)
     if args.print_config:
@@ -83,3 +79,27 @@ def run(args: argparse.Namespace) -> int:
     for kind, path in result.exported.items():
         print(f"a2j train: {kind} weights: {path}")
     return 0
+
+
+def print_presets(name: str | None = None) -> None:
+    """The presets' summary, then each preset's settings with their source (``a2j.training.presets``)."""
+    from a2j.data.specs import get_spec
+    from a2j.training.config import TrainConfig
+    from a2j.training.presets import PRESETS, SOURCES, preset_dict, provenance
+
+    names = list(PRESETS) if name is None else [name]
+    print(f"{'preset':<16} {'dataset':<10} {'model':<9} {'input':>5} {'batch':>5} {'epochs':>6} {'decay':>14}  loss")
+    for n in names:
+        c = TrainConfig.from_dict(preset_dict(n), source=f"preset {n!r}")
+        size = c.model.input_size or get_spec(c.data.dataset).input_size
+        decay = f"x{c.optim.decay_factor:g}/{c.optim.decay_every}ep"
+        print(f"{n:<16} {c.data.dataset:<10} {c.model.backbone:<9} {size!s:>5} {c.data.batch_size:>5} "
+              f"{c.optim.epochs:>6} {decay:>14}  {c.loss.variant} (alpha {c.loss.alpha:g}, lambda {c.loss.lam:g})")
+    print("\nsources: " + "; ".join(f"[{k}] {v}" for k, v in SOURCES.items()))
+    for n in names:
+        print(f"\n{n}:")
+        for s in provenance(n):
+            value = ",".join(f"{v:g}" for v in s.value) if isinstance(s.value, list) else s.value
+            note = f"  {s.note}" if s.note else ""
+            print(f"  {s.key:<26} {value!s:<12} [{s.source}]{note}")
+        print("  (every other key: TrainConfig's default; see --config NAME --print-config)")

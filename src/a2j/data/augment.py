@@ -1,26 +1,38 @@
-"""Training augmentation of spec §4: rotation, scaling, crop jitter, depth noise, random erasing.
+"""Training augmentation of spec §4: crop jitter, rotation, scaling, depth noise, random erasing.
+
+One augmentation is two steps: ``sample_params(cfg, rng, S) -> AugmentParams`` draws every random
+number of one sample (the *draws record*), ``apply_params(depth, joints, crop, spec, cfg, params)``
+applies a given record and draws nothing. A test (or a re-run) can therefore feed chosen draws, and
+the draws of a sample depend only on the generator handed to ``sample_params``.
+
+Draw order per sample (the authors' order, spec §4.1): the four box-edge offsets (x0, y0, x1, y1),
+the rotation angle, the scale, then the paper's Gaussian depth noise (a coin and a seed), then
+random erasing (a coin, up to 100 rectangle attempts, the top-left corner, the h×w N(0, 1) patch).
+With ``integer_draws`` the offsets and the angle are integers ``randint(-r, r)`` (−r … r−1) as in
+the authors' code, and the scale is ``rand() · (hi − lo) + lo``.
 
 In the default ``"a2j"`` mode the jittered crop, the resize to S×S, the in-plane rotation and the
 scaling are composed into **one** affine matrix from the full frame to the S×S input, applied by a
 single ``cv2.warpAffine`` (nearest, see ``a2j.data.crop``); the joints go through the same matrix,
-so image and labels cannot drift apart. Noise and erasing then run on the S×S crop only, vectorised.
+so image and labels cannot drift apart. Noise and erasing then run on the S×S crop only.
 Pixels the rotation brings in from outside the frame read as "no measurement" (the hand's centre
 depth after the clamp), pixels from outside the box but inside the frame show real depth.
 
-The ``"authors"`` mode follows the authors' training code instead: jittered box clipped to the
-frame, integer slice, nearest resize, clamp, depth scaling, normalisation, then a bilinear
-``warpAffine`` rotation/scaling of the normalised crop with 0 outside, then random erasing.
-
-Random draws are continuous (the authors drew integer degrees and integer jitter offsets).
+The ``"authors"`` mode follows the authors' training code instead (spec §4.1/§4.2): jittered box
+clipped to the frame, integer slice, nearest resize, clamp (hands), depth scaling, normalisation,
+then a bilinear ``warpAffine`` rotation/scaling of the normalised crop with 0 outside, then random
+erasing, which *adds* ``erase_noise · N(0, 1)`` to the patch.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Annotated
 
 import cv2
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from a2j.data.crop import CropInfo, Mode, crop_depth, crop_matrix, normalize_crop, warp_depth
 from a2j.data.specs import DatasetSpec
@@ -31,50 +43,61 @@ __all__ = [
     "PRESETS",
     "get_preset",
     "sample_params",
+    "apply_params",
     "augment_matrix",
     "augment_sample",
     "transform_joints",
 ]
 
+Prob = Annotated[float, Field(ge=0.0, le=1.0)]
+Positive = Annotated[float, Field(gt=0.0)]
 
-@dataclass(frozen=True)
-class AugmentConfig:
-    """What the training augmentation draws. Angles in degrees, jitter in image pixels.
 
-    ``noise_sigma`` is the standard deviation of the Gaussian added to measured depth pixels, in
-    units of the dataset's normalisation std (``spec.std``): 0.05 is 1.4 mm on NYU, 0.8 mm on ICVL,
-    2.7 cm on ITOP side — the order of a structured-light sensor's noise at those distances, well
-    below the depth step between fingers.
+class AugmentConfig(BaseModel):
+    """What the training augmentation draws (the ``augment`` section of a training config).
+
+    Angles in degrees, jitter in image pixels. ``noise_sigma`` is the standard deviation of the
+    paper's Gaussian depth noise on measured pixels, in units of the dataset's normalisation std
+    (``spec.std``): 0.05 is 1.4 mm on NYU. Defaults: the paper's hand recipe (spec §4).
     """
 
-    rotation: float = 180.0                        # angle ~ U[-rotation, rotation)
-    scale: tuple[float, float] = (0.5, 1.5)        # s ~ U[lo, hi): crop zoom about its centre
-    scale_depth: bool = True                       # also multiply depth (and its target) by s
-    jitter: float = 5.0                            # each box edge moved by U[-jitter, jitter) px
-    noise: bool = True                             # the switch the authors' code lacked
-    noise_prob: float = 0.5
-    noise_sigma: float = 0.05                      # in units of spec.std
-    erase_prob: float = 0.0                        # random erasing (Zhong et al.) on the S×S input
-    erase_area: tuple[float, float] = (0.02, 0.4)  # erased fraction of the crop
-    erase_min_aspect: float = 0.3                  # aspect ratio in [r, 1/r]
-    erase_fill: float = 0.0                        # value written (normalised units)
-    name: str = field(default="custom", compare=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
-    def __post_init__(self) -> None:
+    enabled: bool = True                                  # False: training frames are not augmented
+    rotation: Annotated[float, Field(ge=0.0, le=180.0)] = 180.0   # angle ~ U[-rotation, rotation)
+    scale: tuple[Positive, Positive] = (0.5, 1.5)         # s ~ U[lo, hi): crop zoom about its centre
+    scale_depth: bool = True                              # also multiply depth (and its target) by s
+    jitter: Annotated[float, Field(ge=0.0, le=1000.0)] = 5.0      # each box edge moved by up to ±jitter px
+    integer_draws: bool = False                           # angle and offsets as randint(-r, r) (authors)
+    noise: bool = True                                    # the paper's Gaussian depth noise
+    noise_prob: Prob = 0.5
+    noise_sigma: Annotated[float, Field(ge=0.0)] = 0.05   # in units of spec.std
+    erase_prob: Prob = 0.0                                # random erasing on the S×S input (authors: 0.5)
+    erase_area: tuple[Positive, Positive] = (0.02, 0.4)   # erased fraction of the crop, U[lo, hi)
+    erase_min_aspect: Annotated[float, Field(gt=0.0, le=1.0)] = 0.3  # aspect ratio U[r, 1/r)
+    erase_noise: Annotated[float, Field(ge=0.0)] = 1.0    # the patch gets += erase_noise · N(0, 1)
+    name: str = Field(default="custom", exclude=True)     # label only, not part of the recipe
+
+    @model_validator(mode="after")
+    def _check(self) -> AugmentConfig:
         lo, hi = self.scale
+        if lo > hi:
+            raise ValueError(f"scale must be (lo, hi) with lo <= hi, got {self.scale}")
         a0, a1 = self.erase_area
-        checks = [
-            (self.rotation >= 0, "rotation must be >= 0 degrees"),
-            (0 < lo <= hi, "scale must be (lo, hi) with 0 < lo <= hi"),
-            (self.jitter >= 0, "jitter must be >= 0 pixels"),
-            (0 <= self.noise_prob <= 1 and 0 <= self.erase_prob <= 1, "probabilities must lie in [0, 1]"),
-            (self.noise_sigma >= 0, "noise_sigma must be >= 0"),
-            (0 < a0 <= a1 < 1, "erase_area must be (lo, hi) with 0 < lo <= hi < 1"),
-            (0 < self.erase_min_aspect <= 1, "erase_min_aspect must lie in (0, 1]"),
-        ]
-        for ok, msg in checks:
-            if not ok:
-                raise ValueError(f"AugmentConfig: {msg} (got {self})")
+        if not a0 <= a1 < 1:
+            raise ValueError(f"erase_area must be (lo, hi) with lo <= hi < 1, got {self.erase_area}")
+        if self.integer_draws and not (float(self.rotation).is_integer() and float(self.jitter).is_integer()):
+            raise ValueError("integer_draws needs whole-number rotation and jitter, got "
+                             f"rotation={self.rotation}, jitter={self.jitter}")
+        return self
+
+    def __eq__(self, other: object) -> bool:  # the label does not make two recipes different
+        if not isinstance(other, AugmentConfig):
+            return NotImplemented
+        return self.model_dump() == other.model_dump()
+
+    def __hash__(self) -> int:
+        return hash(tuple(sorted(self.model_dump().items())))
 
     @classmethod
     def paper_hand(cls) -> AugmentConfig:
@@ -84,22 +107,25 @@ class AugmentConfig:
 
     @classmethod
     def authors_nyu(cls) -> AugmentConfig:
-        """The authors' released NYU training code: as the paper, plus random erasing, and the
-        depth noise it computes but never adds is left out."""
-        return cls(noise=False, erase_prob=0.5, name="authors-nyu")
+        """The authors' released NYU training code (spec §4.1): integer jitter ±5 and rotation
+        ±180, scale U[0.5, 1.5) on crop and depth, random erasing p 0.5 adding N(0, 1); their
+        Gaussian depth noise is computed but never added, so it is off."""
+        return cls(integer_draws=True, noise=False, erase_prob=0.5, erase_noise=1.0, name="authors-nyu")
 
     @classmethod
     def authors_itop(cls, view: str = "side") -> AugmentConfig:
-        """The authors' later ITOP training code: ±45° (side) / ±30° (top), in-plane scale
-        U[0.8, 1.2) (depth not scaled there), ±15 px jitter, random erasing, no noise."""
+        """The authors' ITOP training code (spec §4.2): integer rotation ±45° (side) / ±30° (top),
+        in-plane scale U[0.8, 1.2) (depth not scaled), integer ±15 px jitter, random erasing
+        p 0.5 adding 0.2 · N(0, 1), no depth noise."""
         if view not in ("side", "top"):
             raise ValueError(f"authors_itop: view must be 'side' or 'top', got {view!r}")
         return cls(rotation=45.0 if view == "side" else 30.0, scale=(0.8, 1.2), scale_depth=False, jitter=15.0,
-                   noise=False, erase_prob=0.5, name=f"authors-itop-{view}")
+                   integer_draws=True, noise=False, erase_prob=0.5, erase_noise=0.2, name=f"authors-itop-{view}")
 
     def with_(self, **changes: object) -> AugmentConfig:
-        """A modified copy (validated), e.g. ``cfg.with_(noise=False)``."""
-        return replace(self, **changes)
+        """A modified, validated copy, e.g. ``cfg.with_(noise=False)``."""
+        values = {**self.model_dump(), "name": self.name, **changes}
+        return type(self)(**values)
 
 
 PRESETS: dict[str, AugmentConfig] = {
@@ -119,36 +145,54 @@ def get_preset(name: str) -> AugmentConfig:
 
 @dataclass(frozen=True)
 class AugmentParams:
-    """One draw of the augmentation."""
+    """One sample's draws: everything ``apply_params`` needs, nothing random left."""
 
     angle: float = 0.0                                   # degrees, counter-clockwise on screen
     scale: float = 1.0
     depth_factor: float = 1.0                            # multiplies depth and the depth target
     jitter: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # added to x0, y0, x1, y1
-    noise: bool = False
+    noise: bool = False                                  # add the paper's Gaussian depth noise
+    noise_seed: int = 0                                  # seeds OpenCV's generator for that noise
     erase: tuple[int, int, int, int] | None = None       # top, left, height, width in crop pixels
+    # (height, width) N(0, 1) values added (times cfg.erase_noise) to the erased patch; None: zeros
+    erase_values: np.ndarray | None = field(default=None, compare=False)
 
 
-def _sample_erase(cfg: AugmentConfig, rng: np.random.Generator, size: int) -> tuple[int, int, int, int] | None:
-    # Random erasing as published: up to 100 tries for a rectangle that fits.
+def _sample_erase(cfg: AugmentConfig, rng: np.random.Generator, size: int
+                  ) -> tuple[tuple[int, int, int, int] | None, np.ndarray | None]:
+    # Random erasing (Zhong et al.) as the authors ran it: up to 100 tries for a rectangle that fits,
+    # corner uniform over the positions where it fits, then its N(0, 1) patch.
     for _ in range(100):
         area = rng.uniform(*cfg.erase_area) * size * size
         aspect = rng.uniform(cfg.erase_min_aspect, 1.0 / cfg.erase_min_aspect)
         h, w = round(math.sqrt(area * aspect)), round(math.sqrt(area / aspect))
         if 0 < h < size and 0 < w < size:
-            return int(rng.integers(0, size - h)), int(rng.integers(0, size - w)), h, w
-    return None
+            top, left = int(rng.integers(0, size - h + 1)), int(rng.integers(0, size - w + 1))
+            return (top, left, h, w), rng.standard_normal((h, w))
+    return None, None
+
+
+def _symmetric(rng: np.random.Generator, r: float, n: int | None, integer: bool):
+    if integer:
+        return rng.integers(-int(r), int(r), size=n)  # randint(-r, r): -r ... r-1
+    return rng.uniform(-r, r, size=n)
 
 
 def sample_params(cfg: AugmentConfig, rng: np.random.Generator, size: int) -> AugmentParams:
-    """Draw one augmentation for an S×S crop."""
-    angle = float(rng.uniform(-cfg.rotation, cfg.rotation)) if cfg.rotation > 0 else 0.0
+    """Draw one sample's augmentation for an S×S crop, in the authors' order (module docstring)."""
+    integer = cfg.integer_draws
+    jitter = tuple(float(j) for j in _symmetric(rng, cfg.jitter, 4, integer)) if cfg.jitter > 0 else (0.0,) * 4
+    angle = float(_symmetric(rng, cfg.rotation, None, integer)) if cfg.rotation > 0 else 0.0
     lo, hi = cfg.scale
-    scale = float(rng.uniform(lo, hi)) if hi > lo else float(lo)
-    jitter = tuple(float(j) for j in rng.uniform(-cfg.jitter, cfg.jitter, 4)) if cfg.jitter > 0 else (0.0,) * 4
-    noise = bool(cfg.noise and cfg.noise_sigma > 0 and rng.random() < cfg.noise_prob)
-    erase = _sample_erase(cfg, rng, size) if cfg.erase_prob > 0 and rng.random() < cfg.erase_prob else None
-    return AugmentParams(angle, scale, scale if cfg.scale_depth else 1.0, jitter, noise, erase)
+    scale = float(rng.random() * (hi - lo) + lo) if hi > lo else float(lo)
+    noise, seed = False, 0
+    if cfg.noise and cfg.noise_sigma > 0 and cfg.noise_prob > 0:
+        noise = bool(rng.random() < cfg.noise_prob)
+        seed = int(rng.integers(2**31 - 1)) if noise else 0
+    erase, values = None, None
+    if cfg.erase_prob > 0 and rng.random() < cfg.erase_prob:
+        erase, values = _sample_erase(cfg, rng, size)
+    return AugmentParams(angle, scale, scale if cfg.scale_depth else 1.0, jitter, noise, seed, erase, values)
 
 
 def _jittered(crop: CropInfo, params: AugmentParams) -> CropInfo:
@@ -179,22 +223,60 @@ def transform_joints(uvd: np.ndarray, matrix: np.ndarray, crop: CropInfo, depth_
     return out
 
 
-def _add_noise(x: np.ndarray, spec: DatasetSpec, cfg: AugmentConfig, rng: np.random.Generator) -> None:
+def _add_noise(x: np.ndarray, spec: DatasetSpec, cfg: AugmentConfig, seed: int) -> None:
     # Sensor-like noise on non-zero pixels only: in raw depth 0 is a hole, and after the authors'
-    # clamp 0 is the background, so neither gains texture.
-    # OpenCV's generator is 4-5x faster than NumPy's here; seeding it from ``rng`` keeps runs
-    # reproducible (its state is per thread, and DataLoader workers are processes).
+    # clamp 0 is the background, so neither gains texture. OpenCV's generator is 4-5x faster than
+    # NumPy's here; its seed is part of the draws, so the noise is a function of them.
     noise = np.empty_like(x)
-    cv2.setRNGSeed(int(rng.integers(2**31 - 1)))
+    cv2.setRNGSeed(int(seed))
     cv2.randn(noise, 0.0, float(cfg.noise_sigma * spec.std))
     noise *= x != 0
     x += noise
 
 
 def _erase(img: np.ndarray, params: AugmentParams, cfg: AugmentConfig) -> None:
-    if params.erase is not None:
-        t, l, h, w = params.erase
-        img[t:t + h, l:l + w] = cfg.erase_fill
+    if params.erase is None:
+        return
+    t, left, h, w = params.erase
+    values = params.erase_values
+    if values is None or np.shape(values) != (h, w):
+        raise ValueError(f"AugmentParams: erase={params.erase} needs erase_values of shape ({h}, {w}), "
+                         f"got {None if values is None else np.shape(values)}")
+    # float32 as the authors' tensors: N(0, 1) sample times the noise scale, added to the patch
+    img[t:t + h, left:left + w] += np.asarray(values, np.float32) * np.float32(cfg.erase_noise)
+
+
+def apply_params(
+    depth: np.ndarray,
+    joints_uvd: np.ndarray | None,
+    crop: CropInfo,
+    spec: DatasetSpec,
+    cfg: AugmentConfig,
+    params: AugmentParams,
+    *,
+    mode: Mode = "a2j",
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Crop and augment one frame with the given draws (nothing random here).
+
+    ``depth`` (H, W) in depth units, ``joints_uvd`` (K, 3|2) image labels or None. Returns the
+    normalised input (S, S) float32, the targets (K, 3|2) float64 (crop pixels + depth target),
+    and the (2, 3) affine from image pixels to crop pixels used for the labels.
+    """
+    S = crop.size
+    p = params
+    if mode == "a2j":
+        matrix = augment_matrix(crop, p)
+        raw = warp_depth(depth, matrix, S)
+        if p.noise:
+            _add_noise(raw, spec, cfg, p.noise_seed)
+        img = normalize_crop(raw, crop, spec, depth_factor=p.depth_factor)
+    elif mode == "authors":
+        img, matrix = _augment_authors(depth, crop, spec, cfg, p)
+    else:
+        raise ValueError(f"unknown preprocessing mode {mode!r}; expected 'a2j' or 'authors'")
+    _erase(img, p, cfg)
+    target = None if joints_uvd is None else transform_joints(joints_uvd, matrix, crop, p.depth_factor)
+    return img, target, matrix
 
 
 def augment_sample(
@@ -208,48 +290,31 @@ def augment_sample(
     mode: Mode = "a2j",
     params: AugmentParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """Crop and augment one frame.
-
-    ``depth`` (H, W) in depth units, ``joints_uvd`` (K, 3|2) image labels or None. Returns the
-    normalised input (S, S) float32, the targets (K, 3|2) float64 (crop pixels + depth target),
-    and the (2, 3) affine from image pixels to crop pixels used for the labels. ``params`` fixes
-    the draw (tests); otherwise it is drawn from ``cfg`` with ``rng``.
-    """
-    S = crop.size
-    p = params if params is not None else sample_params(cfg, rng, S)
-    if mode == "a2j":
-        matrix = augment_matrix(crop, p)
-        raw = warp_depth(depth, matrix, S)
-        if p.noise:
-            _add_noise(raw, spec, cfg, rng)
-        img = normalize_crop(raw, crop, spec, depth_factor=p.depth_factor)
-    elif mode == "authors":
-        img, matrix = _augment_authors(depth, crop, spec, cfg, rng, p)
-    else:
-        raise ValueError(f"unknown preprocessing mode {mode!r}; expected 'a2j' or 'authors'")
-    _erase(img, p, cfg)
-    target = None if joints_uvd is None else transform_joints(joints_uvd, matrix, crop, p.depth_factor)
-    return img, target, matrix
+    """``apply_params`` with ``params``, or with a fresh draw from ``rng`` when None."""
+    p = params if params is not None else sample_params(cfg, rng, crop.size)
+    return apply_params(depth, joints_uvd, crop, spec, cfg, p, mode=mode)
 
 
 def _augment_authors(
-    depth: np.ndarray, crop: CropInfo, spec: DatasetSpec, cfg: AugmentConfig, rng: np.random.Generator,
-    p: AugmentParams,
+    depth: np.ndarray, crop: CropInfo, spec: DatasetSpec, cfg: AugmentConfig, p: AugmentParams,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The authors' order: jitter, clip, integer crop, nearest resize, clamp, scale, normalise, rotate."""
+    """The authors' order: jitter, clip, integer crop, nearest resize, clamp, scale, normalise, rotate.
+
+    ``crop`` should be the *unclipped* box (``compute_crop(..., clip=False)``): the authors added the
+    offsets to the projected cube corners and clipped afterwards.
+    """
     H, W = depth.shape
     j = _jittered(crop, p)
     box = replace(j, x0=max(j.x0, 0.0), y0=max(j.y0, 0.0), x1=min(j.x1, W - 1.0), y1=min(j.y1, H - 1.0))
     img = crop_depth(depth, box, spec, mode="authors", normalize=False)
     if p.noise:
-        _add_noise(img, spec, cfg, rng)  # after their clamp; they never applied it at all
+        _add_noise(img, spec, cfg, p.noise_seed)  # after their clamp; they never applied it at all
     if p.depth_factor != 1.0:
         img *= np.float32(p.depth_factor)
     img = (img - np.float32(spec.mean)) / np.float32(spec.std)
     rot = _rotation(crop.size, p)
     if p.angle != 0.0 or p.scale != 1.0:
-        img = cv2.warpAffine(img, rot, (crop.size, crop.size), flags=cv2.INTER_LINEAR,
-                             borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        img = cv2.warpAffine(img, rot, (crop.size, crop.size))  # their call: bilinear, 0 outside
     base = crop_matrix(box)  # labels use the float box, the image the integer slice (their quirk)
     matrix = np.concatenate([rot[:, :2] @ base[:, :2], rot[:, :2] @ base[:, 2:] + rot[:, 2:]], axis=1)
     return img, matrix

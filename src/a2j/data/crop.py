@@ -119,12 +119,15 @@ def compute_crop(
     intrinsics: Intrinsics | None = None,
     mode: Mode = "a2j",
     image_size: tuple[int, int] | None = None,
+    clip: bool = True,
 ) -> CropInfo:
     """The crop of one frame from its localisation prior.
 
     Hands need ``center`` (3,) as (u, v, d) and intrinsics (default ``spec.intrinsics``); bodies
     need ``box`` (4,) as (x0, y0, x1, y1). ``image_size`` (W, H) defaults to ``spec.image_size``;
     it is used by the authors' clipping and to refuse a box that lies wholly outside the image.
+    ``clip=False`` keeps the authors' hand box unclipped: their training code jitters the projected
+    corners first and clips afterwards (``a2j.data.augment``).
     """
     _check_mode(mode)
     size = spec.input_size
@@ -139,7 +142,7 @@ def compute_crop(
         if intr is None or spec.cube_xy is None:
             raise ValueError(f"{spec.name}: a hand crop needs intrinsics and spec.cube_xy")
         x0, y0, x1, y1 = _hand_box(c, spec, intr, mode)
-        if mode == "authors":
+        if mode == "authors" and clip:
             # Their max(lefttop, 0) / min(rightbottom, W - 1), kept as floats for the labels.
             x0, y0, x1, y1 = max(x0, 0.0), max(y0, 0.0), min(x1, W - 1.0), min(y1, H - 1.0)
         crop = CropInfo(x0, y0, x1, y1, size, float(np.float32(c[2]) if mode == "authors" else c[2]), 1.0)

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from a2j.data.augment import AugmentConfig, augment_sample
+from a2j.data.augment import AugmentConfig, AugmentParams, apply_params, sample_params
 from a2j.data.crop import CropInfo, Mode, compute_crop, crop_depth, crop_matrix, joints_to_crop
 from a2j.data.priors import NoPriorError, box_from_joints, center_from_joints, prior_for
 from a2j.data.specs import DatasetSpec
@@ -36,11 +36,14 @@ class A2JDataset(Dataset):
     - ``joints_uvd``: float32 (K, C) image labels (0 where missing)
     - ``index``: int
 
-    ``train=True`` with an ``AugmentConfig`` augments; otherwise ``augment`` is ignored.
+    ``train=True`` with an enabled ``AugmentConfig`` augments; otherwise ``augment`` is ignored.
     ``prior="labels"`` crops around the labels (training); ``"sample"`` uses the frame's own prior
     (centre/box files, else one found in the depth frame; see ``a2j.data.priors.prior_for``).
-    With ``seed`` the augmentation of item i in epoch e (``set_epoch``) is reproducible whatever
-    the worker; without it, each DataLoader worker draws from a generator seeded by torch.
+    With ``seed`` the draws of item i in epoch e are a pure function of (seed, e, i): the same
+    whatever the worker, the batch order or a resume. The epoch comes with the key — ``dataset[(e, i)]``,
+    as ``a2j.training.datamodule.EpochSampler`` yields them — or from ``set_epoch`` for a plain
+    ``dataset[i]``. Without ``seed``, each DataLoader worker draws from a generator seeded by torch.
+    ``item(i, draws=...)`` applies given draws (an ``AugmentParams``) instead of drawing.
     """
 
     def __init__(
@@ -65,7 +68,7 @@ class A2JDataset(Dataset):
         self.reader = reader
         self.spec: DatasetSpec = spec
         self.train = train
-        self.augment = augment if train else None
+        self.augment = augment if train and augment is not None and augment.enabled else None
         self.mode: Mode = mode
         self.prior: PriorSource = prior
         self.seed = seed
@@ -81,9 +84,9 @@ class A2JDataset(Dataset):
         self.epoch = int(epoch)
 
     # ------------------------------------------------------------------ helpers
-    def _generator(self, index: int) -> np.random.Generator:
+    def _generator(self, index: int, epoch: int) -> np.random.Generator:
         if self.seed is not None:
-            return np.random.default_rng((self.seed, self.epoch, index))
+            return np.random.default_rng((self.seed, epoch, index))
         key = (os.getpid(), torch.initial_seed())  # differs per worker and per epoch
         if self._rng is None or key != self._rng_key:
             self._rng, self._rng_key = np.random.default_rng(key[1]), key
@@ -114,11 +117,23 @@ class A2JDataset(Dataset):
         else:
             p = prior_for(sample, depth)
         if spec.kind == "hand":
-            return compute_crop(spec, center=p, intrinsics=sample.intrinsics, mode=self.mode, image_size=(W, H))
+            # The authors' training code jitters the unclipped cube box and clips afterwards.
+            clip = self.augment is None or self.mode != "authors"
+            return compute_crop(spec, center=p, intrinsics=sample.intrinsics, mode=self.mode, image_size=(W, H),
+                                clip=clip)
         return compute_crop(spec, box=p, mode=self.mode, image_size=(W, H))
 
     # ------------------------------------------------------------------ item
-    def __getitem__(self, index: int) -> dict:
+    def __getitem__(self, key: int | tuple[int, int]) -> dict:
+        if isinstance(key, tuple | list):
+            epoch, index = int(key[0]), int(key[1])
+        else:
+            epoch, index = self.epoch, int(key)
+        return self.item(index, epoch=epoch)
+
+    def item(self, index: int, *, epoch: int | None = None, draws: AugmentParams | None = None) -> dict:
+        """Item ``index``; with ``draws`` the augmentation applies them instead of drawing its own."""
+        epoch = self.epoch if epoch is None else epoch
         sample = self.reader[index]
         depth = sample.load_depth()
         if depth.ndim != 2:
@@ -127,8 +142,9 @@ class A2JDataset(Dataset):
         crop = self._crop(sample, depth, joints, valid)
         filled = None if joints is None else np.where(valid[:, None], joints, 0.0)
         if self.augment is not None:
-            img, target, matrix = augment_sample(depth, filled, crop, self.spec, self.augment,
-                                                 self._generator(index), mode=self.mode)
+            if draws is None:
+                draws = sample_params(self.augment, self._generator(index, epoch), crop.size)
+            img, target, matrix = apply_params(depth, filled, crop, self.spec, self.augment, draws, mode=self.mode)
         else:
             img = crop_depth(depth, crop, self.spec, mode=self.mode)
             target = None if filled is None else joints_to_crop(filled, crop)

@@ -44,7 +44,8 @@ def _spec(dataset: str | DatasetSpec) -> DatasetSpec:
 
 
 def evaluate(
-    dataset: str | DatasetSpec, pred_uvd: np.ndarray, gt_uvd: np.ndarray, *, check_units: bool = True
+    dataset: str | DatasetSpec, pred_uvd: np.ndarray, gt_uvd: np.ndarray, *, check_units: bool = True,
+    mask: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Evaluate predictions against ground truth with the dataset's protocol.
 
@@ -55,9 +56,19 @@ def evaluate(
     ``mean_error_px``, ``per_joint_error_px``, ``pdj`` ("0.05" -> fraction) and ``pdj_average``.
     Raises ValueError on wrong shapes, non-finite values or (unless ``check_units=False``, e.g. for
     an untrained model's validation) on depth in the wrong unit / u, v that are not pixels.
+    ``mask`` (N, K) bool: joints without ground truth (False; their values are ignored, NaN
+    allowed) are left out of every metric, frames without a valid joint are skipped.
     """
     spec = _spec(dataset)
     pred = _checked(spec, pred_uvd, "predictions")
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        gt_values = np.asarray(gt_uvd, dtype=np.float64)
+        if mask.shape != pred.shape[:2] or gt_values.shape != pred.shape:
+            raise ValueError(f"mask {mask.shape} / ground truth {gt_values.shape} do not fit predictions {pred.shape}")
+        keep = mask.any(axis=1)  # frames without any valid joint are skipped
+        pred, mask = pred[keep], mask[keep]
+        gt_uvd = np.where(mask[..., None], gt_values[keep], pred)  # masked entries: never counted
     gt = _checked(spec, gt_uvd, "ground truth")
     if len(pred) != len(gt):
         raise ValueError(f"predictions have {len(pred)} frames but the ground truth has {len(gt)}")
@@ -68,25 +79,30 @@ def evaluate(
 
     if spec.intrinsics is None:  # 2D: errors in pixels, PDJ
         errors = metrics.joint_errors(pred[..., :2], gt[..., :2])
-        result["mean_error_px"] = metrics.mean_error(errors)
-        result["per_joint_error_px"] = dict(zip(names, map(float, metrics.per_joint_error(errors)), strict=True))
+        result["mean_error_px"] = metrics.mean_error(errors, mask)
+        result["per_joint_error_px"] = dict(zip(names, map(float, metrics.per_joint_error(errors, mask)),
+                                                strict=True))
         if spec.pdj_torso is not None:
             torso = metrics.torso_diameter(gt[..., :2], *spec.pdj_torso)
-            _, overall = metrics.pdj(errors, torso, metrics.PDJ_RATIOS)
+            pmask = mask
+            if mask is not None:  # a frame whose torso joints are missing has no torso diameter
+                torso_ok = mask[:, [*spec.pdj_torso[0], *spec.pdj_torso[1]]].all(axis=1)
+                pmask = mask & torso_ok[:, None]
+            _, overall = metrics.pdj(errors, torso, metrics.PDJ_RATIOS, pmask)
             result["pdj"] = {_ratio_key(r): float(v) for r, v in zip(metrics.PDJ_RATIOS, overall, strict=True)}
             result["pdj_average"] = float(np.mean(overall))
         return result
 
     scale = _MM_PER_UNIT[spec.depth_unit]
     errors = scale * metrics.joint_errors(uvd_to_xyz(pred, spec.intrinsics), uvd_to_xyz(gt, spec.intrinsics))
-    result["mean_error_mm"] = metrics.mean_error(errors)
-    result["per_joint_error_mm"] = dict(zip(names, map(float, metrics.per_joint_error(errors)), strict=True))
-    rates = metrics.success_rate(errors, metrics.SUCCESS_THRESHOLDS_MM)
+    result["mean_error_mm"] = metrics.mean_error(errors, mask)
+    result["per_joint_error_mm"] = dict(zip(names, map(float, metrics.per_joint_error(errors, mask)), strict=True))
+    rates = metrics.success_rate(errors, metrics.SUCCESS_THRESHOLDS_MM, mask)
     result["success_rate"] = {
         _threshold_key(t): float(r) for t, r in zip(metrics.SUCCESS_THRESHOLDS_MM, rates, strict=True)
     }
     if spec.map_threshold_mm is not None:
-        per_joint, mean_ap = metrics.itop_map(errors, spec.map_threshold_mm)
+        per_joint, mean_ap = metrics.itop_map(errors, spec.map_threshold_mm, mask)
         result["map"] = mean_ap
         result["per_joint_map"] = dict(zip(names, map(float, per_joint), strict=True))
         if spec.joint_groups:

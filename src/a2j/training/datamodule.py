@@ -16,14 +16,17 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Sampler
 
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 from a2j.training.config import TrainConfig
 from a2j.training.module import resolve_spec
 
-__all__ = ["A2JDataModule", "FrameView", "cache_margin_for", "split_indices", "open_training_reader", "augment_config"]
+__all__ = [
+    "A2JDataModule", "EpochSampler", "FrameView", "cache_margin_for", "split_indices", "open_training_reader",
+    "augment_config", "expected_prior_files", "resolve_training_spec",
+]
 
 
 class FrameView(Sequence[Sample]):
@@ -107,8 +110,66 @@ def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, n
     return np.sort(perm[n_val:]), np.sort(perm[:n_val])
 
 
+class EpochSampler(Sampler[tuple[int, int]]):
+    """Frame order of one epoch as a pure function of (seed, epoch): yields ``(epoch, index)`` keys.
+
+    ``A2JDataset`` reads the epoch from the key, so its seeded draws need no state in the
+    DataLoader workers. With ``num_replicas > 1`` each process takes every ``num_replicas``-th
+    frame of the (padded) order, as ``DistributedSampler`` does. ``start`` skips the first
+    frames of epoch ``start_epoch`` once: the resume of a run killed mid-epoch
+    (``state_dict``/``load_state_dict`` hold that position).
+    """
+
+    def __init__(self, n: int, *, shuffle: bool, seed: int, num_replicas: int = 1, rank: int = 0) -> None:
+        self.n, self.shuffle, self.seed = int(n), bool(shuffle), int(seed)
+        self.num_replicas, self.rank = int(num_replicas), int(rank)
+        self.epoch = 0
+        self.start_epoch, self.start = -1, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def _order(self) -> np.ndarray:
+        order = np.random.default_rng((self.seed, self.epoch)).permutation(self.n) if self.shuffle \
+            else np.arange(self.n)
+        if self.num_replicas > 1:
+            total = -(-self.n // self.num_replicas) * self.num_replicas
+            order = np.resize(order, total)[self.rank::self.num_replicas]  # pads by repeating the start
+        return order
+
+    def __len__(self) -> int:
+        return -(-self.n // self.num_replicas)
+
+    def __iter__(self):
+        order = self._order()
+        if self.epoch == self.start_epoch:
+            order, self.start_epoch = order[self.start:], -1  # once
+        return iter([(self.epoch, int(i)) for i in order])
+
+    def state_dict(self) -> dict[str, int]:
+        return {"epoch": self.epoch, "start_epoch": self.start_epoch, "start": self.start}
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        self.epoch, self.start_epoch, self.start = int(state["epoch"]), int(state["start_epoch"]), int(state["start"])
+
+    def resume_at(self, epoch: int, frames: int) -> None:
+        """Skip the first ``frames`` keys of epoch ``epoch`` (this process's share) once."""
+        self.start_epoch, self.start = int(epoch), int(frames)
+
+
+def expected_prior_files(reader: Any) -> list[Path]:
+    """The usual prior files of ``reader``'s dataset for its split (what it looked for in the root)."""
+    patterns = type(reader).center_files if reader.spec.kind == "hand" else type(reader).box_files
+    return [reader.root / p.format(split=reader.split, self=reader) for p in patterns]
+
+
 def open_training_reader(config: TrainConfig, split: str | None = None):
-    """Open ``data.dataset`` at ``data.root`` (split ``data.split``), with clear errors."""
+    """Open ``data.dataset`` at ``data.root`` (split ``data.split``), with clear errors.
+
+    The localisation priors are a centre/box file (``data.centers`` / ``data.boxes``, else the
+    dataset's usual file in the root) or, only with ``data.label_priors=true``, the labels.
+    Without either, a FileNotFoundError names the file the recipe expects.
+    """
     from a2j.data.readers import open_dataset
 
     d = config.data
@@ -123,23 +184,26 @@ def open_training_reader(config: TrainConfig, split: str | None = None):
         options["centers"] = d.centers
     if d.boxes:
         options["boxes"] = d.boxes
+    options["label_priors"] = d.label_priors
     reader = open_dataset(d.dataset, root, split=split, **options)
     if len(reader) == 0:
         raise ValueError(f"{root}: the {split!r} split of {d.dataset} has no frames (empty dataset)")
+    hand = reader.spec.kind == "hand"
+    if (reader.centers if hand else reader.boxes) is None:
+        what, key = ("centre", "data.centers") if hand else ("box", "data.boxes")
+        files = expected_prior_files(reader)
+        looked = " or ".join(str(f) for f in files) if files else f"no usual {what} file for {d.dataset}"
+        raise FileNotFoundError(
+            f"{looked}: {what} file not found for the {split!r} split; training crops around precomputed "
+            f"{what}s as at test time (spec §4.1). Give {key}=FILE, or data.label_priors=true to derive "
+            f"the {what}s from the labels"
+        )
     return reader
 
 
 def augment_config(config: TrainConfig):
     """The ``AugmentConfig`` of the training half, or None when augmentation is off."""
-    from a2j.data.augment import AugmentConfig
-
-    a = config.augment
-    if not a.enabled:
-        return None
-    values = config.to_dict()["augment"]
-    values.pop("enabled")
-    values["scale"], values["erase_area"] = tuple(values["scale"]), tuple(values["erase_area"])
-    return AugmentConfig(**values, name=config.name)
+    return config.augment if config.augment.enabled else None
 
 
 class A2JDataModule(L.LightningDataModule):
@@ -154,11 +218,13 @@ class A2JDataModule(L.LightningDataModule):
         if getattr(reader, "joints_uvd", None) is None:
             raise ValueError(f"{d.root}: the {d.split!r} split of {d.dataset} has no joint labels; cannot train on it")
         self.reader = reader
-        self.spec = resolve_spec(reader.spec, config)
+        self.prior_source = reader.prior_source
+        self.spec = resolve_training_spec(reader.spec, config)
         n = len(reader) if d.max_frames <= 0 else min(len(reader), d.max_frames)
         self.train_indices, self.val_indices = split_indices(n, d.val_fraction, d.val_seed)
         if len(self.train_indices) == 0:
             raise ValueError(f"{d.root}: no training frames left after holding out data.val_fraction={d.val_fraction}")
+        self.train_sampler: EpochSampler | None = None
 
     def _dataset(self, indices: np.ndarray, train: bool):
         from a2j.data.dataset import A2JDataset
@@ -166,33 +232,48 @@ class A2JDataModule(L.LightningDataModule):
         augment = augment_config(self.cfg) if train else None
         margin, pad = cache_margin_for(augment) if self.cfg.data.cache_frames else (None, 0.0)
         view = FrameView(self.reader, indices, self.spec, cache_margin=margin, cache_pad=pad)
-        # "sample": the reader's priors (its centre/box file, else priors from the labels).
-        return A2JDataset(view, train=train, augment=augment, mode=self.cfg.data.preprocessing, prior="sample")
+        # "sample": the reader's priors (its centre/box file, or the labels with data.label_priors).
+        return A2JDataset(view, train=train, augment=augment, mode=self.cfg.data.preprocessing, prior="sample",
+                          seed=self.cfg.trainer.seed)
 
-    def _loader(self, dataset, *, shuffle: bool, drop_last: bool, sampler=None) -> DataLoader:
+    def _world(self) -> tuple[int, int]:
+        trainer = self.trainer
+        return (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
+
+    def _loader(self, dataset, sampler: EpochSampler, *, drop_last: bool) -> DataLoader:
         d = self.cfg.data
         return DataLoader(
-            dataset, batch_size=d.batch_size, shuffle=shuffle if sampler is None else None, sampler=sampler,
-            drop_last=drop_last, num_workers=d.num_workers, persistent_workers=d.num_workers > 0,
-            pin_memory=torch.cuda.is_available(),
+            dataset, batch_size=d.batch_size, sampler=sampler, drop_last=drop_last, num_workers=d.num_workers,
+            persistent_workers=d.num_workers > 0, pin_memory=torch.cuda.is_available(),
         )
 
     def train_dataloader(self) -> DataLoader:
-        trainer = self.trainer
-        world = trainer.world_size if trainer is not None else 1
+        world, rank = self._world()
         # A last batch of one frame breaks BatchNorm's batch statistics: drop the remainder
         # whenever at least one full batch per process remains.
         drop_last = len(self.train_indices) >= self.cfg.data.batch_size * world
         dataset = self._dataset(self.train_indices, True)
-        sampler = None
-        if world > 1 and not self.cfg.data.shuffle:
-            # Lightning's own distributed sampler always shuffles training data; keep the order.
-            from torch.utils.data import DistributedSampler
-
-            sampler = DistributedSampler(dataset, num_replicas=world, rank=trainer.global_rank, shuffle=False)
-        return self._loader(dataset, shuffle=self.cfg.data.shuffle, drop_last=drop_last, sampler=sampler)
+        sampler = EpochSampler(len(dataset), shuffle=self.cfg.data.shuffle, seed=self.cfg.trainer.seed,
+                               num_replicas=world, rank=rank)
+        module = self.trainer.lightning_module if self.trainer is not None else None
+        position = getattr(module, "resume_position", None)
+        if position is not None:  # killed mid-epoch: continue after the batches already trained on
+            sampler.resume_at(position["epoch"], position["batches"] * self.cfg.data.batch_size)
+        self.train_sampler = sampler
+        return self._loader(dataset, sampler, drop_last=drop_last)
 
     def val_dataloader(self) -> DataLoader | list:
         if len(self.val_indices) == 0:
             return []
-        return self._loader(self._dataset(self.val_indices, False), shuffle=False, drop_last=False)
+        world, rank = self._world()
+        dataset = self._dataset(self.val_indices, False)
+        sampler = EpochSampler(len(dataset), shuffle=False, seed=0, num_replicas=world, rank=rank)
+        return self._loader(dataset, sampler, drop_last=False)
+
+
+def resolve_training_spec(spec: DatasetSpec, config: TrainConfig) -> DatasetSpec:
+    """The dataset spec with the config's overrides: ``resolve_spec`` plus ``model.input_size``."""
+    spec = resolve_spec(spec, config)
+    if config.model.input_size:
+        spec = replace(spec, input_size=config.model.input_size)
+    return spec

@@ -61,11 +61,12 @@ def monitor_for(spec: DatasetSpec, monitor: str = "auto", mode: str = "auto") ->
 
 
 def build_model(config: TrainConfig, spec: DatasetSpec) -> A2J:
-    m = config.model
-    model_config = A2JConfig(
-        backbone=m.architecture, num_joints=spec.num_joints, depth=not spec.is_2d, input_size=spec.input_size,
-        anchor_proposal=m.anchor_proposal, shared_regression=m.shared_regression, pretrained=m.pretrained,
+    """The network of ``config.model`` (an ``A2JConfig``), its dataset fields filled from ``spec``."""
+    model_config: A2JConfig = config.model.resolved(
+        num_joints=spec.num_joints, depth=not spec.is_2d, input_size=spec.input_size,
     )
+    if model_config.num_joints != spec.num_joints:
+        raise ValueError(f"model.num_joints={model_config.num_joints}, but {spec.name} has {spec.num_joints} joints")
     return A2J(model_config)
 
 
@@ -87,7 +88,11 @@ class A2JModule(L.LightningModule):
     """Training and validation of one A2J on one dataset.
 
     Batches are the dicts of ``a2j.data.dataset.A2JDataset``: ``image`` (B, 1, S, S), ``target``
-    (B, K, C), ``crop`` (B, 6), ``joints_uvd`` (B, K, C) image labels, ``index`` (B,).
+    (B, K, C), ``valid`` (B, K) bool, ``crop`` (B, 6), ``joints_uvd`` (B, K, C) image labels,
+    ``index`` (B,). Joints with ``valid`` False add nothing to the loss or the validation metrics.
+
+    Exact resume: the checkpoint holds the position in the epoch (batches trained so far) and the
+    Python/NumPy/torch random states; ``A2JDataModule`` continues the epoch's frame order from there.
     """
 
     def __init__(self, config: dict[str, Any] | TrainConfig, spec: DatasetSpec) -> None:
@@ -99,7 +104,9 @@ class A2JModule(L.LightningModule):
         self.criterion = A2JLoss(lc.variant, surrounding=lc.surrounding, alpha=lc.alpha, lam=lc.lam,
                                  tau1=lc.tau1, tau2=lc.tau2)
         self.monitor, self.monitor_mode = monitor_for(spec, self.cfg.trainer.monitor, self.cfg.trainer.monitor_mode)
-        self._val: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+        self._val: list[tuple[torch.Tensor, ...]] = []
+        self._epoch_batches = 0      # training batches of the current epoch done (for exact resume)
+        self.resume_position: dict[str, int] | None = None  # from a checkpoint: {"epoch", "batches"}
 
     # ------------------------------------------------------------------ train
     def train(self, mode: bool = True) -> A2JModule:
@@ -109,7 +116,7 @@ class A2JModule(L.LightningModule):
         return self
 
     def _freeze_bn(self) -> None:
-        if self.cfg.model.freeze_bn:
+        if self.cfg.optim.freeze_bn:
             # Running statistics instead of batch statistics; affine weights keep training.
             for m in self.model.modules():
                 if isinstance(m, nn.modules.batchnorm._BatchNorm):
@@ -119,13 +126,21 @@ class A2JModule(L.LightningModule):
         # Lightning does not call train() at the start of fit (it restores per-module modes
         # after validation), so the frozen BatchNorm is (re)applied here.
         self._freeze_bn()
+        pos = self.resume_position
+        self._epoch_batches = pos["batches"] if pos is not None and pos["epoch"] == self.current_epoch else 0
+        self.resume_position = None
 
     def forward(self, x: torch.Tensor):  # noqa: D401 - the model's output record
         return self.model(x)
 
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The loss terms of one batch (``A2JLoss`` with the batch's ``valid`` mask)."""
         out = self.model(batch["image"])
-        terms = self.criterion(out, batch["target"], self.model.anchors)
+        return self.criterion(out, batch["target"], self.model.anchors, mask=batch.get("valid"))
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        terms = self.compute_loss(batch)
+        self._epoch_batches += 1
         loss = terms["total"]
         self._check_finite(loss, terms)
         n = int(batch["image"].shape[0])
@@ -152,9 +167,16 @@ class A2JModule(L.LightningModule):
         )
 
     def configure_optimizers(self) -> dict[str, Any]:
+        """Adam (coupled L2 weight decay) and the step decay of ``optim.decay_schedule`` as a LambdaLR:
+        Lightning steps it once per epoch end, so the rate in epoch e is lr * ``lr_factor(e, ...)``."""
+        from functools import partial
+
+        from a2j.training.config import lr_factor
+
         o = self.cfg.optim
         opt = torch.optim.Adam(self.model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
-        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=o.decay_every, gamma=o.decay_factor)
+        factor = partial(lr_factor, every=o.decay_every, factor=o.decay_factor, schedule=o.decay_schedule)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
 
     # ------------------------------------------------------------------ validation
@@ -166,7 +188,8 @@ class A2JModule(L.LightningModule):
 
         out = self.model(batch["image"])
         pred = crop_to_image(out.joints.float(), batch["crop"].float(), size=self.spec.input_size)
-        self._val.append((batch["index"].detach(), pred.detach(), batch["joints_uvd"].detach().float()))
+        valid = batch.get("valid", torch.ones(pred.shape[:2], dtype=torch.bool, device=pred.device))
+        self._val.append((batch["index"].detach(), pred.detach(), batch["joints_uvd"].detach().float(), valid))
 
     def on_validation_epoch_end(self) -> None:
         if not self._val:
@@ -174,22 +197,27 @@ class A2JModule(L.LightningModule):
         index = torch.cat([v[0] for v in self._val])
         pred = torch.cat([v[1] for v in self._val])
         gt = torch.cat([v[2] for v in self._val])
+        valid = torch.cat([v[3] for v in self._val])
         self._val = []
         if self.trainer.world_size > 1:
-            # DistributedSampler pads with repeated frames: gather everything, keep each frame once.
-            index, pred, gt = (t.reshape(-1, *t.shape[2:]) for t in self.all_gather((index, pred, gt)))
+            # The sampler pads with repeated frames: gather everything, keep each frame once.
+            index, pred, gt, valid = (t.reshape(-1, *t.shape[2:]) for t in self.all_gather((index, pred, gt, valid)))
         order = np.unique(index.cpu().numpy(), return_index=True)[1]
-        metrics = self.validation_metrics(pred.cpu().numpy()[order], gt.cpu().numpy()[order])
+        metrics = self.validation_metrics(pred.cpu().numpy()[order], gt.cpu().numpy()[order],
+                                          valid.cpu().numpy()[order].astype(bool))
         for key, value in metrics.items():
             self.log(key, value, prog_bar=key == self.monitor, sync_dist=False)
 
-    def validation_metrics(self, pred_uvd: np.ndarray, gt_uvd: np.ndarray) -> dict[str, float]:
-        """The protocol's scalar metrics as ``val/<name>`` (N, K, C image-space arrays in)."""
+    def validation_metrics(self, pred_uvd: np.ndarray, gt_uvd: np.ndarray,
+                           mask: np.ndarray | None = None) -> dict[str, float]:
+        """The protocol's scalar metrics as ``val/<name>`` (N, K, C image-space arrays in; ``mask``
+        (N, K) bool: False joints are left out, frames without a valid joint are skipped)."""
         from a2j.evaluation.protocol import evaluate
 
         try:
             # No unit checks: early in training predictions may lie off the image.
-            result = evaluate(self.spec, pred_uvd.astype(np.float64), gt_uvd.astype(np.float64), check_units=False)
+            result = evaluate(self.spec, pred_uvd.astype(np.float64), gt_uvd.astype(np.float64), check_units=False,
+                              mask=mask)
         except ValueError as err:
             # E.g. shapes that do not fit the spec: record the worst value instead of stopping the run.
             self.print(f"validation metrics unavailable this epoch: {err}")
@@ -207,3 +235,40 @@ class A2JModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["a2j_config"] = self.cfg.to_dict()
         checkpoint["a2j_metadata"] = checkpoint_metadata(self.model, self.spec, self.cfg)
+        checkpoint["a2j_position"] = {"epoch": int(self.current_epoch), "batches": int(self._epoch_batches)}
+        checkpoint["a2j_random_state"] = random_states()
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        position = checkpoint.get("a2j_position")
+        if position is not None:
+            self.resume_position = {"epoch": int(position["epoch"]), "batches": int(position["batches"])}
+        if "a2j_random_state" in checkpoint:
+            restore_random_states(checkpoint["a2j_random_state"])
+
+
+def random_states() -> dict[str, Any]:
+    """Python, NumPy and torch (CPU) generator states as plain values (``weights_only`` loadable).
+
+    a2j's own draws do not read them (augmentation is a function of (seed, epoch, frame)); they are
+    kept so that any code that does (a user callback, dropout in a custom head) resumes exactly.
+    """
+    import random
+
+    version, state, gauss = random.getstate()
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
+    return {
+        "python": {"version": version, "state": list(state), "gauss": gauss},
+        "numpy": {"kind": kind, "keys": torch.from_numpy(np.asarray(keys, np.int64)), "pos": int(pos),
+                  "has_gauss": int(has_gauss), "cached": float(cached)},
+        "torch": torch.get_rng_state(),
+    }
+
+
+def restore_random_states(states: dict[str, Any]) -> None:
+    import random
+
+    p = states["python"]
+    random.setstate((p["version"], tuple(p["state"]), p["gauss"]))
+    n = states["numpy"]
+    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
+    torch.set_rng_state(states["torch"])

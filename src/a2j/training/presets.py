@@ -1,58 +1,212 @@
-"""Training presets: the paper's recipe per dataset (spec §4), as plain nested dicts.
+"""Training presets, each value with where it comes from (its provenance), as data.
 
-Each preset only lists what differs from the defaults of ``TrainConfig`` (which are the
-paper's NYU recipe: ResNet-50, Adam 3.5e-4, weight decay 1e-4, ×0.1 step decay,
-rotation ±180°, scale [0.5, 1.5) in-plane and depth, box jitter ±5 px, Gaussian depth
-noise with probability 0.5). Input sizes come from the dataset
-spec (176 hands, 288 bodies) unless a preset says otherwise.
+A preset is a list of ``Setting(key, value, source, note)``: ``key`` a dotted config key, ``source``
+one of ``SOURCES`` — the authors' released training code (spec §4.1 NYU, §4.2 ITOP), the paper's
+text (spec §2-§4), or a2j's own choice (the note says why). ``preset_dict`` gives the nested dict
+``TrainConfig.from_dict`` reads; ``provenance`` gives the settings for ``a2j train --list-presets``
+and docs/training.md. Keys a preset does not set keep ``TrainConfig``'s defaults (infrastructure:
+devices, logging, checkpoint cadence).
+
+* ``nyu``, ``itop-side``, ``itop-top``: the authors' released training code, value by value.
+* ``icvl``, ``hands2017``, ``msra``: the NYU code's recipe (the nearest released one) with the
+  paper's epochs and decay period for that dataset; ``k2hpd``: the ITOP code's recipe without the
+  depth branch, with the paper's epochs.
+* ``<name>-paper``: the paper's text (spec §3/§4) for the same dataset.
+* ``synth-hand``, ``synth-body``: small CPU recipes for the synthetic datasets of ``a2j synth``.
 """
 
 from __future__ import annotations
 
-import copy
+from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["PRESETS", "preset_dict", "preset_names"]
+__all__ = ["PRESETS", "SOURCES", "Setting", "preset_dict", "preset_names", "provenance"]
+
+SOURCES = {
+    "§4.1": "the authors' released NYU training code (spec §4.1)",
+    "§4.2": "the authors' released ITOP training code (spec §4.2)",
+    "paper": "the paper's text (spec §2-§4)",
+    "spec": "the dataset's facts (a2j.data.specs, spec §5)",
+    "a2j": "a2j's own choice (see the note)",
+}
 
 
-def _schedule(epochs: int, every: int, factor: float = 0.1) -> dict[str, Any]:
-    return {"epochs": epochs, "decay_every": every, "decay_factor": factor}
+@dataclass(frozen=True)
+class Setting:
+    key: str          # dotted config key, e.g. "optim.lr"
+    value: Any
+    source: str       # a key of SOURCES
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"preset setting {self.key}: unknown source {self.source!r}")
 
 
-PRESETS: dict[str, dict[str, Any]] = {
-    # Paper: NYU 34 epochs, decay every 10; batch 64 as in the authors' NYU code.
-    "nyu": {"data": {"dataset": "nyu"}, "optim": _schedule(34, 10)},
-    # The authors' released NYU training code: their loss variant, decay 0.2, random erasing.
-    "nyu-authors": {
-        "data": {"dataset": "nyu"},
-        "loss": {"variant": "authors"},
-        "optim": _schedule(34, 10, 0.2),
-        "augment": {"noise": False, "erase_prob": 0.5, "erase_area": [0.02, 0.4], "erase_min_aspect": 0.3},
-    },
-    "icvl": {"data": {"dataset": "icvl"}, "optim": _schedule(17, 7)},
-    # MSRA is not in the paper; it has ICVL's sensor and frame count, so ICVL's schedule.
-    "msra": {"data": {"dataset": "msra"}, "optim": _schedule(17, 7)},
-    "hands2017": {"data": {"dataset": "hands2017"}, "optim": _schedule(17, 7)},
-    "itop-side": {"data": {"dataset": "itop-side"}, "optim": _schedule(26, 10)},
-    "itop-top": {"data": {"dataset": "itop-top"}, "optim": _schedule(26, 10)},
-    "k2hpd": {"data": {"dataset": "k2hpd"}, "optim": _schedule(26, 10)},
-    # Synthetic data from `a2j synth` (NYU / ITOP layouts): a small model that trains on a
-    # CPU in minutes; not a paper recipe.
-    "synth-hand": {
-        "data": {"dataset": "nyu", "root": "synth-hand", "input_size": 128, "batch_size": 32, "num_workers": 2},
-        "model": {"architecture": "resnet18", "pretrained": False},
-        "optim": {"lr": 1e-3, **_schedule(12, 5)},
-        "augment": {"rotation": 30.0, "scale": [0.9, 1.1], "jitter": 3.0},
-        "trainer": {"checkpoint_every_n_steps": 100},
-    },
-    "synth-body": {
-        "data": {"dataset": "itop-side", "root": "synth-body", "input_size": 192, "batch_size": 16,
-                 "num_workers": 2},
-        "model": {"architecture": "resnet18", "pretrained": False},
-        "optim": {"lr": 1e-3, **_schedule(12, 5)},
-        "augment": {"rotation": 20.0, "scale": [0.9, 1.1], "jitter": 5.0},
-        "trainer": {"checkpoint_every_n_steps": 100},
-    },
+S = Setting
+_VAL = "model selection on a held-out 5 % of the training split, never on the test set"
+
+
+def _authors_nyu(dataset: str, epochs: int, every: int, epochs_src: str, epochs_note: str = "") -> list[Setting]:
+    """spec §4.1 as settings; ``epochs``/``every`` from §4.1 (NYU) or the paper (other hands)."""
+    return [
+        S("data.dataset", dataset, "spec"),
+        S("data.preprocessing", "authors", "§4.1", "clip, integer slice, nearest resize, clamp, then warp"),
+        S("data.batch_size", 64, "§4.1"),
+        S("data.shuffle", True, "§4.1"),
+        S("data.label_priors", False, "§4.1", "precomputed centres (nyu_center_train.mat style), as at test time"),
+        S("data.val_fraction", 0.05, "a2j", _VAL),
+        S("model.backbone", "resnet50", "paper"),
+        S("model.pretrained", True, "paper", "ImageNet weights (Table 8)"),
+        S("model.input_size", 0, "spec", "176 for hands"),
+        S("loss.variant", "authors", "§4.1", "terms are means; depth term plain |x|"),
+        S("loss.alpha", 0.5, "§4.1"),
+        S("loss.lam", 3.0, "§4.1"),
+        S("loss.tau1", 1.0, "§4.1"),
+        S("loss.surrounding", True, "§4.1"),
+        S("optim.lr", 3.5e-4, "§4.1"),
+        S("optim.weight_decay", 1e-4, "§4.1", "coupled L2, torch Adam"),
+        S("optim.epochs", epochs, epochs_src, epochs_note),
+        S("optim.decay_every", every, epochs_src, "" if epochs_src == "§4.1" else epochs_note),
+        S("optim.decay_factor", 0.2, "§4.1"),
+        S("optim.decay_schedule", "nyu-code", "§4.1", "StepLR.step(e) at the end of epoch e"),
+        S("optim.freeze_bn", False, "§4.1", "BatchNorm in training mode"),
+        S("augment.enabled", True, "§4.1"),
+        S("augment.integer_draws", True, "§4.1", "randint for offsets and angle"),
+        S("augment.jitter", 5.0, "§4.1", "randint(-5, 5) per box edge"),
+        S("augment.rotation", 180.0, "§4.1", "randint(-180, 180) degrees"),
+        S("augment.scale", [0.5, 1.5], "§4.1", "rand() + 0.5"),
+        S("augment.scale_depth", True, "§4.1"),
+        S("augment.noise", False, "§4.1", "their Gaussian depth noise is computed but never added"),
+        S("augment.erase_prob", 0.5, "§4.1"),
+        S("augment.erase_area", [0.02, 0.4], "§4.1"),
+        S("augment.erase_min_aspect", 0.3, "§4.1"),
+        S("augment.erase_noise", 1.0, "§4.1", "the patch gets += 1.0 * N(0, 1)"),
+        S("trainer.seed", 12345, "§4.1"),
+    ]
+
+
+def _authors_itop(dataset: str, rotation: float, epochs: int, epochs_src: str, depth: bool = True,
+                  epochs_note: str = "") -> list[Setting]:
+    """spec §4.2 as settings (K2HPD: without the depth branch, the paper's epochs)."""
+    out = [
+        S("data.dataset", dataset, "spec"),
+        S("data.preprocessing", "authors", "§4.2"),
+        S("data.batch_size", 256, "§4.2"),
+        S("data.shuffle", True, "§4.2"),
+        S("data.label_priors", False, "§4.2", "boxes from bndbox.mat, as at test time"),
+        S("data.val_fraction", 0.05, "a2j", _VAL),
+        S("model.backbone", "resnet50", "paper"),
+        S("model.pretrained", True, "paper", "ImageNet weights (Table 8)"),
+        S("model.input_size", 288, "§4.2", "288 for both views (the released test code and the paper)"),
+        S("loss.variant", "authors", "§4.2"),
+        S("loss.alpha", 1.0, "§4.2", "in-plane factor 1"),
+        S("loss.lam", 5.0, "§4.2"),
+        S("loss.tau1", 1.0, "§4.2"),
+        S("loss.surrounding", True, "§4.2"),
+        S("optim.lr", 3.5e-4, "§4.2"),
+        S("optim.weight_decay", 1e-4, "§4.2"),
+        S("optim.epochs", epochs, epochs_src, epochs_note),
+        S("optim.decay_every", 10, "§4.2" if epochs_src == "§4.2" else "paper"),
+        S("optim.decay_factor", 0.2, "§4.2"),
+        S("optim.decay_schedule", "step", "§4.2", "StepLR.step(e) at the start of epoch e"),
+        S("optim.freeze_bn", False, "§4.2"),
+        S("augment.enabled", True, "§4.2"),
+        S("augment.integer_draws", True, "§4.2"),
+        S("augment.jitter", 15.0, "§4.2", "randint(-15, 15) per box edge"),
+        S("augment.rotation", rotation, "§4.2", f"randint(-{rotation:g}, {rotation:g}) degrees"),
+        S("augment.scale", [0.8, 1.2], "§4.2", "rand() * 0.4 + 0.8, in-plane only"),
+        S("augment.scale_depth", False, "§4.2"),
+        S("augment.noise", False, "§4.2"),
+        S("augment.erase_prob", 0.5, "§4.2"),
+        S("augment.erase_area", [0.02, 0.4], "§4.2"),
+        S("augment.erase_min_aspect", 0.3, "§4.2"),
+        S("augment.erase_noise", 0.2, "§4.2", "the patch gets += 0.2 * N(0, 1)"),
+        S("trainer.seed", 12345, "a2j", "the NYU code's seed; the ITOP code's is not given"),
+    ]
+    if not depth:
+        out = [s for s in out if s.key != "model.input_size"]
+        out.append(S("model.input_size", 288, "paper", "288 for bodies"))
+        out.append(S("model.depth", False, "paper", "2D labels only: no depth branch"))
+    return out
+
+
+def _paper(dataset: str, epochs: int, every: int) -> list[Setting]:
+    """The paper's text (spec §3/§4) — what a2j's presets were before the released code was read."""
+    return [
+        S("data.dataset", dataset, "spec"),
+        S("data.preprocessing", "a2j", "a2j", "one affine warp, nearest: image and labels agree exactly"),
+        S("data.batch_size", 64, "§4.1", "the paper does not give a batch size"),
+        S("data.label_priors", False, "§4.1", "precomputed centres/boxes, as at test time"),
+        S("data.val_fraction", 0.05, "a2j", _VAL),
+        S("model.backbone", "resnet50", "paper"),
+        S("model.pretrained", True, "paper"),
+        S("model.input_size", 0, "spec", "176 hands, 288 bodies"),
+        S("loss.variant", "paper", "paper", "terms summed over joints, averaged over the batch"),
+        S("loss.alpha", 0.5, "paper"),
+        S("loss.lam", 3.0, "paper"),
+        S("loss.tau1", 1.0, "paper"),
+        S("loss.tau2", 3.0, "paper"),
+        S("optim.lr", 3.5e-4, "paper"),
+        S("optim.weight_decay", 1e-4, "paper"),
+        S("optim.epochs", epochs, "paper"),
+        S("optim.decay_every", every, "paper"),
+        S("optim.decay_factor", 0.1, "paper"),
+        S("optim.decay_schedule", "step", "paper"),
+        S("augment.integer_draws", False, "a2j", "the paper gives ranges, not integer draws"),
+        S("augment.rotation", 180.0, "paper"),
+        S("augment.scale", [0.5, 1.5], "paper"),
+        S("augment.scale_depth", True, "paper", "in-plane and depth"),
+        S("augment.jitter", 5.0, "§4.1", "the paper does not give the jitter"),
+        S("augment.noise", True, "paper", "Gaussian noise with probability 0.5"),
+        S("augment.noise_prob", 0.5, "paper"),
+        S("augment.noise_sigma", 0.05, "a2j", "not given; 0.05 std = 1.4 mm on NYU, sensor-like"),
+        S("augment.erase_prob", 0.0, "paper", "random erasing is not in the paper"),
+    ]
+
+
+def _synth(dataset: str, root: str, size: int, batch: int, rotation: float, jitter: float) -> list[Setting]:
+    why = "a small model that trains on a CPU in minutes (not a paper recipe)"
+    return [
+        S("data.dataset", dataset, "a2j", "the layout `a2j synth` writes"),
+        S("data.root", root, "a2j", "the default output folder of `a2j synth`"),
+        S("data.batch_size", batch, "a2j", why),
+        S("data.num_workers", 2, "a2j", why),
+        S("model.backbone", "resnet18", "a2j", why),
+        S("model.pretrained", False, "a2j", "no download needed"),
+        S("model.input_size", size, "a2j", why),
+        S("optim.lr", 1e-3, "a2j", why),
+        S("optim.epochs", 12, "a2j", why),
+        S("optim.decay_every", 5, "a2j", why),
+        S("augment.rotation", rotation, "a2j", "synthetic poses need less"),
+        S("augment.scale", [0.9, 1.1], "a2j", "synthetic poses need less"),
+        S("augment.jitter", jitter, "a2j", "synthetic poses need less"),
+        S("trainer.checkpoint_every_n_steps", 100, "a2j", "short epochs"),
+    ]
+
+
+_HANDS_NOTE = "the paper's count for this dataset; recipe otherwise the NYU code's (nearest released)"
+
+PRESETS: dict[str, list[Setting]] = {
+    "nyu": _authors_nyu("nyu", 35, 10, "§4.1", "epoch indices 0-34"),
+    "icvl": _authors_nyu("icvl", 17, 7, "paper", _HANDS_NOTE),
+    "hands2017": _authors_nyu("hands2017", 17, 7, "paper", _HANDS_NOTE),
+    # MSRA is not in the paper; it has ICVL's sensor and about its frame count: ICVL's schedule.
+    "msra": _authors_nyu("msra", 17, 7, "a2j", "not in the paper; ICVL's schedule (same sensor, similar size)"),
+    "itop-side": _authors_itop("itop-side", 45.0, 27, "§4.2"),
+    "itop-top": _authors_itop("itop-top", 30.0, 27, "§4.2"),
+    "k2hpd": _authors_itop("k2hpd", 45.0, 26, "paper", depth=False,
+                           epochs_note="the paper's count; recipe otherwise the ITOP code's"),
+    "nyu-paper": _paper("nyu", 34, 10),
+    "icvl-paper": _paper("icvl", 17, 7),
+    "hands2017-paper": _paper("hands2017", 17, 7),
+    "msra-paper": _paper("msra", 17, 7),
+    "itop-side-paper": _paper("itop-side", 26, 10),
+    "itop-top-paper": _paper("itop-top", 26, 10),
+    "k2hpd-paper": _paper("k2hpd", 26, 10) + [S("model.depth", False, "paper", "2D labels only")],
+    # Synthetic data from `a2j synth` (NYU / ITOP layouts); their writers save the centre/box files.
+    "synth-hand": _synth("nyu", "synth-hand", 128, 32, 30.0, 3.0),
+    "synth-body": _synth("itop-side", "synth-body", 192, 16, 20.0, 5.0),
 }
 
 
@@ -60,12 +214,24 @@ def preset_names() -> list[str]:
     return list(PRESETS)
 
 
-def preset_dict(name: str) -> dict[str, Any]:
-    """A deep copy of a preset, with ``name`` and a default run dir filled in."""
+def _key(name: str) -> str:
     key = name.strip().lower().replace("_", "-")
     if key not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    values = copy.deepcopy(PRESETS[key])
-    values["name"] = key
+    return key
+
+
+def provenance(name: str) -> list[Setting]:
+    """The settings of preset ``name`` with their sources."""
+    return list(PRESETS[_key(name)])
+
+
+def preset_dict(name: str) -> dict[str, Any]:
+    """The preset as the nested dict ``TrainConfig.from_dict`` reads, with ``name`` and a default run dir."""
+    key = _key(name)
+    values: dict[str, Any] = {"name": key}
+    for s in PRESETS[key]:
+        section, field = s.key.split(".")
+        values.setdefault(section, {})[field] = list(s.value) if isinstance(s.value, list) else s.value
     values.setdefault("trainer", {}).setdefault("run_dir", f"runs/{key}")
     return values

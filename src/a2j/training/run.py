@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import copy
 import json
+import pickle
 import time
+import zipfile
 from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
@@ -173,6 +175,8 @@ def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = Tr
         plugins=[AtomicCheckpointIO()], log_every_n_steps=t.log_every_n_steps,
         enable_progress_bar=t.progress_bar, num_sanity_val_steps=0, enable_model_summary=t.progress_bar,
         limit_val_batches=None if validate else 0,
+        # A2JDataModule's EpochSampler shards for DDP itself (and keeps the exact-resume order).
+        use_distributed_sampler=False,
     )
 
 
@@ -205,26 +209,47 @@ def _config_changes(saved: dict[str, Any], current: dict[str, Any], prefix: str 
     return out
 
 
+def read_resume_checkpoint(path: Path) -> dict[str, Any]:
+    """``last.ckpt`` loaded (``weights_only``), or a ValueError naming the file when it is not one."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, KeyError) as err:
+        raise ValueError(f"--resume: {path} is not a readable training checkpoint "
+                         f"({type(err).__name__}: {' '.join(str(err).split())[:200]})") from None
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "loops" not in ckpt:
+        raise ValueError(f"--resume: {path} is not an a2j training checkpoint (no Lightning state_dict/loops)")
+    return ckpt
+
+
+def _check_resumable(module: A2JModule, ckpt: dict[str, Any], path: Path) -> None:
+    """The checkpoint's weights must fit the network of the (possibly overridden) config."""
+    try:
+        module.load_state_dict(ckpt["state_dict"], strict=True)
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()
+        detail = " ".join(first[1:3]).strip() if len(first) > 1 else first[0]
+        raise ValueError(f"--resume: {path} does not fit the configured network ({detail[:300]}); "
+                         "resume with the run's own model settings") from None
+
+
 def train(config: TrainConfig, *, resume: bool = False, callbacks: tuple[Callback, ...] = (),
           log: Any = print) -> TrainResult:
     """Train (or with ``resume`` continue) the run described by ``config``.
 
-    Raises FileNotFoundError / ValueError for a missing data root, an empty dataset, a run
-    folder that already holds checkpoints without ``resume`` (or none with it), and
-    ``NonFiniteLossError`` when the loss diverges (the last good checkpoint stays).
+    Raises FileNotFoundError / ValueError for a missing data root or prior file, an empty dataset,
+    a run folder that already holds checkpoints without ``resume`` (or none with it), a
+    ``last.ckpt`` that is not a checkpoint or does not fit the config, and ``NonFiniteLossError``
+    when the loss diverges (the last good checkpoint stays). Nothing in the run folder is written
+    before the data, the config and (on resume) the checkpoint are known to load.
     """
     run_dir = Path(config.trainer.run_dir)
     ckpt_dir = run_dir / "checkpoints"
     last = last_checkpoint_path(run_dir)
+    resume_ckpt: dict[str, Any] | None = None
     if resume:
         if not last.is_file():
             raise FileNotFoundError(f"--resume: no checkpoint to resume from at {last}")
-        _clean_partial_files(ckpt_dir)
-        saved = run_dir / "config.json"
-        if saved.is_file():
-            changes = _config_changes(json.loads(saved.read_text()), config.to_dict())
-            if changes:
-                log("resuming with a changed config: " + "; ".join(changes))
+        resume_ckpt = read_resume_checkpoint(last)
     elif last.is_file():
         raise ValueError(
             f"{run_dir} already holds a run ({last}); continue it with --resume, or choose another "
@@ -233,13 +258,31 @@ def train(config: TrainConfig, *, resume: bool = False, callbacks: tuple[Callbac
 
     L.seed_everything(config.trainer.seed, workers=True, verbose=False)
     data = A2JDataModule(config)
+    config = config.model_copy(update={"resolved": {
+        "prior_source": data.prior_source, "train_frames": int(len(data.train_indices)),
+        "val_frames": int(len(data.val_indices)), "input_size": int(data.spec.input_size),
+    }})
     module = A2JModule(config, data.spec)
+    if resume_ckpt is not None:
+        _check_resumable(module, resume_ckpt, last)
+        saved = run_dir / "config.json"
+        if saved.is_file():
+            try:
+                changes = _config_changes(json.loads(saved.read_text()), config.to_dict())
+            except (ValueError, UnicodeDecodeError):
+                changes = [f"{saved} was unreadable"]
+            if changes:
+                log("resuming with a changed config: " + "; ".join(changes))
+        del resume_ckpt
     trainer = build_trainer(config, module, validate=len(data.val_indices) > 0, callbacks=callbacks)
     if trainer.is_global_zero:
+        if resume:
+            _clean_partial_files(ckpt_dir)
         write_json_atomic(run_dir / "config.json", config.to_dict())
         log(f"a2j train: {config.name}: {data.spec.name}, {len(data.train_indices)} training / "
-            f"{len(data.val_indices)} validation frames, {config.model.architecture} at "
+            f"{len(data.val_indices)} validation frames, {config.model.backbone} at "
             f"{data.spec.input_size}x{data.spec.input_size}, run dir {run_dir}")
+        log(f"a2j train: priors from {data.prior_source}")
     # weights_only: a2j checkpoints hold plain values only, so resuming never unpickles objects.
     trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume else None, weights_only=True)
 

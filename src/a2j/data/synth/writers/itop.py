@@ -1,8 +1,8 @@
 """ITOP layout: ``ITOP_<view>_<split>_depth_map.h5`` (``data`` N × 240 × 320 float16 metres, ``id``)
 and ``ITOP_<view>_<split>_labels.h5`` (``id``, ``is_valid``, ``visible_joints``,
 ``image_coordinates``, ``real_world_coordinates`` in metres, ``segmentation`` with -1 for the
-background and the body-part index elsewhere). For the test split also the A2J authors'
-``itop_<view>_bndbox_test.mat`` (``FRbndbox_test``, one box per *valid* frame)."""
+background and the body-part index elsewhere). For each split also the A2J authors'
+``itop_<view>_bndbox_<split>.mat`` (``FRbndbox_test`` / ``bndbox``, one box per *valid* frame)."""
 
 from __future__ import annotations
 
@@ -65,6 +65,7 @@ def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], pro
             "id": ids, "is_valid": valid, "visible_joints": visible, "image_coordinates": image,
             "real_world_coordinates": world, "segmentation": seg,
         }))
-        if split == "test":
-            save_mat(out / f"itop_{p.view}_bndbox_test.mat", {"FRbndbox_test": np.array(boxes).reshape(-1, 4)})
+        # The A2J authors' box files: FRbndbox_test for testing, bndbox for training (spec §4.2).
+        key = "FRbndbox_test" if split == "test" else "bndbox"
+        save_mat(out / f"itop_{p.view}_bndbox_{split}.mat", {key: np.array(boxes).reshape(-1, 4)})
     return dict(splits)
