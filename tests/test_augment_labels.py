@@ -136,14 +136,35 @@ def test_noise_on_measured_pixels_only():
     assert abs(right.mean()) < 0.05
 
 
-def test_random_erasing_rectangle():
-    rng = np.random.default_rng(8)
+def test_random_erasing_adds_scaled_noise_to_the_patch():
+    # spec §4.1/§4.2: the patch *adds* scale * N(0, 1) (1 for NYU, 0.2 for ITOP); it does not fill.
     depth = np.full((480, 640), 820.0, np.float32)
     crop = compute_crop(NYU, center=np.array([320.0, 240.0, 800.0]))
-    cfg = AugmentConfig.authors_nyu()
-    img, _, _ = augment_sample(depth, None, crop, NYU, cfg, rng, params=AugmentParams(erase=(10, 20, 30, 40)))
-    assert np.all(img[10:40, 20:60] == 0.0)
-    assert np.count_nonzero(img == 0.0) == 30 * 40
+    values = np.arange(30 * 40, dtype=np.float64).reshape(30, 40) / 100.0
+    p = AugmentParams(erase=(10, 20, 30, 40), erase_values=values)
+    plain = crop_depth(depth, crop, NYU)
+    for cfg, scale in ((AugmentConfig.authors_nyu(), 1.0), (AugmentConfig.authors_itop("side"), 0.2)):
+        img, _, _ = augment_sample(depth, None, crop, NYU, cfg, np.random.default_rng(0), params=p)
+        want = plain.copy()
+        want[10:40, 20:60] += np.float32(scale) * values.astype(np.float32)
+        assert np.array_equal(img, want)
+        assert np.array_equal(img[:10], plain[:10]) and np.array_equal(img[:, 60:], plain[:, 60:])
+    with pytest.raises(ValueError, match="erase_values"):
+        augment_sample(depth, None, crop, NYU, AugmentConfig.authors_nyu(), np.random.default_rng(0),
+                       params=AugmentParams(erase=(10, 20, 30, 40)))
+
+
+def test_integer_draws_are_randint():
+    # randint(-r, r) gives the integers -r ... r-1 (spec §4.1): all of them appear, nothing else.
+    rng = np.random.default_rng(11)
+    draws = [sample_params(AugmentConfig.authors_itop("side"), rng, 288) for _ in range(3000)]
+    angles = {p.angle for p in draws}
+    offsets = {j for p in draws for j in p.jitter}
+    assert angles == set(map(float, range(-45, 45)))
+    assert offsets == set(map(float, range(-15, 15)))
+    assert all(p.depth_factor == 1.0 and 0.8 <= p.scale < 1.2 for p in draws)
+    erased = [p for p in draws if p.erase is not None]
+    assert all(p.erase_values.shape == p.erase[2:] for p in erased)
 
 
 def test_draw_distributions_match_the_recipe():
@@ -154,6 +175,7 @@ def test_draw_distributions_match_the_recipe():
     scales = np.array([p.scale for p in hand])
     jit = np.array([p.jitter for p in hand])
     assert angles.min() >= -180 and angles.max() < 180 and abs(angles.mean()) < 6 and angles.std() > 95
+    assert np.array_equal(angles, np.round(angles))  # the authors' integer degrees
     assert scales.min() >= 0.5 and scales.max() < 1.5
     assert np.allclose([p.depth_factor for p in hand], scales)
     assert np.abs(jit).max() <= 5 and jit.std() > 2.5

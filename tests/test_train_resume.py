@@ -1,5 +1,7 @@
-"""Interrupt and resume: a real `a2j train` process is killed with SIGKILL right after its first
-mid-epoch checkpoint, then `a2j train --resume` continues from that step and finishes the run."""
+"""Exact resume: a real `a2j train` process is killed with SIGKILL in the middle of an epoch, then
+`a2j train --resume` continues; the final weights are bit-identical (torch.equal) to those of an
+uninterrupted run with the same seed — with the `nyu` recipe's augmentation (integer draws,
+authors' crop, random erasing), with and without DataLoader worker processes."""
 
 from __future__ import annotations
 
@@ -15,43 +17,65 @@ import torch
 
 from _train_data import tiny_overrides, write_hand_dataset
 
-EPOCHS, STEPS_PER_EPOCH = 2, 3  # 12 training frames (16 minus 25 % validation), batch 4
+EPOCHS, STEPS_PER_EPOCH = 2, 6  # 12 training frames (16 minus 25 % validation), batch 2
 
 
-@pytest.mark.slow
-def test_sigkill_then_resume_continues_from_the_saved_step(tmp_path) -> None:
-    root = write_hand_dataset(tmp_path / "data", n=16)
-    run_dir = tmp_path / "run"
+def _cmd(root, run_dir, workers: int) -> list[str]:
     overrides = tiny_overrides(root, run_dir, **{
-        "optim.epochs": EPOCHS, "optim.decay_every": 1, "optim.decay_factor": 0.5, "data.input_size": 64,
-        "trainer.checkpoint_every_n_steps": 1, "data.val_fraction": 0.25})
-    cmd = [sys.executable, "-m", "a2j", "train", "--config", "synth-hand", *overrides]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    last = run_dir / "checkpoints" / "last.ckpt"
+        "optim.epochs": EPOCHS, "optim.decay_every": 1, "optim.decay_factor": 0.5, "model.input_size": 32,
+        "data.batch_size": 2, "trainer.checkpoint_every_n_steps": 1, "data.val_fraction": 0.25,
+        "data.num_workers": workers, "augment.rotation": 180, "trainer.export": "false"})
+    return [sys.executable, "-m", "a2j", "train", "--config", "nyu", *overrides]
 
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 90
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _weights(path) -> dict[str, torch.Tensor]:
+    return torch.load(path, map_location="cpu", weights_only=True)["state_dict"]
+
+
+def _kill_mid_epoch(cmd, last) -> int:
+    """Start the run, SIGKILL it as soon as a checkpoint inside the first epoch exists; its step."""
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
     while not last.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
+        time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     _, err = proc.communicate()
     assert proc.returncode == -signal.SIGKILL, f"the run ended before it was killed: {err[-2000:]}"
+    return torch.load(last, map_location="cpu", weights_only=True)["global_step"]  # whole despite the kill
 
-    saved = torch.load(last, map_location="cpu", weights_only=True)  # the file is whole despite the kill
-    step0 = saved["global_step"]
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [0, 2])
+def test_sigkill_mid_epoch_then_resume_ends_on_identical_weights(tmp_path, workers: int) -> None:
+    root = write_hand_dataset(tmp_path / "data", n=16)
+
+    straight = tmp_path / "straight"
+    done = subprocess.run(_cmd(root, straight, workers), env=ENV, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    want = _weights(straight / "checkpoints" / "last.ckpt")
+
+    run_dir = tmp_path / "run"
+    last = run_dir / "checkpoints" / "last.ckpt"
+    cmd = _cmd(root, run_dir, workers)
+    step0 = _kill_mid_epoch(cmd, last)
     assert 1 <= step0 < EPOCHS * STEPS_PER_EPOCH
 
-    done = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(cmd + ["--resume"], env=ENV, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     final = torch.load(last, map_location="cpu", weights_only=True)
     assert final["global_step"] == EPOCHS * STEPS_PER_EPOCH
-    # saved at the end of the last epoch, after its batches and validation ("processed")
     assert final["loops"]["fit_loop"]["epoch_progress"]["total"]["processed"] == EPOCHS
-    # The step decay went on where it stopped: lr 1e-3 halved once per epoch boundary crossed.
-    assert final["lr_schedulers"][0]["_last_lr"][0] == pytest.approx(1e-3 * 0.5 ** EPOCHS)
+    # The decay went on where it stopped; the nyu recipe's schedule (spec §4.1) gives epoch e the
+    # rate lr * 0.5 ** (e - 1) here (decay_every 1), so after 2 epochs the next rate is 1e-3 * 0.5.
+    assert final["lr_schedulers"][0]["_last_lr"][0] == pytest.approx(1e-3 * 0.5 ** (EPOCHS - 1))
     # The resumed process logged its first step right after the saved one, not from 0.
     rows = list(csv.DictReader(open(run_dir / "csv" / "version_1" / "metrics.csv")))
-    steps = [int(r["step"]) for r in rows if r["train/total_step"]]
-    assert min(steps) == step0
-    assert (run_dir / "best.safetensors").is_file() and (run_dir / "last.safetensors").is_file()
+    assert min(int(r["step"]) for r in rows if r["train/total_step"]) == step0
+    got = final["state_dict"]
+    assert got.keys() == want.keys()
+    different = [k for k in want if not torch.equal(got[k], want[k])]
+    assert not different, f"killed at step {step0}: {len(different)} tensors differ, e.g. {different[:3]}"
     assert not list((run_dir / "checkpoints").glob(".*.tmp"))

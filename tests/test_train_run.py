@@ -44,7 +44,9 @@ def test_run_folder_contents(finished_run) -> None:
     config, result = finished_run
     run = result.run_dir
     saved = json.loads((run / "config.json").read_text())
-    assert saved == config.to_dict()
+    # the config as given, plus what the run found: where its priors came from (labels: asked for)
+    assert saved == {**config.to_dict(), "resolved": {"prior_source": "labels", "train_frames": 12,
+                                                      "val_frames": 4, "input_size": 64}}
     ckpt = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
     assert ckpt["a2j_config"] == saved
     assert ckpt["a2j_metadata"]["config"] == saved
