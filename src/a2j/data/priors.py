@@ -14,6 +14,7 @@ A frame without a usable prior raises ``NoPriorError`` (a ValueError): a2j never
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import cv2
@@ -90,7 +91,9 @@ def center_from_joints(joints_uvd: np.ndarray) -> np.ndarray:
     of joints per finger; on ICVL's test labels it lies within 0.5 px (median) of V2V's centres.
     """
     j = np.asarray(joints_uvd, dtype=np.float64)
-    return (j.min(axis=-2) + j.max(axis=-2)) / 2.0
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # NaN (unlabelled) joints are left out
+        return (np.nanmin(j, axis=-2) + np.nanmax(j, axis=-2)) / 2.0
 
 
 def box_from_joints(
@@ -101,7 +104,9 @@ def box_from_joints(
     With ``image_size`` (W, H) the box is clipped to ``[0, W] x [0, H]``.
     """
     uv = np.asarray(joints, dtype=np.float64)[..., :2]
-    box = np.concatenate([uv.min(axis=-2) - margin, uv.max(axis=-2) + margin], axis=-1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # NaN (unlabelled) joints are left out
+        box = np.concatenate([np.nanmin(uv, axis=-2) - margin, np.nanmax(uv, axis=-2) + margin], axis=-1)
     if image_size is not None:
         W, H = image_size
         box = np.clip(box, 0.0, np.array([W, H, W, H], dtype=np.float64))

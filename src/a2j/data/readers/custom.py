@@ -8,7 +8,8 @@ Layout (documented in docs/datasets.md)::
                                "mean", "std", "box_margin", "image_size": [W, H], "name"}
     ROOT/depth/<any>.png      16-bit PNG in mm (or .npy float32 in depth_unit)
     ROOT/<split>.txt          <path relative to ROOT> u1 v1 d1 ... uK vK dK   ('#' comments;
-                              lines with the path only: unlabelled frames)
+                              lines with the path only: unlabelled frames; "nan nan nan" for a
+                              joint without a label: masked in training and evaluation)
     ROOT/centers_<split>.txt  optional, one "u v d" per frame; ROOT/boxes_<split>.txt "x0 y0 x1 y1"
 
 ``meta.json`` facts become the reader's ``DatasetSpec``: no dataset-specific code elsewhere.
@@ -148,6 +149,19 @@ def _frame_size(path: Path) -> tuple[int, int]:
     return W, H
 
 
+def _missing_as_nan(path: Path, uvd: np.ndarray, lines: np.ndarray) -> np.ndarray:
+    """``nan`` marks a joint without a label (any of its three numbers: the whole joint); an
+    infinite number is an error naming its line."""
+    inf = np.isinf(uvd)
+    if inf.any():
+        frame, joint, _ = np.argwhere(inf)[0]
+        raise ValueError(f"{path}, line {int(lines[frame])}: joint {int(joint)} has an infinite value; "
+                         "write nan for a joint without a label")
+    missing = np.isnan(uvd).any(axis=-1)
+    uvd[missing] = np.nan
+    return uvd
+
+
 class CustomReader(Reader):
     """Frames of a user's dataset in the custom layout; any split with a ``<split>.txt``."""
 
@@ -167,14 +181,14 @@ class CustomReader(Reader):
         meta_path, meta = read_meta(root)
         list_file = root / f"{split}.txt"
         K = len(_joint_names(meta_path, meta))
-        names, values, _ = read_label_lines(list_file, 3 * K, allow_unlabelled=True)
+        names, values, lines = read_label_lines(list_file, 3 * K, allow_unlabelled=True)
         if not names:
             raise ValueError(f"{list_file}: no frames listed")
         size = None if "image_size" in meta else _frame_size(root / names[0])
         spec = spec_from_meta(meta_path, meta, size)
         uvd = xyz = None
         if values is not None:
-            uvd = values.reshape(len(names), spec.num_joints, 3)
+            uvd = _missing_as_nan(list_file, values.reshape(len(names), spec.num_joints, 3), lines)
             xyz = uvd_to_xyz(uvd, spec.intrinsics)
         super().__init__(root, split, spec, names, joints_uvd=uvd, joints_xyz=xyz,
                          centers=centers, boxes=boxes, label_priors=label_priors)
