@@ -20,7 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["PRESETS", "SOURCES", "Setting", "preset_dict", "preset_names", "provenance"]
+__all__ = [
+    "PRESETS", "SOURCES", "DOC_GROUPS", "Setting", "preset_dict", "preset_names", "provenance", "provenance_markdown",
+]
 
 SOURCES = {
     "§4.1": "the authors' released NYU training code (spec §4.1)",
@@ -235,3 +237,43 @@ def preset_dict(name: str) -> dict[str, Any]:
         values.setdefault(section, {})[field] = list(s.value) if isinstance(s.value, list) else s.value
     values.setdefault("trainer", {}).setdefault("run_dir", f"runs/{key}")
     return values
+
+
+def _cell(s: Setting | None) -> str:
+    if s is None:
+        return "·"
+    v = s.value
+    text = ", ".join(f"{x:g}" for x in v) if isinstance(v, list) else (str(v).lower() if isinstance(v, bool) else
+                                                                        f"{v:g}" if isinstance(v, float) else str(v))
+    return f"`{text}` {s.source}"
+
+
+def provenance_markdown(names: list[str]) -> str:
+    """A Markdown table: one row per setting, one column per preset, each cell ``value source``;
+    then the notes. docs/training.md holds this text for the presets (a test keeps it current)."""
+    rows: list[str] = []
+    for n in names:
+        rows += [s.key for s in PRESETS[_key(n)] if s.key not in rows]
+    by = {n: {s.key: s for s in PRESETS[_key(n)]} for n in names}
+    out = ["| setting | " + " | ".join(f"`{n}`" for n in names) + " |",
+           "|---|" + "---|" * len(names)]
+    for key in rows:
+        out.append(f"| `{key}` | " + " | ".join(_cell(by[n].get(key)) for n in names) + " |")
+    notes: list[str] = []
+    for key in rows:
+        seen: list[str] = []
+        for n in names:
+            s = by[n].get(key)
+            if s is not None and s.note and s.note not in seen:
+                seen.append(s.note)
+        if seen:
+            notes.append(f"- `{key}`: " + "; ".join(seen))
+    return "\n".join(out + [""] + notes) + "\n"
+
+
+#: The preset groups docs/training.md shows, in this order.
+DOC_GROUPS = (
+    ["nyu", "icvl", "hands2017", "msra", "itop-side", "itop-top", "k2hpd"],
+    ["nyu-paper", "icvl-paper", "hands2017-paper", "msra-paper", "itop-side-paper", "itop-top-paper", "k2hpd-paper"],
+    ["synth-hand", "synth-body"],
+)
