@@ -124,7 +124,9 @@ def _hand_scene(rng, spec):
     depth = np.full((H, W), 2000.0, np.float32)
     samples = []
     for i in range(2):
-        u, v, d = 300.0 + 25 * i + rng.uniform(-3, 3), 250.0 - 20 * i + rng.uniform(-3, 3), 650.0 + 40 * i
+        # the second hand lies at the left border: its cube box starts left of the frame, so the
+        # offsets are added before the clip (the authors' order)
+        u, v, d = (300.0, 70.0)[i] + rng.uniform(-3, 3), 250.0 - 20 * i + rng.uniform(-3, 3), 650.0 + 40 * i
         frame = depth.copy()
         yy, xx = np.mgrid[0:H, 0:W]
         blob = (xx - u) ** 2 + (yy - v) ** 2 < 45 ** 2
@@ -145,7 +147,7 @@ def _body_scene(rng, spec):
         frame[int(y0) + 5:int(y0) + 170, int(x0) + 10:int(x0) + 80] = 2.8 + rng.uniform(-0.1, 0.1, (165, 70))
         joints = np.column_stack([x0 + rng.uniform(10, 80, spec.num_joints), y0 + rng.uniform(5, 170, spec.num_joints),
                                   2.8 + rng.uniform(-0.2, 0.2, spec.num_joints)])
-        box = np.array([x0 - 3.5, y0 - 20.25, x0 + 92.0, y0 + 185.5])  # partly outside the frame (clip)
+        box = np.array([x0 - 3.5, y0 - 40.25, x0 + 92.0, y0 + 225.5])  # partly outside the frame (clip)
         samples.append((frame, joints, box))
     return samples
 
@@ -179,6 +181,11 @@ def test_one_authors_training_step_equals_the_reference(preset: str) -> None:
     config = load_config(preset, ["model.backbone=resnet18", "model.pretrained=false", f"model.input_size={S}"])
     spec = dataclasses.replace(get_spec(dataset), input_size=S)
     scene = _hand_scene(rng, spec) if hand else _body_scene(rng, spec)
+    if hand:
+        x0 = _hand_box_f32(scene[1][2], spec)[0]
+        assert x0 + DRAWS[1]["jitter"][0] < 0 < x0 + 110
+    else:
+        assert scene[0][2][1] < 0 and scene[0][2][3] > spec.image_size[1] - 1
     draws = [_draws(rng, i, depth_scaling, erase=True) for i in range(len(scene))]
 
     # ---- the reference batch, from the spec
@@ -222,8 +229,8 @@ def test_one_authors_training_step_equals_the_reference(preset: str) -> None:
     assert terms["total"].dtype == torch.float64
     assert math.isclose(float(terms["total"].detach()), float(ref_loss.detach()), rel_tol=1e-9)
     got = list(module.model.parameters())
-    worst = max(float((g - w).abs().max()) for g, w in zip(got, want, strict=True))
+    worst = max(float((g.detach() - w).abs().max()) for g, w in zip(got, want, strict=True))
     assert worst < 1e-9, worst
     # The step did something: every weight moved by about lr (Adam's first step is ~lr * sign(g)).
-    moved = max(float((g - p).abs().max()) for g, p in zip(got, params, strict=True))
+    moved = max(float((g.detach() - p.detach()).abs().max()) for g, p in zip(got, params, strict=True))
     assert moved > 0.5 * config.optim.lr
