@@ -124,7 +124,7 @@ def baseline_sample(
     img = cv2.warpAffine(img.astype(np.float32), rot, (S, S))
     if p.erase is not None:
         t, left, h, w = p.erase
-        img[t:t + h, left:left + w] = cfg.erase_fill
+        img[t:t + h, left:left + w] += p.erase_values.astype(np.float32) * np.float32(cfg.erase_noise)
     lab = np.ones((len(joints), 3))
     lab[:, 0] = (joints[:, 0] - x0) * S / (x1 - x0)
     lab[:, 1] = (joints[:, 1] - y0) * S / (y1 - y0)
