@@ -9,7 +9,9 @@ Draw order per sample (the authors' order, spec §4.1): the four box-edge offset
 the rotation angle, the scale, then the paper's Gaussian depth noise (a coin and a seed), then
 random erasing (a coin, up to 100 rectangle attempts, the top-left corner, the h×w N(0, 1) patch).
 With ``integer_draws`` the offsets and the angle are integers ``randint(-r, r)`` (−r … r−1) as in
-the authors' code, and the scale is ``rand() · (hi − lo) + lo``.
+the authors' code, and the scale is ``rand() · (hi − lo) + lo``. The authors' NYU code also draws a
+crop-sized Gaussian depth-noise array between the offsets and the angle, which it never uses; a2j
+does not draw it (each sample has its own generator, so skipping it changes no other draw).
 
 In the default ``"a2j"`` mode the jittered crop, the resize to S×S, the in-plane rotation and the
 scaling are composed into **one** affine matrix from the full frame to the S×S input, applied by a

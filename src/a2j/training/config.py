@@ -32,6 +32,13 @@ __all__ = [
 
 _STRICT = ConfigDict(extra="forbid", validate_assignment=True, validate_default=True)
 
+def _number_as_text(value: Any) -> Any:
+    # YAML/JSON write `devices: 4` or `split: 1`: a number where a text field is declared.
+    return str(value) if isinstance(value, int | float) and not isinstance(value, bool) else value
+
+
+Text = Annotated[str, BeforeValidator(_number_as_text)]
+Name = Annotated[str, BeforeValidator(_number_as_text), Field(min_length=1)]
 Fraction = Annotated[float, Field(ge=0.0, lt=1.0)]
 NonNeg = Annotated[float, Field(ge=0.0)]
 Positive = Annotated[float, Field(gt=0.0)]
@@ -40,13 +47,13 @@ Positive = Annotated[float, Field(gt=0.0)]
 class DataConfig(BaseModel):
     model_config = _STRICT
 
-    dataset: Annotated[str, Field(min_length=1)] = "nyu"  # a2j.data.specs name: joints, crop, metric
-    root: str = ""                      # dataset folder in its native layout (required)
-    split: Annotated[str, Field(min_length=1)] = "train"  # split the training and validation frames come from
-    test_split: Annotated[str, Field(min_length=1)] = "test"  # used by `a2j test`, never for model selection
+    dataset: Name = "nyu"  # a2j.data.specs name: joints, crop, metric
+    root: Text = ""                      # dataset folder in its native layout (required)
+    split: Name = "train"  # split the training and validation frames come from
+    test_split: Name = "test"  # used by `a2j test`, never for model selection
     reader_options: dict[str, Any] = Field(default_factory=dict)  # extra keywords for open_dataset
-    centers: str = ""                   # centre file for the training split (hands); "" = the dataset's usual file
-    boxes: str = ""                     # box file for the training split (bodies); "" = the dataset's usual file
+    centers: Text = ""                   # centre file for the training split (hands); "" = the dataset's usual file
+    boxes: Text = ""                     # box file for the training split (bodies); "" = the dataset's usual file
     # Priors from the labels (joints' midpoint / extent) instead of a centre/box file: only when
     # asked for, because the authors trained on the same kind of priors as at test time (spec §4.1).
     label_priors: bool = False
@@ -110,18 +117,18 @@ class OptimConfig(BaseModel):
 class TrainerConfig(BaseModel):
     model_config = _STRICT
 
-    run_dir: Annotated[str, Field(min_length=1)] = "runs/a2j"  # config.json, checkpoints/, logs/, exports
-    accelerator: Annotated[str, Field(min_length=1)] = "auto"  # cpu, gpu, auto
-    devices: Annotated[str, Field(min_length=1)] = "auto"      # "auto", a count ("4") or a list ("0,1")
+    run_dir: Name = "runs/a2j"  # config.json, checkpoints/, logs/, exports
+    accelerator: Name = "auto"  # cpu, gpu, auto
+    devices: Name = "auto"      # "auto", a count ("4") or a list ("0,1")
     num_nodes: Annotated[int, Field(ge=1)] = 1     # set with torchrun / SLURM; see docs/training.md
-    strategy: Annotated[str, Field(min_length=1)] = "auto"     # auto, ddp, ddp_find_unused_parameters_true, ...
+    strategy: Name = "auto"     # auto, ddp, ddp_find_unused_parameters_true, ...
     precision: Literal["32-true", "32", "16-mixed", "bf16-mixed", "bf16-true", "16-true", "64-true", "64"] = "32-true"
     sync_batchnorm: bool = False        # GPUs only (PyTorch's SyncBatchNorm has no CPU kernel)
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
     # A mid-epoch `last.ckpt` every N optimiser steps (0: only at epoch ends), so a killed
     # run loses at most N steps of an epoch that can take an hour.
     checkpoint_every_n_steps: Annotated[int, Field(ge=0)] = 500
-    monitor: Annotated[str, Field(min_length=1)] = "auto"  # validation metric for the best checkpoint
+    monitor: Name = "auto"  # validation metric for the best checkpoint
     monitor_mode: Literal["auto", "min", "max"] = "auto"
     max_steps: Annotated[int, Field(ge=-1)] = -1   # stop early after N steps (-1: run all epochs)
     max_minutes: NonNeg = 0.0           # stop after this much training time (0: no limit), e.g. a demo budget
@@ -150,7 +157,7 @@ ModelSection = Annotated[
 class TrainConfig(BaseModel):
     model_config = _STRICT
 
-    name: str = "custom"                # preset or file the config came from (informational)
+    name: Text = "custom"                # preset or file the config came from (informational)
     data: DataConfig = Field(default_factory=DataConfig)
     augment: AugmentConfig = Field(default_factory=AugmentConfig)
     model: ModelSection = Field(default_factory=lambda: A2JConfig(pretrained=True))
