@@ -49,7 +49,7 @@ def test_a2j_checkpoint(nyu_root, tmp_path, capsys) -> None:
     ckpt = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for("nyu", "resnet18", input_size=64))
     out, metrics = tmp_path / "pred.txt", tmp_path / "metrics.json"
     assert main(["test", "--dataset", "nyu", "--data-root", str(nyu_root), "--checkpoint", str(ckpt),
-                 "--out", str(out), "--metrics-json", str(metrics), "--workers", "0"]) == 0
+                 "--out", str(out), "--json", str(metrics), "--workers", "0"]) == 0
     printed = capsys.readouterr().out
     reader = open_dataset("nyu", nyu_root, split="test")
     assert "nyu_center_test.mat" in printed  # the usual centre file of the root was used

@@ -11,6 +11,7 @@ import pytest
 
 from a2j.cli import main
 from a2j.data.check import check_dataset
+from a2j.data.readers import open_dataset
 
 W, H, K = 320, 240, 16
 
@@ -40,7 +41,8 @@ def test_clean_split_passes(icvl_root, capsys):
     report = check_dataset("icvl", root, "test", progress=False)
     assert report.ok and report.frames == 3 and report.checked == 3
     assert (report.depth_min, report.depth_max) == (300, 500)
-    assert main(["data", "check", "--dataset", "icvl", "--split", "test", "--no-progress", str(root)]) == 0
+    assert main(["data", "check", "--dataset", "icvl", "--split", "test", "--no-progress",
+                 "--data-root", str(root)]) == 0
     assert "OK" in capsys.readouterr().out
 
 
@@ -61,7 +63,7 @@ def test_faults_are_reported_with_file_and_field(icvl_root, tmp_path, capsys):
                for m in messages)
     out_json = tmp_path / "report.json"
     code = main(["data", "check", "--dataset", "icvl", "--split", "test", "--no-progress",
-                 "--json", str(out_json), str(root)])
+                 "--json", str(out_json), "--data-root", str(root)])
     assert code == 1
     assert "3 problem(s) found" in capsys.readouterr().out
     saved = json.loads(out_json.read_text())
@@ -74,14 +76,16 @@ def test_unreadable_labels_are_a_problem_not_a_crash(icvl_root):
     report = check_dataset("icvl", root, "test", progress=False)
     assert not report.ok and report.problems[0].field == "open"
     assert "test_seq_2.txt, line 1" in str(report.problems[0])
-    assert main(["data", "check", "--dataset", "icvl", "--split", "test", "--no-progress", str(root)]) == 1
+    assert main(["data", "check", "--dataset", "icvl", "--split", "test", "--no-progress",
+                 "--data-root", str(root)]) == 1
 
 
 def test_unknown_dataset_is_a_usage_error(icvl_root, capsys):
     root, _ = icvl_root
     with pytest.raises(ValueError, match="unknown dataset 'icvI'; known: nyu, icvl"):
         check_dataset("icvI", root, "test", progress=False)
-    assert main(["data", "check", "--dataset", "icvI", "--split", "test", "--no-progress", str(root)]) == 2
+    assert main(["data", "check", "--dataset", "icvI", "--split", "test", "--no-progress",
+                 "--data-root", str(root)]) == 2
     assert "unknown dataset 'icvI'" in capsys.readouterr().err
 
 
@@ -97,7 +101,9 @@ def test_empty_and_nan_frames_and_bad_label_depth(tmp_path):
     report = check_dataset("custom", tmp_path, "test", progress=False)
     messages = [str(p) for p in report.problems]
     assert any("empty.npy: depth: frame depth/empty.npy has no valid pixel" in m for m in messages)
-    assert any("nan.npy: depth: frame depth/nan.npy holds NaN or inf" in m for m in messages)
+    # a NaN pixel is "no measurement", as 0 is: not a fault of the frame
+    assert not any("nan.npy: depth" in m for m in messages)
+    assert open_dataset("custom", tmp_path, "test")[1].load_depth()[3, 4] == 0
     assert any("depth/nan.npy: joints_uvd: joint 0 (a) has depth -200 <= 0" in m for m in messages)
     assert any("depth/nan.npy: center: unusable centre prior" in m for m in messages)
     assert report.depth_min == report.depth_max == 500

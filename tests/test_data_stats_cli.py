@@ -58,7 +58,8 @@ def test_body_stats_are_raw_depth(tmp_path):
 def test_cli_prints_and_writes_json(hand_root, tmp_path, capsys):
     (hand_root / "depth" / "c.png").unlink()  # a missing frame is left out and reported, not fatal
     out = tmp_path / "out" / "stats.json"
-    code = main(["data", "stats", "--dataset", "custom", "--no-progress", "--json", str(out), str(hand_root)])
+    code = main(["data", "stats", "--dataset", "custom", "--no-progress", "--json", str(out),
+                 "--data-root", str(hand_root)])
     assert code == 0
     printed = capsys.readouterr()
     assert "mean: 10.00000000" in printed.out and "std:  10.00000000" in printed.out

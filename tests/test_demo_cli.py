@@ -35,7 +35,7 @@ def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
 
     pred = out / "again.txt"
     assert main(["test", "--dataset", "nyu", "--data-root", str(out / "data"), "--checkpoint",
-                 str(out / "a2j_demo.safetensors"), "--out", str(pred), "--metrics-json", str(out / "again.json"),
+                 str(out / "a2j_demo.safetensors"), "--out", str(pred), "--json", str(out / "again.json"),
                  "--workers", "0"]) == 0
     again = json.loads((out / "again.json").read_text())
     assert again["mean_error_mm"] == pytest.approx(metrics["mean_error_mm"], rel=1e-9)
@@ -45,6 +45,6 @@ def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
 
     reader = open_dataset("nyu", out / "data", split="test")
     centre = ",".join(f"{v:.3f}" for v in reader.centers[0])
-    assert main(["predict", str(out / "a2j_demo.safetensors"), str(reader.path(0)), "--preset", "nyu",
+    assert main(["predict", str(out / "a2j_demo.safetensors"), str(reader.path(0)), "--dataset", "nyu",
                  "--center", centre, "--out", str(tmp_path / "predict")]) == 0
     assert any((tmp_path / "predict").iterdir())

@@ -32,20 +32,50 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="a2j",
         description="A2J: anchor-to-joint regression for 3D hand and body pose from one depth image.",
+        epilog="exit status: 0 done, 1 the machine failed (disk full, permission, missing device) or "
+               "`a2j data check` found problems, 2 bad input (the message names the file), 130 interrupted",
     )
     parser.add_argument("--version", action="version", version=f"a2j {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(f"a2j.cli.{module_name}")
-        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP,
+                           parents=[make() for make in getattr(module, "PARENTS", ())])
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
 
 
+# Bad input (exit 2): our own refusals, plus the OSErrors a user's path argument causes (a folder
+# where a file is expected, a file where a folder is). Every other OSError is the machine (exit 1).
+_BAD_INPUT = (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, FileExistsError)
+
+
+def error_line(err: BaseException) -> str:
+    """One line for ``err``: the path and the reason for a system OSError, else its message."""
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        where = f"{err.filename}" + (f" -> {err.filename2}" if err.filename2 is not None else "")
+        text = f"{where}: {err.strerror}"
+    else:
+        text = str(err) or type(err).__name__
+        if "Original Traceback (most recent call last)" in text:
+            # torch re-raises a DataLoader worker's error with the worker's traceback as its message:
+            # keep the worker's own last line, which is our message naming the frame file
+            last = text.rstrip().splitlines()[-1]
+            text = last.split(": ", 1)[1] if last.startswith(f"{type(err).__name__}: ") else last
+    return " ".join(text.split("\n")).strip()
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run ``a2j`` with ``argv``; returns the exit status: 0 done, 1 a failure of the machine
+    (disk full, permission, read-only file system, missing device or package), 2 bad input
+    (the one-line message names the file and what is wrong), 130 interrupted. A bug keeps its
+    traceback."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:  # argparse: 2 for a usage error, 0 for --help / --version
+        return exit_.code if isinstance(exit_.code, int) else 2
     if args.command is None:
         parser.print_help()
         return 0
@@ -58,10 +88,14 @@ def main(argv: list[str] | None = None) -> int:
         # Output piped into e.g. `head`, which closed early: stop quietly like other Unix tools.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
-    except (ValueError, FileNotFoundError, RuntimeError) as err:
-        # User-facing errors carry their own message naming the file and field.
-        print(f"a2j {args.command}: error: {err}", file=sys.stderr)
+    except SystemExit as exit_:  # a nested parser (a2j benchmark model) refused its arguments
+        return exit_.code if isinstance(exit_.code, int) else 2
+    except _BAD_INPUT as err:
+        print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
         return 2
+    except OSError as err:
+        print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

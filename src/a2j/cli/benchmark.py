@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d.add_argument("--frames", type=int, default=200, help="synthetic frames per pass (default: %(default)s)")
     d.add_argument("--repeats", type=int, default=5, help="timed passes; the best is kept (default: %(default)s)")
     d.add_argument("--seed", type=int, default=0, help="seed of frames and draws (default: %(default)s)")
-    d.add_argument("--json", dest="json_out", metavar="OUT", help="also write the figures to this JSON file")
+    d.add_argument("--json", dest="json_out", metavar="FILE", help="also write the figures to this JSON file")
     d.set_defaults(_bench=_run_data)
     # Options of `model` are defined by a2j.inference.benchmark; collect them raw here ('+' as prefix
     # so that '--x' and '--help' reach that module's own parser unparsed).
@@ -39,12 +39,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_data(args: argparse.Namespace) -> int:
+    from a2j.cli import common
     from a2j.data.benchmark import format_report, run_benchmark
     from a2j.data.specs import get_spec
     from a2j.fileio import write_json_atomic
 
     if args.frames < 1 or args.repeats < 1:
         raise ValueError("--frames and --repeats must be >= 1")
+    if args.json_out:
+        common.check_out_file(args.json_out, "--json")
     result = run_benchmark(get_spec(args.dataset), frames=args.frames, repeats=args.repeats, seed=args.seed)
     result["command"] = "a2j benchmark data " + " ".join(
         f"--{k} {v}" for k, v in (("dataset", args.dataset), ("frames", args.frames), ("repeats", args.repeats),

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import argparse
 
+from a2j.cli import common
+
 HELP = "compare several methods' predictions: markdown tables, success-rate and per-joint figures"
 
 
+PARENTS = (common.dataset,)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataset", required=True, help="nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd")
     parser.add_argument("--ground-truth", required=True, metavar="GT", help="ground-truth file (as for a2j evaluate)")
     parser.add_argument("methods", nargs="+", metavar="METHOD=FILE",
                         help="prediction files; a bare FILE takes its name from <venue><year>_<DATASET>_<method>.txt")
-    parser.add_argument("--out", required=True, metavar="DIR", help="folder for report.md, results.json and PNGs")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="folder for report.md, results.json and PNGs (all written, or none)")
     parser.add_argument("--gt-coords", choices=("auto", "uvd", "xyz", "uv"), default="auto",
                         help="coordinates in the ground-truth file (default: as the format states)")
     parser.add_argument("--highlight", action="append", default=[], metavar="METHOD",
@@ -22,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from a2j.evaluation.report import compare, parse_methods
 
+    common.check_out_dir(args.out)
     paths = compare(args.dataset, args.ground_truth, parse_methods(args.methods), args.out,
                     gt_coords=args.gt_coords, highlight=args.highlight)
     for kind, path in paths.items():

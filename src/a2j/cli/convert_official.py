@@ -19,7 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from a2j.checkpoint import checkpoint_format, load_checkpoint, save_checkpoint
+    from a2j.cli import common
 
+    common.check_out_file(args.output, "OUT")
     source = Path(args.input)
     if not source.is_file():
         raise FileNotFoundError(f"checkpoint not found: {source}")

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import argparse
 
+from a2j.cli import common
+
 HELP = "evaluate a prediction file against ground truth (mean error, success rate, ITOP mAP, K2HPD PDJ)"
 
 _COORDS = ("auto", "uvd", "xyz", "uv")
 
 
+PARENTS = (common.dataset, lambda: common.json_out("also write the metrics as JSON to FILE (atomically)"))
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataset", required=True, help="nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd")
     parser.add_argument("predictions", help="community u v d .txt, HANDS2017 lines, resultUVD .mat or a2j .npz")
     parser.add_argument("ground_truth", help="same formats, the authors' keypoints .mat, or ITOP *_labels.h5")
-    parser.add_argument("--json", metavar="OUT", help="also write the metrics as JSON (atomically)")
     parser.add_argument("--pred-coords", choices=_COORDS, default="auto",
                         help="coordinates in the prediction file (default: as the format states)")
     parser.add_argument("--gt-coords", choices=_COORDS, default="auto",
@@ -21,18 +24,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
-    from a2j.evaluation.predictions import atomic_write
     from a2j.evaluation.protocol import evaluate_files
     from a2j.evaluation.report import format_summary
+    from a2j.fileio import write_json_atomic
 
+    if args.json:
+        common.check_out_file(args.json, "--json")
     result = evaluate_files(args.dataset, args.predictions, args.ground_truth,
                             pred_coords=args.pred_coords, gt_coords=args.gt_coords)
     print(f"predictions:  {args.predictions}\nground truth: {args.ground_truth}")
     print(format_summary(result))
     if args.json:
-        with atomic_write(args.json, "w") as f:
-            json.dump(result, f, indent=1)
+        write_json_atomic(args.json, result)
         print(f"metrics written to {args.json}")
     return 0

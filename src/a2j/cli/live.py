@@ -8,7 +8,13 @@ from __future__ import annotations
 
 import argparse
 
+from a2j.cli import common
+
 HELP = "live prediction from a RealSense camera or a folder replay; shows/saves overlays, prints FPS"
+
+
+PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint"),
+           common.device, common.threads)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,10 +27,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many predicted frames")
     parser.add_argument("--anchor-joint", default=None, metavar="NAME|INDEX", help="joint whose anchors are drawn")
     parser.add_argument("--backend", choices=("auto", "torch", "torchscript", "onnxruntime"), default="auto")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--dataset", default=None, help="dataset of an authors' .pth checkpoint")
     parser.add_argument("--depth-scale", type=float, default=1.0, help="folder source: multiply frame values")
     parser.add_argument("--width", type=int, default=640, help="realsense stream width")
     parser.add_argument("--height", type=int, default=480, help="realsense stream height")
@@ -40,11 +42,13 @@ def run(args: argparse.Namespace) -> int:
 
     if args.source == "folder" and not args.path:
         raise ValueError("--source folder needs --path DIR")
+    if args.save:
+        common.check_out_dir(args.save, "--save")
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
-    predictor = Predictor(args.checkpoint, device=args.device, backend=args.backend,
+    predictor = Predictor(args.checkpoint, device=common.resolve_device(args.device), backend=args.backend,
                           dataset=args.dataset, threads=args.threads)
     joint = resolve_joint(args.anchor_joint, predictor.spec.joint_names)
     if args.source == "folder":

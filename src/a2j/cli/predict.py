@@ -14,6 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from a2j.cli import common
+
 HELP = "predict joints on your own depth frames (PNG, NYU PNG, .npy, ITOP .h5, MSRA .bin)"
 
 
@@ -29,12 +31,16 @@ def _numbers(text: str, n: int, what: str):
     return values
 
 
+PARENTS = (common.device, common.threads)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth, or an exported .onnx")
     parser.add_argument("inputs", nargs="+", metavar="INPUT", help="depth files or folders of them")
-    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="output folder (created when the first result is written)")
     camera = parser.add_mutually_exclusive_group()
-    camera.add_argument("--preset", metavar="DATASET",
+    camera.add_argument("--dataset", metavar="NAME",
                         help="frames come from this dataset's camera (its intrinsics); also names the dataset "
                              "of an authors' .pth checkpoint")
     camera.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="camera intrinsics in pixels (fy < 0: y up)")
@@ -47,9 +53,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     prior.add_argument("--boxes", metavar="FILE", help="one box per frame (.mat FRbndbox_test/bndbox, .npy, text)")
     parser.add_argument("--backend", choices=("auto", "torch", "torchscript", "onnxruntime"), default="auto",
                         help="auto: onnxruntime for .onnx files, torchscript for exported .pt files, torch otherwise")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
-    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     parser.add_argument("--depth-scale", type=float, default=1.0,
                         help="multiply the frames' values by this first (e.g. 1000 for metres -> mm)")
     parser.add_argument("--png-mode", choices=("auto", "raw", "packed", "gray"), default="auto",
@@ -63,9 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="report unusable frames (wrong units, no object) and go on instead of stopping")
 
 
-def authors_dataset(path: str | Path, preset: str | None) -> str | None:
-    """``--preset`` doubles as the dataset of an authors' checkpoint (they record none)."""
-    return preset if Path(path).suffix.lower() in (".pth", ".tar") else None
+def authors_dataset(path: str | Path, dataset: str | None) -> str | None:
+    """``--dataset`` doubles as the dataset of an authors' checkpoint (they record none)."""
+    return dataset if Path(path).suffix.lower() in (".pth", ".tar") else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,19 +77,20 @@ def run(args: argparse.Namespace) -> int:
     from a2j.camera import Intrinsics
     from a2j.data.specs import get_spec
     from a2j.inference.frames import list_frames
-    from a2j.inference.outputs import resolve_joint, write_table
+    from a2j.inference.outputs import resolve_joint, result_names, write_table
     from a2j.inference.predictor import Predictor
 
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
-    predictor = Predictor(args.checkpoint, device=args.device, backend=args.backend,
-                          dataset=authors_dataset(args.checkpoint, args.preset), batch_size=args.batch_size,
+    out = common.check_out_dir(args.out)
+    predictor = Predictor(args.checkpoint, device=common.resolve_device(args.device), backend=args.backend,
+                          dataset=authors_dataset(args.checkpoint, args.dataset), batch_size=args.batch_size,
                           threads=args.threads)
     spec = predictor.spec
     intrinsics = (Intrinsics.parse(args.intrinsics) if args.intrinsics
-                  else get_spec(args.preset).intrinsics if args.preset else None)
+                  else get_spec(args.dataset).intrinsics if args.dataset else None)
     joint = resolve_joint(args.anchor_joint, spec.joint_names)
     refs = list_frames(args.inputs, png_mode=args.png_mode, defer_errors=args.skip_bad)
     priors = None
@@ -98,12 +102,10 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"{args.centers or args.boxes}: {len(priors)} priors for {len(refs)} frames (one per "
                              "input frame, in order; a dataset's prior file listing only its valid or test frames "
                              "fits `a2j test`, not the raw depth file)")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-
+    # The folder is created by the first result written: a run that predicts nothing leaves nothing.
     # With --depth-scale the user vouches for the values' unit; without it, 8-bit PNGs are refused for metric models.
     unit = spec.depth_unit if args.depth_scale == 1.0 else None
-    names: dict[str, int] = {}
+    names = result_names(refs)
     results, failures = [], []
     bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
     try:
@@ -130,7 +132,7 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
     import numpy as np
 
     from a2j.inference.draw import write_png
-    from a2j.inference.outputs import overlay_image, safe_name, write_json
+    from a2j.inference.outputs import check_finite, overlay_image, write_json
 
     spec = predictor.spec
     for start in range(0, len(refs), predictor.batch_size):
@@ -154,10 +156,14 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
         for i, depth, result in zip(chunk, depths, chunk_results, strict=True):
             if result is None:
                 continue
-            stem = safe_name(refs[i].name)
-            names[stem] = names.get(stem, 0) + 1
-            if names[stem] > 1:  # two inputs with the same stem (a.png, a.npy)
-                stem = f"{stem}_{names[stem]}"
+            try:
+                check_finite(result, _frame_name(refs[i]))  # a NaN/inf pose is never written
+            except ValueError as err:
+                if not args.skip_bad:
+                    raise
+                failures.append((_frame_name(refs[i]), str(err)))
+                continue
+            stem = names[i]  # unique over all inputs (a.npy, a.png -> a.npy, a.png)
             result.name = stem
             result.extra["source"] = {"path": str(refs[i].path), "index": refs[i].index}
             result.extra["dataset"] = spec.name

@@ -23,7 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from a2j.cli import common
     from a2j.data.synth import write_dataset
+
+    common.check_out_dir(args.out, "OUT")
 
     summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
                             test_frames=args.test_frames, kind=args.kind, progress=not args.quiet)

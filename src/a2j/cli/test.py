@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from a2j.cli import common
+
 HELP = "run a checkpoint (a2j or the authors' .pth) over a test split; write predictions and print metrics"
 
 _EPILOG = """\
@@ -21,39 +23,19 @@ Formats (--format, default from the suffix: .txt uvd-txt, .mat result-mat, .npz 
 """
 
 
+PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device,
+           lambda: common.json_out("also write the metrics as JSON to FILE"))
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = _EPILOG
-    parser.add_argument("--dataset", required=True,
-                        help="nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom")
-    parser.add_argument("--data-root", required=True, help="the dataset folder in its native layout")
     parser.add_argument("--checkpoint", required=True,
                         help="a2j .safetensors, a Lightning .ckpt from `a2j train`, or the authors' .pth")
-    prior = parser.add_mutually_exclusive_group()
-    prior.add_argument("--centers", help="hand centre file (e.g. nyu_center_test.mat); default: the usual "
-                       "file in the data root, else centres from the labels")
-    prior.add_argument("--boxes", help="body box file (e.g. itop_side_bndbox_test.mat)")
     parser.add_argument("--out", required=True, help="prediction file to write (atomically)")
     parser.add_argument("--format", default="auto", help="uvd-txt, hands2017, result-mat, a2j-npz (see below)")
-    parser.add_argument("--split", default="test", help="split to run over (default: test)")
-    parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                        help="reader option, e.g. --option kinect=1 or --option test_subject=3 (repeatable)")
-    parser.add_argument("--metrics-json", metavar="FILE", help="also write the metrics as JSON")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--workers", type=int, default=2, help="data loader worker processes")
-    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:1 ... (default: cuda when available)")
-
-
-def _reader_options(items: list[str]) -> dict:
-    import yaml
-
-    options = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"--option {item!r}: expected KEY=VALUE")
-        key, value = item.split("=", 1)
-        options[key.strip()] = yaml.safe_load(value)
-    return options
 
 
 def _dataset_for_loader(name: str) -> str | None:
@@ -68,25 +50,21 @@ def _dataset_for_loader(name: str) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
-    import torch
-
     from a2j.checkpoint import load_checkpoint
     from a2j.data.readers import open_dataset
-    from a2j.evaluation.predictions import atomic_write
     from a2j.evaluation.protocol import evaluate
     from a2j.evaluation.report import format_summary
+    from a2j.fileio import write_json_atomic
     from a2j.training.predict_split import predict_split, resolve_format, write_predictions
 
     fmt = resolve_format(args.out, args.format)  # fail before the slow part
-    device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    common.check_out_file(args.out)
+    if args.json:
+        common.check_out_file(args.json, "--json")
+    common.check_input_dir(args.data_root)
+    device = common.resolve_device(args.device)
     model, meta = load_checkpoint(args.checkpoint, dataset=_dataset_for_loader(args.dataset), map_location=device)
-    options = _reader_options(args.option)
-    if args.centers:
-        options["centers"] = args.centers
-    if args.boxes:
-        options["boxes"] = args.boxes
+    options = common.parse_options(args.option, args.centers, args.boxes)
     reader = open_dataset(args.dataset, args.data_root, split=args.split, **options)
     if len(reader) == 0:
         raise ValueError(f"{args.data_root}: the {args.split!r} split of {args.dataset} has no frames")
@@ -105,8 +83,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     result = evaluate(preds.spec, preds.uvd, gt[..., : preds.uvd.shape[-1]])
     print(format_summary(result))
-    if args.metrics_json:
-        with atomic_write(args.metrics_json, "w") as f:
-            json.dump(result, f, indent=1)
-        print(f"a2j test: metrics written to {args.metrics_json}")
+    if args.json:
+        write_json_atomic(args.json, result)
+        print(f"a2j test: metrics written to {args.json}")
     return 0

@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a preset name (see --list-presets) or a YAML/JSON config file")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="dotted overrides, e.g. optim.lr=1e-3 data.root=/data/nyu (unknown keys are errors)")
+    parser.add_argument("--data-root", metavar="DIR", help="the dataset folder: shorthand for data.root=DIR")
     parser.add_argument("--resume", nargs="?", const=True, default=False, metavar="RUN_DIR",
                         help="continue from the run folder's checkpoints/last.ckpt (the config's "
                              "trainer.run_dir, or RUN_DIR with its saved config.json)")
@@ -69,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:<12} {c.data.dataset:<10} {c.model.architecture:<9} {size!s:>5} {c.optim.epochs:>6} "
                   f"{decay:>12}  {c.loss.variant}")
         return 0
+    if args.data_root:
+        args.overrides = [*args.overrides, f"data.root={args.data_root}"]
     config = _resolve(args)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=2))

@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 
 # The dataset readers' parsers and checks are reused, so a file reads the same in both places.
-from a2j.data.readers.files import read_image
+from a2j.data.readers.files import finite_depth, read_image
 from a2j.data.readers.msra import read_msra_bin
 from a2j.data.readers.nyu import unpack_nyu_depth
 
@@ -103,13 +103,27 @@ def read_npy(path: str | Path, index: int | None = None) -> np.ndarray:
     """(H, W) float32 from a (H, W) or (N, H, W) ``.npy`` (frame ``index`` of a stack)."""
     path = Path(path)
     array = _load_npy(path)
+    if array.dtype.kind not in "iuf":
+        raise ValueError(f"{path}: expected a numeric depth array, got dtype {array.dtype}")
     if array.ndim == 2 and index in (None, 0):
-        return np.asarray(array, dtype=np.float32)
+        return _frame(path, array)
     if array.ndim == 3:
+        if array.shape[0] == 0:
+            raise ValueError(f"{path}: the stack holds 0 frames")
         if index is None or not 0 <= index < array.shape[0]:
             raise ValueError(f"{path}: frame index {index} out of range for a stack of {array.shape[0]}")
-        return np.asarray(array[index], dtype=np.float32)
+        return _frame(path, array[index])
     raise ValueError(f"{path}: expected an (H, W) or (N, H, W) depth array, got shape {array.shape}")
+
+
+def _frame(path: Path, array: np.ndarray) -> np.ndarray:
+    """(H, W) float32, NaN/inf as 0 (no measurement); an empty frame is refused naming the file."""
+    if array.shape[0] == 0 or array.shape[1] == 0:
+        raise ValueError(f"{path}: the frame is empty ({array.shape[1]}x{array.shape[0]} pixels)")
+    try:
+        return finite_depth(array)
+    except (ValueError, OSError) as err:  # a memory-mapped file shorter than its header says
+        raise ValueError(f"{path}: depth values not readable ({err})") from err
 
 
 def _load_npy(path: Path) -> np.ndarray:
@@ -138,7 +152,7 @@ def read_itop_h5(path: str | Path, index: int) -> np.ndarray:
         if not 0 <= index < data.shape[0]:
             raise ValueError(f"{path}: frame index {index} out of range for 'data' with {data.shape[0]} frames")
         try:
-            return np.asarray(data[index], dtype=np.float32)
+            return finite_depth(data[index])
         except OSError as err:  # a damaged chunk shows only when read
             raise ValueError(f"{path}: field 'data' frame {index} is not readable ({err})") from err
 

@@ -55,7 +55,8 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
     try:
         import pyrealsense2 as rs
     except ImportError as err:
-        raise RuntimeError("the realsense source needs pyrealsense2: pip install 'a2j[realsense]'") from err
+        # OSError: the machine lacks something (CLI exit status 1), not a bug
+        raise OSError("the realsense source needs pyrealsense2: pip install 'a2j[realsense]'") from err
     if depth_unit not in _UNIT_IN_METRES:
         raise ValueError(f"a RealSense camera gives metric depth; a model in {depth_unit!r} cannot use it")
     pipeline, config = rs.pipeline(), rs.config()
@@ -65,7 +66,7 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
     try:
         profile = pipeline.start(config)
     except RuntimeError as err:
-        raise RuntimeError(f"could not start the RealSense depth stream {width}x{height}@{fps}: {err}") from err
+        raise OSError(f"could not start the RealSense depth stream {width}x{height}@{fps}: {err}") from err
     try:
         scale = profile.get_device().first_depth_sensor().get_depth_scale() / _UNIT_IN_METRES[depth_unit]
         intr = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()
@@ -99,7 +100,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
         import cv2
 
         if not _has_gui(cv2):
-            raise RuntimeError("--show needs OpenCV with a GUI backend (opencv-python, not -headless); use --save DIR")
+            raise OSError("--show needs OpenCV with a GUI backend (opencv-python, not -headless); use --save DIR")
     out = Path(save) if save else None
     if out:
         out.mkdir(parents=True, exist_ok=True)

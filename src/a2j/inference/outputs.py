@@ -14,12 +14,13 @@ import numpy as np
 
 from a2j.data.crop import crop_to_image
 from a2j.data.specs import DatasetSpec
-from a2j.evaluation.predictions import atomic_write
+from a2j.fileio import atomic_write
 from a2j.inference.draw import draw_overlay
 from a2j.inference.predictor import Prediction
 from a2j.models.anchors import anchor_grid
 
-__all__ = ["write_atomic", "write_json", "write_table", "overlay_image", "resolve_joint", "safe_name"]
+__all__ = ["write_atomic", "write_json", "write_table", "overlay_image", "resolve_joint", "safe_name",
+           "result_names", "check_finite"]
 
 
 def write_atomic(path: str | Path, data: bytes) -> Path:
@@ -31,13 +32,61 @@ def write_atomic(path: str | Path, data: bytes) -> Path:
 
 def write_json(path: str | Path, record: dict) -> Path:
     """One top-level key per line (arrays stay on their line: readable and diff-friendly)."""
-    body = ",\n".join(f" {json.dumps(key)}: {json.dumps(value)}" for key, value in record.items())
+    # allow_nan=False: a NaN/inf is a ValueError here, never a non-standard JSON file
+    body = ",\n".join(f" {json.dumps(key)}: {json.dumps(value, allow_nan=False)}" for key, value in record.items())
     return write_atomic(path, ("{\n" + body + "\n}\n").encode())
 
 
 def safe_name(name: str) -> str:
     """A frame name usable as a file name (path separators and odd characters become '_')."""
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "frame"
+
+
+def _qualified(ref) -> str:
+    """The frame's name with its file's extension: ``a`` of ``a.npy`` -> ``a.npy``, ``a_000003`` -> ``a.npy_000003``."""
+    path, name = Path(ref.path), ref.name
+    return path.name + name[len(path.stem):] if name.startswith(path.stem) else f"{path.name}_{name}"
+
+
+def _clashing(names: Sequence[str]) -> list[int]:
+    """Indices of names that another entry shares (case-insensitively: macOS/Windows file systems)."""
+    counts: dict[str, int] = {}
+    for n in names:
+        counts[n.lower()] = counts.get(n.lower(), 0) + 1
+    return [i for i, n in enumerate(names) if counts[n.lower()] > 1]
+
+
+def result_names(refs: Sequence) -> list[str]:
+    """One distinct result name per frame (file names ``<name>.json`` / ``<name>.png``, CSV ``name``).
+
+    A frame keeps its plain name (the file stem, or ``<stem>_<index>`` in a multi-frame file) unless
+    another input has the same one; the frames that clash then keep their file's extension
+    (``a.npy``, ``a.png``), then also their folder's name (``x_a.png``, ``y_a.png``), and a last clash
+    gets ``-1``, ``-2``... in input order. Computed over the whole input list, so a name depends only
+    on the inputs, never on which frames failed. ``refs``: :class:`a2j.inference.frames.FrameRef`.
+    """
+    names = [safe_name(r.name) for r in refs]
+    for level in (_qualified, lambda r: f"{Path(r.path).parent.name}_{_qualified(r)}"):
+        clashes = _clashing(names)
+        for i in clashes:
+            names[i] = safe_name(level(refs[i]))
+    clashes = _clashing(names)
+    while clashes:
+        seen: dict[str, int] = {}
+        for i in clashes:
+            key = names[i].lower()
+            seen[key] = seen.get(key, 0) + 1
+            names[i] = f"{names[i]}-{seen[key]}"
+        clashes = _clashing(names)
+    return names
+
+
+def check_finite(result: Prediction, where: str) -> None:
+    """Refuse a prediction with a NaN/inf joint (``where`` names the frame): never written to a file."""
+    arrays = [result.joints_uvd] + ([] if result.joints_xyz is None else [result.joints_xyz])
+    if not all(np.isfinite(a).all() for a in arrays):
+        raise ValueError(f"{where}: the prediction is not finite (NaN/inf joints); the frame or the model "
+                         "gives no usable pose")
 
 
 def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Sequence[str]) -> Path:

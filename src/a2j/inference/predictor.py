@@ -95,7 +95,7 @@ def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None) -> Data
     """The dataset spec with the checkpoint's own crop, normalisation and joint facts applied."""
     name = dataset or meta.get("dataset")
     if not name:
-        raise ValueError("the checkpoint metadata names no dataset; pass dataset= (CLI: --preset)")
+        raise ValueError("the checkpoint metadata names no dataset; pass dataset= (CLI: --dataset)")
     spec = get_spec(str(name))
     changes: dict[str, Any] = {}
     if meta.get("input_size") is not None:
@@ -137,7 +137,11 @@ def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame")
     lo, hi = _UNIT_RANGE[spec.depth_unit]
     median = float(np.median(depth[valid]))
     unit = _UNIT_HINT[spec.depth_unit]
-    if not lo <= median <= hi or float(depth[valid].max()) > _UNIT_MAX[spec.depth_unit]:
+    largest = float(depth[valid].max())
+    if lo <= median <= hi and largest > _UNIT_MAX[spec.depth_unit]:  # name what is wrong: the maximum
+        raise ValueError(f"{name}: maximum depth {largest:g} is implausible in {unit} (at most "
+                         f"{_UNIT_MAX[spec.depth_unit]:g}; median {median:g}); the frame holds values no sensor gives")
+    if not lo <= median <= hi:
         guess = next((_UNIT_HINT[u] for u, (a, b) in _UNIT_RANGE.items() if u != spec.depth_unit and a <= median <= b),
                      "another unit")
         raise ValueError(

@@ -23,7 +23,7 @@ import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import check_image_size, read_depth_png, read_label_lines
+from a2j.data.readers.files import check_image_size, finite_depth, read_depth_png, read_label_lines
 from a2j.data.specs import DatasetSpec
 
 __all__ = ["CustomReader", "load_meta", "read_meta", "spec_from_meta", "read_custom_depth"]
@@ -138,7 +138,7 @@ def read_custom_depth(path: Path, unit: str, image_size: tuple[int, int] | None 
         if depth.ndim != 2 or depth.dtype.kind != "f":
             raise ValueError(f"{path}: expected an (H, W) float array, got {depth.dtype} with shape {depth.shape}")
         check_image_size(path, depth, image_size)
-        return depth.astype(np.float32)
+        return finite_depth(depth)
     raise ValueError(f"{path}: unsupported depth file type {suffix!r} (use a 16-bit .png in mm or a float .npy)")
 
 

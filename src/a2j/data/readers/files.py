@@ -24,14 +24,50 @@ __all__ = [
     "read_label_lines",
     "existing_files",
     "parse_numbers",
+    "finite_depth",
+    "check_png_header",
+    "MAX_IMAGE_PIXELS",
 ]
+
+#: Largest frame a2j decodes (width x height). Depth sensors give < 2 Mpx; a PNG header claiming
+#: more is a damaged or hostile file, refused before OpenCV allocates for it.
+MAX_IMAGE_PIXELS = 1 << 26
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def finite_depth(depth: np.ndarray) -> np.ndarray:
+    """``depth`` as float32 with every NaN/inf set to 0: a non-finite pixel is "no measurement".
+
+    Float formats (.npy, MSRA .bin, ITOP .h5) can hold NaN where a sensor saw nothing; left in, one
+    such pixel inside a crop turns every joint into NaN.
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    bad = ~np.isfinite(depth)
+    return np.where(bad, np.float32(0.0), depth) if bad.any() else depth
+
+
+def check_png_header(path: Path, head: bytes) -> None:
+    """Refuse a PNG whose IHDR chunk is truncated or claims a zero or oversized image."""
+    if not head.startswith(_PNG_SIGNATURE):
+        return
+    if len(head) < 24 or head[12:16] != b"IHDR":
+        raise ValueError(f"{path}: not a readable image (PNG header truncated or its IHDR chunk missing)")
+    width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if width == 0 or height == 0 or width * height > MAX_IMAGE_PIXELS:
+        raise ValueError(f"{path}: field 'IHDR' claims a {width}x{height} image; a2j reads frames of at most "
+                         f"{MAX_IMAGE_PIXELS} pixels (damaged file?)")
 
 
 def read_image(path: Path) -> np.ndarray:
     """The PNG (or any OpenCV image) as stored: (H, W) or (H, W, C), original dtype."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"{path}: file not found")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    with open(path, "rb") as f:
+        check_png_header(Path(path), f.read(24))
+    try:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except cv2.error as err:  # e.g. a header OpenCV itself refuses
+        raise ValueError(f"{path}: not a readable image ({' '.join(str(err).split())})") from None
     if img is None:
         raise ValueError(f"{path}: not a readable image (corrupt or truncated?)")
     return img

@@ -22,7 +22,7 @@ import numpy as np
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import check_shape, check_split
+from a2j.data.readers.files import check_shape, check_split, finite_depth
 from a2j.data.specs import get_spec
 
 __all__ = ["ITOPReader", "ITOPSideReader", "ITOPTopReader"]
@@ -121,7 +121,7 @@ class ITOPReader(Reader):
             if self._h5 is None or self._h5_pid != os.getpid():
                 self._h5 = h5py.File(self.depth_file, "r")
                 self._h5_pid = os.getpid()
-            return np.asarray(self._h5["data"][row], dtype=np.float32)
+            return finite_depth(self._h5["data"][row])
         except OSError as err:  # e.g. a truncated download: the damaged chunk is found only when read
             raise ValueError(f"{self.depth_file}: field 'data' row {row} ({self.names[index]}) is not readable "
                              f"({err})") from err

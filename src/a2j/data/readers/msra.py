@@ -22,7 +22,7 @@ import numpy as np
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import check_split, parse_numbers
+from a2j.data.readers.files import check_split, finite_depth, parse_numbers
 from a2j.data.specs import get_spec
 
 __all__ = ["MSRAReader", "read_msra_bin", "SUBJECTS", "GESTURES"]
@@ -54,7 +54,7 @@ def read_msra_bin(path: Path, image_size: tuple[int, int] | None = None) -> np.n
                          f"{w}x{h} = {w * h} for the header's box")
     depth = np.zeros((H, W), dtype=np.float32)
     depth[top:bottom, left:right] = np.frombuffer(raw, dtype="<f4", offset=4 * _HEADER).reshape(h, w)
-    return depth
+    return finite_depth(depth)
 
 
 def _read_joint_txt(path: Path, num_joints: int) -> np.ndarray:

@@ -1,0 +1,196 @@
+"""Option groups shared by the ``a2j`` commands, as argparse parent parsers, and the checks of
+the paths a user names, so that the same thing has the same flag, help and refusal everywhere.
+
+A command module lists its groups in ``PARENTS`` (``a2j.cli.build_parser`` passes them to its
+subparser); commands with their own subcommands (``a2j data stats``) pass ``parents=`` themselves.
+Each factory returns a fresh parser, so ``required=`` may differ per command.
+
+Flags (one name per thing, no short aliases):
+
+``--dataset NAME``   a dataset spec (also: the dataset of an authors' ``.pth`` checkpoint)
+``--data-root DIR``  a dataset folder in its native layout
+``--checkpoint``     only where the checkpoint is not the command's first positional
+``--out PATH``       what the command writes (folder or file, as its help says)
+``--json FILE``      also write the numbers as JSON
+``--device DEV``     ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda``, ``cuda:1``
+``--threads N``      CPU threads of torch / ONNX Runtime
+``--option K=V``     a reader option (repeatable)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+__all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
+           "progress", "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_file",
+           "check_input_dir", "remove_if_empty"]
+
+DATASETS_HELP = "nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom"
+
+
+def _parent() -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(add_help=False)
+
+
+def dataset(*, required: bool = True, help: str | None = None) -> argparse.ArgumentParser:
+    """``--dataset NAME``."""
+    p = _parent()
+    p.add_argument("--dataset", required=required, metavar="NAME", help=help or DATASETS_HELP)
+    return p
+
+
+def data_root(*, required: bool = True) -> argparse.ArgumentParser:
+    """``--data-root DIR``."""
+    p = _parent()
+    p.add_argument("--data-root", required=required, metavar="DIR",
+                   help="the dataset folder in its native layout (docs/datasets.md)")
+    return p
+
+
+def device() -> argparse.ArgumentParser:
+    """``--device`` (default ``auto``: CUDA when available, else the CPU)."""
+    p = _parent()
+    p.add_argument("--device", default="auto",
+                   help="auto (cuda when available, else cpu), cpu, cuda, cuda:1 ... (default: auto)")
+    return p
+
+
+def threads() -> argparse.ArgumentParser:
+    """``--threads N``."""
+    p = _parent()
+    p.add_argument("--threads", type=int, default=None,
+                   help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
+    return p
+
+
+def json_out(help: str = "also write the numbers as JSON to FILE (atomically)") -> argparse.ArgumentParser:
+    """``--json FILE``."""
+    p = _parent()
+    p.add_argument("--json", metavar="FILE", help=help)
+    return p
+
+
+def reader(split: str = "test") -> argparse.ArgumentParser:
+    """``--split`` and ``--option KEY=VALUE``: how a dataset folder is read."""
+    p = _parent()
+    p.add_argument("--split", default=split, help=f"split to read (default: {split})")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="reader option, e.g. --option test_subject=3 (msra), --option kinect=2 (nyu); repeatable")
+    return p
+
+
+def priors(*, exclusive: bool = True) -> argparse.ArgumentParser:
+    """``--centers FILE`` / ``--boxes FILE``: prior files."""
+    p = _parent()
+    group = p.add_mutually_exclusive_group() if exclusive else p
+    group.add_argument("--centers", metavar="FILE",
+                       help="hand centre file (.mat centre_pixel, .txt 'u v d' lines, .npy); default: the usual "
+                            "file in the data root, else centres from the labels")
+    group.add_argument("--boxes", metavar="FILE",
+                       help="body box file (.mat FRbndbox_test/bndbox, .txt 'x0 y0 x1 y1' lines, .npy)")
+    return p
+
+
+def progress() -> argparse.ArgumentParser:
+    """``--no-progress``."""
+    p = _parent()
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+# ---------------------------------------------------------------------------------------- values
+def resolve_device(name: str) -> str:
+    """``auto`` -> ``cuda`` when a GPU is usable, else ``cpu``; anything else as given."""
+    if name != "auto":
+        return name
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def _value(text: str) -> object:
+    """A reader option's value: int, float, true/false, else the text."""
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def parse_options(items: list[str], centers: str | None = None, boxes: str | None = None) -> dict:
+    """``--option KEY=VALUE`` pairs plus ``--centers`` / ``--boxes`` as keyword options of a reader."""
+    options: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--option expects KEY=VALUE, got {item!r}")
+        options[key.strip()] = _value(value.strip())
+    if centers:
+        options["centers"] = centers
+    if boxes:
+        options["boxes"] = boxes
+    return options
+
+
+# ---------------------------------------------------------------------------------------- paths
+def _file_above(path: Path) -> Path | None:
+    """The first existing non-folder among ``path``'s parents (``--out a.txt/b`` under a file)."""
+    for parent in path.parents:
+        if parent.exists():
+            return None if parent.is_dir() else parent
+    return None
+
+
+def check_out_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """A folder the command will create or fill: refuse an existing file or a path under one."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag} {path}: exists and is not a folder")
+    above = _file_above(path)
+    if above is not None:
+        raise ValueError(f"{flag} {path}: {above} is a file, not a folder")
+    return path
+
+
+def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tuple[str, ...] = ()) -> Path:
+    """A file the command will write: refuse a folder, a path under a file, a wrong suffix."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{flag} {path}: is a folder; name the file to write")
+    above = _file_above(path)
+    if above is not None:
+        raise ValueError(f"{flag} {path}: {above} is a file, not a folder")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise ValueError(f"{flag} {path}: expected a {' or '.join(suffixes)} file")
+    return path
+
+
+def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
+    """A file the command reads: missing -> FileNotFoundError, a folder -> ValueError."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder, expected a {what}")
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such {what}")
+    return path
+
+
+def check_input_dir(path: str | os.PathLike, flag: str = "--data-root") -> Path:
+    """A folder the command reads: missing -> FileNotFoundError, a file -> ValueError."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{flag} {path}: no such folder")
+    if not path.is_dir():
+        raise ValueError(f"{flag} {path}: is a file, expected a dataset folder")
+    return path
+
+
+def remove_if_empty(path: str | os.PathLike) -> None:
+    """Remove the folder ``path`` if it exists and is empty (a failed run leaves nothing behind)."""
+    try:
+        Path(path).rmdir()
+    except OSError:
+        pass
