@@ -55,16 +55,25 @@ def _read_prior_file(path: str | Path, keys: tuple[str, ...], width: int, what: 
     if suffix == ".mat":
         field, values = mat_array(path, key or keys)
     elif suffix == ".npy":
-        field, values = "array", np.load(path, allow_pickle=False)
+        try:
+            field, values = "array", np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as err:
+            raise ValueError(f"{path}: not a readable .npy {what} array ({err})") from None
     else:
         field = "lines"
-        with open(path, encoding="utf-8") as f:
-            lines = f.read().splitlines()
+        try:
+            with open(path, encoding="utf-8-sig") as f:  # -sig: a UTF-8 byte-order mark is not a character
+                lines = f.read().splitlines()
+        except UnicodeDecodeError as err:
+            raise ValueError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
         while lines and not lines[-1].strip():
             lines.pop()
         numbered = [(i, s) for i, s in enumerate(lines, start=1) if not s.lstrip().startswith("#")]
         values = parse_numbers(path, [s for _, s in numbered], [i for i, _ in numbered], width)
-    values = np.asarray(values, dtype=np.float64)
+    values = np.asarray(values)
+    if values.dtype.kind not in "biuf":
+        raise ValueError(f"{path}: field '{field}' holds {values.dtype} values, not numbers")
+    values = values.astype(np.float64)
     if values.ndim == 3 and values.shape[1] == 1:  # V2V's N x 1 x 3
         values = values[:, 0]
     if values.ndim != 2 or values.shape[1] != width:

@@ -14,7 +14,10 @@ from, so that later checks can name the file and line). Formats:
 - a2j's own ``.npz``: array ``uvd`` (N, K, C), optional ``frames``, and a JSON ``metadata``
   string (format, version, dataset, joint_names, coords, units).
 
-Every writer is atomic (temporary file in the same folder, then ``os.replace``).
+Text files: numbers are separated by whitespace or commas, a UTF-8 byte-order mark is ignored
+and lines starting with ``#`` are comments (their numbers still count in messages). Every
+value must be finite and at most ``MAX_COORDINATE`` in magnitude (a larger one is an overflow,
+not a coordinate). Every writer is atomic (temporary file in the same folder, then ``os.replace``).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from a2j.data.readers.files import split_fields
 from a2j.fileio import atomic_write
 
 if TYPE_CHECKING:
@@ -34,7 +38,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Keypoints",
-    "atomic_write",
+    "MAX_COORDINATE",
     "read_keypoints",
     "read_uvd_txt",
     "write_uvd_txt",
@@ -52,6 +56,9 @@ __all__ = [
 A2J_FORMAT = "a2j-predictions"
 A2J_FORMAT_VERSION = 1
 HANDS2017_FRAME = "frame/images/image_D{:08d}.png"
+#: Largest |coordinate| accepted in a file: pixels, mm and m all lie far below; 1e300 would turn
+#: every error into inf and the report into non-standard JSON.
+MAX_COORDINATE = 1e6
 
 # Keys of the authors' .mat files -> coordinates they hold (None: decided from the values,
 # because ``keypoints3D`` is u, v, d for the hand sets but x, y, z metres for ITOP).
@@ -101,17 +108,22 @@ def _require_file(path: str | Path) -> Path:
     return path
 
 
-def _text_lines(path: Path) -> list[str]:
+def _text_lines(path: Path) -> list[str | None]:
+    """The file's lines; comment lines (``#``) become None so that line numbers stay true."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # -sig: a byte-order mark is not a character
     except UnicodeDecodeError as err:
         raise ValueError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
-    lines = text.splitlines()
-    while lines and not lines[-1].strip():  # trailing blank lines carry no frame
+    lines: list[str | None] = [None if s.lstrip().startswith("#") else s for s in text.splitlines()]
+    while lines and (lines[-1] is None or not lines[-1].strip()):  # trailing blank lines carry no frame
         lines.pop()
-    if not lines:
-        raise ValueError(f"{path}: file is empty")
+    if not any(line is not None for line in lines):
+        raise ValueError(f"{path}: file is empty" if not text.strip() else f"{path}: holds comment lines only")
     return lines
+
+
+def _first_line(lines: list[str | None]) -> str:
+    return next(line for line in lines if line is not None)
 
 
 def _parse_rows(path: Path, rows: list[list[str]], line_nos: list[int], width: int) -> np.ndarray:
@@ -126,12 +138,15 @@ def _parse_rows(path: Path, rows: list[list[str]], line_nos: list[int], width: i
                 try:
                     float(tok)
                 except ValueError:
-                    raise ValueError(f"{path}: line {no}, value {j + 1}: {tok!r} is not a number") from None
+                    hint = " (a decimal comma? write 1.5)" if "," in tok else ""
+                    raise ValueError(f"{path}: line {no}, value {j + 1}: {tok!r} is not a number{hint}") from None
     values = flat.reshape(len(rows), width)
-    bad = ~np.isfinite(values)
+    bad = ~np.isfinite(values) | (np.abs(values) > MAX_COORDINATE)
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        raise ValueError(f"{path}: line {line_nos[i]}, value {j + 1}: {rows[i][j]!r} is not a finite number")
+        what = "is not a finite number" if not np.isfinite(values[i, j]) else \
+            f"is beyond {MAX_COORDINATE:g} in magnitude (an overflow, not a coordinate)"
+        raise ValueError(f"{path}: line {line_nos[i]}, value {j + 1}: {rows[i][j]!r} {what}")
     return values
 
 
@@ -146,9 +161,11 @@ def _split_numbers(
     allowed = {k * c for k in counts for c in dims} if counts else None
     width = None
     for no, line in enumerate(lines, 1):
+        if line is None:  # a comment
+            continue
         if not line.strip():
             raise ValueError(f"{path}: line {no} is empty (expected one line per test frame)")
-        tokens = line.split()
+        tokens = split_fields(line)
         if named:
             names.append(tokens[0])
             tokens = tokens[1:]
@@ -173,10 +190,13 @@ def _check_array(path: Path, values: np.ndarray, what: str) -> np.ndarray:
     values = values.astype(np.float64)  # uint8 K2HPD labels would wrap around in a subtraction
     if values.ndim != 3 or values.shape[-1] not in (2, 3):
         raise ValueError(f"{path}: {what} has shape {values.shape}, expected (frames, joints, 2 or 3)")
-    bad = ~np.isfinite(values)
+    if values.shape[0] == 0:
+        raise ValueError(f"{path}: {what} holds 0 frames")
+    bad = ~np.isfinite(values) | (np.abs(values) > MAX_COORDINATE)
     if bad.any():
         i, k, c = np.argwhere(bad)[0]
-        raise ValueError(f"{path}: {what} frame {i} (0-based), joint {k}, coordinate {c} is {values[i, k, c]}")
+        extra = "" if not np.isfinite(values[i, k, c]) else f", beyond {MAX_COORDINATE:g} (an overflow)"
+        raise ValueError(f"{path}: {what} frame {i} (0-based), joint {k}, coordinate {c} is {values[i, k, c]}{extra}")
     return values
 
 
@@ -213,6 +233,11 @@ def read_hands2017(path: str | Path, num_joints: int | Sequence[int] | None = No
     """``name<TAB>x1 y1 z1 ...`` lines (submission) or ``name x1 ...`` (annotation) -> xyz Keypoints."""
     path = _require_file(path)
     values, nos, names, width = _split_numbers(path, _text_lines(path), named=True, num_joints=num_joints, dims=(3,))
+    first_line: dict[str, int] = {}
+    for name, no in zip(names, nos, strict=True):
+        if name in first_line:
+            raise ValueError(f"{path}: line {no}: frame {name!r} is listed twice (also line {first_line[name]})")
+        first_line[name] = no
     return Keypoints(values.reshape(len(nos), width // 3, 3), "xyz", path, frames=names, lines=np.asarray(nos))
 
 
@@ -355,7 +380,7 @@ def read_keypoints(
         return read_itop_labels_h5(path)
     if suffix == ".npz":
         return read_a2j_predictions(path)
-    first = _text_lines(path)[0].split()
+    first = split_fields(_first_line(_text_lines(path)))
     if first and _is_frame_name(first[0]):
         return read_hands2017(path, num_joints=num_joints)
     return read_uvd_txt(path, num_joints=num_joints, dims=dims)

@@ -19,7 +19,7 @@ import numpy as np
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import DatasetSpec, get_spec
 from a2j.evaluation import metrics
-from a2j.evaluation.predictions import Keypoints, read_keypoints
+from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints
 
 __all__ = ["evaluate", "evaluate_files", "load_uvd", "align", "check_plausible"]
 
@@ -100,11 +100,13 @@ def _checked(spec: DatasetSpec, values: np.ndarray, label: str) -> np.ndarray:
     if values.ndim != 3 or values.shape[1] != spec.num_joints or values.shape[2] not in dims:
         want = f"(N, {spec.num_joints}, {' or '.join(map(str, dims))})"
         raise ValueError(f"{label}: shape {values.shape} does not fit {spec.name}, expected {want}")
-    bad = ~np.isfinite(values)
+    bad = ~np.isfinite(values) | (np.abs(values) > MAX_COORDINATE)
     if bad.any():
         i, k, c = np.argwhere(bad)[0]
         joint = f"joint {k} ({spec.joint_names[k]})"
-        raise ValueError(f"{label}: frame {i} (0-based), {joint}, coordinate {c} is not finite")
+        what = "is not finite" if not np.isfinite(values[i, k, c]) else \
+            f"is {values[i, k, c]:g}, beyond {MAX_COORDINATE:g} (an overflow, not a coordinate)"
+        raise ValueError(f"{label}: frame {i} (0-based), {joint}, coordinate {c} {what}")
     return values
 
 

@@ -3,13 +3,16 @@
 ``compare`` evaluates any number of methods against one ground truth and writes, atomically:
 ``report.md`` (tables like the paper's Tables 2-5), ``results.json`` (every metric dict),
 ``success_rate.png`` (Fig. 8 left; PDJ curve for 2D data), ``per_joint_error.png`` (Fig. 8
-right) and ``mean_error.png``. Methods are sorted best first everywhere.
+right) and ``mean_error.png``: all of them, or (on any failure) none. Methods are sorted best first everywhere.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from a2j.data.specs import DatasetSpec, dataset_names, get_spec
-from a2j.evaluation.predictions import atomic_write
 from a2j.evaluation.protocol import align, evaluate, load_uvd
+from a2j.fileio import atomic_write, umask
 
 __all__ = [
     "MethodResult",
@@ -402,21 +405,43 @@ def compare(
         raise ValueError(f"--highlight {unknown[0]!r} is not one of the methods: {', '.join(r.name for r in results)}")
 
     out = Path(out_dir)
-    paths = {
-        "markdown": out / "report.md",
-        "json": out / "results.json",
-        "curves": out / ("success_rate.png" if _reports_success(spec) else "pdj.png" if spec.is_2d else "ap.png"),
-        "per_joint": out / "per_joint_error.png",
-        "mean_error": out / "mean_error.png",
+    names = {
+        "markdown": "report.md",
+        "json": "results.json",
+        "curves": "success_rate.png" if _reports_success(spec) else "pdj.png" if spec.is_2d else "ap.png",
+        "per_joint": "per_joint_error.png",
+        "mean_error": "mean_error.png",
     }
-    with atomic_write(paths["markdown"], "w") as f:
-        f.write(markdown_report(spec, results, Path(gt_path)))
-    with atomic_write(paths["json"], "w") as f:
-        json.dump({r.name: {"file": str(r.path), **r.metrics} for r in results}, f, indent=1)
-    if spec.map_threshold_mm is not None:
-        plot_group_ap(spec, results, paths["curves"], highlight)
-    else:
-        plot_curves(spec, results, paths["curves"], highlight)
-    plot_per_joint(spec, results, paths["per_joint"], highlight)
-    plot_mean_error(spec, results, paths["mean_error"], highlight)
-    return paths
+    # A report is complete or absent: every part is written into a hidden folder next to ``out``
+    # first, and moved into place only when all of them exist.
+    created = [p for p in (*reversed(out.parents), out) if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+    try:
+        parts = {kind: staging / name for kind, name in names.items()}
+        with atomic_write(parts["markdown"], "w") as f:
+            f.write(markdown_report(spec, results, Path(gt_path)))
+        with atomic_write(parts["json"], "w") as f:
+            json.dump({r.name: {"file": str(r.path), **r.metrics} for r in results}, f, indent=1, allow_nan=False)
+        if spec.map_threshold_mm is not None:
+            plot_group_ap(spec, results, parts["curves"], highlight)
+        else:
+            plot_curves(spec, results, parts["curves"], highlight)
+        plot_per_joint(spec, results, parts["per_joint"], highlight)
+        plot_mean_error(spec, results, parts["mean_error"], highlight)
+        if not out.exists():
+            os.chmod(staging, 0o777 & ~umask())  # mkdtemp makes it 0700
+            os.replace(staging, out)
+        else:
+            for part in parts.values():
+                os.replace(part, out / part.name)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        for folder in reversed(created):  # parents this call made, if still empty
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
+    return {kind: out / name for kind, name in names.items()}

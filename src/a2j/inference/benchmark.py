@@ -324,7 +324,7 @@ def format_table(rows: Sequence[dict], header: bool = True) -> str:
 
 
 def _write_json(path: str | Path, rows: list[dict], args: argparse.Namespace) -> None:
-    from a2j.evaluation.predictions import atomic_write
+    from a2j.fileio import atomic_write
 
     doc = {"rows": rows, "command": "a2j benchmark model", "threads": args.threads,
            "torch": torch.__version__, "cuda": torch.cuda.is_available()}

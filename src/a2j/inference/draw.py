@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 from matplotlib import colormaps
 
-from a2j.evaluation.predictions import atomic_write
+from a2j.fileio import atomic_write
 
 __all__ = ["colorize_depth", "draw_overlay", "write_png"]
 

@@ -7,6 +7,7 @@ half-downloaded dataset learns what is wrong without reading code.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -24,6 +25,7 @@ __all__ = [
     "read_label_lines",
     "existing_files",
     "parse_numbers",
+    "split_fields",
     "finite_depth",
     "check_png_header",
     "MAX_IMAGE_PIXELS",
@@ -164,12 +166,13 @@ def read_label_lines(
     names: list[str] = []
     rests: list[str] = []
     line_numbers: list[int] = []
-    with open(path, encoding="utf-8", errors="replace") as f:
+    # utf-8-sig: a byte-order mark (Windows editors) is not part of the first name
+    with open(path, encoding="utf-8-sig", errors="replace") as f:
         for number, line in enumerate(f, start=1):
             stripped = line.strip()
             if not stripped or stripped.startswith("#"):
                 continue
-            parts = stripped.split(None, 1)
+            parts = _separated(stripped).split(None, 1)
             names.append(parts[0])
             rests.append(parts[1] if len(parts) > 1 else "")
             line_numbers.append(number)
@@ -177,6 +180,24 @@ def read_label_lines(
     if allow_unlabelled and not any(rests):
         return names, None, numbers
     return names, parse_numbers(path, rests, line_numbers, num_values, with_name=True), numbers
+
+
+_CSV_LINE = re.compile(r"[^\s,]+(?:\s*,\s*[^\s,]+)+")
+
+
+def split_fields(line: str) -> list[str]:
+    """The fields of a text line: comma-separated when commas separate every field (CSV), else
+    whitespace-separated. A line mixing both (``1 2 1,5``) keeps ``1,5`` as one field, which is
+    then refused as "not a number" instead of silently read as two values."""
+    text = line.strip()
+    if "," in text and _CSV_LINE.fullmatch(text):
+        return [t.strip() for t in text.split(",")]
+    return text.split()
+
+
+def _separated(text: str) -> str:
+    """``text`` with its fields joined by single spaces (see :func:`split_fields`)."""
+    return " ".join(split_fields(text))
 
 
 def existing_files(root: Path, relative: Sequence[str]) -> np.ndarray:
@@ -197,12 +218,12 @@ def existing_files(root: Path, relative: Sequence[str]) -> np.ndarray:
 def parse_numbers(
     path: Path, rows: Iterable[str], line_numbers: Sequence[int], num_values: int, *, with_name: bool = False
 ) -> np.ndarray:
-    """Whitespace-separated numbers, ``num_values`` per row -> (N, num_values) float64.
+    """Numbers separated by whitespace or commas, ``num_values`` per row -> (N, num_values) float64.
 
     The fast path hands all rows to NumPy's C parser; on failure the rows are scanned once to
     name the first bad line.
     """
-    rows = list(rows)
+    rows = [_separated(r) for r in rows]
     if not rows:
         return np.zeros((0, num_values), dtype=np.float64)
     try:
