@@ -40,9 +40,16 @@ def atomic_write(path: str | Path, mode: str = "wb", *, fsync: bool = False) -> 
 
 
 def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2) -> None:
-    """``value`` as JSON (trailing newline) to ``path`` through :func:`atomic_write`."""
+    """``value`` as standard JSON (trailing newline) to ``path`` through :func:`atomic_write`.
+
+    A NaN or inf is a ValueError naming ``path`` before anything is written: JSON has no such numbers.
+    """
+    try:
+        text = json.dumps(value, indent=indent, allow_nan=False)
+    except ValueError as err:
+        raise ValueError(f"{path}: refusing to write a non-finite number ({err})") from None
     with atomic_write(path, "w") as f:
-        json.dump(value, f, indent=indent)
+        f.write(text)
         f.write("\n")
 
 

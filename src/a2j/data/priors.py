@@ -130,6 +130,24 @@ def _valid(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
+#: Smallest frame side in which an object is looked for: below it no hand or body fits.
+MIN_FRAME_SIDE = 16
+
+
+def _usable_frame(depth: np.ndarray, valid: np.ndarray, name: str, what: str, give: str) -> None:
+    """Refuse a frame that cannot show an object: too small, no depth, or one depth everywhere."""
+    if depth.ndim != 2 or min(depth.shape) < MIN_FRAME_SIDE:
+        shape = "x".join(map(str, depth.shape[::-1]))
+        raise NoPriorError(f"{name}: frame {shape} is too small to hold a {what} (at least "
+                           f"{MIN_FRAME_SIDE}x{MIN_FRAME_SIDE} pixels; {give})")
+    if not valid.any():
+        raise NoPriorError(f"{name}: no valid depth pixel: cannot locate a {what} ({give})")
+    values = depth[valid]
+    if valid.all() and float(values.max()) == float(values.min()):
+        raise NoPriorError(f"{name}: every pixel has depth {float(values[0]):g}: a flat surface, no {what} in "
+                           f"front of it ({give})")
+
+
 def _nearest_region(depth: np.ndarray, smooth: np.ndarray, usable: np.ndarray, slab: float, name: str) -> np.ndarray:
     """(H, W) bool: the connected pixels within ``slab`` behind the nearest usable depth that hold it.
 
@@ -202,8 +220,7 @@ def auto_center(
         raise ValueError(f"{spec.name}: automatic hand centres need intrinsics and the crop cube in the spec")
     depth = np.asarray(depth, dtype=np.float32)
     valid = _valid(depth)
-    if not valid.any():
-        raise NoPriorError(f"{name}: no valid depth pixel: cannot locate a hand (give a centre file)")
+    _usable_frame(depth, valid, name, "hand", "give a centre file")
     smooth = smooth_depth(depth, valid)
     background, planes = background_mask(depth, valid, smooth=smooth)
     usable = valid & ~background if planes and (valid & ~background).any() else valid
@@ -265,8 +282,7 @@ def auto_box(depth: np.ndarray, spec: DatasetSpec, *, margin: float | None = Non
     """
     depth = np.asarray(depth, dtype=np.float32)
     valid = _valid(depth)
-    if not valid.any():
-        raise NoPriorError(f"{name}: no valid depth pixel: cannot find a body (give a box file)")
+    _usable_frame(depth, valid, name, "body", "give a box file")
     background, planes = background_mask(depth, valid)
     fg = valid & ~background if planes else _otsu_foreground(depth, valid)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)

@@ -122,10 +122,16 @@ def read_onnx_metadata(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such ONNX file")
-    proto = onnx.load(str(path), load_external_data=False)
+    try:
+        proto = onnx.load(str(path), load_external_data=False)
+    except Exception as err:  # protobuf's DecodeError and friends: a damaged or non-ONNX file
+        raise ValueError(f"{path}: not a readable ONNX file ({type(err).__name__})") from None
     for entry in proto.metadata_props:
         if entry.key == METADATA_KEY:
-            return json.loads(entry.value)
+            try:
+                return json.loads(entry.value)
+            except json.JSONDecodeError as err:
+                raise ValueError(f"{path}: metadata entry '{METADATA_KEY}' is not JSON ({err})") from None
     raise ValueError(f"{path}: ONNX file has no '{METADATA_KEY}' metadata_props entry; export it with `a2j export`")
 
 
@@ -140,7 +146,11 @@ def onnx_session(path: str | Path, *, threads: int | None = None,
     if threads:
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
-    return ort.InferenceSession(str(path), options, providers=list(providers or ["CPUExecutionProvider"]))
+    try:
+        return ort.InferenceSession(str(path), options, providers=list(providers or ["CPUExecutionProvider"]))
+    except (ort.capi.onnxruntime_pybind11_state.InvalidProtobuf, ort.capi.onnxruntime_pybind11_state.InvalidGraph,
+            ort.capi.onnxruntime_pybind11_state.Fail) as err:  # a damaged file, not a bug of ours
+        raise ValueError(f"{path}: ONNX Runtime cannot load the model ({' '.join(str(err).split())[:200]})") from None
 
 
 def read_torchscript(path: str | Path) -> tuple[torch.jit.ScriptModule, dict]:

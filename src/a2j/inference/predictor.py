@@ -131,6 +131,8 @@ def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame")
     """Raise ValueError when ``depth`` (H, W) is empty or not in ``spec.depth_unit``; returns the valid mask."""
     if depth.ndim != 2:
         raise ValueError(f"{name}: expected an (H, W) depth frame, got shape {depth.shape}")
+    if min(depth.shape) < 16:  # no hand or body fits; a crop of it would still give a (meaningless) pose
+        raise ValueError(f"{name}: frame {depth.shape[1]}x{depth.shape[0]} is too small (at least 16x16 pixels)")
     valid = np.isfinite(depth) & (depth > 0)
     if not valid.any():
         raise ValueError(f"{name}: the frame holds no depth (all pixels 0 or invalid)")
