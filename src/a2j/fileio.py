@@ -33,9 +33,12 @@ def atomic_write(path: str | Path, mode: str = "wb", *, fsync: bool = False) -> 
                 os.fsync(handle.fileno())
         os.chmod(tmp, 0o666 & ~umask())  # mkstemp creates 0600; give the file normal permissions
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(err, OSError) and err.filename is None and err.errno is not None:
+            # a failed write (ENOSPC, EIO) names no file: name the one the user asked for
+            raise type(err)(err.errno, err.strerror, str(path)) from err
         raise
 
 

@@ -435,13 +435,16 @@ def compare(
         else:
             for part in parts.values():
                 os.replace(part, out / part.name)
-    except BaseException:
+    except BaseException as err:
         shutil.rmtree(staging, ignore_errors=True)
         for folder in reversed(created):  # parents this call made, if still empty
             try:
                 folder.rmdir()
             except OSError:
                 break
+        if isinstance(err, OSError) and str(err.filename or "").startswith(str(staging)):
+            # name the file the user asked for, not the hidden staging copy
+            raise type(err)(err.errno, err.strerror, str(out / Path(err.filename).name)) from err
         raise
     shutil.rmtree(staging, ignore_errors=True)
     return {kind: out / name for kind, name in names.items()}
