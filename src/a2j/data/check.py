@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from a2j.data.readers import open_dataset, reader_options
 from a2j.data.readers.base import Reader
+from a2j.data.readers.files import UnknownSplitError
 from a2j.data.stats import frame_selection
 
 __all__ = ["Problem", "CheckReport", "check_dataset", "check_reader"]
@@ -86,9 +87,14 @@ def check_dataset(
 ) -> CheckReport:
     """Open and check one split. A dataset that cannot even be opened gives a report with that problem;
     an unknown dataset name is a usage error (ValueError), not a finding about the folder."""
-    reader_options(name)
+    known = reader_options(name)
+    unknown = sorted(set(options) - set(known))
+    if unknown:  # usage errors, like an unknown dataset name
+        raise ValueError(f"{name}: unknown reader option(s) {', '.join(unknown)}; known: {', '.join(known)}")
     try:
         reader = open_dataset(name, root, split, **options)
+    except UnknownSplitError:
+        raise
     except (ValueError, FileNotFoundError, OSError) as err:
         report = CheckReport(name, split, str(root))
         report.problems.append(Problem(str(root), "open", str(err)))

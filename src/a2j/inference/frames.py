@@ -231,6 +231,8 @@ def _expand(path: Path, png_mode: PngMode) -> list[FrameRef]:
         return [FrameRef(path, i, name) for i, name in enumerate(_itop_names(path))]
     if suffix == ".npy":
         shape = _load_npy(path).shape
+        if len(shape) == 3 and shape[0] == 0:
+            raise ValueError(f"{path}: the stack holds 0 frames")
         if len(shape) == 3:
             return [FrameRef(path, i, f"{path.stem}_{i:06d}") for i in range(shape[0])]
         return [FrameRef(path, None, path.stem)]

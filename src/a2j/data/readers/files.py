@@ -26,6 +26,7 @@ __all__ = [
     "existing_files",
     "parse_numbers",
     "split_fields",
+    "UnknownSplitError",
     "finite_depth",
     "check_png_header",
     "MAX_IMAGE_PIXELS",
@@ -93,10 +94,14 @@ def check_image_size(path: Path, img: np.ndarray, image_size: tuple[int, int] | 
         raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, expected {W}x{H}")
 
 
+class UnknownSplitError(ValueError):
+    """A split name the dataset does not have: a usage error, not a finding about the folder."""
+
+
 def check_split(dataset: str, split: str, splits: Sequence[str]) -> None:
     """Raise ``"<dataset>: unknown split ..."`` unless ``split`` is one of ``splits``."""
     if split not in splits:
-        raise ValueError(f"{dataset}: unknown split {split!r}; expected one of {tuple(splits)}")
+        raise UnknownSplitError(f"{dataset}: unknown split {split!r}; expected one of {tuple(splits)}")
 
 
 def load_mat(path: Path) -> dict[str, np.ndarray]:
