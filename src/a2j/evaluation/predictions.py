@@ -353,13 +353,20 @@ def read_a2j_predictions(path: str | Path) -> Keypoints:
     path = _require_file(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
-            if "uvd" not in npz or "metadata" not in npz:
+            if not hasattr(npz, "files") or "uvd" not in npz or "metadata" not in npz:
                 raise ValueError(f"{path}: not an a2j predictions file (needs arrays 'uvd' and 'metadata')")
             values = np.asarray(npz["uvd"])
             meta = json.loads(str(npz["metadata"]))
             frames = [str(f) for f in npz["frames"]] if "frames" in npz else None
-    except (OSError, json.JSONDecodeError) as err:
+    except ValueError as err:
+        if str(err).startswith(str(path)):
+            raise
         raise ValueError(f"{path}: cannot read as an a2j .npz predictions file ({err})") from None
+    except Exception as err:  # a damaged zip: BadZipFile, zlib.error, EOFError, OSError, ...
+        raise ValueError(f"{path}: cannot read as an a2j .npz predictions file ({type(err).__name__}: "
+                         f"{err})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: array 'metadata' is not a JSON object")
     if meta.get("format") != A2J_FORMAT:
         raise ValueError(f"{path}: metadata field 'format' is {meta.get('format')!r}, expected {A2J_FORMAT!r}")
     values = _check_array(path, values, "array 'uvd'")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -232,7 +233,9 @@ def parse_numbers(
     if not rows:
         return np.zeros((0, num_values), dtype=np.float64)
     try:
-        values = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None)
+        with warnings.catch_warnings():  # an empty row is reported below, by its line
+            warnings.simplefilter("ignore", UserWarning)
+            values = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None)
         # loadtxt drops blank rows silently: the row count must match too.
         if values.shape == (len(rows), num_values):
             return values
