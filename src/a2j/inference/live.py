@@ -93,7 +93,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
     fps counts the whole loop: reading, prediction, drawing and saving).
     """
     from a2j.inference.draw import write_png
-    from a2j.inference.outputs import overlay_image, safe_name
+    from a2j.inference.outputs import check_finite, overlay_image, safe_name
 
     cv2 = None
     if show:
@@ -119,6 +119,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
             if isinstance(depth, ValueError):
                 raise depth
             result = predictor.predict(depth, intrinsics=intrinsics, name=name)
+            check_finite(result, name)  # a NaN pose is skipped like an unusable frame, never drawn
         except ValueError as err:
             if not skip_bad:
                 raise
