@@ -25,7 +25,7 @@ from pathlib import Path
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
            "progress", "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_file",
-           "check_input_dir", "remove_if_empty"]
+           "check_input_dir", "remove_if_empty", "flag_or_positional", "merge_either"]
 
 DATASETS_HELP = "nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom"
 
@@ -98,6 +98,31 @@ def progress() -> argparse.ArgumentParser:
     p = _parent()
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
+
+
+def flag_or_positional(parser: argparse.ArgumentParser, flag: str, *, metavar: str, help: str,
+                       required: bool = True) -> None:
+    """``flag`` (the documented form: ``--out``, ``--checkpoint``), whose value may also come as a
+    positional (the older command lines, e.g. ``a2j export IN OUT``; hidden from the help).
+    :func:`a2j.cli.main` merges the two and enforces ``required``."""
+    dest = flag.lstrip("-").replace("-", "_")
+    parser.add_argument(f"_positional_{dest}", nargs="?", metavar=metavar, help=argparse.SUPPRESS)
+    parser.add_argument(flag, dest=dest, metavar=metavar, help=help + (" (required)" if required else ""))
+    parser.set_defaults(_either=[*(parser.get_default("_either") or []), (dest, flag, required)])
+
+
+def merge_either(args: argparse.Namespace) -> None:
+    """Resolve :func:`flag_or_positional` options in ``args``; a usage error is a ValueError."""
+    for dest, flag, required in getattr(args, "_either", None) or ():
+        positional = getattr(args, f"_positional_{dest}")
+        delattr(args, f"_positional_{dest}")
+        value = getattr(args, dest)
+        if positional is not None and value is not None and positional != value:
+            raise ValueError(f"{flag} given twice ({value!r} and {positional!r})")
+        if positional is not None:
+            setattr(args, dest, positional)
+        if required and getattr(args, dest) is None:
+            raise ValueError(f"the argument {flag} is required")
 
 
 # ---------------------------------------------------------------------------------------- values

@@ -1,4 +1,4 @@
-"""`a2j convert-official IN.pth OUT --dataset NAME`: an authors' released checkpoint → a2j's format."""
+"""`a2j convert-official IN.pth --out OUT --dataset NAME`: an authors' released checkpoint → a2j's format."""
 
 from __future__ import annotations
 
@@ -10,7 +10,9 @@ HELP = "convert an authors' released A2J .pth checkpoint into a2j's .safetensors
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", metavar="IN.pth", help="authors' checkpoint (NYU.pth, ICVL.pth, ..., K2HPD.pth)")
-    parser.add_argument("output", metavar="OUT", help="a2j checkpoint to write (.safetensors)")
+    from a2j.cli import common
+
+    common.flag_or_positional(parser, "--out", metavar="FILE", help="a2j checkpoint to write (.safetensors)")
     parser.add_argument(
         "--dataset", required=True,
         help="dataset the file was trained on (nyu, icvl, hands2017, itop-side, itop-top, k2hpd)",
@@ -21,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.checkpoint import checkpoint_format, load_checkpoint, save_checkpoint
     from a2j.cli import common
 
-    common.check_out_file(args.output, "OUT")
+    common.check_out_file(args.out)
     source = Path(args.input)
     if not source.is_file():
         raise FileNotFoundError(f"checkpoint not found: {source}")
@@ -30,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     model, meta = load_checkpoint(source, dataset=args.dataset)
     if meta.get("preprocessing") != "authors":
         raise ValueError(f"{source}: not an authors' checkpoint (it is an a2j training checkpoint)")
-    out = save_checkpoint(args.output, model, meta)
+    out = save_checkpoint(args.out, model, meta)
     print(
         f"wrote {out}: {meta['architecture']} A2J, {meta['num_joints']} joints, "
         f"{'3D' if meta['depth'] else '2D'}, dataset {meta['dataset']}, input {meta['input_size']}, "

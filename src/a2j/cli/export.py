@@ -1,6 +1,6 @@
 """`a2j export`: a checkpoint to ONNX or TorchScript, decoding included, checked against PyTorch.
 
-    a2j export nyu.safetensors --format onnx nyu.onnx
+    a2j export nyu.safetensors --format onnx --out nyu.onnx
 
 The exported graph maps crops (B, 1, S, S) with a dynamic batch B to ``joints`` (B, K, 3) and
 ``anchor_weights`` (B, A, K); the checkpoint metadata rides along, so ``a2j predict nyu.onnx ...``
@@ -26,7 +26,7 @@ TOLERANCE = 1e-2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth")
-    parser.add_argument("out", help="output file (.onnx or .pt)")
+    common.flag_or_positional(parser, "--out", metavar="FILE", help="output file (.onnx or .pt)")
     parser.add_argument("--format", choices=("onnx", "torchscript"), required=True)
     parser.add_argument("--opset", type=int, default=None, help="ONNX opset (default: the exporter's)")
     parser.add_argument("--legacy-onnx", action="store_true",
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.checkpoint import load_checkpoint
     from a2j.inference.export import check_export, export_model
 
-    common.check_out_file(args.out, "OUT", suffixes=(".onnx",) if args.format == "onnx" else ())
+    common.check_out_file(args.out, suffixes=(".onnx",) if args.format == "onnx" else ())
     torch.manual_seed(0)
     model, meta = load_checkpoint(args.checkpoint, dataset=args.dataset)
     options = {"opset": args.opset, "dynamo": not args.legacy_onnx} if args.format == "onnx" else {}

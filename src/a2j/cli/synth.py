@@ -10,7 +10,9 @@ _DATASETS = ("nyu", "icvl", "msra", "hands2017", "itop-side", "itop-top", "k2hpd
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("out", metavar="OUT", help="output folder (created if missing)")
+    from a2j.cli import common
+
+    common.flag_or_positional(parser, "--out", metavar="DIR", help="output folder (created if missing)")
     parser.add_argument("--dataset", required=True, choices=_DATASETS, help="native layout to write")
     parser.add_argument("--frames", type=int, default=100, help="frames per split (default 100)")
     parser.add_argument("--test-frames", type=int, default=None, help="frames of the test split (default: --frames)")
@@ -26,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.cli import common
     from a2j.data.synth import write_dataset
 
-    common.check_out_dir(args.out, "OUT")
+    common.check_out_dir(args.out)
 
     summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
                             test_frames=args.test_frames, kind=args.kind, progress=not args.quiet)
