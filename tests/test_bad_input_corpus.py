@@ -521,3 +521,21 @@ def test_export_check_failure_removes_the_file(ws, tmp_path, monkeypatch, capsys
     err = capsys.readouterr().err
     assert "differs from PyTorch by 3.5" in err and str(out) in err
     assert not out.exists()
+
+
+def test_train_data_root_is_data_root_override(tmp_path, capsys):
+    """`a2j train --data-root DIR` is shorthand for the override data.root=DIR."""
+    assert main(["train", "--config", "nyu", "--data-root", str(tmp_path), "--print-config"]) == 0
+    assert json.loads(capsys.readouterr().out)["data"]["root"] == str(tmp_path)
+
+
+def test_old_positional_forms_still_read(ws, tmp_path, capsys):
+    """`--out` is the documented flag; the older positional output (and the checkpoint of `a2j test`)
+    still work, and giving both differently is refused."""
+    assert main(["synth", "--dataset", "icvl", "--frames", "1", "--split", "test", "--quiet",
+                 str(tmp_path / "a")]) == 0
+    assert (tmp_path / "a" / "a2j-synth.json").is_file()
+    assert main(["synth", "--dataset", "icvl", "--frames", "1", "--quiet", str(tmp_path / "b"),
+                 "--out", str(tmp_path / "c")]) == 2
+    assert "--out given twice" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
