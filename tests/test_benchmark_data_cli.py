@@ -65,7 +65,5 @@ def test_cli_bad_arguments_and_missing_model_module(monkeypatch, capsys):
 
 def test_model_subcommand_reaches_the_inference_module(capsys):
     pytest.importorskip("a2j.inference.benchmark")
-    with pytest.raises(SystemExit) as exit_info:
-        main(["benchmark", "model", "--help"])
-    assert exit_info.value.code == 0
+    assert main(["benchmark", "model", "--help"]) == 0  # main() returns argparse's exit status
     assert "a2j benchmark model" in capsys.readouterr().out
