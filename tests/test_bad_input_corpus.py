@@ -276,6 +276,10 @@ CASES: dict[str, tuple[int, Callable[[Path, WS], Case]]] = {
                                                  str(t / "frames")], "frames")),
     "live/save-is-file": (2, lambda t, ws: Case(["live", str(ws.nyu_ckpt), "--source", "folder", "--path",
                                                  str(ws.frame), "--save", str(_write(t / "s", "x"))], "s")),
+    "live/no-usable-frame": (2, lambda t, ws: Case(["live", str(ws.nyu_ckpt), "--source", "folder", "--path",
+                                                    str(_npy(t / "in" / "flat.npy", "flat")), "--save",
+                                                    str(t / "overlays")], "no frame could be predicted",
+                                                   [t / "overlays"])),
     # ---- benchmark data
     "benchmark-data/frames-0": (2, lambda t, ws: Case(["benchmark", "data", "--frames", "0"], "--frames")),
     "benchmark-data/json-is-folder": (2, lambda t, ws: Case(["benchmark", "data", "--frames", "1", "--repeats", "1",

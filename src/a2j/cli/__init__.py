@@ -93,6 +93,10 @@ def main(argv: list[str] | None = None) -> int:
         return 141
     except SystemExit as exit_:  # a nested parser (a2j benchmark model) refused its arguments
         return exit_.code if isinstance(exit_.code, int) else 2
+    except ModuleNotFoundError as err:  # an optional dependency (onnx, pyrealsense2, ...) is missing
+        print(f"a2j {args.command}: error: needs the Python package {err.name!r}, which is not installed "
+              "(see the optional extras in README: pip install 'a2j[onnx]', 'a2j[realsense]')", file=sys.stderr)
+        return 1
     except _BAD_INPUT as err:
         print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
         return 2

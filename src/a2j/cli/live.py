@@ -59,4 +59,7 @@ def run(args: argparse.Namespace) -> int:
                                   serial=args.serial)
     stats = run_live(predictor, frames, show=args.show, save=args.save, joint=joint, max_frames=args.max_frames,
                      skip_bad=not args.stop_on_bad)
-    return 0 if stats["frames"] else 1
+    if not stats["frames"]:
+        where = args.path if args.source == "folder" else "the camera"
+        raise ValueError(f"{where}: no frame could be predicted ({stats['skipped']} unusable)")
+    return 0

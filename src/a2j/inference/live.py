@@ -101,9 +101,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
 
         if not _has_gui(cv2):
             raise OSError("--show needs OpenCV with a GUI backend (opencv-python, not -headless); use --save DIR")
-    out = Path(save) if save else None
-    if out:
-        out.mkdir(parents=True, exist_ok=True)
+    out = Path(save) if save else None  # created by the first overlay written (write_png)
     done = skipped = window = 0
     totals = {"read_ms": 0.0, "crop_ms": 0.0, "forward_decode_ms": 0.0}
     start = last = time.perf_counter()
