@@ -9,7 +9,7 @@ Flags (one name per thing, no short aliases):
 
 ``--dataset NAME``   a dataset spec (also: the dataset of an authors' ``.pth`` checkpoint)
 ``--data-root DIR``  a dataset folder in its native layout
-``--checkpoint``     only where the checkpoint is not the command's first positional
+``CHECKPOINT``       the model: the first positional (`a2j test` also takes ``--checkpoint``)
 ``--out PATH``       what the command writes (folder or file, as its help says)
 ``--json FILE``      also write the numbers as JSON
 ``--device DEV``     ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda``, ``cuda:1``
@@ -24,8 +24,8 @@ import os
 from pathlib import Path
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
-           "progress", "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_file",
-           "check_input_dir", "remove_if_empty", "flag_or_positional", "merge_either"]
+           "progress", "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
+           "flag_or_positional", "merge_either"]
 
 DATASETS_HELP = "nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom"
 
@@ -193,16 +193,6 @@ def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tu
     return path
 
 
-def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
-    """A file the command reads: missing -> FileNotFoundError, a folder -> ValueError."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{path}: is a folder, expected a {what}")
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no such {what}")
-    return path
-
-
 def check_input_dir(path: str | os.PathLike, flag: str = "--data-root") -> Path:
     """A folder the command reads: missing -> FileNotFoundError, a file -> ValueError."""
     path = Path(path)
@@ -211,11 +201,3 @@ def check_input_dir(path: str | os.PathLike, flag: str = "--data-root") -> Path:
     if not path.is_dir():
         raise ValueError(f"{flag} {path}: is a file, expected a dataset folder")
     return path
-
-
-def remove_if_empty(path: str | os.PathLike) -> None:
-    """Remove the folder ``path`` if it exists and is empty (a failed run leaves nothing behind)."""
-    try:
-        Path(path).rmdir()
-    except OSError:
-        pass

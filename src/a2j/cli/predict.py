@@ -123,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
         # the messages name the frame already
         print(f"skipped: {message}" if message.startswith(name) else f"skipped {name}: {message}", file=sys.stderr)
     if not results:
-        raise ValueError(f"no frame could be predicted ({len(failures)} unusable)")
+        first = f"; first: {failures[0][1]}" if failures else ""
+        raise ValueError(f"no frame could be predicted ({len(failures)} unusable{first})")
     return 0
 
 

@@ -57,8 +57,8 @@ def run(args: argparse.Namespace) -> int:
     from a2j.fileio import write_json_atomic
     from a2j.training.predict_split import predict_split, resolve_format, write_predictions
 
-    fmt = resolve_format(args.out, args.format)  # fail before the slow part
     common.check_out_file(args.out)
+    fmt = resolve_format(args.out, args.format)  # fail before the slow part
     if args.json:
         common.check_out_file(args.json, "--json")
     common.check_input_dir(args.data_root)
