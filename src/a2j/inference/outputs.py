@@ -99,6 +99,8 @@ def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Se
     path = Path(path)
     uvd = np.stack([r.joints_uvd for r in results])
     has_xyz = all(r.joints_xyz is not None for r in results)
+    for r in results:  # a table with "nan" cells is never written
+        check_finite(r, f"{path}: frame {r.name}")
     if path.suffix.lower() == ".npz":
         buffer = io.BytesIO()
         arrays = {"names": np.array([r.name for r in results]), "joints_uvd": uvd,
