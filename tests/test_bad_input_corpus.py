@@ -543,3 +543,22 @@ def test_old_positional_forms_still_read(ws, tmp_path, capsys):
                  "--out", str(tmp_path / "c")]) == 2
     assert "--out given twice" in capsys.readouterr().err
     assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+
+
+def test_offline_imagenet_weights_is_a_machine_failure(tmp_path, monkeypatch, capsys):
+    """A RuntimeError raised from an OSError (no network for the ImageNet weights) exits 1 in one line."""
+    import urllib.error
+
+    from a2j import cli
+
+    def offline(*args, **kwargs):
+        try:
+            raise urllib.error.URLError("no route to host")
+        except OSError as err:
+            raise RuntimeError("could not load the ImageNet weights resnet18-f37072fd.pth (offline)") from err
+    args = cli.build_parser().parse_args(["predict", "x.safetensors", "y.png", "--out", str(tmp_path / "r")])
+    args._run = offline  # the command's body fails as the backbone loader does offline
+    monkeypatch.setattr(cli.argparse.ArgumentParser, "parse_args", lambda self, argv=None: args)
+    assert cli.main([]) == 1
+    err = capsys.readouterr().err
+    assert "resnet18-f37072fd.pth" in err and "Traceback" not in err

@@ -103,6 +103,11 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
         return 1
+    except RuntimeError as err:
+        if isinstance(err.__cause__, OSError):  # e.g. ImageNet weights offline: the machine, said in one line
+            print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
+            return 1
+        raise  # torch's own errors keep their traceback
 
 
 if __name__ == "__main__":
