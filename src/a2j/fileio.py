@@ -33,16 +33,26 @@ def atomic_write(path: str | Path, mode: str = "wb", *, fsync: bool = False) -> 
                 os.fsync(handle.fileno())
         os.chmod(tmp, 0o666 & ~umask())  # mkstemp creates 0600; give the file normal permissions
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(err, OSError) and err.filename is None and err.errno is not None:
+            # a failed write (ENOSPC, EIO) names no file: name the one the user asked for
+            raise type(err)(err.errno, err.strerror, str(path)) from err
         raise
 
 
 def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2) -> None:
-    """``value`` as JSON (trailing newline) to ``path`` through :func:`atomic_write`."""
+    """``value`` as standard JSON (trailing newline) to ``path`` through :func:`atomic_write`.
+
+    A NaN or inf is a ValueError naming ``path`` before anything is written: JSON has no such numbers.
+    """
+    try:
+        text = json.dumps(value, indent=indent, allow_nan=False)
+    except ValueError as err:
+        raise ValueError(f"{path}: refusing to write a non-finite number ({err})") from None
     with atomic_write(path, "w") as f:
-        json.dump(value, f, indent=indent)
+        f.write(text)
         f.write("\n")
 
 

@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a preset name (see --list-presets) or a YAML/JSON config file")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="dotted overrides, e.g. optim.lr=1e-3 data.root=/data/nyu (unknown keys are errors)")
+    parser.add_argument("--data-root", metavar="DIR", help="the dataset folder: shorthand for data.root=DIR")
     parser.add_argument("--resume", nargs="?", const=True, default=False, metavar="RUN_DIR",
                         help="continue from the run folder's checkpoints/last.ckpt (the config's "
                              "trainer.run_dir, or RUN_DIR with its saved config.json)")
@@ -65,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     if args.list_presets is not None:
         print_presets(None if args.list_presets == "all" else args.list_presets)
         return 0
+    if args.data_root:
+        args.overrides = [*args.overrides, f"data.root={args.data_root}"]
     config = _resolve(args)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=2))

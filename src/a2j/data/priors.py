@@ -56,16 +56,25 @@ def _read_prior_file(path: str | Path, keys: tuple[str, ...], width: int, what: 
     if suffix == ".mat":
         field, values = mat_array(path, key or keys)
     elif suffix == ".npy":
-        field, values = "array", np.load(path, allow_pickle=False)
+        try:
+            field, values = "array", np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as err:
+            raise ValueError(f"{path}: not a readable .npy {what} array ({err})") from None
     else:
         field = "lines"
-        with open(path, encoding="utf-8") as f:
-            lines = f.read().splitlines()
+        try:
+            with open(path, encoding="utf-8-sig") as f:  # -sig: a UTF-8 byte-order mark is not a character
+                lines = f.read().splitlines()
+        except UnicodeDecodeError as err:
+            raise ValueError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
         while lines and not lines[-1].strip():
             lines.pop()
         numbered = [(i, s) for i, s in enumerate(lines, start=1) if not s.lstrip().startswith("#")]
         values = parse_numbers(path, [s for _, s in numbered], [i for i, _ in numbered], width)
-    values = np.asarray(values, dtype=np.float64)
+    values = np.asarray(values)
+    if values.dtype.kind not in "biuf":
+        raise ValueError(f"{path}: field '{field}' holds {values.dtype} values, not numbers")
+    values = values.astype(np.float64)
     if values.ndim == 3 and values.shape[1] == 1:  # V2V's N x 1 x 3
         values = values[:, 0]
     if values.ndim != 2 or values.shape[1] != width:
@@ -124,6 +133,24 @@ _MODE_SAMPLES = 2000  # region pixels the mode search looks at (a grid sample)
 
 def _valid(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
+
+
+#: Smallest frame side in which an object is looked for: below it no hand or body fits.
+MIN_FRAME_SIDE = 16
+
+
+def _usable_frame(depth: np.ndarray, valid: np.ndarray, name: str, what: str, give: str) -> None:
+    """Refuse a frame that cannot show an object: too small, no depth, or one depth everywhere."""
+    if depth.ndim != 2 or min(depth.shape) < MIN_FRAME_SIDE:
+        shape = "x".join(map(str, depth.shape[::-1]))
+        raise NoPriorError(f"{name}: frame {shape} is too small to hold a {what} (at least "
+                           f"{MIN_FRAME_SIDE}x{MIN_FRAME_SIDE} pixels; {give})")
+    if not valid.any():
+        raise NoPriorError(f"{name}: no valid depth pixel: cannot locate a {what} ({give})")
+    values = depth[valid]
+    if valid.all() and float(values.max()) == float(values.min()):
+        raise NoPriorError(f"{name}: every pixel has depth {float(values[0]):g}: a flat surface, no {what} in "
+                           f"front of it ({give})")
 
 
 def _nearest_region(depth: np.ndarray, smooth: np.ndarray, usable: np.ndarray, slab: float, name: str) -> np.ndarray:
@@ -198,8 +225,7 @@ def auto_center(
         raise ValueError(f"{spec.name}: automatic hand centres need intrinsics and the crop cube in the spec")
     depth = np.asarray(depth, dtype=np.float32)
     valid = _valid(depth)
-    if not valid.any():
-        raise NoPriorError(f"{name}: no valid depth pixel: cannot locate a hand (give a centre file)")
+    _usable_frame(depth, valid, name, "hand", "give a centre file")
     smooth = smooth_depth(depth, valid)
     background, planes = background_mask(depth, valid, smooth=smooth)
     usable = valid & ~background if planes and (valid & ~background).any() else valid
@@ -261,8 +287,7 @@ def auto_box(depth: np.ndarray, spec: DatasetSpec, *, margin: float | None = Non
     """
     depth = np.asarray(depth, dtype=np.float32)
     valid = _valid(depth)
-    if not valid.any():
-        raise NoPriorError(f"{name}: no valid depth pixel: cannot find a body (give a box file)")
+    _usable_frame(depth, valid, name, "body", "give a box file")
     background, planes = background_mask(depth, valid)
     fg = valid & ~background if planes else _otsu_foreground(depth, valid)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)

@@ -55,7 +55,8 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
     try:
         import pyrealsense2 as rs
     except ImportError as err:
-        raise RuntimeError("the realsense source needs pyrealsense2: pip install 'a2j[realsense]'") from err
+        # OSError: the machine lacks something (CLI exit status 1), not a bug
+        raise OSError("the realsense source needs pyrealsense2: pip install 'a2j[realsense]'") from err
     if depth_unit not in _UNIT_IN_METRES:
         raise ValueError(f"a RealSense camera gives metric depth; a model in {depth_unit!r} cannot use it")
     pipeline, config = rs.pipeline(), rs.config()
@@ -65,7 +66,7 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
     try:
         profile = pipeline.start(config)
     except RuntimeError as err:
-        raise RuntimeError(f"could not start the RealSense depth stream {width}x{height}@{fps}: {err}") from err
+        raise OSError(f"could not start the RealSense depth stream {width}x{height}@{fps}: {err}") from err
     try:
         scale = profile.get_device().first_depth_sensor().get_depth_scale() / _UNIT_IN_METRES[depth_unit]
         intr = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()
@@ -92,17 +93,15 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
     fps counts the whole loop: reading, prediction, drawing and saving).
     """
     from a2j.inference.draw import write_png
-    from a2j.inference.outputs import overlay_image, safe_name
+    from a2j.inference.outputs import check_finite, overlay_image, safe_name
 
     cv2 = None
     if show:
         import cv2
 
         if not _has_gui(cv2):
-            raise RuntimeError("--show needs OpenCV with a GUI backend (opencv-python, not -headless); use --save DIR")
-    out = Path(save) if save else None
-    if out:
-        out.mkdir(parents=True, exist_ok=True)
+            raise OSError("--show needs OpenCV with a GUI backend (opencv-python, not -headless); use --save DIR")
+    out = Path(save) if save else None  # created by the first overlay written (write_png)
     done = skipped = window = 0
     totals = {"read_ms": 0.0, "crop_ms": 0.0, "forward_decode_ms": 0.0}
     start = last = time.perf_counter()
@@ -118,6 +117,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
             if isinstance(depth, ValueError):
                 raise depth
             result = predictor.predict(depth, intrinsics=intrinsics, name=name)
+            check_finite(result, name)  # a NaN pose is skipped like an unusable frame, never drawn
         except ValueError as err:
             if not skip_bad:
                 raise

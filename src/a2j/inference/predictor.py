@@ -95,7 +95,7 @@ def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None) -> Data
     """The dataset spec with the checkpoint's own crop, normalisation and joint facts applied."""
     name = dataset or meta.get("dataset")
     if not name:
-        raise ValueError("the checkpoint metadata names no dataset; pass dataset= (CLI: --preset)")
+        raise ValueError("the checkpoint metadata names no dataset; pass dataset= (CLI: --dataset)")
     spec = get_spec(str(name))
     changes: dict[str, Any] = {}
     if meta.get("input_size") is not None:
@@ -131,13 +131,19 @@ def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame")
     """Raise ValueError when ``depth`` (H, W) is empty or not in ``spec.depth_unit``; returns the valid mask."""
     if depth.ndim != 2:
         raise ValueError(f"{name}: expected an (H, W) depth frame, got shape {depth.shape}")
+    if min(depth.shape) < 16:  # no hand or body fits; a crop of it would still give a (meaningless) pose
+        raise ValueError(f"{name}: frame {depth.shape[1]}x{depth.shape[0]} is too small (at least 16x16 pixels)")
     valid = np.isfinite(depth) & (depth > 0)
     if not valid.any():
         raise ValueError(f"{name}: the frame holds no depth (all pixels 0 or invalid)")
     lo, hi = _UNIT_RANGE[spec.depth_unit]
     median = float(np.median(depth[valid]))
     unit = _UNIT_HINT[spec.depth_unit]
-    if not lo <= median <= hi or float(depth[valid].max()) > _UNIT_MAX[spec.depth_unit]:
+    largest = float(depth[valid].max())
+    if lo <= median <= hi and largest > _UNIT_MAX[spec.depth_unit]:  # name what is wrong: the maximum
+        raise ValueError(f"{name}: maximum depth {largest:g} is implausible in {unit} (at most "
+                         f"{_UNIT_MAX[spec.depth_unit]:g}; median {median:g}); the frame holds values no sensor gives")
+    if not lo <= median <= hi:
         guess = next((_UNIT_HINT[u] for u, (a, b) in _UNIT_RANGE.items() if u != spec.depth_unit and a <= median <= b),
                      "another unit")
         raise ValueError(

@@ -7,6 +7,8 @@ half-downloaded dataset learns what is wrong without reading code.
 from __future__ import annotations
 
 import os
+import re
+import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -24,14 +26,52 @@ __all__ = [
     "read_label_lines",
     "existing_files",
     "parse_numbers",
+    "split_fields",
+    "UnknownSplitError",
+    "finite_depth",
+    "check_png_header",
+    "MAX_IMAGE_PIXELS",
 ]
+
+#: Largest frame a2j decodes (width x height). Depth sensors give < 2 Mpx; a PNG header claiming
+#: more is a damaged or hostile file, refused before OpenCV allocates for it.
+MAX_IMAGE_PIXELS = 1 << 26
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def finite_depth(depth: np.ndarray) -> np.ndarray:
+    """``depth`` as float32 with every NaN/inf set to 0: a non-finite pixel is "no measurement".
+
+    Float formats (.npy, MSRA .bin, ITOP .h5) can hold NaN where a sensor saw nothing; left in, one
+    such pixel inside a crop turns every joint into NaN.
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    bad = ~np.isfinite(depth)
+    return np.where(bad, np.float32(0.0), depth) if bad.any() else depth
+
+
+def check_png_header(path: Path, head: bytes) -> None:
+    """Refuse a PNG whose IHDR chunk is truncated or claims a zero or oversized image."""
+    if not head.startswith(_PNG_SIGNATURE):
+        return
+    if len(head) < 24 or head[12:16] != b"IHDR":
+        raise ValueError(f"{path}: not a readable image (PNG header truncated or its IHDR chunk missing)")
+    width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if width == 0 or height == 0 or width * height > MAX_IMAGE_PIXELS:
+        raise ValueError(f"{path}: field 'IHDR' claims a {width}x{height} image; a2j reads frames of at most "
+                         f"{MAX_IMAGE_PIXELS} pixels (damaged file?)")
 
 
 def read_image(path: Path) -> np.ndarray:
     """The PNG (or any OpenCV image) as stored: (H, W) or (H, W, C), original dtype."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"{path}: file not found")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    with open(path, "rb") as f:
+        check_png_header(Path(path), f.read(24))
+    try:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except cv2.error as err:  # e.g. a header OpenCV itself refuses
+        raise ValueError(f"{path}: not a readable image ({' '.join(str(err).split())})") from None
     if img is None:
         raise ValueError(f"{path}: not a readable image (corrupt or truncated?)")
     return img
@@ -55,10 +95,14 @@ def check_image_size(path: Path, img: np.ndarray, image_size: tuple[int, int] | 
         raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, expected {W}x{H}")
 
 
+class UnknownSplitError(ValueError):
+    """A split name the dataset does not have: a usage error, not a finding about the folder."""
+
+
 def check_split(dataset: str, split: str, splits: Sequence[str]) -> None:
     """Raise ``"<dataset>: unknown split ..."`` unless ``split`` is one of ``splits``."""
     if split not in splits:
-        raise ValueError(f"{dataset}: unknown split {split!r}; expected one of {tuple(splits)}")
+        raise UnknownSplitError(f"{dataset}: unknown split {split!r}; expected one of {tuple(splits)}")
 
 
 def load_mat(path: Path) -> dict[str, np.ndarray]:
@@ -128,12 +172,13 @@ def read_label_lines(
     names: list[str] = []
     rests: list[str] = []
     line_numbers: list[int] = []
-    with open(path, encoding="utf-8", errors="replace") as f:
+    # utf-8-sig: a byte-order mark (Windows editors) is not part of the first name
+    with open(path, encoding="utf-8-sig", errors="replace") as f:
         for number, line in enumerate(f, start=1):
             stripped = line.strip()
             if not stripped or stripped.startswith("#"):
                 continue
-            parts = stripped.split(None, 1)
+            parts = _separated(stripped).split(None, 1)
             names.append(parts[0])
             rests.append(parts[1] if len(parts) > 1 else "")
             line_numbers.append(number)
@@ -141,6 +186,24 @@ def read_label_lines(
     if allow_unlabelled and not any(rests):
         return names, None, numbers
     return names, parse_numbers(path, rests, line_numbers, num_values, with_name=True), numbers
+
+
+_CSV_LINE = re.compile(r"[^\s,]+(?:\s*,\s*[^\s,]+)+")
+
+
+def split_fields(line: str) -> list[str]:
+    """The fields of a text line: comma-separated when commas separate every field (CSV), else
+    whitespace-separated. A line mixing both (``1 2 1,5``) keeps ``1,5`` as one field, which is
+    then refused as "not a number" instead of silently read as two values."""
+    text = line.strip()
+    if "," in text and _CSV_LINE.fullmatch(text):
+        return [t.strip() for t in text.split(",")]
+    return text.split()
+
+
+def _separated(text: str) -> str:
+    """``text`` with its fields joined by single spaces (see :func:`split_fields`)."""
+    return " ".join(split_fields(text))
 
 
 def existing_files(root: Path, relative: Sequence[str]) -> np.ndarray:
@@ -161,16 +224,18 @@ def existing_files(root: Path, relative: Sequence[str]) -> np.ndarray:
 def parse_numbers(
     path: Path, rows: Iterable[str], line_numbers: Sequence[int], num_values: int, *, with_name: bool = False
 ) -> np.ndarray:
-    """Whitespace-separated numbers, ``num_values`` per row -> (N, num_values) float64.
+    """Numbers separated by whitespace or commas, ``num_values`` per row -> (N, num_values) float64.
 
     The fast path hands all rows to NumPy's C parser; on failure the rows are scanned once to
     name the first bad line.
     """
-    rows = list(rows)
+    rows = [_separated(r) for r in rows]
     if not rows:
         return np.zeros((0, num_values), dtype=np.float64)
     try:
-        values = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None)
+        with warnings.catch_warnings():  # an empty row is reported below, by its line
+            warnings.simplefilter("ignore", UserWarning)
+            values = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None)
         # loadtxt drops blank rows silently: the row count must match too.
         if values.shape == (len(rows), num_values):
             return values
