@@ -19,8 +19,8 @@ from a2j.data.specs import get_spec
 from a2j.data.synth import write_dataset
 from a2j.evaluation.predictions import read_hands2017, read_uvd_txt, write_uvd_txt
 from a2j.evaluation.protocol import evaluate_files
+from a2j.inference.split import SplitPredictions, write_predictions
 from a2j.models import a2j_resnet18, load_official_checkpoint
-from a2j.training.predict_split import SplitPredictions, write_predictions
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom")
     parser.add_argument("--data-root", required=True, help="the dataset folder in its native layout")
     parser.add_argument("--checkpoint", required=True,
-                        help="a2j .safetensors, a Lightning .ckpt from `a2j train`, or the authors' .pth")
+                        help="a2j .safetensors, a Lightning .ckpt from `a2j train`, an exported .onnx / TorchScript "
+                        "file, or the authors' .pth")
     prior = parser.add_mutually_exclusive_group()
     prior.add_argument("--centers", help="hand centre file (e.g. nyu_center_test.mat); default: the usual "
                        "file in the data root, else centres from the labels")
@@ -56,32 +57,17 @@ def _reader_options(items: list[str]) -> dict:
     return options
 
 
-def _dataset_for_loader(name: str) -> str | None:
-    # load_checkpoint checks the checkpoint's dataset against a registered name; a custom
-    # dataset (meta.json) has none, so its checkpoints are loaded unchecked.
-    from a2j.data.specs import get_spec
-
-    try:
-        return get_spec(name).name
-    except ValueError:
-        return None
-
-
 def run(args: argparse.Namespace) -> int:
     import json
 
-    import torch
-
-    from a2j.checkpoint import load_checkpoint
     from a2j.data.readers import open_dataset
     from a2j.evaluation.predictions import atomic_write
     from a2j.evaluation.protocol import evaluate
     from a2j.evaluation.report import format_summary
-    from a2j.training.predict_split import predict_split, resolve_format, write_predictions
+    from a2j.inference.predictor import Predictor
+    from a2j.inference.split import predict_split, resolve_format, write_predictions
 
     fmt = resolve_format(args.out, args.format)  # fail before the slow part
-    device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
-    model, meta = load_checkpoint(args.checkpoint, dataset=_dataset_for_loader(args.dataset), map_location=device)
     options = _reader_options(args.option)
     if args.centers:
         options["centers"] = args.centers
@@ -90,13 +76,19 @@ def run(args: argparse.Namespace) -> int:
     reader = open_dataset(args.dataset, args.data_root, split=args.split, **options)
     if len(reader) == 0:
         raise ValueError(f"{args.data_root}: the {args.split!r} split of {args.dataset} has no frames")
+    # Any checkpoint kind (a2j, Lightning, authors' .pth, exported ONNX/TorchScript); the frames'
+    # facts come from the reader, the crop and normalisation from the checkpoint.
+    predictor = Predictor(args.checkpoint, device=args.device, dataset=args.dataset, batch_size=args.batch_size,
+                          data=reader.spec)
+    meta = predictor.metadata
     prior = getattr(reader, "prior_source", "unknown")
     print(f"a2j test: {len(reader)} frames of {args.dataset}/{args.split}; {meta.get('architecture')} checkpoint, "
           f"{meta.get('preprocessing', 'a2j')} preprocessing at {meta.get('input_size')} px; priors: {prior}")
     if prior == "labels":
         print("a2j test: note: no centre/box file: crops are placed from the ground-truth labels, which makes "
               "the numbers optimistic; pass --centers/--boxes for the published protocol")
-    preds = predict_split(model, meta, reader, batch_size=args.batch_size, num_workers=args.workers, device=device)
+    preds = predict_split(predictor, meta, reader, batch_size=args.batch_size, num_workers=args.workers,
+                          source=args.checkpoint)
     write_predictions(args.out, preds, fmt)
     print(f"a2j test: predictions ({fmt}) written to {args.out}")
     gt = getattr(reader, "joints_uvd", None)

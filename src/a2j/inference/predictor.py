@@ -13,9 +13,7 @@ image pixels and camera coordinates, and the informative anchors (weight > 0.02)
 
 from __future__ import annotations
 
-import dataclasses
 import time
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +24,7 @@ import torch
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, crop_to_image, warp_depth
-from a2j.data.specs import DatasetSpec, get_spec
+from a2j.data.specs import DatasetSpec
 
 __all__ = ["Predictor", "Prediction", "BACKENDS", "backend_for", "check_depth_units", "spec_from_metadata"]
 
@@ -91,40 +89,29 @@ class Prediction:
         }
 
 
-def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None) -> DatasetSpec:
-    """The dataset spec with the checkpoint's own crop, normalisation and joint facts applied."""
-    name = dataset or meta.get("dataset")
-    if not name:
-        raise ValueError("the checkpoint metadata names no dataset; pass dataset= (CLI: --preset)")
-    spec = get_spec(str(name))
-    changes: dict[str, Any] = {}
-    if meta.get("input_size") is not None:
-        changes["input_size"] = int(meta["input_size"])
-    for key in ("mean", "std", "cube_xy", "cube_depth", "depth_scale"):
-        if meta.get(key) is not None:
-            changes[key] = float(meta[key])
-    if meta.get("joint_names") and len(meta["joint_names"]) != spec.num_joints:
-        changes["joint_names"] = tuple(meta["joint_names"])
-        changes["skeleton"] = tuple(tuple(e) for e in meta.get("skeleton") or ())
-    return dataclasses.replace(spec, **changes)
+def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None, *,
+                       source: str | Path = "checkpoint") -> DatasetSpec:
+    """The checkpoint's spec (see :func:`a2j.checkpoint.spec_from_metadata`, the one implementation)."""
+    from a2j.checkpoint import spec_from_metadata as from_metadata
+
+    return from_metadata(meta, dataset=dataset, source=source)
+
+
+# File kind (a2j.checkpoint.file_kind) -> the backend "auto" picks for it.
+_AUTO_BACKEND = {"onnx": "onnxruntime", "torchscript": "torchscript"}
 
 
 def backend_for(path: str | Path, backend: str = "auto") -> str:
-    """The backend that runs ``path``: ``backend`` itself, or for "auto" by file content —
-    ``.onnx`` -> "onnxruntime", a TorchScript archive (``torch.jit.save``) -> "torchscript", else "torch"."""
+    """The backend that runs ``path``: ``backend`` itself, or for "auto" by the file's content —
+    an ONNX model -> "onnxruntime", a TorchScript archive (``torch.jit.save``) -> "torchscript",
+    else "torch" (a2j .safetensors, Lightning .ckpt, authors' .pth)."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; use {', '.join(BACKENDS)}")
     if backend != "auto":
         return backend
-    path = Path(path)
-    if path.suffix.lower() == ".onnx":
-        return "onnxruntime"
-    if zipfile.is_zipfile(path):
-        # torch.save archives (.ckpt, .pth) are zips too; only TorchScript ones hold compiled code
-        with zipfile.ZipFile(path) as archive:
-            if any("/code/" in n or n.endswith("/constants.pkl") for n in archive.namelist()):
-                return "torchscript"
-    return "torch"
+    from a2j.checkpoint import file_kind
+
+    return _AUTO_BACKEND.get(file_kind(path), "torch")
 
 
 def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame") -> np.ndarray:
@@ -154,50 +141,71 @@ class Predictor:
     "torch"), an exported ``.onnx`` (backend "onnxruntime") or TorchScript ``.pt`` ("torchscript");
     the default "auto" picks the backend from the file (:func:`backend_for`).
     ``dataset`` is needed only for the authors' files. ``threshold``: informative-anchor weight.
+    ``data``: the spec of the frames to come (e.g. a reader's, at test time): joints and camera
+    from it, crop and normalisation from the checkpoint; default: all from the checkpoint.
+    ``device``: "auto" (CUDA when available), "cpu", "cuda:1", ...
     """
 
-    def __init__(self, checkpoint: str | Path, device: str = "cpu", backend: str = "auto", *,
+    def __init__(self, checkpoint: str | Path, device: str = "auto", backend: str = "auto", *,
                  dataset: str | None = None, threshold: float = 0.02, batch_size: int = 16,
-                 threads: int | None = None) -> None:
+                 threads: int | None = None, data: DatasetSpec | None = None) -> None:
         self.path = Path(checkpoint)
         if not self.path.is_file():
             raise FileNotFoundError(f"checkpoint not found: {self.path}")
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
         backend = backend_for(self.path, backend)
         self.backend = backend
         self.threshold = threshold
         self.batch_size = max(1, int(batch_size))
         self.last_timing: dict[str, float] = {}
-        if backend == "torch":
-            from a2j.checkpoint import load_checkpoint
-            from a2j.inference.export import DeployedA2J
-
-            model, meta = load_checkpoint(self.path, dataset=dataset, map_location=self.device)
-            self._module = DeployedA2J(model).eval()
-            self._run = self._run_module
-        elif backend == "torchscript":
-            from a2j.inference.export import read_torchscript
-
-            module, meta = read_torchscript(self.path)
-            self._module = module.to(self.device)
-            self._run = self._run_module
-        elif backend == "onnxruntime":
-            from a2j.inference.export import onnx_session, read_onnx_metadata
-
-            meta = read_onnx_metadata(self.path)
-            providers = ["CPUExecutionProvider"]
-            if self.device.type == "cuda":
-                providers.insert(0, "CUDAExecutionProvider")
-            self._session = onnx_session(self.path, threads=threads, providers=providers)
-            self._run = self._run_onnx
-        else:
-            raise ValueError(f"unknown backend {backend!r}; use torch, torchscript or onnxruntime")
+        loader = _LOADERS.get(backend)
+        if loader is None:
+            raise ValueError(f"unknown backend {backend!r}; use {', '.join(_LOADERS)}")
+        self._run, meta = loader(self, dataset, threads)
         self.metadata = meta
-        self.spec = spec_from_metadata(meta, dataset)
-        self.mode = str(meta.get("preprocessing") or "a2j")
+        from a2j.checkpoint import preprocessing_of
+        from a2j.checkpoint import spec_from_metadata as from_metadata
+
+        self.spec = from_metadata(meta, data=data, dataset=dataset, source=self.path)
         from a2j.models.anchors import anchor_grid
 
+        self.mode = preprocessing_of(meta)
         self.anchors = anchor_grid(self.spec.input_size, self.spec.input_size).numpy().astype(np.float64)
+
+    # ------------------------------------------------------------------ backends
+    # Each loader opens the file for one backend -> (run(crops) -> (joints, weights), metadata).
+    def _load_torch(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
+        from a2j.checkpoint import load_checkpoint
+        from a2j.inference.export import DeployedA2J
+
+        model, meta = load_checkpoint(self.path, dataset=dataset, map_location=self.device)
+        self._module = DeployedA2J(model).eval()
+        return self._run_module, meta
+
+    def _load_torchscript(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
+        from a2j.checkpoint import read_exported
+        from a2j.models.a2j import check_finite
+
+        module, meta = read_exported(self.path, "torchscript")
+        check_finite(dict(module.state_dict()), str(self.path))
+        self._module = module.to(self.device)
+        return self._run_module, meta
+
+    def _load_onnx(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
+        from a2j.checkpoint import read_exported
+        from a2j.inference.export import onnx_session
+
+        _, meta = read_exported(self.path, "onnx")
+        providers = ["CPUExecutionProvider"]
+        if self.device.type == "cuda":
+            providers.insert(0, "CUDAExecutionProvider")
+        try:
+            self._session = onnx_session(self.path, threads=threads, providers=providers)
+        except Exception as err:  # onnxruntime raises its own exception types for bad graphs
+            raise ValueError(f"{self.path}: ONNX Runtime cannot load this model: {str(err).splitlines()[0]}") from err
+        return self._run_onnx, meta
 
     # ------------------------------------------------------------------ network
     def _run_module(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,3 +318,11 @@ class Predictor:
                 threshold=self.threshold,
             ))
         return results
+
+
+# backend name -> loader (an unbound Predictor method); a new backend adds one entry here and one in BACKENDS.
+_LOADERS = {
+    "torch": Predictor._load_torch,
+    "torchscript": Predictor._load_torchscript,
+    "onnxruntime": Predictor._load_onnx,
+}

@@ -28,6 +28,7 @@ from a2j.models.config import A2JConfig
 
 __all__ = [
     "A2J",
+    "A2J_ResNet50_Weights",
     "A2JConfig",
     "A2JOutput",
     "a2j_resnet18",
@@ -48,4 +49,8 @@ def __getattr__(name: str) -> Any:
         from a2j.models.official import load_official_checkpoint
 
         return load_official_checkpoint
+    if name == "A2J_ResNet50_Weights":
+        from a2j.models.weights import A2J_ResNet50_Weights
+
+        return A2J_ResNet50_Weights
     raise AttributeError(f"module 'a2j.models' has no attribute {name!r}")

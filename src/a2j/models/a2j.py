@@ -28,6 +28,7 @@ __all__ = [
     "informative_anchors",
     "build_a2j",
     "load_state",
+    "check_finite",
     "a2j_resnet18",
     "a2j_resnet34",
     "a2j_resnet50",
@@ -199,17 +200,34 @@ class A2J(nn.Module):
 
 
 def build_a2j(architecture: str, *, backbone_weights: WeightsEnum | str | None = None, **fields: Any) -> A2J:
-    """Build an A2J by backbone name (``resnet50`` or ``a2j_resnet50``); ``fields`` as ``A2JConfig``."""
+    """Build an A2J by backbone name (``resnet50`` or ``a2j_resnet50``); ``fields`` as ``A2JConfig``
+    (``depth`` defaults to True and ``input_size`` to 176, the paper's hand crop)."""
     fields.setdefault("input_size", 176)
     fields.setdefault("depth", True)
     return A2J(A2JConfig(backbone=architecture.removeprefix("a2j_"), **fields), backbone_weights=backbone_weights)
 
 
-def _a2j(
-    backbone: str, *, num_joints: int, depth: bool, backbone_weights: WeightsEnum | str | None, switches: dict[str, Any]
-) -> A2J:
-    # The one builder behind the public a2j_<backbone> functions (torchvision's pattern).
-    return build_a2j(backbone, num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, **switches)
+def _a2j(backbone: str, *, num_joints: int | None, depth: bool | None, backbone_weights: WeightsEnum | str | None,
+         switches: dict[str, Any], weights: Any = None) -> A2J:
+    # The one builder behind the public a2j_<backbone> functions (torchvision's pattern): the
+    # arguments become an A2JConfig; ``weights`` (an A2J weights enum) fills the dataset's fields
+    # and loads the trained file.
+    if weights is not None:
+        from a2j.models.weights import resolve_a2j_weights
+
+        weights = resolve_a2j_weights(backbone, weights)
+        meta = weights.meta
+        for name, value in (("num_joints", num_joints), ("depth", depth), ("input_size", switches.get("input_size"))):
+            if value is not None and value != meta[name]:
+                raise ValueError(f"{weights}: {name}={value!r} but the weights are for {name}={meta[name]!r}")
+        if backbone_weights is not None:
+            raise ValueError(f"{weights}: pass weights= or backbone_weights=, not both")
+        return weights.load()
+    if num_joints is None:
+        raise ValueError(f"a2j_{backbone}: pass num_joints= (the dataset's joint count) or weights=")
+    config = A2JConfig(backbone=backbone, num_joints=num_joints, depth=True if depth is None else depth,
+                       **{"input_size": 176, **switches})
+    return A2J(config, backbone_weights=backbone_weights)
 
 
 def a2j_resnet18(
@@ -227,10 +245,17 @@ def a2j_resnet34(
 
 
 def a2j_resnet50(
-    *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
+    *, weights: Any = None, num_joints: int | None = None, depth: bool | None = None,
+    backbone_weights: WeightsEnum | str | None = None, **switches: Any,
 ) -> A2J:
-    """A2J on a dilated ResNet-50, the paper's model (switches: the other ``A2JConfig`` fields)."""
-    return _a2j("resnet50", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
+    """A2J on a dilated ResNet-50, the paper's model (switches: the other ``A2JConfig`` fields).
+
+    ``weights``: one of ``a2j.models.A2J_ResNet50_Weights`` (the authors' released models, read
+    from the torch hub cache), which also sets joints, depth mode and input size; the model comes
+    back in eval mode. Without it, a fresh network for ``num_joints`` joints (3D unless ``depth=False``).
+    """
+    return _a2j("resnet50", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights,
+                switches=switches, weights=weights)
 
 
 def a2j_resnet101(
@@ -238,6 +263,14 @@ def a2j_resnet101(
 ) -> A2J:
     """A2J on a dilated ResNet-101 (switches: the other ``A2JConfig`` fields, e.g. input_size)."""
     return _a2j("resnet101", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
+
+
+def check_finite(tensors: dict[str, torch.Tensor], source: str) -> None:
+    """ValueError naming ``source`` and the first tensor holding NaN or infinity: such weights give
+    NaN joints for every frame, so a file with them is refused when read, not when run."""
+    for key, value in tensors.items():
+        if value.is_floating_point() and not value.is_meta and not bool(torch.isfinite(value).all()):
+            raise ValueError(f"{source}: tensor {key!r} holds NaN or infinite values; the file is corrupt")
 
 
 def load_state(model: A2J, state: dict[str, torch.Tensor], source: str) -> None:
@@ -256,6 +289,7 @@ def load_state(model: A2J, state: dict[str, torch.Tensor], source: str) -> None:
             raise ValueError(
                 f"{source}: tensor {key!r} has shape {tuple(value.shape)}, expected {tuple(own[key].shape)}"
             )
+    check_finite(state, source)
     # Cast to the model's dtypes (e.g. half-precision files) before strict loading.
     state = {k: v.to(own[k].dtype) for k, v in state.items()}
     if any(t.is_meta for t in own.values()):

@@ -28,8 +28,9 @@ from pathlib import Path
 
 import torch
 
-from a2j.models.a2j import A2J, build_a2j, load_state
+from a2j.models.a2j import A2J, load_state
 from a2j.models.anchors import ANCHORS_PER_CELL
+from a2j.models.config import A2JConfig
 
 __all__ = [
     "load_official_checkpoint",
@@ -179,6 +180,6 @@ def load_official_checkpoint(path: str | Path, num_joints: int, depth: bool = Tr
         raise ValueError(f"{source}: not an authors' A2J state dict (no 'Backbone.model.*' tensors)")
     backbone, mapped = official_to_a2j(state, num_joints, depth, source=source)
     with torch.device("meta"):  # skip the random init: every tensor comes from the file
-        model = build_a2j(backbone, num_joints=num_joints, depth=depth, input_size=input_size)
+        model = A2J(A2JConfig(backbone=backbone, num_joints=num_joints, depth=depth, input_size=input_size))
     load_state(model, mapped, source)
     return model.eval()

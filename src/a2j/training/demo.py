@@ -185,7 +185,7 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     from a2j.data.readers import open_dataset
     from a2j.evaluation.protocol import evaluate
     from a2j.fileio import write_json_atomic
-    from a2j.training.predict_split import predict_split, write_predictions
+    from a2j.inference.split import predict_split, write_predictions
     from a2j.training.run import train
 
     t_start = time.perf_counter()

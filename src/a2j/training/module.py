@@ -31,15 +31,13 @@ class NonFiniteLossError(RuntimeError):
 
 def resolve_spec(spec: DatasetSpec, config: TrainConfig) -> DatasetSpec:
     """The dataset spec with the config's overrides (input size, normalisation, crop cube)."""
+    from a2j.checkpoint import spec_from_metadata
+
     d = config.data
-    changes: dict[str, Any] = {}
-    if d.input_size:
-        changes["input_size"] = d.input_size
-    for key in ("mean", "std", "cube_xy", "cube_depth"):
-        value = getattr(d, key)
-        if value is not None:
-            changes[key] = value
-    return replace(spec, **changes) if changes else spec
+    # The config's crop facts are metadata-to-be: the one metadata -> spec function applies them.
+    facts = {key: getattr(d, key) for key in ("mean", "std", "cube_xy", "cube_depth")}
+    facts["input_size"] = d.input_size or None
+    return spec_from_metadata(facts, data=spec, source="training config: data")
 
 
 def monitor_for(spec: DatasetSpec, monitor: str = "auto", mode: str = "auto") -> tuple[str, str]:

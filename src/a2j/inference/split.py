@@ -1,14 +1,16 @@
-"""Run a checkpoint over a whole split (what ``a2j test`` and ``a2j demo`` do).
+"""Batch inference over a whole dataset split (what ``a2j test`` and ``a2j demo`` do).
 
-The crop follows the checkpoint: its metadata's input size, normalisation and cube, and its
+The crop follows the checkpoint: its metadata's input size, normalisation, cube and depth-target
+scale (``a2j.checkpoint.spec_from_metadata`` with the reader's spec as the frames' facts), and its
 preprocessing mode ("authors" for the authors' released ``.pth`` files, whose published
-numbers need their crop: clipped box, nearest resize, clamp, mean/std — spec §5).
+numbers need their crop: clipped box, nearest resize, clamp, mean/std — spec §5). The network is
+a PyTorch ``A2J`` or anything with ``run_crops`` (an ``a2j.Predictor``: exported ONNX/TorchScript too).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +21,7 @@ from torch.utils.data import DataLoader
 from a2j.data.specs import DatasetSpec
 from a2j.models.a2j import A2J
 
-__all__ = ["SplitPredictions", "spec_for_checkpoint", "predict_split", "write_predictions", "FORMATS"]
+__all__ = ["SplitPredictions", "predict_split", "write_predictions", "resolve_format", "FORMATS"]
 
 # --format name -> what the file holds
 FORMATS = {
@@ -29,17 +31,6 @@ FORMATS = {
     "a2j-npz": "a2j's own .npz (uvd + frame names + metadata)",
 }
 _BY_SUFFIX = {".txt": "uvd-txt", ".mat": "result-mat", ".npz": "a2j-npz"}
-
-
-def spec_for_checkpoint(spec: DatasetSpec, meta: dict[str, Any]) -> DatasetSpec:
-    """The reader's spec with the crop facts the checkpoint was trained with (input size,
-    mean/std, cube), so that test-time crops match training crops."""
-    changes = {k: meta[k] for k in ("input_size", "mean", "std", "cube_xy", "cube_depth") if meta.get(k) is not None}
-    if int(meta.get("num_joints", spec.num_joints)) != spec.num_joints:
-        raise ValueError(f"checkpoint predicts {meta['num_joints']} joints but {spec.name} has {spec.num_joints}")
-    if bool(meta.get("depth", not spec.is_2d)) == spec.is_2d:
-        raise ValueError(f"checkpoint depth={meta.get('depth')} does not fit {spec.name} (2D: {spec.is_2d})")
-    return replace(spec, **changes)
 
 
 @dataclass
@@ -52,7 +43,7 @@ class SplitPredictions:
 
 
 def predict_split(
-    model: A2J,
+    model: A2J | Any,
     meta: dict[str, Any],
     reader: Sequence[Any],
     *,
@@ -61,35 +52,48 @@ def predict_split(
     device: str | torch.device = "cpu",
     keep_anchors: int = 0,
     progress: bool = True,
+    source: str | Path = "checkpoint",
 ) -> SplitPredictions:
-    """Predict every frame of ``reader`` with ``model`` (crops from the reader's priors)."""
+    """Predict every frame of ``reader`` (crops from the reader's priors) with ``model``: an ``A2J``
+    or an object with ``run_crops(crops (B, 1, S, S)) -> (joints (B, K, C), weights (B, A, K))``."""
     from tqdm import tqdm
 
+    from a2j.checkpoint import preprocessing_of, spec_from_metadata
     from a2j.data.crop import crop_to_image
     from a2j.data.dataset import A2JDataset
     from a2j.training.datamodule import FrameView
 
-    spec = spec_for_checkpoint(reader.spec, meta)
-    mode = str(meta.get("preprocessing", "a2j"))
+    spec = spec_from_metadata(meta, data=reader.spec, source=source)
     view = FrameView(reader, np.arange(len(reader)), spec)
-    dataset = A2JDataset(view, train=False, mode=mode, prior="sample")
+    dataset = A2JDataset(view, train=False, mode=preprocessing_of(meta), prior="sample")
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
-    model = model.to(device).eval()
+    run = model.run_crops if hasattr(model, "run_crops") else _torch_runner(model, device)
     preds, crops, weights = [], [], []
     kept = 0
-    with torch.inference_mode():
-        for batch in tqdm(loader, desc="predict", unit="batch", disable=not progress):
-            out = model(batch["image"].to(device))
-            preds.append(crop_to_image(out.joints.float().cpu(), batch["crop"].double(), size=spec.input_size))
-            crops.append(batch["crop"].double())
-            if kept < keep_anchors:
-                take = min(keep_anchors - kept, out.anchor_logits.shape[0])
-                weights.append(torch.softmax(out.anchor_logits[:take].float(), dim=1).cpu())
-                kept += take
-    uvd = torch.cat(preds).double().numpy()
+    for batch in tqdm(loader, desc="predict", unit="batch", disable=not progress):
+        joints, w = run(batch["image"].numpy())
+        preds.append(crop_to_image(joints.astype(np.float64), batch["crop"].double().numpy(), size=spec.input_size))
+        crops.append(batch["crop"].double().numpy())
+        if kept < keep_anchors:
+            take = min(keep_anchors - kept, len(w))
+            weights.append(w[:take])
+            kept += take
+    uvd = np.concatenate(preds)
     names = list(getattr(reader, "names", [getattr(reader[i], "name", str(i)) for i in range(len(reader))]))
-    return SplitPredictions(uvd, torch.cat(weights).numpy() if weights else None, torch.cat(crops).numpy(),
-                            spec, names)
+    return SplitPredictions(uvd, np.concatenate(weights) if weights else None, np.concatenate(crops), spec, names)
+
+
+def _torch_runner(model: A2J, device: str | torch.device):
+    """crops (B, 1, S, S) NumPy -> (joints (B, K, C), softmax anchor weights (B, A, K)) NumPy float32."""
+    model = model.to(device).eval()
+
+    def run(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        with torch.inference_mode():
+            out = model(torch.from_numpy(crops).to(device))
+            return (out.joints.float().cpu().numpy(),
+                    torch.softmax(out.anchor_logits.float(), dim=1).cpu().numpy())
+
+    return run
 
 
 def resolve_format(path: str | Path, fmt: str = "auto") -> str:
