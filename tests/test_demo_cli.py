@@ -45,6 +45,6 @@ def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
 
     reader = open_dataset("nyu", out / "data", split="test")
     centre = ",".join(f"{v:.3f}" for v in reader.centers[0])
-    assert main(["predict", str(out / "a2j_demo.safetensors"), str(reader.path(0)), "--preset", "nyu",
+    assert main(["predict", str(out / "a2j_demo.safetensors"), str(reader.path(0)), "--dataset", "nyu",
                  "--center", centre, "--out", str(tmp_path / "predict")]) == 0
     assert any((tmp_path / "predict").iterdir())

@@ -484,8 +484,8 @@ def load_checkpoint(
             raise ValueError(f"{path}: a PyTorch file that is neither an a2j Lightning checkpoint nor an authors' A2J")
     else:
         raise ValueError(
-            f"{path}: unknown file type, not a model a2j can read (expected a2j .safetensors, a Lightning .ckpt, an authors' "
-            ".pth, or an exported .onnx / TorchScript file); truncated or corrupt?"
+            f"{path}: unknown file type, not a model a2j can read (expected a2j .safetensors, a Lightning "
+            ".ckpt, an authors' .pth, or an exported .onnx / TorchScript file); truncated or corrupt?"
         )
     return model.to(map_location).eval(), meta
 

@@ -30,13 +30,14 @@ def _numbers(text: str, n: int, what: str):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth, or an exported .onnx")
+    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth (with --dataset), "
+                        "or an exported .onnx / TorchScript file")
     parser.add_argument("inputs", nargs="+", metavar="INPUT", help="depth files or folders of them")
     parser.add_argument("--out", required=True, help="output folder")
     camera = parser.add_mutually_exclusive_group()
-    camera.add_argument("--preset", metavar="DATASET",
-                        help="frames come from this dataset's camera (its intrinsics); also names the dataset "
-                             "of an authors' .pth checkpoint")
+    camera.add_argument("--dataset", metavar="DATASET",
+                        help="the dataset of an authors' .pth checkpoint (they record none); the frames then come "
+                             "from its camera (its intrinsics). a2j checkpoints carry their own")
     camera.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="camera intrinsics in pixels (fy < 0: y up)")
     prior = parser.add_mutually_exclusive_group()
     prior.add_argument("--center", type=lambda t: _numbers(t, 3, "--center"), metavar="U,V,D",
@@ -49,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="auto: onnxruntime for .onnx files, torchscript for exported .pt files, torch otherwise")
     parser.add_argument("--threads", type=int, default=None,
                         help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
-    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
+    parser.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda, cuda:1 ...")
     parser.add_argument("--depth-scale", type=float, default=1.0,
                         help="multiply the frames' values by this first (e.g. 1000 for metres -> mm)")
     parser.add_argument("--png-mode", choices=("auto", "raw", "packed", "gray"), default="auto",
@@ -63,16 +64,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="report unusable frames (wrong units, no object) and go on instead of stopping")
 
 
-def authors_dataset(path: str | Path, preset: str | None) -> str | None:
-    """``--preset`` doubles as the dataset of an authors' checkpoint (they record none)."""
-    return preset if Path(path).suffix.lower() in (".pth", ".tar") else None
-
-
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from a2j.camera import Intrinsics
-    from a2j.data.specs import get_spec
     from a2j.inference.frames import list_frames
     from a2j.inference.outputs import resolve_joint, write_table
     from a2j.inference.predictor import Predictor
@@ -81,12 +76,11 @@ def run(args: argparse.Namespace) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    predictor = Predictor(args.checkpoint, device=args.device, backend=args.backend,
-                          dataset=authors_dataset(args.checkpoint, args.preset), batch_size=args.batch_size,
-                          threads=args.threads)
+    predictor = Predictor(args.checkpoint, device=args.device, backend=args.backend, dataset=args.dataset,
+                          batch_size=args.batch_size, threads=args.threads)
     spec = predictor.spec
-    intrinsics = (Intrinsics.parse(args.intrinsics) if args.intrinsics
-                  else get_spec(args.preset).intrinsics if args.preset else None)
+    # --intrinsics, else the checkpoint's camera (its metadata; an authors' file: --dataset's)
+    intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics else None
     joint = resolve_joint(args.anchor_joint, spec.joint_names)
     refs = list_frames(args.inputs, png_mode=args.png_mode, defer_errors=args.skip_bad)
     priors = None
