@@ -468,9 +468,12 @@ def load_checkpoint(
             if dataset is None:
                 raise ValueError(
                     f"{path}: an authors' A2J checkpoint does not record its dataset; pass dataset= "
-                    "(e.g. 'nyu', 'itop-side', 'k2hpd')"
+                    "(CLI: --dataset; e.g. nyu, itop-side, k2hpd)"
                 )
-            spec = get_spec(dataset)
+            try:
+                spec = get_spec(dataset)
+            except ValueError as err:
+                raise ValueError(f"{path}: {err}") from None
             try:
                 arch, state = official_to_a2j(obj, spec.num_joints, not spec.is_2d, source=str(path))
             except ValueError as err:
