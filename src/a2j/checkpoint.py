@@ -284,6 +284,7 @@ def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> P
     meta["model"] = replace(config, pretrained=False).to_dict()
     meta["model_options"] = {k: getattr(config, k) for k in _OPTION_KEYS}
     meta["input_size"] = config.input_size
+    validate_metadata(meta, path)  # never write a file that a2j would refuse to read
     header = {"a2j_format": FORMAT_VERSION, "a2j_metadata": json.dumps(meta, default=_json_default)}
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
     data = safetensors_bytes(tensors, metadata=header)

@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "benchmark": "benchmark",
     "live": "live",
     "convert-official": "convert_official",
+    "weights": "weights",
 }
 
 
