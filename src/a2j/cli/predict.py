@@ -55,8 +55,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="multiply the frames' values by this first (e.g. 1000 for metres -> mm)")
     parser.add_argument("--png-mode", choices=("auto", "raw", "packed", "gray"), default="auto",
                         help="PNG depth layout (auto: 16-bit raw, NYU's RGB packing, or 8-bit gray)")
-    parser.add_argument("--anchor-joint", default=None, metavar="NAME|INDEX",
-                        help="joint whose informative anchors the overlay shows (default: joint 0)")
+    parser.add_argument("--anchor-joint", "--joint", dest="anchor_joint", default=None, metavar="NAME|INDEX",
+                        help="joint whose informative anchors the overlay and the viewer show (default: joint 0)")
+    parser.add_argument("--rerun", metavar="FILE.rrd", default=None,
+                        help="also log every frame to a Rerun recording (3D viewer; pip install 'a2j[viewer]'): "
+                             "depth, 2D and 3D skeleton, the crop's point cloud, the joint's anchors")
     parser.add_argument("--table", choices=("csv", "npz"), default="csv", help="all-frames file format")
     parser.add_argument("--no-overlay", action="store_true", help="skip the overlay PNGs")
     parser.add_argument("--batch-size", type=int, default=8, help="frames per network call (default: 8)")
@@ -94,6 +97,11 @@ def run(args: argparse.Namespace) -> int:
                              "fits `a2j test`, not the raw depth file)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    viewer = None
+    if args.rerun:
+        from a2j.inference.viewer import RerunViewer
+
+        viewer = RerunViewer(spec, path=args.rerun, joint=joint)
 
     # With --depth-scale the user vouches for the values' unit; without it, 8-bit PNGs are refused for metric models.
     unit = spec.depth_unit if args.depth_scale == 1.0 else None
@@ -101,16 +109,21 @@ def run(args: argparse.Namespace) -> int:
     results, failures = [], []
     bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
     try:
-        _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures)
+        _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
+                    viewer)
     except BaseException:
         bar.leave = False  # clear the bar, so that the error message stands on its own line
         bar.close()
         raise
+    finally:
+        if viewer is not None:
+            viewer.close()
     bar.close()
     if results:
         table = write_table(out / f"predictions.{args.table}", results, spec.joint_names)
         what = "JSON per frame" + ("" if args.no_overlay else ", overlay PNG")
-        print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})")
+        print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})"
+              + (f"; Rerun recording {args.rerun}" if args.rerun else ""))
     for name, message in failures:
         # the messages name the frame already
         print(f"skipped: {message}" if message.startswith(name) else f"skipped {name}: {message}", file=sys.stderr)
@@ -119,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures) -> None:
+def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
+                viewer=None) -> None:
     """Predict ``refs`` chunk by chunk; write each frame's JSON and overlay; collect results / failures."""
     import numpy as np
 
@@ -159,6 +173,8 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
             write_json(out / f"{stem}.json", result.to_dict(spec.joint_names))
             if not args.no_overlay:
                 write_png(out / f"{stem}.png", overlay_image(depth, result, spec, joint))
+            if viewer is not None:
+                viewer.log(depth, result, intrinsics, index=len(results))
             results.append(result)
 
 
