@@ -72,5 +72,5 @@ def test_cli_loop_stops_after_max_frames(setup, tmp_path, capsys):
 
 @pytest.mark.skipif(importlib.util.find_spec("pyrealsense2") is not None, reason="pyrealsense2 installed")
 def test_realsense_without_package_says_how_to_install():
-    with pytest.raises(RuntimeError, match=r"pip install 'a2j\[realsense\]'"):
+    with pytest.raises(OSError, match=r"pip install 'a2j\[realsense\]'"):
         next(realsense_source("mm"))

@@ -81,5 +81,5 @@ def test_missing_rerun_is_one_line(tmp_path, monkeypatch) -> None:
         return real(name, *a, **k)
 
     monkeypatch.setattr(builtins, "__import__", fake)
-    with pytest.raises(RuntimeError, match=r"pip install 'a2j\[viewer\]'"):
+    with pytest.raises(OSError, match=r"pip install 'a2j\[viewer\]'"):
         RerunViewer(get_spec("nyu"), path=tmp_path / "x.rrd")

@@ -1,40 +1,51 @@
-"""`a2j live`: a live loop from a depth camera (RealSense) or a folder replay.
+"""`a2j live`: a live loop from a depth camera (RealSense, Azure Kinect / Orbbec Femto) or a folder replay.
 
     a2j live nyu.safetensors --source folder --path frames/ --save overlays/
     a2j live nyu.safetensors --source realsense --show          # pip install 'a2j[realsense]'
+    a2j live my_hands.onnx --source k4a --rerun                 # pip install 'a2j[k4a,viewer]'
 """
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "live prediction from a RealSense camera or a folder replay; shows/saves overlays, prints FPS"
+HELP = ("live prediction from a RealSense or Azure Kinect / Orbbec Femto camera or a folder replay; shows/saves "
+        "overlays or logs to the Rerun 3D viewer, prints FPS")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="a2j .safetensors / .ckpt / authors' .pth, or an exported .onnx")
-    parser.add_argument("--source", choices=("realsense", "folder"), required=True)
+    parser.add_argument("checkpoint", help="a2j .safetensors / .ckpt / authors' .pth (with --dataset), or an "
+                        "exported .onnx / TorchScript file")
+    parser.add_argument("--source", choices=("realsense", "k4a", "folder"), required=True,
+                        help="realsense (pyrealsense2), k4a (Azure Kinect / Orbbec Femto through pyk4a), or folder")
     parser.add_argument("--path", help="folder (or file) of frames for --source folder")
     parser.add_argument("--loop", action="store_true", help="replay the folder forever")
     parser.add_argument("--show", action="store_true", help="show overlays in a window (q or Esc quits)")
     parser.add_argument("--save", metavar="DIR", help="save overlays as PNG here")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many predicted frames")
-    parser.add_argument("--anchor-joint", default=None, metavar="NAME|INDEX", help="joint whose anchors are drawn")
+    parser.add_argument("--anchor-joint", "--joint", dest="anchor_joint", default=None, metavar="NAME|INDEX",
+                        help="joint whose informative anchors are drawn and shown in the viewer")
+    parser.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd",
+                        help="log every frame to the Rerun 3D viewer: to FILE.rrd, or without a file to a viewer "
+                             "spawned now (pip install 'a2j[viewer]')")
     parser.add_argument("--backend", choices=("auto", "torch", "torchscript", "onnxruntime"), default="auto")
     parser.add_argument("--threads", type=int, default=None,
                         help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda, cuda:1 ...")
     parser.add_argument("--dataset", default=None, help="dataset of an authors' .pth checkpoint")
     parser.add_argument("--depth-scale", type=float, default=1.0, help="folder source: multiply frame values")
     parser.add_argument("--width", type=int, default=640, help="realsense stream width")
     parser.add_argument("--height", type=int, default=480, help="realsense stream height")
-    parser.add_argument("--fps", type=int, default=30, help="realsense stream rate")
+    parser.add_argument("--fps", type=int, default=30, help="camera stream rate (k4a: 5, 15 or 30)")
     parser.add_argument("--serial", default=None, help="realsense device serial number")
+    parser.add_argument("--k4a-device", type=int, default=0, help="k4a device index (default 0)")
+    parser.add_argument("--k4a-mode", default="NFOV_UNBINNED",
+                        help="k4a depth mode: NFOV_UNBINNED (default), NFOV_2X2BINNED, WFOV_2X2BINNED, WFOV_UNBINNED")
     parser.add_argument("--stop-on-bad", action="store_true", help="stop at an unusable frame instead of skipping it")
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.inference.live import folder_source, realsense_source, run_live
+    from a2j.inference.live import folder_source, k4a_source, realsense_source, run_live
     from a2j.inference.outputs import resolve_joint
     from a2j.inference.predictor import Predictor
 
@@ -46,13 +57,24 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     predictor = Predictor(args.checkpoint, device=args.device, backend=args.backend,
                           dataset=args.dataset, threads=args.threads)
+    unit = predictor.spec.depth_unit
     joint = resolve_joint(args.anchor_joint, predictor.spec.joint_names)
     if args.source == "folder":
         frames = folder_source(args.path, loop=args.loop, depth_scale=args.depth_scale,
-                               unit=predictor.spec.depth_unit if args.depth_scale == 1.0 else None)
+                               unit=unit if args.depth_scale == 1.0 else None)
+    elif args.source == "k4a":
+        frames = k4a_source(unit, depth_mode=args.k4a_mode, fps=args.fps, device=args.k4a_device)
     else:
-        frames = realsense_source(predictor.spec.depth_unit, width=args.width, height=args.height, fps=args.fps,
-                                  serial=args.serial)
-    stats = run_live(predictor, frames, show=args.show, save=args.save, joint=joint, max_frames=args.max_frames,
-                     skip_bad=not args.stop_on_bad)
+        frames = realsense_source(unit, width=args.width, height=args.height, fps=args.fps, serial=args.serial)
+    viewer = None
+    if args.rerun is not None:
+        from a2j.inference.viewer import RerunViewer
+
+        viewer = RerunViewer(predictor.spec, path=args.rerun or None, joint=joint)
+    try:
+        stats = run_live(predictor, frames, show=args.show, save=args.save, joint=joint, max_frames=args.max_frames,
+                         skip_bad=not args.stop_on_bad, viewer=viewer)
+    finally:
+        if viewer is not None:
+            viewer.close()
     return 0 if stats["frames"] else 1

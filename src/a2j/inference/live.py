@@ -1,5 +1,6 @@
-"""`a2j live`: predict continuously from a depth camera (Intel RealSense through pyrealsense2)
-or from a folder of frames replayed in order, showing or saving the overlays and printing FPS.
+"""`a2j live`: predict continuously from a depth camera (Intel RealSense through pyrealsense2,
+Azure Kinect / Orbbec Femto through pyk4a) or from a folder of frames replayed in order, showing
+or saving the overlays, logging to the Rerun viewer, and printing FPS.
 
 A source is an iterator of ``(name, depth (H, W) float32, intrinsics or None)``; depth is in
 the model's unit (the RealSense source converts with the device's depth scale). A frame that
@@ -13,7 +14,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from a2j.camera import Intrinsics
 if TYPE_CHECKING:
     from a2j.inference.predictor import Predictor
 
-__all__ = ["folder_source", "realsense_source", "run_live"]
+__all__ = ["folder_source", "realsense_source", "k4a_source", "K4A_DEPTH_MODES", "run_live"]
 
 Frame = tuple[str, np.ndarray | ValueError, Intrinsics | None]
 # The model's depth unit in metres, to convert the camera's raw units (RealSense: depth_scale m/unit).
@@ -55,7 +56,8 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
     try:
         import pyrealsense2 as rs
     except ImportError as err:
-        raise RuntimeError("the realsense source needs pyrealsense2: pip install 'a2j[realsense]'") from err
+        # a missing package or device is the machine's state, not bad input (exit 1, like OSError)
+        raise OSError("the realsense source needs pyrealsense2: pip install 'a2j[realsense]'") from err
     if depth_unit not in _UNIT_IN_METRES:
         raise ValueError(f"a RealSense camera gives metric depth; a model in {depth_unit!r} cannot use it")
     pipeline, config = rs.pipeline(), rs.config()
@@ -65,7 +67,8 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
     try:
         profile = pipeline.start(config)
     except RuntimeError as err:
-        raise RuntimeError(f"could not start the RealSense depth stream {width}x{height}@{fps}: {err}") from err
+        raise OSError(f"no RealSense camera streaming depth {width}x{height}@{fps} (plugged in? serial "
+                      f"{serial or 'any'}): {err}") from err
     try:
         scale = profile.get_device().first_depth_sensor().get_depth_scale() / _UNIT_IN_METRES[depth_unit]
         intr = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()
@@ -83,10 +86,58 @@ def realsense_source(depth_unit: str, *, width: int = 640, height: int = 480, fp
         pipeline.stop()
 
 
+# pyk4a depth modes (Azure Kinect; Orbbec Femto through Orbbec's K4A wrapper): narrow / wide field of view.
+K4A_DEPTH_MODES = ("NFOV_UNBINNED", "NFOV_2X2BINNED", "WFOV_2X2BINNED", "WFOV_UNBINNED")
+
+
+def k4a_source(depth_unit: str, *, depth_mode: str = "NFOV_UNBINNED", fps: int = 30,
+               device: int = 0) -> Iterator[Frame]:
+    """Depth frames from an Azure Kinect or Orbbec Femto (pyk4a), converted to ``depth_unit``.
+
+    The device gives uint16 millimetres; the intrinsics are the depth camera's own calibration
+    (its camera matrix, y down: positive fy). Missing package or SDK, or no device: OSError, one line.
+    """
+    try:
+        import pyk4a
+    except ImportError as err:  # also raised when pyk4a is installed but the K4A SDK (libk4a) is not
+        raise OSError(f"the k4a source needs pyk4a and the Azure Kinect Sensor SDK: pip install 'a2j[k4a]' "
+                      f"({err})") from err
+    if depth_unit not in _UNIT_IN_METRES:
+        raise ValueError(f"an Azure Kinect gives metric depth; a model in {depth_unit!r} cannot use it")
+    if depth_mode not in K4A_DEPTH_MODES:
+        raise ValueError(f"--k4a-mode {depth_mode!r}: use one of {', '.join(K4A_DEPTH_MODES)}")
+    rates = {5: "FPS_5", 15: "FPS_15", 30: "FPS_30"}
+    if fps not in rates:
+        raise ValueError(f"--fps {fps}: an Azure Kinect streams at 5, 15 or 30 fps")
+    camera = pyk4a.PyK4A(pyk4a.Config(color_resolution=pyk4a.ColorResolution.OFF,
+                                      depth_mode=getattr(pyk4a.DepthMode, depth_mode),
+                                      camera_fps=getattr(pyk4a.FPS, rates[fps]), synchronized_images_only=False),
+                         device_id=device)
+    try:
+        camera.start()
+    except Exception as err:  # pyk4a.K4AException: no device, busy, or the SDK cannot open it
+        raise OSError(f"no Azure Kinect / Orbbec Femto device {device} could be opened (plugged in? in use?): "
+                      f"{err}") from err
+    try:
+        k = np.asarray(camera.calibration.get_camera_matrix(pyk4a.CalibrationType.DEPTH), dtype=np.float64)
+        intrinsics = Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2])
+        scale = np.float32(1e-3 / _UNIT_IN_METRES[depth_unit])  # device millimetres -> the model's unit
+        index = 0
+        while True:
+            depth = camera.get_capture().depth
+            if depth is None:
+                continue
+            yield f"k4a_{index:06d}", depth.astype(np.float32) * scale, intrinsics
+            index += 1
+    finally:
+        camera.stop()
+
+
 def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = False, save: str | Path | None = None,
              joint: int = 0, max_frames: int | None = None, skip_bad: bool = True,
-             report_every: float = 1.0, log: Callable[[str], None] = print) -> dict:
-    """Predict frame by frame; overlays shown in a window and/or saved as PNG; FPS printed.
+             report_every: float = 1.0, log: Callable[[str], None] = print, viewer: Any = None) -> dict:
+    """Predict frame by frame; overlays shown in a window and/or saved as PNG, frames logged to
+    ``viewer`` (an ``a2j.inference.viewer.RerunViewer``); FPS printed.
 
     Returns ``{"frames", "skipped", "fps", "read_ms", "crop_ms", "forward_decode_ms"}`` (per-frame means;
     fps counts the whole loop: reading, prediction, drawing and saving).
@@ -129,6 +180,8 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
         totals["read_ms"] += read_ms
         totals["crop_ms"] += predictor.last_timing["crop_ms"]
         totals["forward_decode_ms"] += predictor.last_timing["forward_decode_ms"]
+        if viewer is not None:
+            viewer.log(depth, result, intrinsics, index=done - 1)
         if out or show:
             image = overlay_image(depth, result, predictor.spec, joint)
             if out:

@@ -38,7 +38,8 @@ def _import_rerun():
     try:
         import rerun as rr
     except ImportError as err:
-        raise RuntimeError("the 3D viewer needs the Rerun SDK: pip install 'a2j[viewer]' (rerun-sdk)") from err
+        # a missing optional package is the machine's state, not bad input (exit 1, like OSError)
+        raise OSError("the 3D viewer needs the Rerun SDK: pip install 'a2j[viewer]' (rerun-sdk)") from err
     return rr
 
 
