@@ -155,11 +155,10 @@ def _load_model(args: argparse.Namespace, backbone: str, size: int) -> tuple[tor
     from a2j.models import build_a2j
 
     if args.checkpoint:
-        from a2j.checkpoint import load_checkpoint
-        from a2j.data.specs import get_spec
+        from a2j.checkpoint import load_checkpoint, spec_from_metadata
 
-        model, meta = load_checkpoint(args.checkpoint)
-        spec = dataclasses.replace(get_spec(meta["dataset"]), input_size=int(meta["input_size"]))
+        model, meta = load_checkpoint(args.checkpoint, dataset=getattr(args, "dataset", None))
+        spec = spec_from_metadata(meta, source=args.checkpoint)  # custom-data checkpoints too
         return model.eval(), meta, spec
     spec = _spec_for(size, args.joints)
     torch.manual_seed(0)
