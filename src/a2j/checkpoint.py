@@ -237,7 +237,8 @@ def spec_from_metadata(
             if missing:
                 raise ValueError(
                     f"{source}: checkpoint of dataset {name!r}, which a2j does not know, lacks the metadata "
-                    f"field(s) {', '.join(missing)} needed to use it on frames (re-export it with this a2j version)"
+                    f"field(s) {', '.join(missing)} needed to use it on frames (an older a2j wrote it: `a2j test "
+                    "--dataset custom` takes them from the data; retrain to get a self-contained file)"
                 )
             spec = DatasetSpec(name=name, skeleton=given.pop("skeleton", ()), intrinsics=given.pop("intrinsics", None),
                                **given, **model_facts)
