@@ -144,6 +144,27 @@ def official_pth(w):
     return p
 
 
+def plain_zip(w):
+    import zipfile
+
+    p = w["root"] / "photos.ckpt"
+    with zipfile.ZipFile(p, "w") as z:
+        z.writestr("readme.txt", "not a model")
+    return p
+
+
+def foreign_safetensors(w):
+    p = w["root"] / "foreign.safetensors"
+    p.write_bytes(safetensors_bytes({"w": torch.zeros(2)}, metadata={"format": "pt"}))
+    return p
+
+
+def lightning_without_metadata(w):
+    p = w["root"] / "other.ckpt"
+    torch.save({"state_dict": {f"model.{k}": v for k, v in w["model"].state_dict().items()}, "epoch": 3}, p)
+    return p
+
+
 def frames(w) -> str:
     return str(w["data"] / "depth")
 
@@ -192,6 +213,9 @@ CASES: list[tuple[str, Callable, Callable, tuple[str, ...], str]] = [
     ("preprocessing", lambda w: _with(w, "prep.safetensors", preprocessing="magic"), _test, (), "'preprocessing'"),
     ("skeleton-index", lambda w: _with(w, "skel.safetensors", skeleton=[[0, 99]]), _predict, (), "'skeleton'"),
     ("cube-negative", lambda w: _with(w, "cube.safetensors", cube_xy=-5.0), _predict, (), "'cube_xy'"),
+    ("zip-not-torch", plain_zip, _test, (), "unknown file type"),
+    ("safetensors-not-a2j", foreign_safetensors, _export, (), "a2j_metadata"),
+    ("lightning-not-a2j", lightning_without_metadata, _predict, (), "a2j_metadata"),
     ("nan-weights", nan_weight, _predict, (), "'offset_head.output.weight'"),
     ("inf-weights-lightning", inf_weight_ckpt, _test, (), "'backbone.conv1.weight'"),
     ("corrupt-onnx", corrupt_onnx, _predict, (), "unknown file type"),
