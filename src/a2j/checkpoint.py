@@ -1,16 +1,26 @@
-"""a2j's checkpoint format and a loader for every checkpoint kind a user may hold.
+"""a2j's checkpoint format, one loader for every checkpoint kind, and THE metadata -> spec function.
 
 Format: one ``.safetensors`` file. Tensors = the ``A2J`` state dict; the header's metadata
-holds ``a2j_format`` ("1") and ``a2j_metadata``, a JSON object with at least:
-``architecture`` (resnet18/34/50/101), ``num_joints``, ``depth``, ``dataset``, ``joint_names``,
-``input_size``, ``mean``, ``std``, ``cube_xy``, ``cube_depth``, ``depth_scale``, ``kind``,
-``preprocessing`` ("a2j" | "authors"), ``model`` (the ``A2JConfig`` as a dict; older files have
-``model_options`` with the ablation switches instead) and optionally
-``config`` (the training config). Build it with ``metadata_for``.
+holds ``a2j_format`` ("1") and ``a2j_metadata``, a JSON object (build it with ``metadata_for``)
+with everything a command needs to use the model on frames:
+
+- the network: ``model`` (the ``A2JConfig`` as a dict) and, for older readers, the flat
+  ``architecture``, ``num_joints``, ``depth``, ``input_size``, ``model_options``;
+- the frames: ``dataset``, ``kind`` ("hand" | "body"), ``joint_names``, ``skeleton``,
+  ``intrinsics`` ([fx, fy, cx, cy] or null for 2D data), ``image_size`` [W, H], ``depth_unit``;
+- the crop: ``preprocessing`` ("a2j" | "authors"), ``mean``, ``std``, ``cube_xy``/``cube_depth``
+  (hands, mm) or ``box_margin`` (bodies, px), ``depth_scale`` μ of the depth target μ(Z − θ),
+  whose offset θ follows ``kind``: the crop centre's depth for hands, 0 for bodies;
+- optionally ``config`` (the training config).
+
+``spec_from_metadata`` turns the metadata into the ``DatasetSpec`` every command uses;
+``validate_metadata`` checks it when a file is read or written (a bad field is a ValueError
+naming the file and the field). ``file_kind`` tells a file's kind by parsing it.
 
 ``load_checkpoint`` also reads a Lightning ``.ckpt`` written by ``a2j train`` (``state_dict``
 with ``model.``-prefixed keys plus a plain-dict ``a2j_metadata`` entry) and the authors'
-released ``.pth`` files (``dataset=`` required).
+released ``.pth`` files (``dataset=`` required); ``read_exported`` reads exported ONNX /
+TorchScript files. Weights holding NaN or infinity are refused, naming the tensor.
 """
 
 from __future__ import annotations
