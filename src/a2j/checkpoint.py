@@ -143,11 +143,10 @@ def validate_metadata(meta: Any, source: str | Path = "checkpoint") -> dict[str,
         for e in skeleton
     )):
         raise _bad(source, "skeleton", f"must be a list of [i, j] joint index pairs below {k}")
-    for field in ("input_size",):
-        size = meta.get(field)
-        if size is not None and (isinstance(size, bool) or not isinstance(size, int)
-                                 or not 16 <= size <= MAX_INPUT_SIZE or size % 16):
-            raise _bad(source, field, f"must be a multiple of 16 in 16..{MAX_INPUT_SIZE}, got {size!r}")
+    size = meta.get("input_size")
+    if size is not None and (isinstance(size, bool) or not isinstance(size, int)
+                             or not 16 <= size <= MAX_INPUT_SIZE or size % 16):
+        raise _bad(source, "input_size", f"must be a multiple of 16 in 16..{MAX_INPUT_SIZE}, got {size!r}")
     if meta.get("mean") is not None and not _finite(meta["mean"]):
         raise _bad(source, "mean", f"must be a finite number, got {meta['mean']!r}")
     if meta.get("std") is not None and not (_finite(meta["std"]) and meta["std"] > 0):

@@ -163,14 +163,14 @@ class Predictor:
         loader = _LOADERS.get(backend)
         if loader is None:
             raise ValueError(f"unknown backend {backend!r}; use {', '.join(_LOADERS)}")
-        self._run, meta = loader(self, dataset, threads)
-        self.metadata = meta
         from a2j.checkpoint import preprocessing_of
         from a2j.checkpoint import spec_from_metadata as from_metadata
-
-        self.spec = from_metadata(meta, data=data, dataset=dataset, source=self.path)
         from a2j.models.anchors import anchor_grid
 
+        self._run, meta = loader(self, dataset, threads)
+        self.metadata = meta
+        # the one metadata -> spec function: validated, custom-data checkpoints included
+        self.spec = from_metadata(meta, data=data, dataset=dataset, source=self.path)
         self.mode = preprocessing_of(meta)
         self.anchors = anchor_grid(self.spec.input_size, self.spec.input_size).numpy().astype(np.float64)
 
