@@ -63,3 +63,11 @@ def test_test_and_predict_agree_across_kinds(files) -> None:
     for kind in ("torch", "onnx", "torchscript"):
         np.testing.assert_allclose(tests[kind], tests["safetensors"], atol=0.02, err_msg=kind)
         np.testing.assert_allclose(tables[kind], tables["safetensors"], atol=0.02, err_msg=kind)
+
+
+def test_openvino_ir_and_other_xml(tmp_path) -> None:
+    ir = tmp_path / "model.bin.txt"
+    ir.write_text('<?xml version="1.0"?>\n<net name="Model0" version="11">\n\t<layers>\n')
+    page = tmp_path / "model.xml"
+    page.write_text("<html><body>not a model</body></html>")
+    assert file_kind(ir) == "openvino" and file_kind(page) == "unknown"

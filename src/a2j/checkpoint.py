@@ -306,7 +306,7 @@ def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> P
 
 def checkpoint_format(path: str | Path) -> str:
     """What a file holds, found by parsing it as what it claims to be: "safetensors", "torch"
-    (a ``torch.save`` zip or legacy pickle), "torchscript", "onnx" or "unknown"."""
+    (a ``torch.save`` zip or legacy pickle), "torchscript", "onnx", "openvino" (IR .xml) or "unknown"."""
     return file_kind(path)
 
 
@@ -348,9 +348,25 @@ def file_kind(path: str | Path) -> str:
         if any(n.endswith("data.pkl") for n in names):
             return "torch"
         return "unknown"
+    if head.lstrip()[:1] == b"<" and _is_openvino_ir(path):
+        return "openvino"
     if _is_onnx(path):
         return "onnx"
     return "unknown"
+
+
+def _is_openvino_ir(path: Path) -> bool:
+    # An OpenVINO IR model (.xml) is XML whose root element is <net ...>; its first 4 KiB tell.
+    from xml.etree.ElementTree import ParseError, XMLPullParser
+
+    with open(path, "rb") as f:
+        text = f.read(4096).lstrip()
+    parser = XMLPullParser(events=("start",))
+    try:
+        parser.feed(text)
+        return any(element.tag == "net" for _, element in parser.read_events())
+    except ParseError:
+        return False
 
 
 def _is_legacy_torch(head: bytes) -> bool:
@@ -404,6 +420,9 @@ def _check_metadata(meta: Any, path: Path) -> dict[str, Any]:
     return meta
 
 
+_EXPORTED = {"onnx": "ONNX", "torchscript": "TorchScript", "openvino": "OpenVINO"}
+
+
 def _build(meta: dict[str, Any], path: Path) -> A2J:
     """An A2J (meta device) as the metadata describes; ValueError naming ``path`` and the bad field."""
     config = A2JConfig.from_metadata(meta, source=str(path))
@@ -441,10 +460,10 @@ def load_checkpoint(
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     kind = file_kind(path)
-    if kind in ("onnx", "torchscript"):
+    if kind in _EXPORTED:
         raise ValueError(
-            f"{path}: an exported {'ONNX' if kind == 'onnx' else 'TorchScript'} model; it runs in a2j predict, "
-            "test and live, but this needs the PyTorch checkpoint it was exported from (.safetensors, .ckpt, .pth)"
+            f"{path}: an exported {_EXPORTED[kind]} model; it runs in a2j predict, test and live, but this needs "
+            "the PyTorch checkpoint it was exported from (.safetensors, .ckpt, .pth)"
         )
     if kind == "safetensors":
         meta = read_metadata(path)
