@@ -128,6 +128,19 @@ def validate_metadata(meta: Any, source: str | Path = "checkpoint") -> dict[str,
     k = meta.get("num_joints")
     if k is not None and (isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= 1000):
         raise _bad(source, "num_joints", f"must be an integer in 1..1000, got {k!r}")
+    model = meta.get("model")
+    if model is not None and not isinstance(model, dict):
+        raise _bad(source, "model", f"must be a JSON object (the A2JConfig), got {type(model).__name__}")
+    for flat, nested in (("num_joints", "num_joints"), ("depth", "depth"), ("input_size", "input_size"),
+                         ("architecture", "backbone")):
+        # The network is built from 'model'; the flat copies describe it to readers: they must agree.
+        if model and flat in meta and nested in model:
+            a, b = meta[flat], model[nested]
+            if flat == "architecture" and isinstance(a, str) and isinstance(b, str):
+                a, b = a.removeprefix("a2j_"), b.removeprefix("a2j_")
+            if a != b:
+                raise _bad(source, flat, f"is {meta[flat]!r} but the model config ('model.{nested}') says "
+                           f"{model[nested]!r}")
     k = _num_joints(meta)
     names = meta.get("joint_names")
     if names is not None:
