@@ -122,6 +122,19 @@ def onnx_bad_meta(w):
     return p
 
 
+def onnx_wrong_joint_count(w):
+    # An exported graph of 5 joints whose metadata claims 4 (joint names to match): caught on the first crop.
+    proto = onnx.load(str(w["onnx"]))
+    for entry in proto.metadata_props:
+        if entry.key == "a2j":
+            meta = json.loads(entry.value)
+            meta.update(num_joints=4, joint_names=list("abcd"), skeleton=[], model=None)
+            entry.value = json.dumps({k: v for k, v in meta.items() if v is not None})
+    p = w["root"] / "k4.onnx"
+    p.write_bytes(proto.SerializeToString())
+    return p
+
+
 def onnx_no_meta(w):
     proto = onnx.load(str(w["onnx"]))
     del proto.metadata_props[:]
@@ -224,6 +237,7 @@ CASES: list[tuple[str, Callable, Callable, tuple[str, ...], str]] = [
     ("corrupt-onnx", corrupt_onnx, _predict, (), "unknown file type"),
     ("onnx-bad-std", onnx_bad_meta, _live, (), "'std'"),
     ("onnx-no-metadata", onnx_no_meta, _predict, (), "metadata"),
+    ("onnx-graph-vs-metadata", onnx_wrong_joint_count, _predict, (), "'num_joints'"),
     ("onnx-into-export", lambda w: w["onnx"], _export, (), "exported ONNX"),
     ("custom-lacking-facts", unknown_dataset_lacking_facts, _predict, (), "intrinsics"),
     ("authors-without-dataset", official_pth, _predict, (), "--dataset"),
@@ -247,7 +261,8 @@ def test_bad_checkpoint_is_refused(world, capsys, builder, command, extra, needl
     err = capsys.readouterr().err
     assert code == 2, err
     assert "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1, err
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip() and "%|" not in line]
+    assert len(lines) == 1, err  # one message (a progress bar may stand before it)
     assert path.name in err
     if "authors" in needle or needle.startswith("--"):
         assert needle in err

@@ -576,3 +576,4 @@ def read_exported(path: str | Path, kind: str) -> tuple[Any, dict[str, Any]]:
         except json.JSONDecodeError as err:
             raise ValueError(f"{path}: the '{METADATA_KEY}' metadata is not valid JSON: {err}") from None
     return model, _check_metadata(meta, path)
+

@@ -173,6 +173,10 @@ class Predictor:
         self.spec = from_metadata(meta, data=data, dataset=dataset, source=self.path)
         self.mode = preprocessing_of(meta)
         self.anchors = anchor_grid(self.spec.input_size, self.spec.input_size).numpy().astype(np.float64)
+        # One blank crop through the network now (also a warm-up): a graph that disagrees with its
+        # metadata is refused before any output is written.
+        size = self.spec.input_size
+        self._check_outputs(*self._run(np.zeros((1, 1, size, size), np.float32)))
 
     # ------------------------------------------------------------------ backends
     # Each loader opens the file for one backend -> (run(crops) -> (joints, weights), metadata).
@@ -221,7 +225,20 @@ class Predictor:
         """Network + decoding on normalised crops (B, 1, S, S) -> joints (B, K, 3|2) crop coords, weights (B, A, K)."""
         crops = np.ascontiguousarray(crops, dtype=np.float32)
         parts = [self._run(crops[i : i + self.batch_size]) for i in range(0, len(crops), self.batch_size)]
-        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        joints, weights = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        self._check_outputs(joints, weights)
+        return joints, weights
+
+    def _check_outputs(self, joints: np.ndarray, weights: np.ndarray) -> None:
+        """The network must give what its metadata describes (an exported file's graph and its JSON
+        could disagree): K joints with 3 (3D) or 2 (2D) coordinates, A = len(anchors) weights."""
+        k, c = self.spec.num_joints, 2 if self.spec.is_2d else 3
+        if joints.shape[1:] != (k, c) or weights.shape[1:] != (len(self.anchors), k):
+            raise ValueError(
+                f"{self.path}: the network gives joints {tuple(joints.shape[1:])} and anchor weights "
+                f"{tuple(weights.shape[1:])} per crop, but its metadata describes ({k}, {c}) and "
+                f"({len(self.anchors)}, {k}) (field 'num_joints' / 'depth' / 'input_size')"
+            )
 
     # ------------------------------------------------------------------ frames
     def prepare(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
