@@ -69,6 +69,7 @@ def _meta(dataset: str, file_name: str, published: dict[str, Any]) -> dict[str, 
         "depth_unit": spec.depth_unit,
         "preprocessing": "authors",
         "published": published,
+        "_metrics": {spec.name: published},  # torchvision's key for the published figures
         "file_name": file_name,
         "published_at": dict(PUBLISHED_AT),
         "_docs": "The authors' released ResNet-50 A2J (ICCV 2019); figure from the paper (spec §8).",
