@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from a2j.cli import common
 
@@ -35,14 +34,15 @@ PARENTS = (common.device, common.threads)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth, or an exported .onnx")
+    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth (with --dataset), "
+                        "or an exported .onnx / TorchScript file")
     parser.add_argument("inputs", nargs="+", metavar="INPUT", help="depth files or folders of them")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output folder (created when the first result is written)")
     camera = parser.add_mutually_exclusive_group()
-    camera.add_argument("--dataset", metavar="NAME",
-                        help="frames come from this dataset's camera (its intrinsics); also names the dataset "
-                             "of an authors' .pth checkpoint")
+    camera.add_argument("--dataset", metavar="DATASET",
+                        help="the dataset of an authors' .pth checkpoint (they record none); the frames then come "
+                             "from its camera (its intrinsics). a2j checkpoints carry their own")
     camera.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="camera intrinsics in pixels (fy < 0: y up)")
     prior = parser.add_mutually_exclusive_group()
     prior.add_argument("--center", type=lambda t: _numbers(t, 3, "--center"), metavar="U,V,D",
@@ -57,8 +57,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="multiply the frames' values by this first (e.g. 1000 for metres -> mm)")
     parser.add_argument("--png-mode", choices=("auto", "raw", "packed", "gray"), default="auto",
                         help="PNG depth layout (auto: 16-bit raw, NYU's RGB packing, or 8-bit gray)")
-    parser.add_argument("--anchor-joint", default=None, metavar="NAME|INDEX",
-                        help="joint whose informative anchors the overlay shows (default: joint 0)")
+    parser.add_argument("--anchor-joint", "--joint", dest="anchor_joint", default=None, metavar="NAME|INDEX",
+                        help="joint whose informative anchors the overlay and the viewer show (default: joint 0)")
+    parser.add_argument("--rerun", metavar="FILE.rrd", default=None,
+                        help="also log every frame to a Rerun recording (3D viewer; pip install 'a2j[viewer]'): "
+                             "depth, 2D and 3D skeleton, the crop's point cloud, the joint's anchors")
     parser.add_argument("--table", choices=("csv", "npz"), default="csv", help="all-frames file format")
     parser.add_argument("--no-overlay", action="store_true", help="skip the overlay PNGs")
     parser.add_argument("--batch-size", type=int, default=8, help="frames per network call (default: 8)")
@@ -66,16 +69,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="report unusable frames (wrong units, no object) and go on instead of stopping")
 
 
-def authors_dataset(path: str | Path, dataset: str | None) -> str | None:
-    """``--dataset`` doubles as the dataset of an authors' checkpoint (they record none)."""
-    return dataset if Path(path).suffix.lower() in (".pth", ".tar") else None
-
-
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from a2j.camera import Intrinsics
-    from a2j.data.specs import get_spec
     from a2j.inference.frames import list_frames
     from a2j.inference.outputs import resolve_joint, result_names, write_table
     from a2j.inference.predictor import Predictor
@@ -86,11 +83,10 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     out = common.check_out_dir(args.out)
     predictor = Predictor(args.checkpoint, device=common.resolve_device(args.device), backend=args.backend,
-                          dataset=authors_dataset(args.checkpoint, args.dataset), batch_size=args.batch_size,
-                          threads=args.threads)
+                          dataset=args.dataset, batch_size=args.batch_size, threads=args.threads)
     spec = predictor.spec
-    intrinsics = (Intrinsics.parse(args.intrinsics) if args.intrinsics
-                  else get_spec(args.dataset).intrinsics if args.dataset else None)
+    # --intrinsics, else the checkpoint's camera (its metadata; an authors' file: --dataset's)
+    intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics else None
     joint = resolve_joint(args.anchor_joint, spec.joint_names)
     refs = list_frames(args.inputs, png_mode=args.png_mode, defer_errors=args.skip_bad)
     priors = None
@@ -103,22 +99,32 @@ def run(args: argparse.Namespace) -> int:
                              "input frame, in order; a dataset's prior file listing only its valid or test frames "
                              "fits `a2j test`, not the raw depth file)")
     # The folder is created by the first result written: a run that predicts nothing leaves nothing.
+    viewer = None
+    if args.rerun:
+        from a2j.inference.viewer import RerunViewer
+
+        viewer = RerunViewer(spec, path=args.rerun, joint=joint)
     # With --depth-scale the user vouches for the values' unit; without it, 8-bit PNGs are refused for metric models.
     unit = spec.depth_unit if args.depth_scale == 1.0 else None
     names = result_names(refs)
     results, failures = [], []
     bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
     try:
-        _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures)
+        _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
+                    viewer)
     except BaseException:
         bar.leave = False  # clear the bar, so that the error message stands on its own line
         bar.close()
         raise
+    finally:
+        if viewer is not None:
+            viewer.close()
     bar.close()
     if results:
         table = write_table(out / f"predictions.{args.table}", results, spec.joint_names)
         what = "JSON per frame" + ("" if args.no_overlay else ", overlay PNG")
-        print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})")
+        print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})"
+              + (f"; Rerun recording {args.rerun}" if args.rerun else ""))
     for name, message in failures:
         # the messages name the frame already
         print(f"skipped: {message}" if message.startswith(name) else f"skipped {name}: {message}", file=sys.stderr)
@@ -128,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures) -> None:
+def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
+                viewer=None) -> None:
     """Predict ``refs`` chunk by chunk; write each frame's JSON and overlay; collect results / failures."""
     import numpy as np
 
@@ -172,6 +179,8 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
             write_json(out / f"{stem}.json", result.to_dict(spec.joint_names))
             if not args.no_overlay:
                 write_png(out / f"{stem}.png", overlay_image(depth, result, spec, joint))
+            if viewer is not None:
+                viewer.log(depth, result, intrinsics, index=len(results))
             results.append(result)
 
 

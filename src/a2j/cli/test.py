@@ -31,31 +31,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = _EPILOG
     common.flag_or_positional(parser, "--checkpoint", metavar="CHECKPOINT",
-                              help="a2j .safetensors, a Lightning .ckpt from `a2j train`, or the authors' .pth")
+                              help="a2j .safetensors, a Lightning .ckpt from `a2j train`, an exported .onnx / "
+                              "TorchScript file, or the authors' .pth")
     parser.add_argument("--out", required=True, help="prediction file to write (atomically)")
     parser.add_argument("--format", default="auto", help="uvd-txt, hands2017, result-mat, a2j-npz (see below)")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--workers", type=int, default=2, help="data loader worker processes")
 
 
-def _dataset_for_loader(name: str) -> str | None:
-    # load_checkpoint checks the checkpoint's dataset against a registered name; a custom
-    # dataset (meta.json) has none, so its checkpoints are loaded unchecked.
-    from a2j.data.specs import get_spec
-
-    try:
-        return get_spec(name).name
-    except ValueError:
-        return None
-
-
 def run(args: argparse.Namespace) -> int:
-    from a2j.checkpoint import load_checkpoint
     from a2j.data.readers import open_dataset
     from a2j.evaluation.protocol import evaluate
     from a2j.evaluation.report import format_summary
     from a2j.fileio import write_json_atomic
-    from a2j.training.predict_split import predict_split, resolve_format, write_predictions
+    from a2j.inference.predictor import Predictor
+    from a2j.inference.split import predict_split, resolve_format, write_predictions
 
     common.check_out_file(args.out)
     fmt = resolve_format(args.out, args.format)  # fail before the slow part
@@ -63,18 +53,23 @@ def run(args: argparse.Namespace) -> int:
         common.check_out_file(args.json, "--json")
     common.check_input_dir(args.data_root)
     device = common.resolve_device(args.device)
-    model, meta = load_checkpoint(args.checkpoint, dataset=_dataset_for_loader(args.dataset), map_location=device)
     options = common.parse_options(args.option, args.centers, args.boxes)
     reader = open_dataset(args.dataset, args.data_root, split=args.split, **options)
     if len(reader) == 0:
         raise ValueError(f"{args.data_root}: the {args.split!r} split of {args.dataset} has no frames")
+    # Any checkpoint kind (a2j, Lightning, authors' .pth, exported ONNX/TorchScript); the frames'
+    # facts come from the reader, the crop and normalisation from the checkpoint.
+    predictor = Predictor(args.checkpoint, device=device, dataset=args.dataset, batch_size=args.batch_size,
+                          data=reader.spec)
+    meta = predictor.metadata
     prior = getattr(reader, "prior_source", "unknown")
     print(f"a2j test: {len(reader)} frames of {args.dataset}/{args.split}; {meta.get('architecture')} checkpoint, "
           f"{meta.get('preprocessing', 'a2j')} preprocessing at {meta.get('input_size')} px; priors: {prior}")
     if prior == "labels":
         print("a2j test: note: no centre/box file: crops are placed from the ground-truth labels, which makes "
               "the numbers optimistic; pass --centers/--boxes for the published protocol")
-    preds = predict_split(model, meta, reader, batch_size=args.batch_size, num_workers=args.workers, device=device)
+    preds = predict_split(predictor, meta, reader, batch_size=args.batch_size, num_workers=args.workers,
+                          source=args.checkpoint)
     write_predictions(args.out, preds, fmt)
     print(f"a2j test: predictions ({fmt}) written to {args.out}")
     gt = getattr(reader, "joints_uvd", None)
