@@ -39,24 +39,24 @@ def _table(path: Path) -> tuple[list[str], np.ndarray]:
 
 
 def test_custom_data_journey(tmp_path: Path) -> None:
-    a2j("synth", "data", "--dataset", "custom", "--frames", "8", "--test-frames", "4", "--quiet", cwd=tmp_path)
+    a2j("synth", "--out", "data", "--dataset", "custom", "--frames", "8", "--test-frames", "4", "--quiet", cwd=tmp_path)
     meta_json = json.loads((tmp_path / "data" / "meta.json").read_text())
 
-    a2j("data", "stats", "--dataset", "custom", "--split", "train", "data", "--json", "stats.json",
+    a2j("data", "stats", "--dataset", "custom", "--split", "train", "--data-root", "data", "--json", "stats.json",
         "--no-progress", cwd=tmp_path)
     stats = json.loads((tmp_path / "stats.json").read_text())
     assert stats["std"] > 0
 
-    a2j("train", "--config", "nyu", "data.dataset=custom", "data.root=data", "data.input_size=64",
+    a2j("train", "--config", "nyu", "data.dataset=custom", "data.root=data", "model.input_size=64",
         f"data.mean={stats['mean']}", f"data.std={stats['std']}", "data.batch_size=4", "data.num_workers=0",
-        "data.val_fraction=0.25", "model.architecture=resnet18", "model.pretrained=false", "optim.epochs=1",
+        "data.val_fraction=0.25", "model.backbone=resnet18", "model.pretrained=false", "optim.epochs=1",
         "trainer.run_dir=run", "trainer.accelerator=cpu", "trainer.devices=1", "trainer.progress_bar=false",
         "trainer.tensorboard=false", cwd=tmp_path)
     ckpt = tmp_path / "run" / "best.safetensors"
     assert ckpt.is_file()
 
     out = a2j("test", "--dataset", "custom", "--data-root", "data", "--checkpoint", str(ckpt), "--out", "test.txt",
-              "--metrics-json", "test.json", "--workers", "0", cwd=tmp_path)
+              "--json", "test.json", "--workers", "0", cwd=tmp_path)
     assert "mean error" in out.lower()
     metrics = json.loads((tmp_path / "test.json").read_text())
     assert metrics["num_frames"] == 4 and np.isfinite(metrics["mean_error_mm"])
@@ -74,7 +74,7 @@ def test_custom_data_journey(tmp_path: Path) -> None:
     np.testing.assert_allclose(np.array(first["joints_xyz"])[:, 0], (u - cx) * d / fx, atol=0.01)
     np.testing.assert_allclose(np.array(first["joints_xyz"])[:, 1], (v - cy) * d / fy, atol=0.01)
 
-    a2j("export", str(ckpt), "model.onnx", "--format", "onnx", cwd=tmp_path)
+    a2j("export", str(ckpt), "--format", "onnx", "--out", "model.onnx", cwd=tmp_path)
     a2j("predict", "model.onnx", "data/depth", "--out", "pred_onnx", "--no-overlay", cwd=tmp_path)
     header_onnx, onnx_uvd = _table(tmp_path / "pred_onnx" / "predictions.csv")
     assert header_onnx == header
