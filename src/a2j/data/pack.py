@@ -1,0 +1,306 @@
+"""``a2j data pack``: a dataset read once, written as LitData chunks of what training can read.
+
+Per frame the pack stores only the depth region a training recipe can ever sample (the crop box
+of the frame's prior grown by the recipe's reach, ``a2j.data.reach``), raw in the dataset's unit
+(uint16 for millimetre data, float16 for ITOP's metres, checked lossless), next to the labels,
+the valid mask, the prior, the un-augmented crop and the frame name. Layout of ``OUT``::
+
+    a2j-pack.json     what the pack holds and was made for (format, dataset spec, reach, split,
+                      validation hold-out, frames, skipped frames); written last on completion
+    train/            LitData dataset (index.json + chunk-*.bin): the training frames
+    val/              the validation frames (data.val_fraction / data.val_seed of the recipe)
+
+The validation frames are chosen at pack time with the same deterministic split as unpacked
+training (``a2j.training.datamodule.split_indices``), so a packed run trains and validates on
+the same frames as an unpacked one; training refuses a pack made with another hold-out.
+
+Frames are written in shards of ``shard_frames`` consecutive frames, each one
+``litdata.optimize(mode="append")`` call; ``a2j-pack.json`` lists the finished shards, so an
+interrupted pack re-run with the same arguments skips them (a shard cut short is written again;
+its orphan chunk files are overwritten or ignored: they are not in ``index.json``).
+Unreadable frames are named and left out.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from a2j.data.reach import Reach
+from a2j.data.specs import DatasetSpec
+from a2j.fileio import write_json_atomic
+
+__all__ = ["PACK_FORMAT", "META_FILE", "PackSummary", "pack_dataset", "pack_item", "spec_to_dict",
+           "spec_from_dict", "depth_dtype_for"]
+
+PACK_FORMAT = 1
+META_FILE = "a2j-pack.json"
+_DTYPES = ("uint16", "float16", "float32", "uint8")
+
+
+def spec_to_dict(spec: DatasetSpec) -> dict[str, Any]:
+    """A JSON-able dict of a ``DatasetSpec`` (custom datasets travel with their pack)."""
+    values = asdict(spec)
+    if spec.intrinsics is not None:
+        i = spec.intrinsics
+        values["intrinsics"] = [i.fx, i.fy, i.cx, i.cy]
+    return values
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, list | tuple) else value
+
+
+def spec_from_dict(values: dict[str, Any]) -> DatasetSpec:
+    """Inverse of ``spec_to_dict``."""
+    from a2j.camera import Intrinsics
+
+    known = {f.name for f in fields(DatasetSpec)}
+    kw = {k: _tuples(v) for k, v in values.items() if k in known}
+    if kw.get("intrinsics") is not None:
+        kw["intrinsics"] = Intrinsics(*kw["intrinsics"])
+    return DatasetSpec(**kw)
+
+
+def depth_dtype_for(spec: DatasetSpec) -> str:
+    """The raw storage type of a dataset's depth: 16-bit PNG millimetres -> uint16, ITOP's float16
+    metres -> float16, 8-bit levels -> uint8. Each frame is checked to convert losslessly."""
+    return {"mm": "uint16", "m": "float16", "uint8": "uint8"}[spec.depth_unit]
+
+
+def pack_item(reader, index: int, reach: Reach, dtype: str, crop_mode: str = "a2j") -> dict[str, Any]:
+    """The record of frame ``index`` of ``reader`` (raises for an unusable frame)."""
+    from a2j.data.crop import compute_crop
+    from a2j.data.priors import prior_for
+
+    spec = reader.spec
+    sample = reader[index]
+    depth = sample.load_depth()
+    if depth.ndim != 2:
+        raise ValueError(f"depth frame has shape {depth.shape}, expected (H, W)")
+    H, W = depth.shape
+    prior = prior_for(sample, depth)
+    hand = spec.kind == "hand"
+    # The a2j crop box (never clipped) contains the authors' clipped one: one region serves both modes.
+    crop = compute_crop(spec, center=prior if hand else None, box=None if hand else prior,
+                        intrinsics=sample.intrinsics, mode="a2j", image_size=(W, H))
+    x0, y0, x1, y1 = reach.region(crop, (W, H))
+    region = depth[y0:y1, x0:x1]
+    stored = region.astype(dtype)
+    if not np.array_equal(stored.astype(np.float32), region, equal_nan=True):
+        raise ValueError(f"depth is not exactly representable as {dtype}; re-pack with --depth-dtype float32")
+    K, C = spec.num_joints, 2 if spec.is_2d else 3
+    if sample.joints_uvd is None:
+        joints = np.full((K, C), np.nan)
+    else:
+        joints = np.asarray(sample.joints_uvd, dtype=np.float64)[:, :C]
+    return {
+        "index": int(index),
+        "name": str(sample.name),
+        "depth": np.ascontiguousarray(stored),
+        "region": np.array([x0, y0, x1, y1], np.int32),
+        "frame_size": np.array([W, H], np.int32),
+        "joints_uvd": np.ascontiguousarray(joints),
+        "valid": np.isfinite(joints).all(axis=1),
+        "prior": np.asarray(prior, np.float64),
+        "crop": crop.to_array(),
+    }
+
+
+class _ShardWriter:
+    """The ``fn`` of ``litdata.optimize``: frame index -> record, or None (frame named in a side file)."""
+
+    def __init__(self, open_reader: Callable[[], Any], reach: Reach, dtype: str, skipped_file: Path) -> None:
+        self.open_reader = open_reader
+        self.reach = reach
+        self.dtype = dtype
+        self.skipped_file = skipped_file
+        self._reader = None
+
+    def __call__(self, index: int) -> dict[str, Any] | None:
+        if self._reader is None:
+            self._reader = self.open_reader()
+        try:
+            return pack_item(self._reader, index, self.reach, self.dtype)
+        except (OSError, ValueError, KeyError) as err:  # unreadable / corrupt / unusable frame
+            try:
+                name = self._reader.names[index]
+            except Exception:  # noqa: BLE001 - the name is only for the message
+                name = f"frame {index}"
+            line = json.dumps({"index": int(index), "name": str(name), "error": f"{type(err).__name__}: {err}"})
+            with open(self.skipped_file, "a") as f:  # one short line per write: O_APPEND keeps lines whole
+                f.write(line + "\n")
+            return None
+
+
+@dataclass
+class PackSummary:
+    out: Path
+    frames: dict[str, int] = field(default_factory=dict)     # written frames per half (train/val)
+    skipped: list[dict[str, Any]] = field(default_factory=list)  # {"index", "name", "error"}
+    shards_done: int = 0
+    shards_skipped: int = 0                                  # finished by an earlier run
+    seconds: float = 0.0
+    bytes: int = 0
+
+    def line(self) -> str:
+        total = sum(self.frames.values())
+        parts = ", ".join(f"{k} {v}" for k, v in self.frames.items())
+        resumed = f", {self.shards_skipped} shard(s) from an earlier run" if self.shards_skipped else ""
+        return (f"packed {total} frames ({parts}) into {self.out} ({self.bytes / 1e6:.1f} MB) in "
+                f"{self.seconds:.1f} s{resumed}; {len(self.skipped)} frame(s) skipped")
+
+
+def _folder_bytes(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def pack_dataset(
+    dataset: str,
+    root: str | Path,
+    split: str,
+    out: str | Path,
+    *,
+    reach: Reach,
+    val_fraction: float = 0.0,
+    val_seed: int = 0,
+    reader_options: dict[str, Any] | None = None,
+    recipe: str = "",
+    depth_dtype: str = "auto",
+    shard_frames: int = 1000,
+    chunk_bytes: str = "64MB",
+    compression: str | None = None,
+    num_workers: int = 1,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> PackSummary:
+    """Pack split ``split`` of ``dataset`` at ``root`` into the local folder ``out`` (see module doc).
+
+    Re-running with the same arguments resumes an interrupted pack; other arguments on an
+    existing pack are a ValueError (choose another ``out`` or delete it).
+    """
+    import litdata
+
+    from a2j.data.readers import open_dataset
+    from a2j.training.datamodule import split_indices
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    if "://" in str(out):
+        raise ValueError(f"--out {out}: pack to a local folder, then copy it to object storage "
+                         "(aws s3 sync / gcloud storage rsync); training streams it from there")
+    options = dict(reader_options or {})
+    reader = open_dataset(dataset, root, split=split, **options)
+    if len(reader) == 0:
+        raise ValueError(f"{root}: the {split!r} split of {dataset} has no frames")
+    spec = reader.spec
+    dtype = depth_dtype_for(spec) if depth_dtype == "auto" else depth_dtype
+    if dtype not in _DTYPES:
+        raise ValueError(f"--depth-dtype {depth_dtype!r}: expected auto or one of {', '.join(_DTYPES)}")
+    if shard_frames < 1:
+        raise ValueError(f"shard_frames must be >= 1, got {shard_frames}")
+    train_idx, val_idx = split_indices(len(reader), val_fraction, val_seed)
+    settings = {
+        "format": PACK_FORMAT, "dataset": spec.name, "split": split, "root": str(Path(root).resolve()),
+        "reader_options": {k: str(v) for k, v in options.items()}, "frames_in_split": len(reader),
+        "val_fraction": float(val_fraction), "val_seed": int(val_seed), "reach": reach.to_dict(),
+        "recipe": recipe, "depth_dtype": dtype, "shard_frames": int(shard_frames),
+        "compression": compression, "spec": spec_to_dict(spec),
+    }
+    meta_path = out / META_FILE
+    meta: dict[str, Any] = {"status": "packing", **settings, "shards_done": [], "skipped": []}
+    if meta_path.is_file():
+        old = json.loads(meta_path.read_text())
+        changed = [k for k in settings
+                   if json.dumps(old.get(k), sort_keys=True) != json.dumps(settings[k], sort_keys=True)]
+        if changed:
+            raise ValueError(f"{meta_path}: this folder holds a pack made with other settings ({', '.join(changed)}); "
+                             "choose another --out or delete it")
+        meta = old
+    elif out.exists() and any(out.iterdir()):
+        raise ValueError(f"--out {out}: folder exists and is not an a2j pack; choose a new or empty folder")
+    out.mkdir(parents=True, exist_ok=True)
+    work = out / ".a2j-pack"
+    work.mkdir(exist_ok=True)
+    write_json_atomic(meta_path, meta)
+
+    halves = [("train", train_idx), ("val", val_idx)]
+    shards = [(h, k, idx[k * shard_frames:(k + 1) * shard_frames])
+              for h, idx in halves for k in range(math.ceil(len(idx) / shard_frames))]
+    done = set(meta["shards_done"])
+    summary = PackSummary(out=out, shards_skipped=sum(f"{h}/{k}" in done for h, k, _ in shards))
+
+    def open_reader():
+        return open_dataset(dataset, root, split=split, **options)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(reader), unit="frame", desc=f"pack {spec.name} {split}", dynamic_ncols=True)
+        bar.update(sum(len(i) for h, k, i in shards if f"{h}/{k}" in done))
+    try:
+        for half, k, indices in shards:
+            key = f"{half}/{k}"
+            if key in done:
+                continue
+            skipped_file = work / f"skipped-{half}-{k:05d}.jsonl"
+            skipped_file.write_text("")
+            writer = _ShardWriter(open_reader, reach, dtype, skipped_file)
+            _optimize_shard(litdata, writer, [int(i) for i in indices], out / half, chunk_bytes,
+                            compression, num_workers, skipped_file)
+            meta["skipped"] += [json.loads(x) for x in skipped_file.read_text().splitlines() if x.strip()]
+            meta["shards_done"].append(key)
+            done.add(key)
+            write_json_atomic(meta_path, meta)
+            if bar is not None:
+                bar.update(len(indices))
+    finally:
+        if bar is not None:
+            bar.close()
+
+    counts = {}
+    for half, _ in halves:
+        index_file = out / half / "index.json"
+        counts[half] = _count(index_file) if index_file.is_file() else 0
+    meta.update(status="complete", frames=counts)
+    write_json_atomic(meta_path, meta)
+    summary.frames = counts
+    summary.skipped = meta["skipped"]
+    summary.shards_done = len(shards)
+    summary.seconds = time.perf_counter() - t0
+    summary.bytes = _folder_bytes(out)
+    for s in summary.skipped:
+        log(f"skipped {s['name']}: {s['error']}")
+    return summary
+
+
+def _count(index_file: Path) -> int:
+    return sum(int(c["chunk_size"]) for c in json.loads(index_file.read_text())["chunks"])
+
+
+def _optimize_shard(litdata, writer: _ShardWriter, indices: list[int], out: Path, chunk_bytes: str,
+                    compression: str | None, num_workers: int, skipped_file: Path) -> None:
+    """One shard appended to the LitData dataset ``out``."""
+    kwargs: dict[str, Any] = {}
+    if compression:
+        kwargs["compression"] = compression
+    try:
+        litdata.optimize(writer, indices, str(out), chunk_bytes=chunk_bytes, num_workers=max(1, num_workers),
+                         mode="append", reorder_files=False, keep_data_ordered=True, verbose=False,
+                         start_method="fork" if os.name == "posix" else None, **kwargs)
+    except (RuntimeError, ValueError) as err:
+        # LitData cannot write a shard whose every frame was skipped (no item to infer the
+        # format from); that is not an error of the pack.
+        skipped = sum(1 for x in skipped_file.read_text().splitlines() if x.strip())
+        if skipped < len(indices):
+            raise
+        del err

@@ -1,0 +1,181 @@
+"""Training from a pack (``a2j data pack``): LitData streaming, the same items as unpacked training.
+
+A packed record holds a frame's depth region, its place in the frame, labels and prior.
+``packed_sample`` turns it back into a ``Sample`` whose depth is the frame with the region at
+its place and zeros elsewhere — pixels no crop of the recipe the pack was made for can reach —
+so the unchanged ``A2JDataset`` crop and augmentation code makes the item: bit for bit the item
+the unpacked pipeline makes from the original frame with the same draws.
+
+``PackedDataset`` is a LitData ``StreamingDataset`` (a local folder or ``s3://`` / ``gs://`` URL):
+LitData shuffles (per epoch, seeded), shards across DDP ranks and workers, and its
+``StreamingDataLoader`` saves and restores the position inside an epoch; the augmentation of
+frame i in epoch e is drawn from ``(seed, e, i)``, so a resumed run sees the same items.
+``PackedData`` is what ``A2JDataModule`` uses when ``data.packed`` is set.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from litdata import StreamingDataset
+
+from a2j.data.pack import META_FILE, PACK_FORMAT, spec_from_dict
+from a2j.data.reach import Reach, reach_for
+from a2j.data.specs import DatasetSpec, get_spec
+from a2j.data.types import Sample
+
+__all__ = ["read_pack_meta", "packed_sample", "PackedDataset", "PackedData", "check_reach"]
+
+
+def _join(url: str, name: str) -> str:
+    return url.rstrip("/") + "/" + name
+
+
+def read_pack_meta(url: str) -> dict[str, Any]:
+    """``a2j-pack.json`` of a pack folder or URL (FileNotFoundError / ValueError when it is not a pack)."""
+    if "://" not in url:
+        path = os.path.join(os.path.expanduser(url), META_FILE)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"data.packed={url}: {path} not found (not a folder written by `a2j data pack`)")
+        text = open(path).read()
+    else:
+        from litdata.streaming.fs_provider import _get_fs_provider  # the client LitData streams with
+
+        with tempfile.TemporaryDirectory() as tmp:
+            local = os.path.join(tmp, META_FILE)
+            try:
+                _get_fs_provider(url).download_file(_join(url, META_FILE), local)
+            except Exception as err:  # noqa: BLE001 - any client error: say which file
+                raise FileNotFoundError(f"data.packed={url}: cannot read {_join(url, META_FILE)}: {err}") from None
+            text = open(local).read()
+    meta = json.loads(text)
+    if meta.get("format") != PACK_FORMAT:
+        raise ValueError(f"data.packed={url}: {META_FILE} field 'format' is {meta.get('format')!r}, this a2j reads "
+                         f"format {PACK_FORMAT}: re-pack with `a2j data pack`")
+    if meta.get("status") != "complete":
+        raise ValueError(f"data.packed={url}: the pack is incomplete ({META_FILE} field 'status' is "
+                         f"{meta.get('status')!r}); re-run the same `a2j data pack` command to finish it")
+    return meta
+
+
+def frame_from_region(region_depth: np.ndarray, region: np.ndarray, frame_size: np.ndarray) -> np.ndarray:
+    """(H, W) float32 frame: the stored region at its place, 0 (no measurement) elsewhere."""
+    W, H = (int(v) for v in frame_size)
+    x0, y0, x1, y1 = (int(v) for v in region)
+    depth = np.zeros((H, W), np.float32)  # calloc: only the region's pages are touched
+    depth[y0:y1, x0:x1] = region_depth
+    return depth
+
+
+def packed_sample(record: dict[str, Any], spec: DatasetSpec) -> Sample:
+    """A packed record -> ``Sample`` (prior attached, depth loaded from the region)."""
+    depth = frame_from_region(record["depth"], record["region"], record["frame_size"])
+    hand = spec.kind == "hand"
+    prior = np.asarray(record["prior"], np.float64)
+    joints = np.asarray(record["joints_uvd"], np.float64)
+    return Sample(name=str(record["name"]), spec=spec, _loader=lambda: depth, joints_uvd=joints,
+                  intrinsics=spec.intrinsics, center=prior if hand else None, box=None if hand else prior)
+
+
+class _Slot(Sequence[Sample]):
+    """The one-frame "reader" ``A2JDataset`` reads: whatever sample was put in last."""
+
+    def __init__(self, spec: DatasetSpec, n: int) -> None:
+        self.spec, self.n, self.sample = spec, n, None
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, index):  # type: ignore[override]
+        return self.sample
+
+
+class PackedDataset(StreamingDataset):
+    """A LitData ``StreamingDataset`` over one half of a pack whose items are ``A2JDataset`` items.
+
+    ``spec`` (the resolved training spec), ``train``/``augment``/``mode`` as ``A2JDataset``;
+    ``seed`` fixes both LitData's shuffle and the augmentation draws (frame i, epoch e).
+    ``index`` in an item is the frame's index in the packed split.
+    """
+
+    def __init__(self, input_dir: str, *, spec: DatasetSpec, frames_in_split: int, train: bool, augment=None,
+                 mode: str = "a2j", seed: int = 0, shuffle: bool = False, drop_last: bool | None = None,
+                 **streaming: Any) -> None:
+        from a2j.data.dataset import A2JDataset
+
+        super().__init__(input_dir, shuffle=shuffle, seed=seed, drop_last=drop_last, **streaming)
+        self.spec = spec
+        # prior="sample": the stored prior (the reader's, as unpacked training uses).
+        self.items = A2JDataset(_Slot(spec, frames_in_split), train=train, augment=augment, mode=mode,
+                                prior="sample", seed=seed)
+
+    def __getitem__(self, index: Any) -> dict:
+        record = super().__getitem__(index)
+        self.items.reader.sample = packed_sample(record, self.spec)
+        self.items.set_epoch(self.current_epoch)
+        return self.items[int(record["index"])]
+
+
+def check_reach(url: str, meta: dict[str, Any], need: Reach, spec: DatasetSpec) -> None:
+    """ValueError (saying to re-pack) when the training recipe reads beyond the packed regions."""
+    stored = Reach(**meta["reach"])
+    problems = need.exceeds(stored)
+    packed_cube = meta["spec"].get("cube_xy")
+    if spec.cube_xy is not None and packed_cube is not None and spec.cube_xy > packed_cube + 1e-9:
+        problems.append(f"data.cube_xy {spec.cube_xy:g} mm > {packed_cube:g} mm")
+    if problems:
+        raise ValueError(f"data.packed={url}: this recipe reads beyond the packed regions ({'; '.join(problems)}); "
+                         f"{META_FILE} field 'reach' is {meta['reach']}: re-pack with `a2j data pack` for this "
+                         "recipe (same --config and overrides as a2j train)")
+
+
+class PackedData:
+    """Training and validation loaders from ``config.data.packed`` (checked against the recipe)."""
+
+    def __init__(self, config) -> None:
+        from a2j.training.datamodule import augment_config
+        from a2j.training.module import resolve_spec
+
+        d = config.data
+        self.cfg, self.url = config, d.packed
+        meta = read_pack_meta(d.packed)
+        self.meta = meta
+        base = spec_from_dict(meta["spec"])
+        if d.dataset != "custom" and get_spec(d.dataset).name != base.name:
+            raise ValueError(f"data.packed={d.packed}: the pack holds {base.name} ({META_FILE} field 'dataset'), "
+                             f"but data.dataset is {d.dataset}")
+        for key in ("val_fraction", "val_seed"):
+            if abs(float(meta[key]) - float(getattr(d, key))) > 1e-12:
+                raise ValueError(f"data.packed={d.packed}: packed with {key}={meta[key]} ({META_FILE} field "
+                                 f"{key!r}), but data.{key}={getattr(d, key)}: set data.{key}={meta[key]} or re-pack")
+        if d.max_frames > 0:
+            raise ValueError("data.max_frames does not apply to a packed set; use trainer.limit_train_batches")
+        self.spec = resolve_spec(base, config)
+        self.augment = augment_config(config)
+        check_reach(d.packed, meta, reach_for(self.augment, d.preprocessing), self.spec)
+        self.train_indices = np.arange(int(meta["frames"]["train"]))
+        self.val_indices = np.arange(int(meta["frames"]["val"]))
+        if len(self.train_indices) == 0:
+            raise ValueError(f"data.packed={d.packed}: the pack has no training frames")
+
+    def dataset(self, half: str, train: bool) -> PackedDataset:
+        d = self.cfg.data
+        return PackedDataset(
+            _join(self.url, half), spec=self.spec, frames_in_split=int(self.meta["frames_in_split"]), train=train,
+            augment=self.augment if train else None, mode=d.preprocessing, seed=self.cfg.trainer.seed,
+            shuffle=train and d.shuffle, drop_last=train,
+        )
+
+    def loader(self, half: str, train: bool):
+        import torch
+        from litdata import StreamingDataLoader
+
+        d = self.cfg.data
+        return StreamingDataLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
+                                   drop_last=train, pin_memory=torch.cuda.is_available(),
+                                   persistent_workers=d.num_workers > 0)

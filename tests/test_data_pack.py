@@ -1,0 +1,154 @@
+"""`a2j data pack` and training from the pack: items equal the unpacked pipeline's bit for bit
+(NYU and ITOP layouts written by the synthetic writers), the recipe's reach is enforced, an
+interrupted pack resumes without redoing finished shards, unreadable frames are named and skipped."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("litdata")
+
+from a2j.data.augment import AugmentConfig  # noqa: E402
+from a2j.data.dataset import A2JDataset  # noqa: E402
+from a2j.data.pack import pack_dataset  # noqa: E402
+from a2j.data.packed import PackedDataset, check_reach, read_pack_meta  # noqa: E402
+from a2j.data.reach import Reach, reach_for  # noqa: E402
+from a2j.data.readers import open_dataset  # noqa: E402
+from a2j.data.synth import write_dataset  # noqa: E402
+
+# Each recipe with the crop mode it is used in: the paper's (full-frame warp, rotation +-180,
+# zoom-out 2, noise, here with erasing), the authors' NYU one (warp on the resized crop) and the
+# authors' ITOP one in a2j mode (jitter 15 px, rotation 45, zoom-out 1.25).
+RECIPES = [
+    ("a2j", AugmentConfig.paper_hand().with_(erase_prob=0.5)),
+    ("authors", AugmentConfig.authors_nyu()),
+    ("a2j", AugmentConfig.authors_itop("side")),
+]
+
+
+@pytest.fixture(scope="module")
+def synth_roots(tmp_path_factory) -> dict[str, Path]:
+    base = tmp_path_factory.mktemp("synth")
+    roots = {}
+    for name in ("nyu", "itop-side"):
+        write_dataset(name, base / name, 10, split="train", progress=False)
+        roots[name] = base / name
+    return roots
+
+
+def _items_equal(a: dict, b: dict) -> list[str]:
+    return [k for k in a if not (torch.equal(a[k], b[k]) if torch.is_tensor(a[k]) else a[k] == b[k])]
+
+
+def _compare(name: str, root: Path, out: Path, mode: str, aug: AugmentConfig, packed_reach: Reach) -> list:
+    pack_dataset(name, root, "train", out, reach=packed_reach, shard_frames=4, progress=False)
+    reader = open_dataset(name, root, "train")
+    unpacked = A2JDataset(reader, train=True, augment=aug, mode=mode, prior="sample", seed=7)
+    packed = PackedDataset(str(out / "train"), spec=reader.spec, frames_in_split=len(reader), train=True,
+                           augment=aug, mode=mode, seed=7, shuffle=True)
+    diffs, seen = [], []
+    for item in packed:
+        unpacked.set_epoch(packed.current_epoch)
+        ref = unpacked[item["index"]]
+        seen.append(item["index"])
+        diffs += [(item["index"], k) for k in _items_equal(ref, item)]
+    assert sorted(seen) == list(range(len(reader)))  # every frame once, shuffled by LitData
+    return diffs
+
+
+@pytest.mark.parametrize("name", ["nyu", "itop-side"])
+@pytest.mark.parametrize("recipe", range(len(RECIPES)))
+def test_packed_item_equals_unpacked_item_bit_for_bit(synth_roots, tmp_path, name, recipe) -> None:
+    mode, aug = RECIPES[recipe]
+    assert _compare(name, synth_roots[name], tmp_path / "pack", mode, aug, reach_for(aug, mode)) == []
+
+
+def test_a_region_smaller_than_the_reach_changes_items(synth_roots, tmp_path) -> None:
+    # The control of the test above: packing for no augmentation, then augmenting, reads pixels
+    # the pack left out, and the comparison sees it.
+    mode, aug = RECIPES[0]
+    assert _compare("nyu", synth_roots["nyu"], tmp_path / "pack", mode, aug, Reach())
+
+
+def test_pack_records_the_recipe_and_refuses_a_wider_one(synth_roots, tmp_path) -> None:
+    out = tmp_path / "pack"
+    authors = AugmentConfig.authors_nyu()
+    pack_dataset("nyu", synth_roots["nyu"], "train", out, reach=reach_for(authors, "authors"), val_fraction=0.2,
+                 progress=False)
+    meta = read_pack_meta(str(out))
+    assert meta["reach"] == {"jitter": 5.0, "zoom_out": 1.0, "rotation": 0.0, "mode": "authors"}
+    assert meta["frames"] == {"train": 8, "val": 2} and meta["depth_dtype"] == "uint16"
+    spec = open_dataset("nyu", synth_roots["nyu"], "train").spec
+    check_reach(str(out), meta, reach_for(authors, "authors"), spec)  # the recipe it was made for
+    check_reach(str(out), meta, reach_for(authors.with_(jitter=3.0), "authors"), spec)  # narrower
+    with pytest.raises(ValueError, match=r"augment\.jitter 6 px > 5 px.*re-pack") as err:
+        check_reach(str(out), meta, reach_for(authors.with_(jitter=6.0), "authors"), spec)
+    assert str(out) in str(err.value)
+    with pytest.raises(ValueError, match=r"rotation/zoom-out margin.*re-pack"):
+        check_reach(str(out), meta, reach_for(authors, "a2j"), spec)  # full-frame warp: rotation reaches out
+
+
+def test_interrupted_pack_resumes_without_redoing_finished_shards(synth_roots, tmp_path, monkeypatch) -> None:
+    import a2j.data.pack as pack
+
+    root, reach = synth_roots["nyu"], reach_for(*RECIPES[1][::-1])
+    whole = tmp_path / "whole"
+    pack_dataset("nyu", root, "train", whole, reach=reach, shard_frames=3, progress=False)
+
+    out = tmp_path / "cut"
+    real = pack._optimize_shard
+    calls = []
+
+    def dies_on_third_shard(litdata, writer, indices, *args):
+        calls.append(indices)
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # as Ctrl-C in the middle of the third shard
+        return real(litdata, writer, indices, *args)
+
+    monkeypatch.setattr(pack, "_optimize_shard", dies_on_third_shard)
+    with pytest.raises(KeyboardInterrupt):
+        pack_dataset("nyu", root, "train", out, reach=reach, shard_frames=3, progress=False)
+    assert json.loads((out / "a2j-pack.json").read_text())["status"] == "packing"
+    with pytest.raises(ValueError, match="incomplete"):
+        read_pack_meta(str(out))
+    calls.clear()
+    summary = pack_dataset("nyu", root, "train", out, reach=reach, shard_frames=3, progress=False)
+    assert calls == [[6, 7, 8], [9]]  # shards 0 and 1 were finished: not read again
+    assert summary.shards_skipped == 2 and summary.frames == {"train": 10, "val": 0}
+    with pytest.raises(ValueError, match="other settings"):
+        pack_dataset("nyu", root, "train", out, reach=Reach(jitter=9), shard_frames=3, progress=False)
+
+    from litdata import StreamingDataset
+
+    a, b = StreamingDataset(str(whole / "train")), StreamingDataset(str(out / "train"))
+    assert len(a) == len(b) == 10
+    for i in range(10):
+        ra, rb = a[i], b[i]
+        assert ra["index"] == rb["index"] == i and ra["name"] == rb["name"]
+        assert np.array_equal(ra["depth"], rb["depth"]) and np.array_equal(ra["region"], rb["region"])
+
+
+def test_unreadable_frames_are_named_and_skipped(synth_roots, tmp_path) -> None:
+    import shutil
+
+    root = tmp_path / "nyu"
+    shutil.copytree(synth_roots["nyu"], root)
+    reader = open_dataset("nyu", root, "train")
+    broken = [reader.path(2), reader.path(5)]
+    broken[0].write_bytes(b"not a png")
+    os.remove(broken[1])
+    summary = pack_dataset("nyu", root, "train", tmp_path / "pack", reach=Reach(jitter=5), shard_frames=4,
+                           progress=False, log=lambda s: None)
+    assert [s["index"] for s in summary.skipped] == [2, 5]
+    assert [s["name"] for s in summary.skipped] == [reader.names[2], reader.names[5]]
+    assert summary.frames == {"train": 8, "val": 0}
+    from litdata import StreamingDataset
+
+    ds = StreamingDataset(str(tmp_path / "pack" / "train"))
+    assert sorted(ds[i]["index"] for i in range(len(ds))) == [0, 1, 3, 4, 6, 7, 8, 9]
