@@ -11,9 +11,10 @@ import torch
 
 from a2j.data.augment import AugmentConfig
 from a2j.data.dataset import A2JDataset
+from a2j.data.reach import Reach, reach_for
 from a2j.data.readers import open_dataset
 from a2j.data.synth import write_dataset
-from a2j.training.datamodule import FrameView, cache_margin_for
+from a2j.training.datamodule import FrameView
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +29,7 @@ def reader(tmp_path_factory):
 def test_cached_items_equal_decoded_items(reader, augment) -> None:
     spec = dataclasses.replace(reader.spec, input_size=64)
     idx = np.arange(len(reader))
-    margin, pad = cache_margin_for(augment)
-    cached = FrameView(reader, idx, spec, cache_margin=margin, cache_pad=pad)
+    cached = FrameView(reader, idx, spec, reach=reach_for(augment))
     plain = FrameView(reader, idx, spec)
     train = augment is not None
     a = A2JDataset(cached, train=train, augment=augment, prior="sample", seed=1)
@@ -48,9 +48,17 @@ def test_cached_items_equal_decoded_items(reader, augment) -> None:
             assert torch.equal(ia["image"], ib["image"]) and torch.equal(ia["target"], ib["target"])
 
 
-def test_margin_grows_with_the_augmentation() -> None:
-    assert cache_margin_for(None) == (1.0, 2.0)
-    small, _ = cache_margin_for(AugmentConfig(rotation=0, scale=(1.0, 1.0), jitter=0))
-    assert small == pytest.approx(1.0)
-    paper, pad = cache_margin_for(AugmentConfig.paper_hand())
-    assert paper == pytest.approx(np.sqrt(2) / 0.5) and pad == 12.0
+def test_reach_grows_with_the_augmentation() -> None:
+    from a2j.data.crop import CropInfo
+
+    assert reach_for(None).margin == 1.0
+    assert reach_for(AugmentConfig(rotation=0, scale=(1.0, 1.0), jitter=0)).margin == pytest.approx(1.0)
+    paper = reach_for(AugmentConfig.paper_hand())
+    assert paper.margin == pytest.approx(np.sqrt(2) / 0.5) and paper.jitter == 5.0
+    # The authors' order rotates and scales the resized crop: only the jitter reaches further.
+    assert reach_for(AugmentConfig.paper_hand(), "authors") == Reach(jitter=5.0, mode="authors")
+    # A 100 x 60 box at (200, 100) in a 640 x 480 frame, jitter 5, margin 2: half-extents
+    # 5 + 2 * (50 + 5) = 115 and 5 + 2 * (30 + 5) = 75 about (250, 130), one pixel more each side.
+    box = CropInfo(200.0, 100.0, 300.0, 160.0, 64)
+    assert Reach(jitter=5, zoom_out=2.0).region(box, (640, 480)) == (134, 54, 367, 207)
+    assert Reach(jitter=5, zoom_out=2.0).region(box, (300, 200)) == (134, 54, 300, 200)  # clipped

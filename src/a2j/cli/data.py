@@ -1,4 +1,5 @@
-"""`a2j data stats|check`: normalisation statistics and a health check of a dataset folder."""
+"""`a2j data stats|check|pack`: normalisation statistics, a health check of a dataset folder, and
+a packed, streamable training set (LitData) of it."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import sys
 
 from a2j.fileio import write_json_atomic
 
-HELP = "dataset tools: `stats` (crop mean/std for normalisation), `check` (what is wrong in a folder)"
+HELP = ("dataset tools: `stats` (crop mean/std for normalisation), `check` (what is wrong in a folder), "
+        "`pack` (a streamable training set)")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -24,7 +26,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="data_command", metavar="{stats,check}", required=True)
+    sub = parser.add_subparsers(dest="data_command", metavar="{stats,check,pack}", required=True)
     stats = sub.add_parser("stats", help="mean/std of the crops the network sees (spec §5 normalisation)",
                            description="Crop each frame at its prior and report the mean/std of the crop depth: "
                                        "clamped and centre-subtracted for hands, raw for bodies.")
@@ -37,6 +39,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                        "exit status 1 when problems are found.")
     _common(check)
     check.add_argument("--limit", type=int, help="open only this many depth frames (labels are always all checked)")
+    _pack_arguments(sub)
+
+
+_PACK_EPILOG = """\
+examples:
+  a2j data pack --dataset nyu --data-root /data/nyu --out /data/nyu-pack --config nyu
+  a2j train --config nyu data.packed=/data/nyu-pack
+  aws s3 sync /data/nyu-pack s3://bucket/nyu-pack && a2j train --config nyu data.packed=s3://bucket/nyu-pack
+Re-running the same command resumes an interrupted pack. See docs/training.md.
+"""
+
+
+def _pack_arguments(sub) -> None:
+    p = sub.add_parser(
+        "pack", help="write the depth regions training can read as a LitData set (local or object storage)",
+        description="Read a dataset once in its native layout and write, per frame, only the depth region the "
+                    "training recipe can read (crop box grown by its reach), raw, with labels, prior and crop, "
+                    "as LitData chunks; `a2j train data.packed=OUT` streams it. The recipe (--config and "
+                    "KEY=VALUE overrides, as for a2j train) fixes the reach and the validation hold-out.",
+        epilog=_PACK_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dataset", required=True, help="nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom")
+    p.add_argument("--data-root", required=True, metavar="ROOT", help="dataset folder in its native layout")
+    p.add_argument("--out", required=True, metavar="OUT", help="new (or interrupted) local pack folder")
+    p.add_argument("--split", default="train", help="split to pack (default: train)")
+    p.add_argument("--config", "-c", metavar="CONFIG",
+                   help="training preset or YAML/JSON file whose recipe the pack serves (default: the preset "
+                        "named as the dataset, else the defaults)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="overrides of the config, as for a2j train")
+    p.add_argument("--centers", help="centre prior file (.mat centre_pixel, .txt 'u v d' lines, .npy)")
+    p.add_argument("--boxes", help="box prior file (.mat FRbndbox_test/bndbox, .txt 'x0 y0 x1 y1' lines, .npy)")
+    p.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="reader option, e.g. -o test_subject=3 (msra)")
+    p.add_argument("--depth-dtype", default="auto", choices=("auto", "uint16", "float16", "float32", "uint8"),
+                   help="raw storage type (default: uint16 for mm, float16 for metres; checked lossless)")
+    p.add_argument("--compression", choices=("none", "zstd"), default="none",
+                   help="LitData chunk compression (zstd needs the `zstd` package; default: none)")
+    p.add_argument("--shard-frames", type=int, default=1000,
+                   help="frames per resumable shard (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=1, help="LitData writer processes (default: %(default)s)")
+    p.add_argument("--json", metavar="FILE", help="also write the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _value(text: str) -> object:
@@ -99,5 +142,47 @@ def _check(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
+def pack_config(args: argparse.Namespace):
+    """The training config whose recipe (reach, validation hold-out) the pack serves."""
+    from a2j.training.config import TrainConfig, apply_overrides, load_config
+    from a2j.training.presets import PRESETS
+
+    if args.config:
+        return load_config(args.config, args.overrides)
+    key = args.dataset.strip().lower().replace("_", "-")
+    if key in PRESETS:
+        return load_config(key, args.overrides)
+    return apply_overrides(TrainConfig(), args.overrides)
+
+
+def _pack(args: argparse.Namespace) -> int:
+    import cv2.utils.logging
+
+    from a2j.data.pack import pack_dataset
+    from a2j.data.reach import reach_for
+    from a2j.training.datamodule import augment_config
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # bad frames are reported once each
+    config = pack_config(args)
+    reach = reach_for(augment_config(config), config.data.preprocessing)
+    summary = pack_dataset(
+        args.dataset, args.data_root, args.split, args.out, reach=reach, val_fraction=config.data.val_fraction,
+        val_seed=config.data.val_seed, reader_options=reader_options(args), recipe=config.name,
+        depth_dtype=args.depth_dtype, shard_frames=args.shard_frames,
+        compression=None if args.compression == "none" else args.compression, num_workers=args.workers,
+        progress=not args.no_progress, log=lambda line: print(line, file=sys.stderr))
+    print(summary.line())
+    print(f"  reach: {reach}; validation: data.val_fraction={config.data.val_fraction} "
+          f"data.val_seed={config.data.val_seed}")
+    if args.json:
+        write_json_atomic(args.json, {"out": str(summary.out), "frames": summary.frames, "bytes": summary.bytes,
+                                      "seconds": summary.seconds, "skipped": summary.skipped,
+                                      "reach": reach.to_dict()})
+    written = sum(summary.frames.values())
+    if summary.skipped:
+        print(f"warning: {len(summary.skipped)} unreadable frame(s) left out (listed above)", file=sys.stderr)
+    return 2 if written == 0 else 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return _stats(args) if args.data_command == "stats" else _check(args)
+    return {"stats": _stats, "check": _check, "pack": _pack}[args.data_command](args)

@@ -51,6 +51,7 @@ class DataConfig:
     # on a small CPU decoding a 640x480 PNG costs about half a training step of a small model.
     # Memory: about (3 x crop box)^2 x 2 bytes per frame; for small datasets (e.g. the demo).
     cache_frames: bool = False
+    packed: str = ""                    # a pack of `a2j data pack` (folder or s3://, gs:// URL): train from it
 
 
 @dataclass

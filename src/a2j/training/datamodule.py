@@ -18,30 +18,29 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from a2j.data.reach import Reach, reach_for
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 from a2j.training.config import TrainConfig
 from a2j.training.module import resolve_spec
 
-__all__ = ["A2JDataModule", "FrameView", "cache_margin_for", "split_indices", "open_training_reader", "augment_config"]
+__all__ = ["A2JDataModule", "FrameView", "split_indices", "open_training_reader", "augment_config"]
 
 
 class FrameView(Sequence[Sample]):
     """Frames ``indices`` of ``reader``, seen with ``spec`` (e.g. another input size).
 
-    ``A2JDataset`` crops with ``view.spec``; the reader is left untouched. With ``cache_margin``
-    (see ``cache_margin_for``) each frame's depth is decoded once: the part around its crop,
-    ``cache_margin`` times the crop's half-size from its centre, is kept in memory and later
-    loads return the frame with zeros elsewhere — pixels no crop or augmentation can reach.
+    ``A2JDataset`` crops with ``view.spec``; the reader is left untouched. With ``reach`` (see
+    ``a2j.data.reach``) each frame's depth is decoded once: the part any crop of the recipe can
+    read is kept in memory and later loads return the frame with zeros elsewhere.
     """
 
     def __init__(self, reader: Sequence[Sample], indices: np.ndarray, spec: DatasetSpec, *,
-                 cache_margin: float | None = None, cache_pad: float = 0.0) -> None:
+                 reach: Reach | None = None) -> None:
         self.reader = reader
         self.indices = np.asarray(indices, dtype=np.int64)
         self.spec = spec
-        self.cache_margin = cache_margin
-        self.cache_pad = cache_pad
+        self.reach = reach
         # frame -> (region x0, y0, x1, y1, frame shape, kept pixels); per process (DataLoader worker)
         self._cache: dict[int, tuple[tuple[int, int, int, int], tuple[int, int], np.ndarray]] = {}
 
@@ -50,7 +49,7 @@ class FrameView(Sequence[Sample]):
 
     def __getitem__(self, i):  # type: ignore[override]
         sample = self.reader[int(self.indices[i])]
-        if self.cache_margin is None:
+        if self.reach is None:
             return sample
         return replace(sample, _loader=partial(self._depth, int(i), sample))
 
@@ -69,27 +68,12 @@ class FrameView(Sequence[Sample]):
         hand = self.spec.kind == "hand"
         crop = compute_crop(self.spec, center=p if hand else None, box=None if hand else p,
                             intrinsics=sample.intrinsics, image_size=(W, H))
-        cu, cv = (crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2
-        hw = self.cache_margin * crop.width / 2 + self.cache_pad
-        hh = self.cache_margin * crop.height / 2 + self.cache_pad
-        x0, y0 = max(0, int(np.floor(cu - hw)) - 1), max(0, int(np.floor(cv - hh)) - 1)
-        x1, y1 = min(W, int(np.ceil(cu + hw)) + 2), min(H, int(np.ceil(cv + hh)) + 2)
+        x0, y0, x1, y1 = self.reach.region(crop, (W, H))
         kept = depth[y0:y1, x0:x1]
         as_u16 = kept.astype(np.uint16)
         # Integer millimetres (every 16-bit PNG) take half the memory, losslessly.
         self._cache[i] = ((x0, y0, x1, y1), (H, W), as_u16 if np.array_equal(as_u16, kept) else kept.copy())
         return depth
-
-
-def cache_margin_for(augment) -> tuple[float, float]:
-    """(margin, pad px) such that every pixel an augmented crop samples lies within ``margin`` x
-    the crop's half-size (+ ``pad``) of its centre: zoom out by 1/scale_lo, a rotated square's
-    corners (cos + sin of the largest angle up to 45 degrees), box jitter."""
-    if augment is None:
-        return 1.0, 2.0
-    angle = np.deg2rad(min(float(augment.rotation), 45.0))
-    spread = np.cos(angle) + np.sin(angle) if augment.rotation < 45 else np.sqrt(2.0)
-    return float(spread / min(augment.scale[0], 1.0)), float(augment.jitter) * 2.0 + 2.0
 
 
 def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -150,6 +134,14 @@ class A2JDataModule(L.LightningDataModule):
         super().__init__()
         self.cfg = config
         d = config.data
+        self.packed = None
+        if d.packed:  # a pack of `a2j data pack`: LitData streaming (a2j.data.packed)
+            from a2j.data.packed import PackedData
+
+            self.packed = PackedData(config)
+            self.spec, self.train_indices, self.val_indices = (
+                self.packed.spec, self.packed.train_indices, self.packed.val_indices)
+            return
         reader = open_training_reader(config)
         if getattr(reader, "joints_uvd", None) is None:
             raise ValueError(f"{d.root}: the {d.split!r} split of {d.dataset} has no joint labels; cannot train on it")
@@ -164,8 +156,8 @@ class A2JDataModule(L.LightningDataModule):
         from a2j.data.dataset import A2JDataset
 
         augment = augment_config(self.cfg) if train else None
-        margin, pad = cache_margin_for(augment) if self.cfg.data.cache_frames else (None, 0.0)
-        view = FrameView(self.reader, indices, self.spec, cache_margin=margin, cache_pad=pad)
+        reach = reach_for(augment, self.cfg.data.preprocessing) if self.cfg.data.cache_frames else None
+        view = FrameView(self.reader, indices, self.spec, reach=reach)
         # "sample": the reader's priors (its centre/box file, else priors from the labels).
         return A2JDataset(view, train=train, augment=augment, mode=self.cfg.data.preprocessing, prior="sample")
 
@@ -178,6 +170,8 @@ class A2JDataModule(L.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
+        if self.packed is not None:
+            return self.packed.loader("train", train=True)
         trainer = self.trainer
         world = trainer.world_size if trainer is not None else 1
         # A last batch of one frame breaks BatchNorm's batch statistics: drop the remainder
@@ -195,4 +189,6 @@ class A2JDataModule(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader | list:
         if len(self.val_indices) == 0:
             return []
+        if self.packed is not None:
+            return self.packed.loader("val", train=False)
         return self._loader(self._dataset(self.val_indices, False), shuffle=False, drop_last=False)
