@@ -22,14 +22,14 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from litdata import StreamingDataset
+from litdata import StreamingDataLoader, StreamingDataset
 
 from a2j.data.pack import META_FILE, PACK_FORMAT, spec_from_dict
 from a2j.data.reach import Reach, reach_for
 from a2j.data.specs import DatasetSpec, get_spec
 from a2j.data.types import Sample
 
-__all__ = ["read_pack_meta", "packed_sample", "PackedDataset", "PackedData", "check_reach"]
+__all__ = ["read_pack_meta", "packed_sample", "PackedDataset", "PackedData", "ResumableLoader", "check_reach"]
 
 
 def _join(url: str, name: str) -> str:
@@ -121,6 +121,28 @@ class PackedDataset(StreamingDataset):
         return self.items[int(record["index"])]
 
 
+class ResumableLoader(StreamingDataLoader):
+    """LitData's loader; a restored position is replayed in the first epoch after
+    ``load_state_dict`` only.
+
+    LitData keeps "restoring" until an epoch's iteration runs to its end; Lightning stops after the
+    epoch's last batch without asking for one more, so every later epoch of a resumed run would
+    replay the (exhausted) restored position and yield nothing.
+    """
+
+    _replay_pending = False
+
+    def load_state_dict(self, obj: dict[str, Any]) -> None:
+        super().load_state_dict(obj)
+        self._replay_pending = True
+
+    def __iter__(self) -> Any:
+        if self.restore and not self._replay_pending:
+            self.restore = False
+        self._replay_pending = False
+        yield from super().__iter__()
+
+
 def check_reach(url: str, meta: dict[str, Any], need: Reach, spec: DatasetSpec) -> None:
     """ValueError (saying to re-pack) when the training recipe reads beyond the packed regions."""
     stored = Reach(**meta["reach"])
@@ -173,9 +195,8 @@ class PackedData:
 
     def loader(self, half: str, train: bool):
         import torch
-        from litdata import StreamingDataLoader
 
         d = self.cfg.data
-        return StreamingDataLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
+        return ResumableLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
                                    drop_last=train, pin_memory=torch.cuda.is_available(),
                                    persistent_workers=d.num_workers > 0)

@@ -1,0 +1,87 @@
+"""`a2j train data.packed=...`: a run streamed from a pack, killed with SIGKILL mid-epoch and
+resumed, ends with weights bit-identical to the same run uninterrupted (CPU, same seed)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("litdata")
+
+from safetensors.torch import load_file  # noqa: E402
+
+from a2j.data.synth import write_dataset  # noqa: E402
+
+OVERRIDES = {
+    "data.input_size": 64, "data.batch_size": 4, "data.num_workers": 0, "data.val_fraction": 0.25,
+    "optim.epochs": 2, "optim.decay_every": 1, "optim.decay_factor": 0.5, "trainer.accelerator": "cpu",
+    "trainer.devices": 1, "trainer.progress_bar": "false", "trainer.tensorboard": "false",
+    "trainer.log_every_n_steps": 1, "trainer.checkpoint_every_n_steps": 1,
+}
+
+
+def _cmd(pack, run_dir, *extra: str) -> list[str]:
+    values = {**OVERRIDES, "data.packed": str(pack), "trainer.run_dir": str(run_dir)}
+    return [sys.executable, "-m", "a2j", "train", "--config", "synth-hand", *(f"{k}={v}" for k, v in values.items()),
+            *extra]
+
+
+@pytest.mark.slow
+def test_packed_run_killed_and_resumed_matches_uninterrupted(tmp_path) -> None:
+    root = tmp_path / "nyu"
+    write_dataset("nyu", root, 16, split="train", progress=False)
+    pack = tmp_path / "pack"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    packed = subprocess.run([sys.executable, "-m", "a2j", "data", "pack", "--dataset", "nyu", "--data-root", str(root),
+                             "--out", str(pack), "--config", "synth-hand", "data.val_fraction=0.25", "--no-progress"],
+                            env=env, capture_output=True, text=True, timeout=120)
+    assert packed.returncode == 0, packed.stderr[-2000:]
+
+    whole = subprocess.run(_cmd(pack, tmp_path / "whole"), env=env, capture_output=True, text=True, timeout=300)
+    assert whole.returncode == 0, whole.stderr[-3000:]
+
+    run_dir = tmp_path / "cut"
+    last = run_dir / "checkpoints" / "last.ckpt"
+    proc = subprocess.Popen(_cmd(pack, run_dir), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not last.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    _, err = proc.communicate()
+    assert proc.returncode == -signal.SIGKILL, f"the run ended before it was killed: {err[-2000:]}"
+    import torch
+
+    step0 = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+    assert 1 <= step0 < 6  # 12 training frames, batch 4: 3 steps per epoch, 2 epochs: stopped mid-run
+    resumed = subprocess.run(_cmd(pack, run_dir, "--resume"), env=env, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+
+    a, b = load_file(tmp_path / "whole" / "last.safetensors"), load_file(run_dir / "last.safetensors")
+    assert a.keys() == b.keys()
+    assert [k for k in a if not torch.equal(a[k], b[k])] == []
+
+
+def test_training_refuses_a_pack_made_for_a_narrower_recipe(tmp_path) -> None:
+    from a2j.data.pack import pack_dataset
+    from a2j.data.reach import Reach
+    from a2j.training.config import load_config
+    from a2j.training.datamodule import A2JDataModule
+
+    root = tmp_path / "nyu"
+    write_dataset("nyu", root, 6, split="train", progress=False)
+    pack_dataset("nyu", root, "train", tmp_path / "pack", reach=Reach(jitter=1.0), val_fraction=0.25,
+                 progress=False)
+    over = [f"data.packed={tmp_path / 'pack'}", "data.val_fraction=0.25"]
+    with pytest.raises(ValueError, match=r"augment\.jitter 3 px > 1 px.*re-pack"):
+        A2JDataModule(load_config("synth-hand", over))
+    with pytest.raises(ValueError, match=r"val_fraction"):
+        A2JDataModule(load_config("synth-hand", [f"data.packed={tmp_path / 'pack'}", "augment.jitter=1",
+                                                 "augment.rotation=0", "augment.scale=1,1"]))
+    data = A2JDataModule(load_config("synth-hand", [*over, "augment.jitter=1", "augment.rotation=0",
+                                                    "augment.scale=1,1"]))
+    assert (len(data.train_indices), len(data.val_indices)) == (4, 2)
