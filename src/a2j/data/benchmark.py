@@ -1,7 +1,10 @@
 """``a2j benchmark data``: samples/s on one core for reading, cropping and augmenting.
 
 Frames are synthetic (an elliptic blob at a known depth in front of a wall, with holes), kept in
-memory as 16-bit PNG bytes so "reading" measures decoding without disk I/O. a2j's pipeline
+memory as 16-bit PNG bytes so "reading" measures decoding without disk I/O. The same frames are
+also packed (``a2j data pack``'s records, LitData chunks in a temporary folder on local disk) and
+the packed item (read from disk + crop + augment) is timed next to the ``A2JDataset`` item, on one
+core and through a loader with one worker per core. a2j's pipeline
 (one affine warp from the full frame to S×S, noise drawn at S×S only, vectorised NumPy after) is
 timed next to ``baseline_sample``: the same steps written plainly per sample, the way the authors'
 code does them (full-frame noise, integer crop, nearest resize, clamp, normalise, rotation warp,
@@ -15,6 +18,8 @@ import os
 import platform
 import time
 from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -180,8 +185,17 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
         for i in range(len(dataset)):
             dataset[i]
 
+    import tempfile
+
+    tmp = tempfile.TemporaryDirectory(prefix="a2j-bench-pack-")
+    packed = _packed_dataset(samples, spec, cfg, seed, tmp.name)
+
+    def packed_items() -> None:
+        for _ in packed:
+            pass
+
     stages = {"reading": reading, "crop": a2j_crop, "baseline_crop": base_crop, "augment": a2j_aug,
-              "baseline_augment": base_aug, "dataset_item": dataset_items}
+              "baseline_augment": base_aug, "dataset_item": dataset_items, "packed_item": packed_items}
     best = dict.fromkeys(stages, float("inf"))
     for fn in stages.values():  # warm-up (allocations, OpenCV's first calls)
         fn()
@@ -191,6 +205,12 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
             fn()
             best[name] = min(best[name], time.perf_counter() - t)
     rate = {k: frames / v for k, v in best.items()}
+    cores = os.cpu_count() or 1
+    all_cores = {"dataset_item": _loader_rate(dataset, cores, repeats, packed=False),
+                 "packed_item": _loader_rate(packed, cores, repeats, packed=True)}
+    png_bytes = sum(len(f.png) for f in data)
+    pack_bytes = sum(p.stat().st_size for p in Path(tmp.name).rglob("*.bin"))
+    tmp.cleanup()
     return {
         "dataset": spec.name,
         "frames": frames,
@@ -205,9 +225,59 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
         "crop_samples_per_s": rate["crop"],
         "baseline_crop_samples_per_s": rate["baseline_crop"],
         "dataset_item_samples_per_s": rate["dataset_item"],
+        "packed_item_samples_per_s": rate["packed_item"],
+        "cores": cores,
+        "dataset_item_all_cores_samples_per_s": all_cores["dataset_item"],
+        "packed_item_all_cores_samples_per_s": all_cores["packed_item"],
+        "png_bytes": png_bytes,
+        "pack_bytes": pack_bytes,
         "machine": f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),
         "versions": {"numpy": np.__version__, "opencv": cv2.__version__, "torch": torch.__version__},
     }
+
+
+class _SampleList(list):
+    """Samples with a ``spec`` and ``names``: the reader ``pack_item`` reads."""
+
+    def __init__(self, samples: list[Sample], spec: DatasetSpec) -> None:
+        super().__init__(samples)
+        self.spec, self.names = spec, [s.name for s in samples]
+
+
+def _packed_dataset(samples: list[Sample], spec: DatasetSpec, cfg: AugmentConfig, seed: int, folder: str):
+    """The frames packed (LitData, local disk) for ``cfg`` in a2j mode; the ``PackedDataset`` over them."""
+    import litdata
+
+    from a2j.data.pack import depth_dtype_for, pack_item
+    from a2j.data.packed import PackedDataset
+    from a2j.data.reach import reach_for
+
+    reader, reach, dtype = _SampleList(samples, spec), reach_for(cfg), depth_dtype_for(spec)
+    out = str(Path(folder) / "train")
+    litdata.optimize(partial(pack_item, reader, reach=reach, dtype=dtype), list(range(len(samples))), out,
+                     chunk_bytes="64MB", num_workers=1, reorder_files=False, verbose=False,
+                     start_method="fork" if os.name == "posix" else None)
+    return PackedDataset(out, spec=spec, frames_in_split=len(samples), train=True, augment=cfg, seed=seed,
+                         shuffle=True)
+
+
+def _loader_rate(dataset, workers: int, repeats: int, *, packed: bool) -> float:
+    """Samples/s of one epoch through a loader with ``workers`` processes (best of ``repeats``)."""
+    from torch.utils.data import DataLoader
+
+    if packed:
+        from a2j.data.packed import ResumableLoader
+
+        loader = ResumableLoader(dataset, batch_size=32, num_workers=workers)
+    else:
+        loader = DataLoader(dataset, batch_size=32, num_workers=workers, shuffle=True)
+    best = float("inf")
+    n = 0
+    for _ in range(max(1, repeats // 2)):
+        t = time.perf_counter()
+        n = sum(len(batch["index"]) for batch in loader)
+        best = min(best, time.perf_counter() - t)
+    return n / best
 
 
 def format_report(r: dict) -> str:
@@ -224,6 +294,18 @@ def format_report(r: dict) -> str:
         f"{r['speedup']:>9.1f}x",
         f"{'A2JDataset item (read + crop + augment)':<40}{r['dataset_item_samples_per_s']:>12.0f}",
     ]
+    if "packed_item_samples_per_s" in r:
+        n = r["cores"]
+        lines += [
+            f"{'packed item (read + augment), disk':<40}{r['packed_item_samples_per_s']:>12.0f}"
+            f"{r['dataset_item_samples_per_s']:>12.0f}"
+            f"{r['packed_item_samples_per_s'] / r['dataset_item_samples_per_s']:>9.1f}x  (baseline: A2JDataset item)",
+            f"{f'packed item, {n} cores (loader workers)':<40}{r['packed_item_all_cores_samples_per_s']:>12.0f}"
+            f"{r['dataset_item_all_cores_samples_per_s']:>12.0f}"
+            f"{r['packed_item_all_cores_samples_per_s'] / r['dataset_item_all_cores_samples_per_s']:>9.1f}x",
+            f"bytes: PNG frames {r['png_bytes'] / 1e6:.1f} MB, pack chunks {r['pack_bytes'] / 1e6:.1f} MB "
+            f"({r['pack_bytes'] / r['png_bytes']:.2f} of the PNGs; regions for {r['augmentation']}, a2j mode)",
+        ]
     return "\n".join(lines)
 
 
