@@ -52,7 +52,12 @@ def test_cli_writes_json(tmp_path, capsys):
     for key in ("samples_per_s", "baseline_samples_per_s", "reading_samples_per_s", "crop_samples_per_s"):
         assert r[key] > 0
     assert r["frames"] == 3 and r["dataset"] == "nyu" and r["threads"] == 1
-    assert "crop + full augmentation" in capsys.readouterr().out
+    packed = r["packed"]
+    assert packed["frames"] == 3 and {"a2j", "authors"} <= set(packed["modes"])
+    # The authors' order reads box + jitter only: its pack is smaller than the full-frame warp's.
+    assert packed["modes"]["authors"]["pack_bytes"] < packed["modes"]["a2j"]["pack_bytes"]
+    out_text = capsys.readouterr().out
+    assert "crop + full augmentation" in out_text and "packed item (read + augment), a2j" in out_text
 
 
 def test_cli_bad_arguments_and_missing_model_module(monkeypatch, capsys):

@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d.add_argument("--repeats", type=int, default=5, help="timed passes; the best is kept (default: %(default)s)")
     d.add_argument("--seed", type=int, default=0, help="seed of frames and draws (default: %(default)s)")
     d.add_argument("--json", dest="json_out", metavar="OUT", help="also write the figures to this JSON file")
+    d.add_argument("--no-packed", dest="packed", action="store_false",
+                   help="skip the packed-set rows (a2j synth frames on local disk, packed with a2j data pack)")
+    d.add_argument("--workers", type=int, help="loader workers of the all-cores rows (default: one per core)")
     d.set_defaults(_bench=_run_data)
     # Options of `model` are defined by a2j.inference.benchmark; collect them raw here ('+' as prefix
     # so that '--x' and '--help' reach that module's own parser unparsed).
@@ -45,10 +48,16 @@ def _run_data(args: argparse.Namespace) -> int:
 
     if args.frames < 1 or args.repeats < 1:
         raise ValueError("--frames and --repeats must be >= 1")
-    result = run_benchmark(get_spec(args.dataset), frames=args.frames, repeats=args.repeats, seed=args.seed)
+    spec = get_spec(args.dataset)
+    result = run_benchmark(spec, frames=args.frames, repeats=args.repeats, seed=args.seed)
+    if args.packed:
+        from a2j.data.benchmark import packed_benchmark
+
+        result["packed"] = packed_benchmark(spec, frames=args.frames, repeats=args.repeats, seed=args.seed,
+                                            workers=args.workers)
     result["command"] = "a2j benchmark data " + " ".join(
         f"--{k} {v}" for k, v in (("dataset", args.dataset), ("frames", args.frames), ("repeats", args.repeats),
-                                  ("seed", args.seed)))
+                                  ("seed", args.seed))) + ("" if args.packed else " --no-packed")
     print(format_report(result))
     if args.json_out:
         write_json_atomic(args.json_out, result)

@@ -1,10 +1,14 @@
 """``a2j benchmark data``: samples/s on one core for reading, cropping and augmenting.
 
 Frames are synthetic (an elliptic blob at a known depth in front of a wall, with holes), kept in
-memory as 16-bit PNG bytes so "reading" measures decoding without disk I/O. The same frames are
-also packed (``a2j data pack``'s records, LitData chunks in a temporary folder on local disk) and
-the packed item (read from disk + crop + augment) is timed next to the ``A2JDataset`` item, on one
-core and through a loader with one worker per core. a2j's pipeline
+memory as 16-bit PNG bytes so "reading" measures decoding without disk I/O.
+
+``packed_benchmark`` (the "packed item" rows) works from local disk instead: ``a2j synth`` frames
+in the dataset's native layout (NYU: RGB-packed PNGs), packed with ``a2j data pack`` for the same
+augmentation, once for each crop mode (the reach differs: a full-frame warp reads about 3x the box,
+the authors' crop-then-rotate order only box + jitter); the packed item (record read + crop +
+augment) is timed next to the ``A2JDataset`` item on the original files, on one core and through
+loaders with one worker per core. a2j's pipeline
 (one affine warp from the full frame to S×S, noise drawn at S×S only, vectorised NumPy after) is
 timed next to ``baseline_sample``: the same steps written plainly per sample, the way the authors'
 code does them (full-frame noise, integer crop, nearest resize, clamp, normalise, rotation warp,
@@ -16,9 +20,9 @@ from __future__ import annotations
 
 import os
 import platform
+import tempfile
 import time
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 
 import cv2
@@ -32,7 +36,7 @@ from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
 __all__ = ["SyntheticFrame", "synthetic_frames", "decode_png", "baseline_sample", "run_benchmark", "format_report",
-           "BENCH_AUGMENT"]
+           "packed_benchmark", "BENCH_AUGMENT"]
 
 #: The full training augmentation timed: the paper's recipe plus random erasing.
 BENCH_AUGMENT = AugmentConfig.paper_hand().with_(erase_prob=0.5, name="paper-hand+erasing")
@@ -185,17 +189,8 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
         for i in range(len(dataset)):
             dataset[i]
 
-    import tempfile
-
-    tmp = tempfile.TemporaryDirectory(prefix="a2j-bench-pack-")
-    packed = _packed_dataset(samples, spec, cfg, seed, tmp.name)
-
-    def packed_items() -> None:
-        for _ in packed:
-            pass
-
     stages = {"reading": reading, "crop": a2j_crop, "baseline_crop": base_crop, "augment": a2j_aug,
-              "baseline_augment": base_aug, "dataset_item": dataset_items, "packed_item": packed_items}
+              "baseline_augment": base_aug, "dataset_item": dataset_items}
     best = dict.fromkeys(stages, float("inf"))
     for fn in stages.values():  # warm-up (allocations, OpenCV's first calls)
         fn()
@@ -205,12 +200,6 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
             fn()
             best[name] = min(best[name], time.perf_counter() - t)
     rate = {k: frames / v for k, v in best.items()}
-    cores = os.cpu_count() or 1
-    all_cores = {"dataset_item": _loader_rate(dataset, cores, repeats, packed=False),
-                 "packed_item": _loader_rate(packed, cores, repeats, packed=True)}
-    png_bytes = sum(len(f.png) for f in data)
-    pack_bytes = sum(p.stat().st_size for p in Path(tmp.name).rglob("*.bin"))
-    tmp.cleanup()
     return {
         "dataset": spec.name,
         "frames": frames,
@@ -225,59 +214,76 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
         "crop_samples_per_s": rate["crop"],
         "baseline_crop_samples_per_s": rate["baseline_crop"],
         "dataset_item_samples_per_s": rate["dataset_item"],
-        "packed_item_samples_per_s": rate["packed_item"],
-        "cores": cores,
-        "dataset_item_all_cores_samples_per_s": all_cores["dataset_item"],
-        "packed_item_all_cores_samples_per_s": all_cores["packed_item"],
-        "png_bytes": png_bytes,
-        "pack_bytes": pack_bytes,
         "machine": f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),
         "versions": {"numpy": np.__version__, "opencv": cv2.__version__, "torch": torch.__version__},
     }
 
 
-class _SampleList(list):
-    """Samples with a ``spec`` and ``names``: the reader ``pack_item`` reads."""
-
-    def __init__(self, samples: list[Sample], spec: DatasetSpec) -> None:
-        super().__init__(samples)
-        self.spec, self.names = spec, [s.name for s in samples]
-
-
-def _packed_dataset(samples: list[Sample], spec: DatasetSpec, cfg: AugmentConfig, seed: int, folder: str):
-    """The frames packed (LitData, local disk) for ``cfg`` in a2j mode; the ``PackedDataset`` over them."""
-    import litdata
-
-    from a2j.data.pack import depth_dtype_for, pack_item
-    from a2j.data.packed import PackedDataset
-    from a2j.data.reach import reach_for
-
-    reader, reach, dtype = _SampleList(samples, spec), reach_for(cfg), depth_dtype_for(spec)
-    out = str(Path(folder) / "train")
-    litdata.optimize(partial(pack_item, reader, reach=reach, dtype=dtype), list(range(len(samples))), out,
-                     chunk_bytes="64MB", num_workers=1, reorder_files=False, verbose=False,
-                     start_method="fork" if os.name == "posix" else None)
-    return PackedDataset(out, spec=spec, frames_in_split=len(samples), train=True, augment=cfg, seed=seed,
-                         shuffle=True)
+def _best_rate(fn, n_items: int, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        n = fn()
+        best = min(best, time.perf_counter() - t)
+    return (n if n is not None else n_items) / best
 
 
-def _loader_rate(dataset, workers: int, repeats: int, *, packed: bool) -> float:
-    """Samples/s of one epoch through a loader with ``workers`` processes (best of ``repeats``)."""
+def _loader_epoch(loader) -> int:
+    return sum(len(batch["index"]) for batch in loader)
+
+
+def packed_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 3, seed: int = 0,
+                     workers: int | None = None, folder: str | Path | None = None) -> dict:
+    """Packed vs unpacked training items from local disk, per crop mode (see the module doc)."""
     from torch.utils.data import DataLoader
 
-    if packed:
-        from a2j.data.packed import ResumableLoader
+    from a2j.data.pack import pack_dataset
+    from a2j.data.packed import PackedDataset, ResumableLoader
+    from a2j.data.reach import reach_for
+    from a2j.data.readers import open_dataset
+    from a2j.data.synth import write_dataset
 
-        loader = ResumableLoader(dataset, batch_size=32, num_workers=workers)
-    else:
-        loader = DataLoader(dataset, batch_size=32, num_workers=workers, shuffle=True)
-    best = float("inf")
-    n = 0
-    for _ in range(max(1, repeats // 2)):
-        t = time.perf_counter()
-        n = sum(len(batch["index"]) for batch in loader)
-        best = min(best, time.perf_counter() - t)
-    return n / best
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    workers = workers or os.cpu_count() or 1
+    cfg = BENCH_AUGMENT
+    with tempfile.TemporaryDirectory(prefix="a2j-bench-pack-", dir=folder) as tmp:
+        root = Path(tmp) / "frames"
+        write_dataset(spec.name, root, frames, seed=seed, split="train", progress=False)
+        reader = open_dataset(spec.name, root, "train")
+        original = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+        rows = {}
+        variants = [("a2j", None), ("authors", None)]
+        try:
+            import zstd  # noqa: F401 - LitData's zstd codec (the a2j[stream] extra)
+
+            variants.append(("authors", "zstd"))
+        except ImportError:
+            pass
+        for mode, compression in variants:
+            reach = reach_for(cfg, mode)
+            key = mode if compression is None else f"{mode}, {compression}"
+            out = Path(tmp) / f"pack-{mode}-{compression}"
+            pack_dataset(spec.name, root, "train", out, reach=reach, progress=False, log=lambda s: None,
+                         compression=compression)
+            packed = PackedDataset(str(out / "train"), spec=reader.spec, frames_in_split=len(reader), train=True,
+                                   augment=cfg, mode=mode, seed=seed, shuffle=True)
+            unpacked = A2JDataset(reader, train=True, augment=cfg, mode=mode, prior="sample", seed=seed)
+            one = {"packed": lambda packed=packed: sum(1 for _ in packed),
+                   "unpacked": lambda u=unpacked: sum(1 for i in range(len(u)) if u[i] is not None)}
+            one["packed"]()  # warm-up: page cache, OpenCV's first calls
+            rate = {k: _best_rate(fn, len(reader), repeats) for k, fn in one.items()}
+            # Persistent workers and a warm-up epoch: worker start-up is not item cost.
+            pl = ResumableLoader(packed, batch_size=32, num_workers=workers, persistent_workers=True)
+            ul = DataLoader(unpacked, batch_size=32, num_workers=workers, shuffle=True, persistent_workers=True)
+            _loader_epoch(pl), _loader_epoch(ul)
+            rate["packed_all"] = _best_rate(lambda pl=pl: _loader_epoch(pl), len(reader), max(1, repeats - 1))
+            rate["unpacked_all"] = _best_rate(lambda ul=ul: _loader_epoch(ul), len(reader), max(1, repeats - 1))
+            pack_bytes = sum(p.stat().st_size for p in out.rglob("*.bin"))
+            rows[key] = {"reach": reach.to_dict(), "pack_bytes": pack_bytes, **{f"{k}_samples_per_s": v
+                                                                                 for k, v in rate.items()}}
+    return {"frames": len(reader), "workers": workers, "original_bytes": original, "modes": rows,
+            "source": f"a2j synth --dataset {spec.name} --frames {frames} --split train --seed {seed}"}
 
 
 def format_report(r: dict) -> str:
@@ -294,18 +300,22 @@ def format_report(r: dict) -> str:
         f"{r['speedup']:>9.1f}x",
         f"{'A2JDataset item (read + crop + augment)':<40}{r['dataset_item_samples_per_s']:>12.0f}",
     ]
-    if "packed_item_samples_per_s" in r:
-        n = r["cores"]
-        lines += [
-            f"{'packed item (read + augment), disk':<40}{r['packed_item_samples_per_s']:>12.0f}"
-            f"{r['dataset_item_samples_per_s']:>12.0f}"
-            f"{r['packed_item_samples_per_s'] / r['dataset_item_samples_per_s']:>9.1f}x  (baseline: A2JDataset item)",
-            f"{f'packed item, {n} cores (loader workers)':<40}{r['packed_item_all_cores_samples_per_s']:>12.0f}"
-            f"{r['dataset_item_all_cores_samples_per_s']:>12.0f}"
-            f"{r['packed_item_all_cores_samples_per_s'] / r['dataset_item_all_cores_samples_per_s']:>9.1f}x",
-            f"bytes: PNG frames {r['png_bytes'] / 1e6:.1f} MB, pack chunks {r['pack_bytes'] / 1e6:.1f} MB "
-            f"({r['pack_bytes'] / r['png_bytes']:.2f} of the PNGs; regions for {r['augmentation']}, a2j mode)",
-        ]
+    p = r.get("packed")
+    if p:
+        n = p["workers"]
+        lines += ["", f"from local disk: {p['frames']} frames of `{p['source']}` ({p['original_bytes'] / 1e6:.1f} MB); "
+                      f"a2j = packed item, baseline = A2JDataset item on the original files"]
+        for mode, m in p["modes"].items():
+            lines += [
+                f"{f'packed item (read + augment), {mode}':<40}{m['packed_samples_per_s']:>12.0f}"
+                f"{m['unpacked_samples_per_s']:>12.0f}{m['packed_samples_per_s'] / m['unpacked_samples_per_s']:>9.1f}x",
+                f"{f'  the same, {n} cores ({n} loader workers)':<40}{m['packed_all_samples_per_s']:>12.0f}"
+                f"{m['unpacked_all_samples_per_s']:>12.0f}"
+                f"{m['packed_all_samples_per_s'] / m['unpacked_all_samples_per_s']:>9.1f}x",
+                f"  pack {m['pack_bytes'] / 1e6:.1f} MB = {m['pack_bytes'] / p['original_bytes']:.2f} of the original "
+                f"(reach: jitter {m['reach']['jitter']:g} px, zoom-out {m['reach']['zoom_out']:g}, "
+                f"rotation {m['reach']['rotation']:g} deg)",
+            ]
     return "\n".join(lines)
 
 
