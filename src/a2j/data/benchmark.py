@@ -260,12 +260,13 @@ def packed_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 3, see
             variants.append(("authors", "zstd"))
         except ImportError:
             pass
-        for mode, compression in variants:
-            reach = reach_for(cfg, mode)
+        packs = {}
+        for mode, compression in variants:  # all packing (it forks) before any loader starts workers
             key = mode if compression is None else f"{mode}, {compression}"
-            out = Path(tmp) / f"pack-{mode}-{compression}"
-            pack_dataset(spec.name, root, "train", out, reach=reach, progress=False, log=lambda s: None,
-                         compression=compression)
+            packs[key] = (mode, reach_for(cfg, mode), Path(tmp) / f"pack-{mode}-{compression}")
+            pack_dataset(spec.name, root, "train", packs[key][2], reach=packs[key][1], progress=False,
+                         log=lambda s: None, compression=compression)
+        for key, (mode, reach, out) in packs.items():
             packed = PackedDataset(str(out / "train"), spec=reader.spec, frames_in_split=len(reader), train=True,
                                    augment=cfg, mode=mode, seed=seed, shuffle=True)
             unpacked = A2JDataset(reader, train=True, augment=cfg, mode=mode, prior="sample", seed=seed)
@@ -281,7 +282,8 @@ def packed_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 3, see
             rate["unpacked_all"] = _best_rate(lambda ul=ul: _loader_epoch(ul), len(reader), max(1, repeats - 1))
             pack_bytes = sum(p.stat().st_size for p in out.rglob("*.bin"))
             rows[key] = {"reach": reach.to_dict(), "pack_bytes": pack_bytes, **{f"{k}_samples_per_s": v
-                                                                                 for k, v in rate.items()}}
+                                                                                for k, v in rate.items()}}
+            del pl, ul
     return {"frames": len(reader), "workers": workers, "original_bytes": original, "modes": rows,
             "source": f"a2j synth --dataset {spec.name} --frames {frames} --split train --seed {seed}"}
 
