@@ -85,3 +85,62 @@ def test_training_refuses_a_pack_made_for_a_narrower_recipe(tmp_path) -> None:
     data = A2JDataModule(load_config("synth-hand", [*over, "augment.jitter=1", "augment.rotation=0",
                                                     "augment.scale=1,1"]))
     assert (len(data.train_indices), len(data.val_indices)) == (4, 2)
+
+
+LAUNCH = """
+import json, sys
+import torch
+from lightning.pytorch.callbacks import Callback
+from a2j.training.config import load_config
+from a2j.training.run import train
+
+out = sys.argv[1]
+
+class Seen(Callback):
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        with open(f"{out}/seen_rank{trainer.global_rank}.jsonl", "a") as f:
+            f.write(json.dumps([trainer.current_epoch, batch["index"].tolist()]) + "\\n")
+
+    def on_train_end(self, trainer, pl_module):
+        torch.save({k: v.detach().clone() for k, v in pl_module.model.state_dict().items()},
+                   f"{out}/end_rank{trainer.global_rank}.pt")
+
+torch.set_num_threads(1)
+train(load_config("synth-hand", sys.argv[2:]), callbacks=(Seen(),), log=lambda *a: None)
+"""
+
+
+@pytest.mark.slow
+def test_two_gloo_ranks_stream_disjoint_shares_of_the_pack(tmp_path) -> None:
+    import json
+
+    import torch
+
+    from a2j.data.pack import pack_dataset
+    from a2j.data.reach import Reach
+
+    root = tmp_path / "nyu"
+    write_dataset("nyu", root, 20, split="train", progress=False)
+    pack = tmp_path / "pack"
+    pack_dataset("nyu", root, "train", pack, reach=Reach(jitter=3.0, zoom_out=1 / 0.9, rotation=30.0),
+                 val_fraction=0.2, progress=False)
+    script = tmp_path / "launch.py"
+    script.write_text(LAUNCH)
+    out = tmp_path / "out"
+    out.mkdir()
+    values = {**OVERRIDES, "data.packed": str(pack), "data.val_fraction": 0.2, "trainer.run_dir": str(tmp_path / "run"),
+              "trainer.devices": 2, "trainer.strategy": "ddp", "trainer.checkpoint_every_n_steps": 0,
+              "data.batch_size": 2, "trainer.export": "false"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(script), str(out),
+           *(f"{k}={v}" for k, v in values.items())]
+    r = subprocess.run(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-4000:]
+    seen = {rank: [json.loads(x) for x in (out / f"seen_rank{rank}.jsonl").read_text().splitlines()]
+            for rank in (0, 1)}
+    for epoch in (0, 1):
+        a, b = ({i for e, idx in seen[rank] if e == epoch for i in idx} for rank in (0, 1))
+        assert a and b and not a & b  # each rank its own share of the 16 training frames
+        assert len(a) == len(b) == 8
+    rank0, rank1 = (torch.load(out / f"end_rank{i}.pt", weights_only=True) for i in (0, 1))
+    assert all(torch.equal(rank0[k], rank1[k]) for k in rank0)  # DDP kept the replicas equal
+    assert (tmp_path / "run" / "checkpoints").is_dir()

@@ -219,13 +219,16 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
     }
 
 
-def _best_rate(fn, n_items: int, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        n = fn()
-        best = min(best, time.perf_counter() - t)
-    return (n if n is not None else n_items) / best
+def _best_rates(fns: dict, repeats: int) -> dict[str, float]:
+    """Items/s of each ``fn`` (it returns its item count), best of ``repeats`` interleaved passes."""
+    best = dict.fromkeys(fns, float("inf"))
+    count = dict.fromkeys(fns, 0)
+    for _ in range(repeats):  # interleaved: shared-machine load hits every stage alike
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            count[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - t)
+    return {k: count[k] / best[k] for k in fns}
 
 
 def _loader_epoch(loader) -> int:
@@ -273,13 +276,14 @@ def packed_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 3, see
             one = {"packed": lambda packed=packed: sum(1 for _ in packed),
                    "unpacked": lambda u=unpacked: sum(1 for i in range(len(u)) if u[i] is not None)}
             one["packed"]()  # warm-up: page cache, OpenCV's first calls
-            rate = {k: _best_rate(fn, len(reader), repeats) for k, fn in one.items()}
+            rate = _best_rates(one, repeats)
             # Persistent workers and a warm-up epoch: worker start-up is not item cost.
             pl = ResumableLoader(packed, batch_size=32, num_workers=workers, persistent_workers=True)
             ul = DataLoader(unpacked, batch_size=32, num_workers=workers, shuffle=True, persistent_workers=True)
             _loader_epoch(pl), _loader_epoch(ul)
-            rate["packed_all"] = _best_rate(lambda pl=pl: _loader_epoch(pl), len(reader), max(1, repeats - 1))
-            rate["unpacked_all"] = _best_rate(lambda ul=ul: _loader_epoch(ul), len(reader), max(1, repeats - 1))
+            all_rates = _best_rates({"packed_all": lambda pl=pl: _loader_epoch(pl),
+                                     "unpacked_all": lambda ul=ul: _loader_epoch(ul)}, repeats)
+            rate.update(all_rates)
             pack_bytes = sum(p.stat().st_size for p in out.rglob("*.bin"))
             rows[key] = {"reach": reach.to_dict(), "pack_bytes": pack_bytes, **{f"{k}_samples_per_s": v
                                                                                 for k, v in rate.items()}}

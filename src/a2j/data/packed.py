@@ -190,7 +190,8 @@ class PackedData:
         return PackedDataset(
             _join(self.url, half), spec=self.spec, frames_in_split=int(self.meta["frames_in_split"]), train=train,
             augment=self.augment if train else None, mode=d.preprocessing, seed=self.cfg.trainer.seed,
-            shuffle=train and d.shuffle, drop_last=train,
+            # Validation: None = all frames on one process, equal shares under DDP (all_gather needs them).
+            shuffle=train and d.shuffle, drop_last=True if train else None,
         )
 
     def loader(self, half: str, train: bool):
