@@ -152,3 +152,59 @@ def test_unreadable_frames_are_named_and_skipped(synth_roots, tmp_path) -> None:
 
     ds = StreamingDataset(str(tmp_path / "pack" / "train"))
     assert sorted(ds[i]["index"] for i in range(len(ds))) == [0, 1, 3, 4, 6, 7, 8, 9]
+
+
+def test_cli_pack_exit_status_and_summary(synth_roots, tmp_path, capsys) -> None:
+    import shutil
+
+    from a2j.cli import main
+
+    root = tmp_path / "nyu"
+    shutil.copytree(synth_roots["nyu"], root)
+    reader = open_dataset("nyu", root, "train")
+    reader.path(3).write_bytes(b"not a png")
+    args = ["data", "pack", "--dataset", "nyu", "--data-root", str(root), "--config", "nyu-authors",
+            "data.preprocessing=authors", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "some")]) == 0  # some frames skipped: a warning
+    out, err = capsys.readouterr()
+    assert "packed 9 frames" in out and reader.names[3] in err and "warning: 1 unreadable" in err
+    meta = read_pack_meta(str(tmp_path / "some"))
+    assert meta["recipe"] == "nyu-authors" and meta["reach"]["mode"] == "authors"
+    for i in range(len(reader)):
+        reader.path(i).write_bytes(b"not a png")
+    assert main([*args, "--out", str(tmp_path / "none")]) == 2  # nothing could be read
+
+
+@pytest.mark.slow
+def test_pack_killed_mid_shard_resumes_to_the_same_pack(synth_roots, tmp_path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from litdata import StreamingDataset
+
+    root = tmp_path / "nyu"
+    write_dataset("nyu", root, 60, split="train", progress=False)
+    args = [sys.executable, "-m", "a2j", "data", "pack", "--dataset", "nyu", "--data-root", str(root),
+            "--config", "nyu-authors", "data.preprocessing=authors", "--shard-frames", "10", "--no-progress"]
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert subprocess.run([*args, "--out", str(whole)], capture_output=True, timeout=300).returncode == 0
+    proc = subprocess.Popen([*args, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    meta, deadline = cut / "a2j-pack.json", time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline:
+        if meta.is_file() and len(json.loads(meta.read_text())["shards_done"]) >= 2:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the pack finished before it was killed"
+    assert json.loads(meta.read_text())["status"] == "packing"
+    assert subprocess.run([*args, "--out", str(cut)], capture_output=True, timeout=300).returncode == 0
+    for half in ("train", "val"):
+        a, b = StreamingDataset(str(whole / half)), StreamingDataset(str(cut / half))
+        ra = {a[i]["index"]: a[i] for i in range(len(a))}
+        rb = [b[i] for i in range(len(b))]
+        assert sorted(r["index"] for r in rb) == sorted(ra)  # every frame once, none twice
+        for r in rb:
+            assert r["name"] == ra[r["index"]]["name"] and np.array_equal(r["depth"], ra[r["index"]]["depth"])
