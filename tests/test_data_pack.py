@@ -208,3 +208,25 @@ def test_pack_killed_mid_shard_resumes_to_the_same_pack(synth_roots, tmp_path) -
         assert sorted(r["index"] for r in rb) == sorted(ra)  # every frame once, none twice
         for r in rb:
             assert r["name"] == ra[r["index"]]["name"] and np.array_equal(r["depth"], ra[r["index"]]["depth"])
+
+
+def test_pack_metadata_is_read_from_object_storage_urls(synth_roots, tmp_path, monkeypatch) -> None:
+    # The URL branch fetches a2j-pack.json with LitData's own storage client (faked here: no network).
+    import shutil
+
+    import litdata.streaming.fs_provider as fs
+
+    pack_dataset("nyu", synth_roots["nyu"], "train", tmp_path / "bucket" / "pack", reach=Reach(jitter=5),
+                 progress=False)
+    asked = []
+
+    class Fake:
+        def download_file(self, remote: str, local: str) -> None:
+            asked.append(remote)
+            shutil.copy(tmp_path / "bucket" / remote.removeprefix("s3://bucket/"), local)
+
+    monkeypatch.setattr(fs, "_get_fs_provider", lambda url, storage_options=None: Fake())
+    meta = read_pack_meta("s3://bucket/pack/")
+    assert asked == ["s3://bucket/pack/a2j-pack.json"] and meta["frames"]["train"] == 10
+    with pytest.raises(FileNotFoundError, match="s3://bucket/other/a2j-pack.json"):
+        read_pack_meta("s3://bucket/other")
