@@ -292,7 +292,9 @@ def _optimize_shard(litdata, writer: _ShardWriter, indices: list[int], out: Path
     """One shard appended to the LitData dataset ``out``."""
     kwargs: dict[str, Any] = {}
     if compression:
-        kwargs["compression"] = compression
+        # Per-record zstd: training reads records in shuffled order, one at a time; LitData's
+        # default frames of 256 records would be decompressed whole for every record read.
+        kwargs["compression"], kwargs["compression_level"] = compression, "sample"
     try:
         litdata.optimize(writer, indices, str(out), chunk_bytes=chunk_bytes, num_workers=max(1, num_workers),
                          mode="append", reorder_files=False, keep_data_ordered=True, verbose=False,

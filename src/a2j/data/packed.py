@@ -108,6 +108,10 @@ class PackedDataset(StreamingDataset):
                  **streaming: Any) -> None:
         from a2j.data.dataset import A2JDataset
 
+        # batch_decode=0: one record decoded per item. LitData's default decodes windows of 256
+        # records, which under shuffling re-decodes a window for almost every item (~3 ms vs
+        # 60 us per record measured). "full": a whole-chunk permutation rather than 256-blocks.
+        streaming = {"batch_decode": 0, "item_shuffle_window": "full", **streaming}
         super().__init__(input_dir, shuffle=shuffle, seed=seed, drop_last=drop_last, **streaming)
         self.spec = spec
         # prior="sample": the stored prior (the reader's, as unpacked training uses).
