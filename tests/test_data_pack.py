@@ -230,3 +230,22 @@ def test_pack_metadata_is_read_from_object_storage_urls(synth_roots, tmp_path, m
     assert asked == ["s3://bucket/pack/a2j-pack.json"] and meta["frames"]["train"] == 10
     with pytest.raises(FileNotFoundError, match="s3://bucket/other/a2j-pack.json"):
         read_pack_meta("s3://bucket/other")
+
+
+def test_frame_buffer_holds_only_the_current_region(synth_roots, tmp_path) -> None:
+    from a2j.data.packed import frame_from_region
+
+    pack_dataset("nyu", synth_roots["nyu"], "train", tmp_path / "pack", reach=Reach(jitter=5), progress=False)
+    reader = open_dataset("nyu", synth_roots["nyu"], "train")
+    ds = PackedDataset(str(tmp_path / "pack" / "train"), spec=reader.spec, frames_in_split=len(reader), train=False)
+    from litdata import StreamingDataset
+
+    raw = StreamingDataset(str(tmp_path / "pack" / "train"))
+    for i in range(3):
+        record = raw[i]
+        frame = ds._frame(record)
+        expected = frame_from_region(record["depth"], record["region"], record["frame_size"])
+        assert np.array_equal(frame, expected)  # earlier regions were cleared
+        full = reader[record["index"]].load_depth()
+        x0, y0, x1, y1 = record["region"]
+        assert np.array_equal(frame[y0:y1, x0:x1], full[y0:y1, x0:x1]) and (frame != 0).sum() < (full != 0).sum()

@@ -72,9 +72,11 @@ def frame_from_region(region_depth: np.ndarray, region: np.ndarray, frame_size: 
     return depth
 
 
-def packed_sample(record: dict[str, Any], spec: DatasetSpec) -> Sample:
-    """A packed record -> ``Sample`` (prior attached, depth loaded from the region)."""
-    depth = frame_from_region(record["depth"], record["region"], record["frame_size"])
+def packed_sample(record: dict[str, Any], spec: DatasetSpec, depth: np.ndarray | None = None) -> Sample:
+    """A packed record -> ``Sample`` (prior attached, depth loaded from the region; ``depth``: the
+    frame already rebuilt, see ``frame_from_region``)."""
+    if depth is None:
+        depth = frame_from_region(record["depth"], record["region"], record["frame_size"])
     hand = spec.kind == "hand"
     prior = np.asarray(record["prior"], np.float64)
     joints = np.asarray(record["joints_uvd"], np.float64)
@@ -118,9 +120,25 @@ class PackedDataset(StreamingDataset):
         self.items = A2JDataset(_Slot(spec, frames_in_split), train=train, augment=augment, mode=mode,
                                 prior="sample", seed=seed)
 
+    def _frame(self, record: dict[str, Any]) -> np.ndarray:
+        """``frame_from_region`` into one buffer per process: only the last region is zeroed again
+        (a fresh 640x480 frame costs a page fault per 4 kB). Safe because an item holds no view of
+        the frame: the crop code always writes new arrays."""
+        W, H = (int(v) for v in record["frame_size"])
+        x0, y0, x1, y1 = (int(v) for v in record["region"])
+        buf, last = getattr(self, "_buffer", None), getattr(self, "_last_region", None)
+        if buf is None or buf.shape != (H, W):
+            buf = self._buffer = np.zeros((H, W), np.float32)
+        elif last is not None:
+            a, b, c, e = last
+            buf[b:e, a:c] = 0.0
+        buf[y0:y1, x0:x1] = record["depth"]
+        self._last_region = (x0, y0, x1, y1)
+        return buf
+
     def __getitem__(self, index: Any) -> dict:
         record = super().__getitem__(index)
-        self.items.reader.sample = packed_sample(record, self.spec)
+        self.items.reader.sample = packed_sample(record, self.spec, self._frame(record))
         self.items.set_epoch(self.current_epoch)
         return self.items[int(record["index"])]
 
