@@ -287,6 +287,10 @@ def packed_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 3, see
             pack_bytes = sum(p.stat().st_size for p in out.rglob("*.bin"))
             rows[key] = {"reach": reach.to_dict(), "pack_bytes": pack_bytes, **{f"{k}_samples_per_s": v
                                                                                 for k, v in rate.items()}}
+            for loader in (pl, ul):  # stop the persistent workers before the next loader forks
+                workers_iter = getattr(loader, "_iterator", None)
+                if workers_iter is not None:
+                    workers_iter._shutdown_workers()
             del pl, ul
     return {"frames": len(reader), "workers": workers, "original_bytes": original, "modes": rows,
             "source": f"a2j synth --dataset {spec.name} --frames {frames} --split train --seed {seed}"}
