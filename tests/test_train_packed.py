@@ -1,5 +1,6 @@
-"""`a2j train data.packed=...`: a run streamed from a pack, killed with SIGKILL mid-epoch and
-resumed, ends with weights bit-identical to the same run uninterrupted (CPU, same seed)."""
+"""`a2j train data.packed=...`: a run streamed from a pack (two loader workers), killed with
+SIGKILL mid-epoch and resumed, ends with weights bit-identical to the same run uninterrupted (CPU,
+same seed); two DDP ranks stream disjoint shares; a recipe wider than the pack is refused."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from safetensors.torch import load_file  # noqa: E402
 from a2j.data.synth import write_dataset  # noqa: E402
 
 OVERRIDES = {
-    "data.input_size": 64, "data.batch_size": 4, "data.num_workers": 0, "data.val_fraction": 0.25,
+    "data.input_size": 64, "data.batch_size": 4, "data.num_workers": 2, "data.val_fraction": 0.25,
     "optim.epochs": 2, "optim.decay_every": 1, "optim.decay_factor": 0.5, "trainer.accelerator": "cpu",
     "trainer.devices": 1, "trainer.progress_bar": "false", "trainer.tensorboard": "false",
     "trainer.log_every_n_steps": 1, "trainer.checkpoint_every_n_steps": 1,
@@ -129,6 +130,7 @@ def test_two_gloo_ranks_stream_disjoint_shares_of_the_pack(tmp_path) -> None:
     out = tmp_path / "out"
     out.mkdir()
     values = {**OVERRIDES, "data.packed": str(pack), "data.val_fraction": 0.2, "trainer.run_dir": str(tmp_path / "run"),
+              "data.num_workers": 0,
               "trainer.devices": 2, "trainer.strategy": "ddp", "trainer.checkpoint_every_n_steps": 0,
               "data.batch_size": 2, "trainer.export": "false"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(script), str(out),
