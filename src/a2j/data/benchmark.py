@@ -1,7 +1,14 @@
 """``a2j benchmark data``: samples/s on one core for reading, cropping and augmenting.
 
 Frames are synthetic (an elliptic blob at a known depth in front of a wall, with holes), kept in
-memory as 16-bit PNG bytes so "reading" measures decoding without disk I/O. a2j's pipeline
+memory as 16-bit PNG bytes so "reading" measures decoding without disk I/O.
+
+``packed_benchmark`` (the "packed item" rows) works from local disk instead: ``a2j synth`` frames
+in the dataset's native layout (NYU: RGB-packed PNGs), packed with ``a2j data pack`` for the same
+augmentation, once for each crop mode (the reach differs: a full-frame warp reads about 3x the box,
+the authors' crop-then-rotate order only box + jitter); the packed item (record read + crop +
+augment) is timed next to the ``A2JDataset`` item on the original files, on one core and through
+loaders with one worker per core. a2j's pipeline
 (one affine warp from the full frame to S×S, noise drawn at S×S only, vectorised NumPy after) is
 timed next to ``baseline_sample``: the same steps written plainly per sample, the way the authors'
 code does them (full-frame noise, integer crop, nearest resize, clamp, normalise, rotation warp,
@@ -13,8 +20,10 @@ from __future__ import annotations
 
 import os
 import platform
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -27,7 +36,7 @@ from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
 __all__ = ["SyntheticFrame", "synthetic_frames", "decode_png", "baseline_sample", "run_benchmark", "format_report",
-           "BENCH_AUGMENT"]
+           "packed_benchmark", "BENCH_AUGMENT"]
 
 #: The full training augmentation timed: the paper's recipe plus random erasing.
 BENCH_AUGMENT = AugmentConfig.paper_hand().with_(erase_prob=0.5, name="paper-hand+erasing")
@@ -210,6 +219,83 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
     }
 
 
+def _best_rates(fns: dict, repeats: int) -> dict[str, float]:
+    """Items/s of each ``fn`` (it returns its item count), best of ``repeats`` interleaved passes."""
+    best = dict.fromkeys(fns, float("inf"))
+    count = dict.fromkeys(fns, 0)
+    for _ in range(repeats):  # interleaved: shared-machine load hits every stage alike
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            count[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - t)
+    return {k: count[k] / best[k] for k in fns}
+
+
+def _loader_epoch(loader) -> int:
+    return sum(len(batch["index"]) for batch in loader)
+
+
+def packed_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 3, seed: int = 0,
+                     workers: int | None = None, folder: str | Path | None = None) -> dict:
+    """Packed vs unpacked training items from local disk, per crop mode (see the module doc)."""
+    from torch.utils.data import DataLoader
+
+    from a2j.data.pack import pack_dataset
+    from a2j.data.packed import PackedDataset, ResumableLoader
+    from a2j.data.reach import reach_for
+    from a2j.data.readers import open_dataset
+    from a2j.data.synth import write_dataset
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    workers = workers or os.cpu_count() or 1
+    cfg = BENCH_AUGMENT
+    with tempfile.TemporaryDirectory(prefix="a2j-bench-pack-", dir=folder) as tmp:
+        root = Path(tmp) / "frames"
+        write_dataset(spec.name, root, frames, seed=seed, split="train", progress=False)
+        reader = open_dataset(spec.name, root, "train")
+        original = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+        rows = {}
+        variants = [("a2j", None), ("authors", None)]
+        try:
+            import zstd  # noqa: F401 - LitData's zstd codec (the a2j[stream] extra)
+
+            variants.append(("authors", "zstd"))
+        except ImportError:
+            pass
+        packs = {}
+        for mode, compression in variants:  # all packing (it forks) before any loader starts workers
+            key = mode if compression is None else f"{mode}, {compression}"
+            packs[key] = (mode, reach_for(cfg, mode), Path(tmp) / f"pack-{mode}-{compression}")
+            pack_dataset(spec.name, root, "train", packs[key][2], reach=packs[key][1], progress=False,
+                         log=lambda s: None, compression=compression)
+        for key, (mode, reach, out) in packs.items():
+            packed = PackedDataset(str(out / "train"), spec=reader.spec, frames_in_split=len(reader), train=True,
+                                   augment=cfg, mode=mode, seed=seed, shuffle=True)
+            unpacked = A2JDataset(reader, train=True, augment=cfg, mode=mode, prior="sample", seed=seed)
+            one = {"packed": lambda packed=packed: sum(1 for _ in packed),
+                   "unpacked": lambda u=unpacked: sum(1 for i in range(len(u)) if u[i] is not None)}
+            one["packed"]()  # warm-up: page cache, OpenCV's first calls
+            rate = _best_rates(one, repeats)
+            # Persistent workers and a warm-up epoch: worker start-up is not item cost.
+            pl = ResumableLoader(packed, batch_size=32, num_workers=workers, persistent_workers=True)
+            ul = DataLoader(unpacked, batch_size=32, num_workers=workers, shuffle=True, persistent_workers=True)
+            _loader_epoch(pl), _loader_epoch(ul)
+            all_rates = _best_rates({"packed_all": lambda pl=pl: _loader_epoch(pl),
+                                     "unpacked_all": lambda ul=ul: _loader_epoch(ul)}, repeats)
+            rate.update(all_rates)
+            pack_bytes = sum(p.stat().st_size for p in out.rglob("*.bin"))
+            rows[key] = {"reach": reach.to_dict(), "pack_bytes": pack_bytes, **{f"{k}_samples_per_s": v
+                                                                                for k, v in rate.items()}}
+            for loader in (pl, ul):  # stop the persistent workers before the next loader forks
+                workers_iter = getattr(loader, "_iterator", None)
+                if workers_iter is not None:
+                    workers_iter._shutdown_workers()
+            del pl, ul
+    return {"frames": len(reader), "workers": workers, "original_bytes": original, "modes": rows,
+            "source": f"a2j synth --dataset {spec.name} --frames {frames} --split train --seed {seed}"}
+
+
 def format_report(r: dict) -> str:
     """The table ``a2j benchmark data`` prints."""
     W, H = r["image_size"]
@@ -224,6 +310,22 @@ def format_report(r: dict) -> str:
         f"{r['speedup']:>9.1f}x",
         f"{'A2JDataset item (read + crop + augment)':<40}{r['dataset_item_samples_per_s']:>12.0f}",
     ]
+    p = r.get("packed")
+    if p:
+        n = p["workers"]
+        lines += ["", f"from local disk: {p['frames']} frames of `{p['source']}` ({p['original_bytes'] / 1e6:.1f} MB); "
+                      f"a2j = packed item, baseline = A2JDataset item on the original files"]
+        for mode, m in p["modes"].items():
+            lines += [
+                f"{f'packed item (read + augment), {mode}':<40}{m['packed_samples_per_s']:>12.0f}"
+                f"{m['unpacked_samples_per_s']:>12.0f}{m['packed_samples_per_s'] / m['unpacked_samples_per_s']:>9.1f}x",
+                f"{f'  the same, {n} cores ({n} loader workers)':<40}{m['packed_all_samples_per_s']:>12.0f}"
+                f"{m['unpacked_all_samples_per_s']:>12.0f}"
+                f"{m['packed_all_samples_per_s'] / m['unpacked_all_samples_per_s']:>9.1f}x",
+                f"  pack {m['pack_bytes'] / 1e6:.1f} MB = {m['pack_bytes'] / p['original_bytes']:.2f} of the original "
+                f"(reach: jitter {m['reach']['jitter']:g} px, zoom-out {m['reach']['zoom_out']:g}, "
+                f"rotation {m['reach']['rotation']:g} deg)",
+            ]
     return "\n".join(lines)
 
 
