@@ -163,13 +163,13 @@ def test_cli_pack_exit_status_and_summary(synth_roots, tmp_path, capsys) -> None
     shutil.copytree(synth_roots["nyu"], root)
     reader = open_dataset("nyu", root, "train")
     reader.path(3).write_bytes(b"not a png")
-    args = ["data", "pack", "--dataset", "nyu", "--data-root", str(root), "--config", "nyu-authors",
-            "data.preprocessing=authors", "--no-progress"]
+    args = ["data", "pack", "--dataset", "nyu", "--data-root", str(root), "--config", "nyu",
+            "--no-progress"]
     assert main([*args, "--out", str(tmp_path / "some")]) == 0  # some frames skipped: a warning
     out, err = capsys.readouterr()
     assert "packed 9 frames" in out and reader.names[3] in err and "warning: 1 unreadable" in err
     meta = read_pack_meta(str(tmp_path / "some"))
-    assert meta["recipe"] == "nyu-authors" and meta["reach"]["mode"] == "authors"
+    assert meta["recipe"] == "nyu" and meta["reach"]["mode"] == "authors"
     for i in range(len(reader)):
         reader.path(i).write_bytes(b"not a png")
     assert main([*args, "--out", str(tmp_path / "none")]) == 2  # nothing could be read
@@ -187,7 +187,7 @@ def test_pack_killed_mid_shard_resumes_to_the_same_pack(synth_roots, tmp_path) -
     root = tmp_path / "nyu"
     write_dataset("nyu", root, 60, split="train", progress=False)
     args = [sys.executable, "-m", "a2j", "data", "pack", "--dataset", "nyu", "--data-root", str(root),
-            "--config", "nyu-authors", "data.preprocessing=authors", "--shard-frames", "10", "--no-progress"]
+            "--config", "nyu", "--shard-frames", "10", "--no-progress"]
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     assert subprocess.run([*args, "--out", str(whole)], capture_output=True, timeout=300).returncode == 0
     proc = subprocess.Popen([*args, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
