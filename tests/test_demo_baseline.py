@@ -10,8 +10,8 @@ import pytest
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.specs import get_spec
+from a2j.demo import mean_pose_baseline
 from a2j.evaluation.protocol import evaluate
-from a2j.training.demo import mean_pose_baseline
 
 SPEC = get_spec("nyu")
 rng = np.random.default_rng(0)

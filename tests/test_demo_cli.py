@@ -1,5 +1,6 @@
 """`a2j demo` end to end in a tiny setting (a few frames, one epoch): every promised file is
-written, and `a2j test` on the demo's checkpoint reproduces the demo's own test number."""
+written, `a2j test` on the demo's checkpoint reproduces the demo's own test number, and the
+same seed gives the same figure twice (the demo stops after fixed epochs, not a time budget)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from a2j.evaluation.predictions import read_uvd_txt
 def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames", "12", "--test-frames", "3", "--epochs", "1",
-                 "--input-size", "64", "--batch-size", "4", "--minutes", "3", "--no-progress"]) == 0
+                 "--input-size", "64", "--batch-size", "4", "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "[a2j demo] 1/5" in printed and "[a2j demo] 5/5" in printed
 
@@ -48,3 +49,17 @@ def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
     assert main(["predict", str(out / "a2j_demo.safetensors"), str(reader.path(0)), "--preset", "nyu",
                  "--center", centre, "--out", str(tmp_path / "predict")]) == 0
     assert any((tmp_path / "predict").iterdir())
+
+
+@pytest.mark.slow
+def test_demo_same_seed_same_figure(tmp_path) -> None:
+    args = ["demo", "--frames", "12", "--test-frames", "3", "--epochs", "2", "--input-size", "32",
+            "--batch-size", "4", "--no-progress", "--seed", "3"]
+    figures = []
+    for run in ("a", "b"):  # separate folders: the rendering is repeated too
+        out = tmp_path / run
+        assert main([*args, "--out", str(out)]) == 0
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert metrics["epochs"] == 2 and metrics["steps"] > 0
+        figures.append((metrics["steps"], metrics["mean_error_mm"], metrics["per_joint_error_mm"]))
+    assert figures[0] == figures[1]

@@ -4,24 +4,26 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "the 10-minute tour: synthetic NYU-layout hands, train a small A2J on the CPU, evaluate, draw"
+HELP = "the tour: synthetic NYU-layout hands, train a small A2J on the CPU for fixed epochs, evaluate, draw"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from a2j.training.demo import DemoSettings
+    from a2j.demo import DemoSettings
 
     d = DemoSettings()
     parser.add_argument("--out", default=str(d.out), help=f"output folder (default: {d.out})")
     parser.add_argument("--frames", type=int, default=d.frames, help=f"synthetic training frames (default {d.frames})")
     parser.add_argument("--test-frames", type=int, default=d.test_frames,
                         help=f"held-out synthetic test frames (default {d.test_frames})")
-    parser.add_argument("--minutes", type=float, default=d.minutes,
-                        help=f"wall-clock budget; training stops early to keep it (default {d.minutes:g})")
-    parser.add_argument("--epochs", type=int, default=d.epochs, help=f"training epochs (default {d.epochs})")
+    parser.add_argument("--epochs", type=int, default=d.epochs,
+                        help=f"training epochs, always all of them: the figure does not depend on the "
+                             f"machine's speed (default {d.epochs})")
     parser.add_argument("--input-size", type=int, default=d.input_size,
                         help=f"crop side in pixels, a multiple of 16 (default {d.input_size}; the paper: 176)")
+    parser.add_argument("--backbone", default=d.backbone, help=f"trunk (default {d.backbone})")
     parser.add_argument("--batch-size", type=int, default=d.batch_size)
-    parser.add_argument("--threads", type=int, default=d.threads, help=f"CPU threads (default {d.threads})")
+    parser.add_argument("--threads", type=int, default=d.threads,
+                        help=f"CPU threads (default {d.threads}); the same seed and threads give the same figure")
     parser.add_argument("--precision", default=d.precision,
                         help="auto (bf16-mixed where the CPU has native bfloat16, else 32-true), 32-true, bf16-mixed")
     parser.add_argument("--seed", type=int, default=d.seed)
@@ -31,13 +33,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from a2j.training.demo import DemoSettings, run_demo
+    from a2j.demo import DemoSettings, run_demo
 
-    if args.frames < 10 or args.test_frames < 1:
-        raise ValueError("--frames must be >= 10 and --test-frames >= 1")
     settings = DemoSettings(
-        out=Path(args.out), frames=args.frames, test_frames=args.test_frames, minutes=args.minutes,
-        epochs=args.epochs, input_size=args.input_size, batch_size=args.batch_size, threads=args.threads,
+        out=Path(args.out), frames=args.frames, test_frames=args.test_frames, epochs=args.epochs,
+        input_size=args.input_size, batch_size=args.batch_size, threads=args.threads, backbone=args.backbone,
         precision=args.precision, seed=args.seed, progress=not args.no_progress,
     )
     run_demo(settings)

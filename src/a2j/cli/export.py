@@ -1,6 +1,7 @@
-"""`a2j export`: a checkpoint to ONNX or TorchScript, decoding included, checked against PyTorch.
+"""`a2j export`: a checkpoint to ONNX, TorchScript or OpenVINO IR, decoding included, checked against PyTorch.
 
     a2j export nyu.safetensors --format onnx nyu.onnx
+    a2j export nyu.safetensors --format openvino --precision int8 nyu-int8.xml
 
 The exported graph maps crops (B, 1, S, S) with a dynamic batch B to ``joints`` (B, K, 3) and
 ``anchor_weights`` (B, A, K); the checkpoint metadata rides along, so ``a2j predict nyu.onnx ...``
@@ -11,18 +12,30 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "export a checkpoint to ONNX or TorchScript (dynamic batch, decoding included) and check it"
+HELP = "export a checkpoint to ONNX, TorchScript or OpenVINO (dynamic batch, decoding included) and check it"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth")
-    parser.add_argument("out", help="output file (.onnx or .pt)")
-    parser.add_argument("--format", choices=("onnx", "torchscript"), required=True)
+    parser.add_argument("out", help="output file (.onnx, .pt, or .xml for OpenVINO: the weights go beside it as .bin)")
+    parser.add_argument("--format", choices=("onnx", "torchscript", "openvino"), required=True)
     parser.add_argument("--dataset", default=None, help="dataset of an authors' .pth checkpoint (e.g. nyu)")
     parser.add_argument("--opset", type=int, default=None, help="ONNX opset (default: the exporter's)")
     parser.add_argument("--legacy-onnx", action="store_true",
                         help="use the TorchScript-based ONNX exporter (dynamo=False) instead of torch.export")
     parser.add_argument("--no-check", action="store_true", help="skip the comparison with PyTorch")
+    ov = parser.add_argument_group("OpenVINO (--format openvino; needs a2j[openvino])")
+    ov.add_argument("--precision", choices=("f32", "bf16", "int8"), default="f32",
+                    help="f32; bf16 (AMX / AVX-512 BF16 CPUs); int8 (NNCF post-training quantisation, falling "
+                         "back to a mixed-precision file through NNCF accuracy control when over budget)")
+    ov.add_argument("--accuracy-control", action="store_true",
+                    help="int8: go straight to NNCF accuracy control (keeps layers that move joints in float)")
+    ov.add_argument("--max-mean-change", type=float, default=0.3, metavar="MM",
+                    help="bf16/int8 budget: mean joint change vs float32 on the calibration frames (default 0.3 mm)")
+    ov.add_argument("--max-joint-change", type=float, default=2.0, metavar="MM",
+                    help="bf16/int8 budget: largest single-joint change (default 2 mm)")
+    ov.add_argument("--calibration", type=int, default=64, metavar="N",
+                    help="rendered frames of the model's dataset calibrating int8 and checking the budget (default 64)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,10 +46,18 @@ def run(args: argparse.Namespace) -> int:
 
     torch.manual_seed(0)
     model, meta = load_checkpoint(args.checkpoint, dataset=args.dataset)
-    options = {"opset": args.opset, "dynamo": not args.legacy_onnx} if args.format == "onnx" else {}
+    options: dict = {"opset": args.opset, "dynamo": not args.legacy_onnx} if args.format == "onnx" else {}
+    if args.format == "openvino":
+        from a2j.inference.accuracy import AccuracyBudget
+
+        if args.calibration < 1:
+            raise ValueError("--calibration must be >= 1")
+        options = {"precision": args.precision, "accuracy_control": args.accuracy_control,
+                   "budget": AccuracyBudget(args.max_mean_change, args.max_joint_change),
+                   "calibration": args.calibration}
     out = export_model(model, meta, args.out, args.format, **options)
     print(f"wrote {out} ({args.format}, input crop (B, 1, {meta['input_size']}, {meta['input_size']}), dynamic B)")
-    if not args.no_check:
+    if not args.no_check and args.format != "openvino":  # the OpenVINO export checks itself (printed above)
         runtime = "ONNX Runtime" if args.format == "onnx" else "reloaded TorchScript"
         diff = check_export(out, model, args.format, int(meta["input_size"]), batches=(1, 3))
         print(f"max |joints({runtime}) - joints(PyTorch)| = {diff:.3g} (crop px / depth units, batches 1 and 3)")

@@ -45,8 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="body box for every frame (pixels)")
     prior.add_argument("--centers", metavar="FILE", help="one centre per frame (.mat centre_pixel, .npy, text)")
     prior.add_argument("--boxes", metavar="FILE", help="one box per frame (.mat FRbndbox_test/bndbox, .npy, text)")
-    parser.add_argument("--backend", choices=("auto", "torch", "torchscript", "onnxruntime"), default="auto",
-                        help="auto: onnxruntime for .onnx files, torchscript for exported .pt files, torch otherwise")
+    parser.add_argument("--backend", default="auto",
+                        choices=("auto", "torch", "torchscript", "onnxruntime", "openvino"),
+                        help="auto: openvino for .xml, onnxruntime for .onnx, torchscript for exported .pt, else torch")
     parser.add_argument("--threads", type=int, default=None,
                         help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
     parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")

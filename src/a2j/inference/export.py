@@ -7,7 +7,8 @@ The exported graph maps a normalised crop ``crop`` (B, 1, S, S) to
 
 with a dynamic batch dimension B. The a2j checkpoint metadata (dataset, input size,
 normalisation, preprocessing mode) travels with the file — ONNX ``metadata_props`` key
-``a2j``, TorchScript extra file ``a2j.json`` — so that :class:`a2j.Predictor` can run it alone.
+``a2j``, TorchScript extra file ``a2j.json``, OpenVINO IR rt_info ``a2j/metadata`` (see
+:mod:`a2j.inference.openvino`) — so that :class:`a2j.Predictor` can run it alone.
 
 ONNX path: ``torch.onnx.export(..., dynamo=True)`` (the default exporter of torch 2.x; it
 traces with ``torch.export`` and handles the dynamic batch through ``dynamic_shapes``). The
@@ -105,14 +106,19 @@ def export_torchscript(model: nn.Module, metadata: dict, out: str | Path) -> Pat
     return out
 
 
-def export_model(model: nn.Module, metadata: dict, out: str | Path, fmt: Literal["onnx", "torchscript"],
-                 **options) -> Path:
-    """Write ``model`` as ``fmt``; ``options`` go to :func:`export_onnx` (opset, dynamo)."""
+def export_model(model: nn.Module, metadata: dict, out: str | Path,
+                 fmt: Literal["onnx", "torchscript", "openvino"], **options) -> Path:
+    """Write ``model`` as ``fmt``; ``options`` go to :func:`export_onnx` (opset, dynamo) or to
+    :func:`a2j.inference.openvino.export_checked` (precision, accuracy_control, budget, calibration, log)."""
     if fmt == "onnx":
         return export_onnx(model, metadata, out, **options)
     if fmt == "torchscript":
         return export_torchscript(model, metadata, out)
-    raise ValueError(f"unknown export format {fmt!r}; use onnx or torchscript")
+    if fmt == "openvino":
+        from a2j.inference.openvino import export_checked
+
+        return export_checked(model, metadata, out, **options)[0]
+    raise ValueError(f"unknown export format {fmt!r}; use onnx, torchscript or openvino")
 
 
 def read_onnx_metadata(path: str | Path) -> dict:

@@ -30,7 +30,7 @@ from a2j.data.specs import DatasetSpec, get_spec
 
 __all__ = ["Predictor", "Prediction", "BACKENDS", "backend_for", "check_depth_units", "spec_from_metadata"]
 
-BACKENDS = ("auto", "torch", "torchscript", "onnxruntime")
+BACKENDS = ("auto", "torch", "torchscript", "onnxruntime", "openvino")
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -119,6 +119,8 @@ def backend_for(path: str | Path, backend: str = "auto") -> str:
     path = Path(path)
     if path.suffix.lower() == ".onnx":
         return "onnxruntime"
+    if path.suffix.lower() == ".xml":
+        return "openvino"
     if zipfile.is_zipfile(path):
         # torch.save archives (.ckpt, .pth) are zips too; only TorchScript ones hold compiled code
         with zipfile.ZipFile(path) as archive:
@@ -190,6 +192,11 @@ class Predictor:
                 providers.insert(0, "CUDAExecutionProvider")
             self._session = onnx_session(self.path, threads=threads, providers=providers)
             self._run = self._run_onnx
+        elif backend == "openvino":
+            from a2j.inference.openvino import OpenVINORunner, read_openvino_model
+
+            ov_model, meta, precision = read_openvino_model(self.path)
+            self._run = OpenVINORunner(ov_model, precision=precision, threads=threads)
         else:
             raise ValueError(f"unknown backend {backend!r}; use torch, torchscript or onnxruntime")
         self.metadata = meta

@@ -15,6 +15,7 @@ from typing import Any
 from a2j.models.a2j import (
     A2J,
     A2JOutput,
+    a2j_mobilenet_v3_large,
     a2j_resnet18,
     a2j_resnet34,
     a2j_resnet50,
@@ -34,6 +35,7 @@ __all__ = [
     "a2j_resnet34",
     "a2j_resnet50",
     "a2j_resnet101",
+    "a2j_mobilenet_v3_large",
     "aggregate",
     "anchor_grid",
     "build_a2j",

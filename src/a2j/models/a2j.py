@@ -32,6 +32,7 @@ __all__ = [
     "a2j_resnet34",
     "a2j_resnet50",
     "a2j_resnet101",
+    "a2j_mobilenet_v3_large",
 ]
 
 
@@ -238,6 +239,15 @@ def a2j_resnet101(
 ) -> A2J:
     """A2J on a dilated ResNet-101 (switches: the other ``A2JConfig`` fields, e.g. input_size)."""
     return _a2j("resnet101", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
+
+
+def a2j_mobilenet_v3_large(
+    *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
+) -> A2J:
+    """A2J on a dilated MobileNetV3-Large (output stride 16; layer split in a2j.models.backbone)."""
+    return _a2j(
+        "mobilenet_v3_large", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches
+    )
 
 
 def load_state(model: A2J, state: dict[str, torch.Tensor], source: str) -> None:

@@ -1,4 +1,4 @@
-"""ResNet trunks for A2J (paper §3.1, spec §2).
+"""ResNet and MobileNetV3 trunks for A2J (paper §3.1, spec §2).
 
 conv1…layer3 form the *common trunk* (output stride 16); layer4 is the *regression trunk*
 with its stride changed from 2 to 1 and dilation 2, so its output also has stride 16.
@@ -9,6 +9,17 @@ with its stride changed from 2 to 1 and dilation 2, so its output also has strid
   set to stride 1 (undilated) and only the second 3×3 conv of every later block is dilated,
   as in the authors' code.
 
+MobileNetV3-Large (a mobile trunk, as the NVIDIA A2J fork and HigherA2J-Mobile ship): torchvision's
+``mobilenet_v3_large(dilated=True)``, which sets the last stride-2 stage (``features[13]``, 112 → 160
+channels) to stride 1 and dilates ``features[13:16]`` by 2, so the whole net has output stride 16.
+The split mirrors ResNet's layer3 / layer4:
+
+- common trunk = ``features[0:13]``: everything up to the last stage at stride 16 in the undilated
+  net (the 112-channel ``features[12]``), like ResNet's layer3; the proposal head reads it (C3 = 112);
+- regression trunk = ``features[13:17]``: the three dilated 160-channel blocks and the final 1×1 conv
+  (960 channels, hardswish), like ResNet's dilated layer4; the offset / depth heads read it (C4 = 960).
+  The classifier (avgpool, linear layers) is dropped. Depth is repeated to 3 channels as for ResNets.
+
 ImageNet initialisation goes through torchvision's weights enums; when the download fails
 (offline machine) the error says which file to fetch and where to put it.
 """
@@ -17,22 +28,32 @@ from __future__ import annotations
 
 import os
 import urllib.parse
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import nn
 from torchvision import models as tvm
 from torchvision.models import WeightsEnum
 
-__all__ = ["ResNetTrunk", "BACKBONES", "resolve_weights", "build_trunk"]
+__all__ = ["ResNetTrunk", "MobileNetV3Trunk", "BACKBONES", "Backbone", "resolve_weights", "build_trunk"]
 
-# name -> (torchvision builder, weights enum, uses Bottleneck blocks)
-BACKBONES: dict[str, tuple[Any, type[WeightsEnum], bool]] = {
-    "resnet18": (tvm.resnet18, tvm.ResNet18_Weights, False),
-    "resnet34": (tvm.resnet34, tvm.ResNet34_Weights, False),
-    "resnet50": (tvm.resnet50, tvm.ResNet50_Weights, True),
-    "resnet101": (tvm.resnet101, tvm.ResNet101_Weights, True),
+
+class Backbone(NamedTuple):
+    builder: Any                    # torchvision builder
+    weights: type[WeightsEnum]      # its ImageNet weights enum
+    kind: str                       # "bottleneck" | "basic" (ResNet block type) | "mobilenet_v3"
+
+
+BACKBONES: dict[str, Backbone] = {
+    "resnet18": Backbone(tvm.resnet18, tvm.ResNet18_Weights, "basic"),
+    "resnet34": Backbone(tvm.resnet34, tvm.ResNet34_Weights, "basic"),
+    "resnet50": Backbone(tvm.resnet50, tvm.ResNet50_Weights, "bottleneck"),
+    "resnet101": Backbone(tvm.resnet101, tvm.ResNet101_Weights, "bottleneck"),
+    "mobilenet_v3_large": Backbone(tvm.mobilenet_v3_large, tvm.MobileNet_V3_Large_Weights, "mobilenet_v3"),
 }
+
+# features[:_MOBILENET_SPLIT] is the common trunk, the rest the regression trunk (module docstring).
+_MOBILENET_SPLIT = 13
 
 
 class ResNetTrunk(nn.Module):
@@ -59,6 +80,29 @@ class ResNetTrunk(nn.Module):
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         c3 = self.layer3(self.layer2(self.layer1(x)))
         return c3, self.layer4(c3)
+
+
+class MobileNetV3Trunk(nn.Module):
+    """torchvision's dilated MobileNetV3 ``features`` split in two (module docstring).
+
+    ``forward(x (B, 3, S, S)) -> (c3 (B, 112, S/16, S/16), c4 (B, 960, S/16, S/16))``. ``features``
+    keeps torchvision's indices, so ImageNet state dicts load once ``classifier.*`` is dropped.
+    """
+
+    def __init__(self, net: tvm.MobileNetV3) -> None:
+        super().__init__()
+        self.features = net.features
+        self.out_channels = (
+            _mobilenet_out(net.features[_MOBILENET_SPLIT - 1]), _mobilenet_out(net.features[-1])
+        )
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        c3 = self.features[:_MOBILENET_SPLIT](x)
+        return c3, self.features[_MOBILENET_SPLIT:](c3)
+
+
+def _mobilenet_out(block: nn.Module) -> int:
+    return [m for m in block.modules() if isinstance(m, nn.BatchNorm2d)][-1].num_features
 
 
 def _block_out(layer: nn.Sequential) -> int:
@@ -113,13 +157,19 @@ def _load_imagenet(weights: WeightsEnum) -> dict[str, torch.Tensor]:
         ) from err
 
 
-def build_trunk(name: str, weights: WeightsEnum | str | None = None) -> ResNetTrunk:
-    """Build the dilated trunk ``name`` (resnet18/34/50/101), optionally ImageNet-initialised."""
+def build_trunk(name: str, weights: WeightsEnum | str | None = None) -> ResNetTrunk | MobileNetV3Trunk:
+    """Build the dilated trunk ``name`` (``BACKBONES``), optionally ImageNet-initialised."""
     if name not in BACKBONES:
         raise ValueError(f"unknown backbone {name!r}; known: {', '.join(BACKBONES)}")
-    builder, _, bottleneck = BACKBONES[name]
+    builder, _, kind = BACKBONES[name]
     enum = resolve_weights(name, weights)
-    if bottleneck:
+    if kind == "mobilenet_v3":
+        net = builder(weights=None, dilated=True)
+        if enum is not None:
+            state = {k: v for k, v in _load_imagenet(enum).items() if not k.startswith("classifier.")}
+            net.features.load_state_dict({k.removeprefix("features."): v for k, v in state.items()}, strict=True)
+        return MobileNetV3Trunk(net)
+    if kind == "bottleneck":
         resnet = builder(weights=None, replace_stride_with_dilation=[False, False, True])
     else:
         resnet = builder(weights=None)

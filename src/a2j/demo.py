@@ -1,8 +1,12 @@
 """``a2j demo``: synthetic NYU-layout hands → a small A2J trained on the CPU → test-set numbers.
 
 For a new user with nothing downloaded: every step uses the code paths of the real commands
-(``a2j synth`` writes the native NYU layout, ``a2j train`` trains, ``a2j test`` predicts), on a
-budget of a few minutes on 2 CPU cores.
+(``a2j synth`` writes the native NYU layout, ``a2j train`` trains, ``a2j test`` predicts).
+
+The demo does a fixed amount of work — a fixed number of frames and epochs, one CPU thread
+count, a fixed seed — so its figure does not depend on the machine's load: the same settings
+give the same mean error on a busy or an idle machine (only the time differs). It reports its
+figure and its time; a progress bar over the whole training shows the time left.
 
 The trivial baseline that the demo must beat: the mean training pose in crop coordinates.
 Each training frame's joints are mapped into its (un-augmented) crop — crop pixels u, v and
@@ -21,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline"]
+__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides"]
 
 
 @dataclass
@@ -29,16 +33,17 @@ class DemoSettings:
     out: Path = Path("a2j-demo")
     frames: int = 1200           # synthetic training frames (10 % become the validation split)
     test_frames: int = 200       # held-out synthetic test frames
-    minutes: float = 10.0        # wall-clock budget for everything; training stops early if needed
-    input_size: int = 96         # crop side (multiple of 16); the paper uses 176
-    epochs: int = 30
+    input_size: int = 64         # crop side (multiple of 16); the paper uses 176
+    epochs: int = 30             # fixed: the figure must not depend on the machine's speed
     batch_size: int = 32
-    decay_at: float = 0.8        # one x0.1 learning-rate decay after this fraction of the epochs or of the time
+    decay_at: float = 0.8        # one x0.1 learning-rate decay after this fraction of the epochs
     lr: float = 1e-3
-    threads: int = 2             # torch threads (the demo targets 2 CPU cores)
-    architecture: str = "resnet18"
-    # "auto": bfloat16 autocast where the CPU computes it natively (AVX-512 BF16 / AMX: about
-    # 1.7x faster at 96 px), else float32.
+    # One torch thread (+ one data-loader process: the 2 cores of the target machine). Two OpenMP threads
+    # are ~1.7x faster on an idle 2-core machine but several times slower when other processes share
+    # the cores (threads wait for each other at every barrier); part of the fixed work.
+    threads: int = 1
+    backbone: str = "resnet18"
+    # "auto": bfloat16 autocast where the CPU computes it natively (AVX-512 BF16 / AMX), else float32.
     precision: str = "auto"
     seed: int = 0
     progress: bool = True
@@ -48,34 +53,34 @@ def _say(message: str) -> None:
     print(f"[a2j demo] {message}", flush=True)
 
 
-def _time_decay_callback(seconds: float, at: float = 0.75, factor: float = 0.1):
-    """Decay the learning rate once when ``at`` of the training time budget has passed, unless the
-    epoch schedule already did: a slow (busy) machine then still gets its fine-tuning phase
-    before the budget's ``max_time`` stops training."""
+def _progress_callback():
+    """One bar over all training steps of all epochs (tqdm's remaining-time estimate is then the
+    training's), with the epoch and the last loss; Lightning's per-epoch bar is switched off."""
     from lightning.pytorch.callbacks import Callback
+    from tqdm.auto import tqdm
 
-    class TimeBudgetDecay(Callback):
+    class WholeRunBar(Callback):
         def __init__(self) -> None:
-            self.start: float | None = None
-            self.done = False
+            self.bar: Any = None
 
         def on_train_start(self, trainer, pl_module) -> None:
-            self.start = time.perf_counter()
+            per_epoch = int(trainer.num_training_batches)
+            total = per_epoch * int(trainer.max_epochs)
+            self.bar = tqdm(total=total, desc="training", unit="step", dynamic_ncols=True,
+                            bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining} left{postfix}]")
 
-        def on_train_epoch_start(self, trainer, pl_module) -> None:
-            # the epoch schedule's own decay counts as the one decay
-            sched = trainer.lr_scheduler_configs[0].scheduler
-            self.done = self.done or sched.get_last_lr()[0] < sched.base_lrs[0]
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+            if self.bar is not None:
+                loss = trainer.callback_metrics.get("loss")
+                self.bar.set_postfix_str(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}"
+                                         + (f", loss {float(loss):.3g}" if loss is not None else ""), refresh=False)
+                self.bar.update(1)
 
-        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
-            if self.done or self.start is None or time.perf_counter() - self.start < at * seconds:
-                return
-            for group in trainer.optimizers[0].param_groups:
-                group["lr"] *= factor
-            self.done = True
-            _say(f"training time {at:.0%} used: learning rate x{factor:g} now (epoch {trainer.current_epoch})")
+        def on_train_end(self, trainer, pl_module) -> None:
+            if self.bar is not None:
+                self.bar.close()
 
-    return TimeBudgetDecay()
+    return WholeRunBar()
 
 
 def mean_pose_baseline(train_reader: Any, test_reader: Any, spec: Any) -> np.ndarray:
@@ -123,20 +128,30 @@ def cpu_precision(choice: str = "auto") -> str:
     return "bf16-mixed" if native else "32-true"
 
 
-def _train_config(s: DemoSettings, root: Path, run_dir: Path, max_seconds: float):
+def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> dict[str, Any]:
+    """The demo's training configuration: the ``synth-hand`` preset with these dotted overrides
+    (the one place that names training-config keys)."""
+    decay = max(1, int(round(s.decay_at * s.epochs)))  # one decay late in the run
+    return {
+        "data.root": root, "data.input_size": s.input_size, "data.batch_size": s.batch_size,
+        # one loader worker: its seeded draws make the augmentation, hence the figure, reproducible
+        "data.num_workers": 1, "data.cache_frames": True, "data.val_fraction": 0.1, "data.val_seed": s.seed,
+        "model.architecture": s.backbone, "model.pretrained": False,
+        "optim.lr": s.lr, "optim.epochs": s.epochs, "optim.decay_every": decay, "optim.decay_factor": 0.1,
+        "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.seed": s.seed,
+        "trainer.progress_bar": False, "trainer.log_every_n_steps": 10, "trainer.precision": precision,
+        "trainer.tensorboard": False,
+    }
+
+
+def _train_config(s: DemoSettings, root: Path, run_dir: Path):
     from a2j.training.config import load_config
 
-    decay = max(1, int(round(s.decay_at * s.epochs)))  # one decay late in the run
-    overrides = [
-        f"data.root={root}", f"data.input_size={s.input_size}", f"data.batch_size={s.batch_size}",
-        "data.num_workers=1", "data.cache_frames=true", "data.val_fraction=0.1", f"data.val_seed={s.seed}",
-        f"model.architecture={s.architecture}", "model.pretrained=false",
-        f"optim.lr={s.lr}", f"optim.epochs={s.epochs}", f"optim.decay_every={decay}", "optim.decay_factor=0.1",
-        f"trainer.run_dir={run_dir}", "trainer.accelerator=cpu", "trainer.devices=1", f"trainer.seed={s.seed}",
-        f"trainer.progress_bar={str(s.progress).lower()}", "trainer.log_every_n_steps=10",
-        f"trainer.max_minutes={max_seconds / 60:.3f}", f"trainer.precision={cpu_precision(s.precision)}",
-    ]
-    return load_config("synth-hand", overrides)
+    def text(v: Any) -> str:
+        return str(v).lower() if isinstance(v, bool) else str(v)
+
+    overrides = demo_overrides(s, root, run_dir, cpu_precision(s.precision))
+    return load_config("synth-hand", [f"{k}={text(v)}" for k, v in overrides.items()])
 
 
 def _figures(out: Path, spec: Any, results: dict[str, dict], preds: Any, test_reader: Any, n_show: int) -> None:
@@ -188,25 +203,24 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     from a2j.training.predict_split import predict_split, write_predictions
     from a2j.training.run import train
 
+    if s.frames < 10 or s.test_frames < 1 or s.epochs < 1 or s.threads < 1:
+        raise ValueError("demo: frames must be >= 10, test frames, epochs and threads >= 1")
     t_start = time.perf_counter()
-    torch.set_num_threads(max(1, s.threads))
+    torch.set_num_threads(s.threads)
     out = Path(s.out)
     out.mkdir(parents=True, exist_ok=True)
     root, run_dir = out / "data", out / "run"
 
     gen_seconds = _generate(s, root)
 
-    # Leave about a minute of the budget for start-up, testing and figures.
-    budget = s.minutes * 60.0
-    train_seconds = max(30.0, budget - (time.perf_counter() - t_start) - min(60.0, 0.15 * budget))
-    config = _train_config(s, root, run_dir, train_seconds)
+    config = _train_config(s, root, run_dir)
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a fresh run each time; the data are reused
-    _say(f"2/5 training: A2J {s.architecture} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
-         f"{s.batch_size}, Adam lr {s.lr:g}, {config.trainer.precision}, {s.threads} CPU threads; at most "
-         f"{train_seconds / 60:.1f} min (logs and checkpoints in {run_dir})")
+    _say(f"2/5 training: A2J {s.backbone} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
+         f"{s.batch_size}, Adam lr {s.lr:g}, {config.trainer.precision}, {s.threads} CPU threads "
+         f"(logs and checkpoints in {run_dir})")
     t_train = time.perf_counter()
-    result = train(config, log=_say, callbacks=(_time_decay_callback(train_seconds, at=s.decay_at),))
+    result = train(config, log=_say, callbacks=(_progress_callback(),) if s.progress else ())
     train_seconds_used = time.perf_counter() - t_train
     weights = result.exported.get("best") or result.exported.get("last")
     if weights is None:
@@ -214,8 +228,8 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     checkpoint = out / "a2j_demo.safetensors"
     shutil.copyfile(weights, checkpoint)
     best = float("nan") if result.best_score is None else result.best_score
-    _say(f"training done in {train_seconds_used / 60:.1f} min at epoch {result.epoch}, step {result.global_step}; "
-         f"best validation {result.monitor} = {best:.2f}")
+    _say(f"training done in {train_seconds_used / 60:.1f} min ({train_seconds_used / s.epochs:.1f} s per epoch), "
+         f"{result.global_step} steps; best validation {result.monitor} = {best:.2f}")
 
     _say(f"3/5 testing on the {s.test_frames} held-out synthetic test frames ...")
     model, meta = load_checkpoint(checkpoint)
@@ -240,17 +254,28 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
         "success_rate": a2j["success_rate"],
         "baseline_success_rate": base["success_rate"],
         "test_frames": a2j["num_frames"],
-        "epochs_completed": result.epoch,
+        "epochs": s.epochs,
         "steps": result.global_step,
         "seconds": {"generate": round(gen_seconds, 1), "train": round(train_seconds_used, 1),
-                    "total": round(total, 1)},
+                    "train_per_epoch": round(train_seconds_used / s.epochs, 2), "total": round(total, 1)},
+        "load_average_1min": _load_average(),
         "settings": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
         "checkpoint": checkpoint.name,
     }
     write_json_atomic(out / "metrics.json", metrics)
-    _say(f"5/5 results: mean error {metrics['mean_error_mm']:.1f} mm, mean-pose baseline "
-         f"{metrics['baseline_mean_error_mm']:.1f} mm ({metrics['improvement_factor']:.1f}x better), in "
-         f"{total / 60:.1f} min")
+    _say(f"5/5 results: mean error {metrics['mean_error_mm']:.2f} mm, mean-pose baseline "
+         f"{metrics['baseline_mean_error_mm']:.1f} mm ({metrics['improvement_factor']:.1f}x better), after "
+         f"{s.epochs} epochs in {total / 60:.1f} min (the figure depends on the settings and seed only, the time "
+         f"on the machine's load: 1-minute load average now {metrics['load_average_1min']})")
     _say(f"wrote {out}/metrics.json, success_rate.png, predictions.png, predictions_test.txt, {checkpoint.name}")
     _say(f"next: a2j test --dataset nyu --data-root {root} --checkpoint {checkpoint} --out {out}/test.txt")
     return metrics
+
+
+def _load_average() -> float | None:
+    import os
+
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (AttributeError, OSError):  # not on every platform
+        return None

@@ -1,0 +1,262 @@
+"""OpenVINO backend (optional extra ``a2j[openvino]``): IR files from a2j's ONNX graph, compiled
+CPU sessions in float32 or bfloat16, and int8 through NNCF post-training quantisation.
+
+- :func:`export_openvino` converts an exported ``.onnx`` (decoding included, dynamic batch) with
+  ``openvino.convert_model`` and saves ``.xml`` + ``.bin`` with float32 weights. The a2j metadata
+  (the same dict the ONNX file carries) is stored in the IR's ``rt_info`` under ``a2j/metadata``,
+  so :class:`a2j.Predictor` runs the ``.xml`` alone; ``a2j/precision`` records the inference
+  precision the export checked ("f32" or "bf16"), which sessions use unless told otherwise.
+- :func:`openvino_session` compiles for the CPU with one stream and a latency hint. The inference
+  precision is always set explicitly: OpenVINO's own default on a CPU with AMX / AVX-512 BF16 is
+  bfloat16, which would change results silently.
+- :func:`quantize_int8` runs ``nncf.quantize`` on calibration crops; with ``accuracy_control`` it runs
+  ``nncf.quantize_with_accuracy_control`` whose validation function is minus the mean 3D distance
+  (mm) between the quantised and the float32 joints, so NNCF returns layers to float until that
+  mean change is within the budget (a mixed-precision model). The decoding (softmax over anchors,
+  weighted sums) is never quantised: rounding thousands of anchor weights moves every joint.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["export_openvino", "save_ir", "read_openvino_metadata", "read_openvino_model", "openvino_session",
+           "OpenVINORunner", "quantize_int8", "cpu_has_bf16", "PRECISIONS", "METADATA_PATH", "PRECISION_PATH"]
+
+METADATA_PATH = ["a2j", "metadata"]
+PRECISION_PATH = ["a2j", "precision"]
+PRECISIONS = ("f32", "bf16")
+
+
+def _ov():
+    try:
+        import openvino
+    except ImportError as err:  # the optional extra
+        raise ImportError("the OpenVINO backend needs the openvino package: pip install 'a2j[openvino]'") from err
+    return openvino
+
+
+def cpu_has_bf16() -> bool:
+    """Whether OpenVINO's CPU plugin computes bfloat16 natively here (AVX-512 BF16 / AMX)."""
+    ov = _ov()
+    return "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+
+
+def save_ir(model: Any, out: str | Path, metadata: dict, precision: str = "f32") -> Path:
+    """Write ``model`` (an ``openvino.Model``) as ``out`` (.xml) + its ``.bin``, float32 weights, with
+    the a2j metadata and checked precision in rt_info. Both files go through ``a2j.fileio.atomic_write``
+    (the ``.bin`` first: an ``.xml`` never points at a missing or older ``.bin``)."""
+    from a2j.fileio import atomic_write
+
+    ov = _ov()
+    if precision not in PRECISIONS:
+        raise ValueError(f"OpenVINO precision {precision!r}: use one of {', '.join(PRECISIONS)}")
+    out = Path(out)
+    if out.suffix.lower() != ".xml":
+        raise ValueError(f"{out}: an OpenVINO IR file name ends in .xml (the weights go beside it as .bin)")
+    model.set_rt_info(json.dumps(metadata), METADATA_PATH)
+    model.set_rt_info(precision, PRECISION_PATH)
+    with tempfile.TemporaryDirectory() as tmp:
+        staged = Path(tmp) / "model.xml"
+        ov.save_model(model, str(staged), compress_to_fp16=False)  # the default would halve the weights
+        xml = staged.read_text(encoding="utf-8").replace('"model.bin"', f'"{out.with_suffix(".bin").name}"')
+        with atomic_write(out.with_suffix(".bin")) as f:
+            f.write(staged.with_suffix(".bin").read_bytes())
+        with atomic_write(out, "w") as f:
+            f.write(xml)
+    return out
+
+
+def export_openvino(onnx_path: str | Path, out: str | Path, *, metadata: dict | None = None,
+                    precision: str = "f32") -> Path:
+    """Convert an a2j ``.onnx`` (from :func:`a2j.inference.export.export_onnx`) to an IR ``out`` (.xml)."""
+    from a2j.inference.export import read_onnx_metadata
+
+    ov = _ov()
+    meta = read_onnx_metadata(onnx_path) if metadata is None else metadata
+    return save_ir(ov.convert_model(str(onnx_path)), out, meta, precision)
+
+
+def read_openvino_model(path: str | Path) -> tuple[Any, dict, str]:
+    """``(openvino.Model, a2j metadata, checked precision)`` of an IR ``.xml`` written by a2j."""
+    ov = _ov()
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such OpenVINO IR file")
+    if not path.with_suffix(".bin").is_file():
+        raise FileNotFoundError(f"{path}: its weights file {path.with_suffix('.bin').name} is missing")
+    try:
+        model = ov.Core().read_model(str(path))
+    except RuntimeError as err:  # OpenVINO reports unreadable IR as RuntimeError
+        raise ValueError(f"{path}: not a readable OpenVINO IR file ({str(err).splitlines()[0]})") from None
+    if not model.has_rt_info(METADATA_PATH):
+        raise ValueError(f"{path}: IR has no a2j metadata (rt_info a2j/metadata); export it with `a2j export`")
+    meta = json.loads(model.get_rt_info(METADATA_PATH).astype(str))
+    precision = model.get_rt_info(PRECISION_PATH).astype(str) if model.has_rt_info(PRECISION_PATH) else "f32"
+    return model, meta, precision
+
+
+def read_openvino_metadata(path: str | Path) -> dict:
+    """The a2j metadata dict stored in an IR ``.xml``."""
+    return read_openvino_model(path)[1]
+
+
+def openvino_session(model: Any, *, precision: str = "f32", threads: int | None = None, device: str = "CPU") -> Any:
+    """A compiled model (``openvino.CompiledModel``) for latency: one stream, ``threads`` threads,
+    inference precision ``precision`` ("f32" | "bf16"; int8 layers of a quantised model stay int8)."""
+    ov = _ov()
+    if precision not in PRECISIONS:
+        raise ValueError(f"OpenVINO precision {precision!r}: use one of {', '.join(PRECISIONS)}")
+    core = ov.Core()
+    if isinstance(model, (str, Path)):
+        model = read_openvino_model(model)[0]
+    config: dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": "1", "INFERENCE_PRECISION_HINT": precision}
+    if threads:
+        config["INFERENCE_NUM_THREADS"] = int(threads)
+    return core.compile_model(model, device, config)
+
+
+class OpenVINORunner:
+    """``runner(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights (B, A, K))``."""
+
+    def __init__(self, model: Any, *, precision: str = "f32", threads: int | None = None) -> None:
+        self.compiled = openvino_session(model, precision=precision, threads=threads)
+        self.request = self.compiled.create_infer_request()
+        self._joints = self.compiled.output("joints")
+        self._weights = self.compiled.output("anchor_weights")
+
+    def __call__(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        result = self.request.infer({0: np.ascontiguousarray(crops, dtype=np.float32)})
+        return np.array(result[self._joints], dtype=np.float32), np.array(result[self._weights], dtype=np.float32)
+
+    def joints(self, crops: np.ndarray) -> np.ndarray:
+        return self(crops)[0]
+
+
+def _decoding_scope():
+    """NNCF ignored scope: every node outside the trunk and the heads, i.e. the decoding (softmax
+    over anchors, weighted sums, anchor offsets): ONNX node names of a2j's graph start with
+    ``/model/backbone`` or ``/model/<name>_head`` for the network proper."""
+    import nncf
+
+    return nncf.IgnoredScope(patterns=[r"^(?!.*(/backbone/|_head/)).*$"], validate=False)
+
+
+def quantize_int8(model: Any, calibration: np.ndarray, *, accuracy_control: bool = False,
+                  validation: np.ndarray | None = None, reference: np.ndarray | None = None,
+                  to_mm: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None, max_drop_mm: float = 0.3,
+                  max_iterations: int = 30, log: Callable[[str], None] = print) -> Any:
+    """An int8 copy of ``model`` (``openvino.Model``, float32) calibrated on ``calibration`` (N, 1, S, S).
+
+    ``accuracy_control``: ``validation`` crops (default: the calibration crops), their float32 joints
+    ``reference`` (N, K, C) and ``to_mm(joints (n, K, C), rows (n,)) -> (n, K, 3)`` camera coordinates
+    in mm of validation crops ``rows`` (crop coordinates when None); layers go back to float until the
+    mean distance to ``reference`` is within ``max_drop_mm`` or ``max_iterations`` groups were tried.
+    """
+    import nncf
+    from nncf.quantization.advanced_parameters import AdvancedAccuracyRestorerParameters
+
+    preset = nncf.QuantizationPreset.MIXED  # asymmetric activations: depth crops are not centred on 0
+    first = lambda item: item[0]  # noqa: E731 - NNCF feeds the crop, the index stays for validation
+    calib = nncf.Dataset([(calibration[i : i + 1].astype(np.float32), i) for i in range(len(calibration))], first)
+    if not accuracy_control:
+        return nncf.quantize(model, calib, preset=preset, subset_size=len(calibration), ignored_scope=_decoding_scope())
+    val = calibration if validation is None else validation
+    if reference is None or len(reference) != len(val):
+        raise ValueError("accuracy control needs the float32 joints of every validation crop (reference=)")
+    convert = to_mm or (lambda joints, rows: joints)
+    ref = convert(np.asarray(reference, dtype=np.float64), np.arange(len(val)))
+
+    def validate(compiled: Any, items: Sequence[Any]) -> tuple[float, list[float]]:
+        # Minus each crop's mean 3D joint distance from float32: higher is better, 0 at float32.
+        out = compiled.output("joints")
+        scores = []
+        for crop, i in items:
+            joints = convert(np.asarray(compiled(crop)[out], dtype=np.float64), np.array([i]))[0]
+            scores.append(-float(np.linalg.norm(joints - ref[i], axis=-1).mean()))
+        return float(np.mean(scores)), scores
+
+    val_items = nncf.Dataset([(val[i : i + 1].astype(np.float32), i) for i in range(len(val))], first)
+    log(f"NNCF accuracy control: budget {max_drop_mm:g} mm mean joint change on {len(val)} validation crops")
+    return nncf.quantize_with_accuracy_control(
+        model, calib, val_items, validate, max_drop=max_drop_mm, drop_type=nncf.DropType.ABSOLUTE,
+        preset=preset, subset_size=len(calibration), ignored_scope=_decoding_scope(),
+        advanced_accuracy_restorer_parameters=AdvancedAccuracyRestorerParameters(max_num_iterations=max_iterations),
+    )
+
+
+def export_checked(model: Any, metadata: dict, out: str | Path, *, precision: str = "f32",
+                   accuracy_control: bool = False, budget: Any = None, calibration: int = 64,
+                   threads: int | None = None, max_iterations: int = 30,
+                   log: Callable[[str], None] = print) -> tuple[Path, Any]:
+    """Export the torch A2J ``model`` as an OpenVINO IR ``out`` in ``precision`` ("f32", "bf16", "int8"),
+    checked on ``calibration`` rendered frames of the model's dataset against eager float32.
+
+    bf16 and int8 files must keep ``budget`` (:class:`a2j.inference.accuracy.AccuracyBudget`, default
+    0.3 mm mean, 2 mm largest joint change). int8 first quantises every convolution; over budget it
+    falls back to NNCF accuracy control (a mixed-precision file, said in the log), or goes there
+    directly with ``accuracy_control``; still over budget, it refuses (``AccuracyBudgetError``) and
+    writes nothing. Returns the file and the measured :class:`JointChange`.
+    """
+    import torch
+
+    from a2j.inference.accuracy import AccuracyBudget, AccuracyBudgetError, camera_mm, joint_change
+    from a2j.inference.evalset import synthetic_eval_set
+    from a2j.inference.export import DeployedA2J, export_onnx
+    from a2j.inference.predictor import spec_from_metadata
+
+    ov = _ov()
+    if precision not in (*PRECISIONS, "int8"):
+        raise ValueError(f"OpenVINO export precision {precision!r}: use f32, bf16 or int8")
+    budget = budget or AccuracyBudget()
+    out = Path(out)
+    if out.suffix.lower() != ".xml":
+        raise ValueError(f"{out}: an OpenVINO IR file name ends in .xml (the weights go beside it as .bin)")
+    spec = spec_from_metadata(metadata)
+    mode = str(metadata.get("preprocessing") or "a2j")
+    frames = synthetic_eval_set(spec, max(1, int(calibration)), seed=1, mode=mode)
+    with torch.no_grad():
+        reference = DeployedA2J(model).eval()(torch.from_numpy(frames.crops))[0].float().numpy()
+    with tempfile.TemporaryDirectory() as tmp:
+        onnx_path = export_onnx(model, metadata, Path(tmp) / "model.onnx")
+        fp32 = ov.convert_model(str(onnx_path))
+
+    def check(candidate: Any, run_precision: str, what: str):
+        joints = OpenVINORunner(candidate, precision=run_precision, threads=threads).joints(frames.crops)
+        change = joint_change(joints, reference, frames, spec)
+        log(f"{what} on {len(frames.crops)} calibration frames vs eager float32: {change.describe()}")
+        return change
+
+    if precision in PRECISIONS:
+        change = check(fp32, precision, f"OpenVINO {precision}")
+        if precision == "bf16" and not change.within(budget):
+            raise AccuracyBudgetError(f"{out}: not written: bfloat16 exceeds the accuracy budget ({budget.mean_mm:g} "
+                                      f"mm mean, {budget.joint_mm:g} mm largest joint): {change.describe()}")
+        return save_ir(fp32, out, metadata, precision), change
+    change = None
+    if not accuracy_control:
+        int8 = quantize_int8(fp32, frames.crops)
+        change = check(int8, "f32", "int8 (every convolution)")
+        if not change.within(budget):
+            log("int8 exceeds the accuracy budget: falling back to NNCF accuracy control, which keeps the "
+                "layers that move the joints most in float (a mixed-precision file)")
+    if change is None or not change.within(budget):
+        def to_mm(joints: np.ndarray, rows: np.ndarray) -> np.ndarray:
+            mm = camera_mm(joints, frames, spec, rows)
+            return joints if mm is None else mm
+
+        int8 = quantize_int8(fp32, frames.crops, accuracy_control=True, reference=reference, to_mm=to_mm,
+                             max_drop_mm=budget.mean_mm, max_iterations=max_iterations, log=log)
+        change = check(int8, "f32", "mixed int8/float (NNCF accuracy control)")
+        if not change.within(budget):
+            raise AccuracyBudgetError(
+                f"{out}: not written: int8 exceeds the accuracy budget ({budget.mean_mm:g} mm mean, "
+                f"{budget.joint_mm:g} mm largest joint) even with accuracy control: {change.describe()}; "
+                "export f32 or bf16 instead, or raise the budget")
+    return save_ir(int8, out, metadata, "f32"), change
