@@ -139,13 +139,22 @@ class OpenVINORunner:
         return self(crops)[0]
 
 
-def _decoding_scope():
-    """NNCF ignored scope: every node outside the trunk and the heads, i.e. the decoding (softmax
-    over anchors, weighted sums, anchor offsets): ONNX node names of a2j's graph start with
-    ``/model/backbone`` or ``/model/<name>_head`` for the network proper."""
+def _decoding_scope(model: Any):
+    """NNCF ignored scope: the decoding (softmax over anchors, weighted sums, anchor offsets), found
+    as every node that is not a convolution and feeds no convolution. Residual additions of the
+    trunk feed later convolutions and stay quantisable; the heads' output convolutions too."""
     import nncf
 
-    return nncf.IgnoredScope(patterns=[r"^(?!.*(/backbone/|_head/)).*$"], validate=False)
+    ops = list(model.get_ordered_ops())  # topological order
+    feeds_conv: dict[str, bool] = {}
+    for node in reversed(ops):
+        consumers = [t.get_node() for out in node.outputs() for t in out.get_target_inputs()]
+        feeds_conv[node.get_friendly_name()] = any(
+            c.get_type_name() == "Convolution" or feeds_conv.get(c.get_friendly_name(), False) for c in consumers)
+    names = [n.get_friendly_name() for n in ops
+             if n.get_type_name() != "Convolution" and not feeds_conv[n.get_friendly_name()]
+             and n.get_type_name() not in ("Parameter", "Result", "Constant")]
+    return nncf.IgnoredScope(names=names, validate=False)
 
 
 def quantize_int8(model: Any, calibration: np.ndarray, *, accuracy_control: bool = False,
@@ -166,7 +175,8 @@ def quantize_int8(model: Any, calibration: np.ndarray, *, accuracy_control: bool
     first = lambda item: item[0]  # noqa: E731 - NNCF feeds the crop, the index stays for validation
     calib = nncf.Dataset([(calibration[i : i + 1].astype(np.float32), i) for i in range(len(calibration))], first)
     if not accuracy_control:
-        return nncf.quantize(model, calib, preset=preset, subset_size=len(calibration), ignored_scope=_decoding_scope())
+        return nncf.quantize(model, calib, preset=preset, subset_size=len(calibration),
+                             ignored_scope=_decoding_scope(model))
     val = calibration if validation is None else validation
     if reference is None or len(reference) != len(val):
         raise ValueError("accuracy control needs the float32 joints of every validation crop (reference=)")
@@ -186,7 +196,7 @@ def quantize_int8(model: Any, calibration: np.ndarray, *, accuracy_control: bool
     log(f"NNCF accuracy control: budget {max_drop_mm:g} mm mean joint change on {len(val)} validation crops")
     return nncf.quantize_with_accuracy_control(
         model, calib, val_items, validate, max_drop=max_drop_mm, drop_type=nncf.DropType.ABSOLUTE,
-        preset=preset, subset_size=len(calibration), ignored_scope=_decoding_scope(),
+        preset=preset, subset_size=len(calibration), ignored_scope=_decoding_scope(model),
         advanced_accuracy_restorer_parameters=AdvancedAccuracyRestorerParameters(max_num_iterations=max_iterations),
     )
 

@@ -1,0 +1,164 @@
+"""OpenVINO backend: IR round trip (metadata back, joints equal to eager within each precision's
+tolerance) on a briefly trained tiny model, the Predictor and CLI on an ``.xml``, and the accuracy
+guard of the low-precision exports refusing a file over budget (nothing written)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("openvino")
+
+from a2j import Predictor  # noqa: E402
+from a2j.camera import xyz_to_uvd  # noqa: E402
+from a2j.checkpoint import metadata_for, save_checkpoint  # noqa: E402
+from a2j.cli import main  # noqa: E402
+from a2j.data.crop import joints_to_crop  # noqa: E402
+from a2j.data.specs import get_spec  # noqa: E402
+from a2j.data.synth import preset, synth_frame  # noqa: E402
+from a2j.inference.accuracy import AccuracyBudget, AccuracyBudgetError, joint_change  # noqa: E402
+from a2j.inference.evalset import synthetic_eval_set  # noqa: E402
+from a2j.inference.export import DeployedA2J  # noqa: E402
+from a2j.inference.openvino import (  # noqa: E402
+    OpenVINORunner,
+    cpu_has_bf16,
+    export_checked,
+    read_openvino_model,
+)
+from a2j.losses import A2JLoss  # noqa: E402
+from a2j.models import a2j_resnet18  # noqa: E402
+
+S = 32
+SPEC = dataclasses.replace(get_spec("nyu"), input_size=S)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny NYU A2J trained for 40 Adam steps on rendered crops (a few seconds): its anchor
+    weights are peaked like a real model's, unlike random weights' near-uniform ones."""
+    torch.manual_seed(0)
+    data = synthetic_eval_set(SPEC, 32, seed=5)
+    uvd = xyz_to_uvd(data.joints_xyz, data.intrinsics)
+    target = torch.from_numpy(joints_to_crop(uvd, data.rows, size=S).astype(np.float32))
+    model = a2j_resnet18(num_joints=14, input_size=S)
+    opt = torch.optim.Adam(model.parameters(), 2e-3)
+    loss = A2JLoss()
+    x = torch.from_numpy(data.crops)
+    model.train()
+    for step in range(40):
+        i = torch.arange(8 * step, 8 * step + 8) % len(x)
+        opt.zero_grad()
+        loss(model(x[i]), target[i], model.anchors)["total"].backward()
+        opt.step()
+    model.eval()
+    root = tmp_path_factory.mktemp("ov")
+    ckpt = save_checkpoint(root / "tiny.safetensors", model, metadata_for(get_spec("nyu"), "resnet18", input_size=S))
+    return root, model, ckpt
+
+
+def _eager(model, crops):
+    with torch.no_grad():
+        return DeployedA2J(model)(torch.from_numpy(crops))[0].numpy()
+
+
+def test_trained_model_has_peaked_anchors(trained):
+    _, model, _ = trained
+    crops = synthetic_eval_set(SPEC, 4, seed=9).crops
+    with torch.no_grad():
+        weights = DeployedA2J(model)(torch.from_numpy(crops))[1].numpy()
+    # uniform weights would be 1/A = 1/64 everywhere
+    assert weights.max(axis=1).mean() > 4.0 / weights.shape[1]
+
+
+def test_ir_round_trip_f32_matches_eager(trained, tmp_path):
+    _, model, ckpt = trained
+    assert main(["export", str(ckpt), str(tmp_path / "tiny.xml"), "--format", "openvino", "--calibration", "4"]) == 0
+    assert (tmp_path / "tiny.bin").is_file()
+    ov_model, meta, precision = read_openvino_model(tmp_path / "tiny.xml")
+    assert precision == "f32" and meta["dataset"] == "nyu" and meta["input_size"] == S and meta["cube_xy"] == 110.0
+    crops = synthetic_eval_set(SPEC, 3, seed=11).crops
+    for batch in (1, 3):  # dynamic batch survives the conversion
+        joints, weights = OpenVINORunner(ov_model, threads=1)(crops[:batch])
+        assert joints.shape == (batch, 14, 3) and weights.shape == (batch, (S // 16) ** 2 * 16, 14)
+        assert np.abs(joints - _eager(model, crops[:batch])).max() < 1e-3  # float32 rounding only
+
+
+def test_predictor_and_cli_run_the_xml(trained, tmp_path):
+    _, model, ckpt = trained
+    export_checked(model, Predictor(ckpt).metadata, tmp_path / "p.xml", calibration=2, log=lambda _: None)
+    p = Predictor(tmp_path / "p.xml")
+    assert p.backend == "openvino"
+    f = synth_frame(preset("nyu"), 0, "test", 4)
+    a, b = Predictor(ckpt).predict(f.depth, center=f.center), p.predict(f.depth, center=f.center)
+    np.testing.assert_allclose(b.joints_xyz, a.joints_xyz, atol=1e-2)  # mm
+    np.save(tmp_path / "hand.npy", f.depth)
+    assert main(["predict", str(tmp_path / "p.xml"), str(tmp_path / "hand.npy"), "--backend", "openvino",
+                 "--center", ",".join(f"{v:.3f}" for v in f.center), "--out", str(tmp_path / "o"),
+                 "--no-overlay"]) == 0
+    assert (tmp_path / "o" / "hand.json").is_file()
+
+
+@pytest.mark.skipif(not cpu_has_bf16(), reason="this CPU has no native bfloat16")
+def test_bf16_close_to_eager(trained):
+    _, model, _ = trained
+    data = synthetic_eval_set(SPEC, 8, seed=12)
+    ov_model = _ov_model(model)
+    joints = OpenVINORunner(ov_model, precision="bf16", threads=1).joints(data.crops)
+    change = joint_change(joints, _eager(model, data.crops), data, SPEC)
+    # bfloat16 keeps 8 significant bits (relative rounding 2^-9): the joints move, but by a small
+    # fraction of a crop pixel (a crop pixel here is 2 * 110 mm / 32 = 6.9 mm)
+    assert 0 < change.max_joint_px < 0.5
+
+
+def _ov_model(model):
+    import tempfile
+    from pathlib import Path
+
+    import openvino as ov
+
+    from a2j.inference.export import export_onnx
+
+    with tempfile.TemporaryDirectory() as tmp:
+        meta = {"input_size": S, "dataset": "nyu"}
+        return ov.convert_model(str(export_onnx(model, meta, Path(tmp) / "m.onnx", dynamo=False)))
+
+
+@pytest.mark.slow
+def test_int8_export_refuses_a_file_over_budget(trained, tmp_path):
+    _, model, ckpt = trained
+    meta = Predictor(ckpt).metadata
+    out = tmp_path / "q.xml"
+    messages: list[str] = []
+    with pytest.raises(AccuracyBudgetError, match=r"q\.xml: not written: int8 exceeds the accuracy budget"):
+        # a budget of 0 mm: no quantised convolution can keep it, accuracy control included
+        export_checked(model, meta, out, precision="int8", budget=AccuracyBudget(0.0, 0.0), calibration=4,
+                       max_iterations=1, log=messages.append)
+    assert any("falling back to NNCF accuracy control" in m for m in messages)
+    assert not out.exists() and not out.with_suffix(".bin").exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_int8_within_a_generous_budget_is_written(trained, tmp_path):
+    _, model, ckpt = trained
+    out, change = export_checked(model, Predictor(ckpt).metadata, tmp_path / "q.xml", precision="int8",
+                                 budget=AccuracyBudget(50.0, 200.0), calibration=8, log=lambda _: None)
+    ov_model, _, precision = read_openvino_model(out)
+    assert precision == "f32"  # the layers left in float run in float32
+    types = {op.get_type_name() for op in ov_model.get_ops()}
+    assert "FakeQuantize" in types  # int8 layers really are in the file
+    assert change.mean_mm > 0
+
+
+def test_cli_budget_refusal_exits_2(trained, tmp_path, capsys):
+    _, _, ckpt = trained
+    code = main(["export", str(ckpt), str(tmp_path / "b.xml"), "--format", "openvino", "--precision", "bf16",
+                 "--max-mean-change", "0", "--max-joint-change", "0", "--calibration", "2"])
+    if cpu_has_bf16():  # bf16 moves the joints: a 0 mm budget must refuse
+        assert code == 2
+        assert "not written" in capsys.readouterr().err
+        assert not (tmp_path / "b.xml").exists()
