@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 import torch
 from torch import nn
 
-from a2j.inference.benchmark import add_model_arguments, count_gflop, run_model
+from a2j.cli import main
+from a2j.inference.benchmark import ModelBenchmarkSettings, count_gflop
 from a2j.models import a2j_resnet18
 
 
@@ -21,13 +21,10 @@ def _one_thread():
 
 
 def test_json_rows_have_required_keys(tmp_path, capsys):
-    parser = argparse.ArgumentParser()
-    add_model_arguments(parser)
     out = tmp_path / "bench.json"
-    args = parser.parse_args(["--backbones", "resnet18", "--sizes", "64", "--batches", "1,2", "--backends",
-                              "eager,channels_last,torchscript,cuda-fp16", "--iters", "2", "--warmup", "1",
-                              "--eval-crops", "3", "--json", str(out)])
-    assert run_model(args) == 0
+    assert main(["benchmark", "model", "--backbones", "resnet18", "--sizes", "64", "--batches", "1,2", "--backends",
+                 "eager,channels_last,torchscript,cuda-fp16", "--iters", "2", "--warmup", "1",
+                 "--eval-crops", "3", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["rows"]
     expected = 3 * 2 + (2 if torch.cuda.is_available() else 0)
     assert len(rows) == expected
@@ -77,3 +74,22 @@ def test_float64_reference_agrees_with_float32_model():
     exact = float64_joints(model, crops)  # aggregation re-implemented in NumPy float64
     assert exact.shape == fp32.shape == (3, 5, 3)
     assert abs(exact - fp32).max() < 1e-3
+
+
+def test_settings_refuse_bad_values():
+    with pytest.raises(ValueError, match="unknown backend"):
+        ModelBenchmarkSettings(backends=("eager", "tensorrt"))
+    with pytest.raises(ValueError, match="multiples of 16"):
+        ModelBenchmarkSettings(sizes=(100,))
+    assert main(["benchmark", "model", "--backends", "nope"]) == 2
+
+
+def test_openvino_and_mobilenet_rows(tmp_path):
+    pytest.importorskip("openvino")
+    out = tmp_path / "ov.json"
+    assert main(["benchmark", "model", "--backbones", "mobilenet_v3_large", "--sizes", "32", "--batches", "1",
+                 "--backends", "openvino,openvino-bf16", "--iters", "1", "--warmup", "0", "--eval-crops", "2",
+                 "--json", str(out)]) == 0
+    rows = {r["backend"]: r for r in json.loads(out.read_text())["rows"]}
+    assert rows["openvino"]["backbone"] == "mobilenet_v3_large"
+    assert rows["openvino"]["max_abs_diff_px"] < 1e-3  # float32: rounding only

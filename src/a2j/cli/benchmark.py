@@ -1,16 +1,14 @@
-"""`a2j benchmark data|model`: speed of the data pipeline and of the model, next to baselines.
+"""`a2j benchmark data|model|accuracy`: speed of the data pipeline and of the model, next to
+baselines, and the accuracy of every low-precision backend on trained models.
 
-``data`` lives in ``a2j.data.benchmark``; ``model`` in ``a2j.inference.benchmark``, which is
-imported only when ``model`` runs (it pulls in torch and the model zoo): its options are parsed
-there, so ``a2j benchmark model --help`` lists them, and a missing module says so instead of
-crashing the whole ``a2j`` command.
+``data`` lives in ``a2j.data.benchmark``; ``model`` in ``a2j.inference.benchmark`` and ``accuracy``
+in ``a2j.inference.accuracy_report``, imported only when they run (they pull in torch and the
+model zoo). Options are parsed here; the libraries take typed settings.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import sys
 
 HELP = "speed benchmarks: the data pipeline (data) and the model (model)"
 
@@ -29,13 +27,76 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d.add_argument("--seed", type=int, default=0, help="seed of frames and draws (default: %(default)s)")
     d.add_argument("--json", dest="json_out", metavar="OUT", help="also write the figures to this JSON file")
     d.set_defaults(_bench=_run_data)
-    # Options of `model` are defined by a2j.inference.benchmark; collect them raw here ('+' as prefix
-    # so that '--x' and '--help' reach that module's own parser unparsed).
-    m = sub.add_parser("model", help="model speed per backbone, input size, batch and backend",
-                       add_help=False, prefix_chars="+")
-    m.add_argument("model_args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-    m.set_defaults(_bench=_run_model)
+    _add_model(sub)
+    _add_accuracy(sub)
     parser.set_defaults(_bench=None, _parser=parser)
+
+
+_CPU = "eager, channels_last, torchscript, onnxruntime, onnxruntime-int8"
+_OPENVINO = "openvino, openvino-bf16, openvino-int8, openvino-int8-ac"
+_CUDA = "cuda, cuda-fp16, cuda-bf16, cuda-graphs"
+
+
+def _csv(cast=str):
+    def parse(text: str) -> tuple:
+        items = [t.strip() for t in text.split(",") if t.strip()]
+        try:
+            return tuple(cast(t) for t in items)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(f"could not parse {text!r} as a comma-separated list: {err}") from None
+
+    return parse
+
+
+def _add_model(sub) -> None:
+    m = sub.add_parser("model", help="model speed per backbone, input size, batch and backend",
+                       description="Model speed per backbone, input size, batch and backend.")
+    m.add_argument("--backbones", type=_csv(), default=("resnet18", "resnet50"),
+                   help="comma-separated (default: resnet18,resnet50)")
+    m.add_argument("--sizes", type=_csv(int), default=(176, 288), help="input sizes S (default: 176,288)")
+    m.add_argument("--batches", type=_csv(int), default=(1, 8), help="batch sizes (default: 1,8)")
+    m.add_argument("--backends", type=_csv(), default=None,
+                   help=f"comma-separated from {_CPU}, {_OPENVINO} (with a2j[openvino]), {_CUDA} (default: every "
+                        "CPU backend installed, CUDA ones with a GPU; CUDA backends are skipped without one)")
+    m.add_argument("--joints", type=int, default=None,
+                   help="K (default: that of the first dataset with this input size: 14 at 176, 15 at 288)")
+    m.add_argument("--checkpoint", default=None,
+                   help="benchmark this trained checkpoint (its backbone, size and K) instead of random weights")
+    m.add_argument("--threads", type=int, default=1, help="CPU threads for torch, ONNX Runtime, OpenVINO (default: 1)")
+    m.add_argument("--warmup", type=int, default=3, help="untimed runs per row (default: %(default)s)")
+    m.add_argument("--iters", type=int, default=10, help="timed runs per row, median reported (default: 10)")
+    m.add_argument("--eval-crops", type=int, default=16,
+                   help="rendered test frames on which each backend is compared with eager (default: %(default)s)")
+    m.add_argument("--calibration", type=int, default=32, help="rendered frames calibrating int8 (default: 32)")
+    m.add_argument("--json", dest="json_out", default=None, help="write {\"rows\": [...]} to this file")
+    m.set_defaults(_bench=_run_model)
+
+
+def _add_accuracy(sub) -> None:
+    a = sub.add_parser(
+        "accuracy", help="joint change of every low-precision backend on trained models (mm and crop px)",
+        description="Trains small A2J models on synthetic hands (or takes --checkpoint) and reports, per backend "
+                    "and precision, the mean joint change and the largest single-joint change against eager "
+                    "float32 (mm and crop px) on rendered test frames, and whether each keeps the budget.")
+    a.add_argument("--checkpoint", action="append", default=[], metavar="FILE",
+                   help="a trained checkpoint (repeatable); without one, --train models are trained first")
+    a.add_argument("--train", type=_csv(), default=("resnet50:176", "resnet18:64"), metavar="BACKBONE:SIZE,...",
+                   help="models to train on synthetic NYU hands when no --checkpoint is given "
+                        "(default: resnet50:176,resnet18:64; the paper's model is resnet50:176)")
+    a.add_argument("--frames", type=int, default=300, help="synthetic training frames (default: %(default)s)")
+    a.add_argument("--epochs", type=int, default=3, help="training epochs per model (default: %(default)s)")
+    a.add_argument("--workdir", default="a2j-accuracy", help="training runs go here (default: %(default)s)")
+    a.add_argument("--backends", type=_csv(), default=None,
+                   help=f"comma-separated from {_CPU}, {_OPENVINO} (default: every low-precision CPU backend "
+                        "installed)")
+    a.add_argument("--test-frames", type=int, default=64, help="rendered frames compared (default: %(default)s)")
+    a.add_argument("--calibration", type=int, default=64,
+                   help="rendered frames calibrating int8 (default: %(default)s)")
+    a.add_argument("--max-mean-change", type=float, default=0.3, metavar="MM", help="budget (default 0.3 mm)")
+    a.add_argument("--max-joint-change", type=float, default=2.0, metavar="MM", help="budget (default 2 mm)")
+    a.add_argument("--threads", type=int, default=1, help="CPU threads (default: 1)")
+    a.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
+    a.set_defaults(_bench=_run_accuracy)
 
 
 def _run_data(args: argparse.Namespace) -> int:
@@ -57,15 +118,34 @@ def _run_data(args: argparse.Namespace) -> int:
 
 
 def _run_model(args: argparse.Namespace) -> int:
-    try:
-        model_benchmark = importlib.import_module("a2j.inference.benchmark")
-    except ImportError as err:
-        print(f"a2j benchmark model: not available ({err})", file=sys.stderr)
-        return 2
-    parser = argparse.ArgumentParser(prog="a2j benchmark model",
-                                     description="Model speed per backbone, input size, batch and backend.")
-    model_benchmark.add_model_arguments(parser)
-    return int(model_benchmark.run_model(parser.parse_args(args.model_args)) or 0)
+    from a2j.inference.benchmark import ModelBenchmarkSettings, benchmark_rows, write_json
+
+    settings = ModelBenchmarkSettings(
+        backbones=args.backbones, sizes=args.sizes, batches=args.batches, backends=args.backends,
+        joints=args.joints, checkpoint=args.checkpoint, threads=args.threads, warmup=args.warmup, iters=args.iters,
+        eval_crops=args.eval_crops, calibration=args.calibration)
+    rows = benchmark_rows(settings)
+    if args.json_out:
+        write_json(args.json_out, rows, settings)
+        print(f"wrote {len(rows)} rows to {args.json_out}")
+    return 0
+
+
+def _run_accuracy(args: argparse.Namespace) -> int:
+    from a2j.fileio import write_json_atomic
+    from a2j.inference.accuracy import AccuracyBudget
+    from a2j.inference.accuracy_report import AccuracySettings, accuracy_report, format_accuracy
+
+    settings = AccuracySettings(
+        checkpoints=tuple(args.checkpoint), train=args.train, frames=args.frames, epochs=args.epochs,
+        workdir=args.workdir, backends=args.backends, test_frames=args.test_frames, calibration=args.calibration,
+        budget=AccuracyBudget(args.max_mean_change, args.max_joint_change), threads=args.threads)
+    rows = accuracy_report(settings)
+    print(format_accuracy(rows))
+    if args.json_out:
+        write_json_atomic(args.json_out, {"rows": rows, "command": "a2j benchmark accuracy"})
+        print(f"wrote {len(rows)} rows to {args.json_out}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:

@@ -5,7 +5,10 @@ as a NumPy array, with the work finished when it returns (CUDA synchronised), so
 timing of the call is the latency.
 
 CPU: ``eager``, ``channels_last``, ``torchscript`` (traced, frozen, ``optimize_for_inference``),
-``onnxruntime``, ``onnxruntime-int8``. CUDA (when present): ``cuda``, ``cuda-fp16``,
+``onnxruntime``, ``onnxruntime-int8``, and with OpenVINO installed ``openvino`` (float32),
+``openvino-bf16`` (where the CPU has native bfloat16), ``openvino-int8`` (NNCF, every convolution)
+and ``openvino-int8-ac`` (NNCF accuracy control: mean joint change within 0.3 mm on the calibration
+frames, mixed precision). CUDA (when present): ``cuda``, ``cuda-fp16``,
 ``cuda-bf16`` (autocast) and ``cuda-graphs`` (fp16 autocast captured once per batch size).
 """
 
@@ -21,14 +24,27 @@ import numpy as np
 import torch
 from torch import nn
 
-from a2j.data.specs import DATASETS
-from a2j.inference.evalset import synthetic_crops
+from a2j.data.specs import DATASETS, DatasetSpec
+from a2j.inference.evalset import EvalSet, synthetic_crops
 from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
 from a2j.inference.quantize import quantize_onnx
 
-__all__ = ["Runner", "CPU_BACKENDS", "CUDA_BACKENDS", "build_runner"]
+__all__ = ["Runner", "CPU_BACKENDS", "OPENVINO_BACKENDS", "CUDA_BACKENDS", "build_runner", "available_cpu_backends"]
 
 CPU_BACKENDS = ("eager", "channels_last", "torchscript", "onnxruntime", "onnxruntime-int8")
+OPENVINO_BACKENDS = ("openvino", "openvino-bf16", "openvino-int8", "openvino-int8-ac")
+
+
+def available_cpu_backends() -> tuple[str, ...]:
+    """The CPU backends this installation can run (OpenVINO ones when ``openvino`` and ``nncf`` import)."""
+    try:
+        import nncf  # noqa: F401
+        import openvino  # noqa: F401
+    except ImportError:
+        return CPU_BACKENDS
+    from a2j.inference.openvino import cpu_has_bf16
+
+    return CPU_BACKENDS + tuple(b for b in OPENVINO_BACKENDS if b != "openvino-bf16" or cpu_has_bf16())
 CUDA_BACKENDS = ("cuda", "cuda-fp16", "cuda-bf16", "cuda-graphs")
 
 
@@ -122,32 +138,62 @@ def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable
     return run
 
 
+def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None, calibration: EvalSet | np.ndarray,
+              spec: DatasetSpec | None, workdir: Path) -> Callable[[np.ndarray], np.ndarray]:
+    import openvino as ov
+
+    from a2j.inference.accuracy import camera_mm
+    from a2j.inference.openvino import OpenVINORunner, quantize_int8
+
+    ir = ov.convert_model(str(fp32))
+    if backend in ("openvino", "openvino-bf16"):
+        return OpenVINORunner(ir, precision="bf16" if backend == "openvino-bf16" else "f32", threads=threads).joints
+    crops = calibration.crops if isinstance(calibration, EvalSet) else calibration
+    if backend == "openvino-int8":
+        return OpenVINORunner(quantize_int8(ir, crops), threads=threads).joints
+    if not isinstance(calibration, EvalSet) or spec is None:
+        raise ValueError("openvino-int8-ac needs labelled calibration frames (an EvalSet) and the dataset spec")
+    reference = _eager(model)(crops)
+
+    def to_mm(joints: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        mm = camera_mm(joints, calibration, spec, rows)
+        return joints if mm is None else mm
+
+    quiet = lambda _: None  # noqa: E731 - NNCF logs its own progress
+    return OpenVINORunner(quantize_int8(ir, crops, accuracy_control=True, reference=reference, to_mm=to_mm,
+                                        log=quiet), threads=threads).joints
+
+
 def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Path,
-                 threads: int | None = None, calibration: np.ndarray | int = 32) -> Runner:
+                 threads: int | None = None, calibration: np.ndarray | EvalSet | int = 32,
+                 spec: DatasetSpec | None = None) -> Runner:
     """Build backend ``backend`` for ``model``; ONNX files go to ``workdir`` (exported once per model).
 
-    ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, or a number of rendered crops.
+    ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, labelled rendered frames (an
+    ``EvalSet``: needed by ``openvino-int8-ac`` with ``spec``), or a number of rendered crops.
     """
     size = int(metadata["input_size"])
+    if isinstance(calibration, int):  # rendered frames of the model's dataset where a2j.data.synth has it
+        dataset = metadata.get("dataset")
+        calibration = synthetic_crops(calibration, size, seed=1, dataset=dataset if dataset in DATASETS else "icvl")
     if backend == "eager":
         return Runner(backend, _eager(model))
     if backend == "channels_last":
         return Runner(backend, _eager(model, channels_last=True))
     if backend == "torchscript":
         return Runner(backend, _torchscript(model, size))
-    if backend in ("onnxruntime", "onnxruntime-int8"):
+    if backend in ("onnxruntime", "onnxruntime-int8", *OPENVINO_BACKENDS):
         fp32 = workdir / "model.onnx"
         if not fp32.exists():
             export_onnx(model, metadata, fp32)
+        if backend in OPENVINO_BACKENDS:
+            return Runner(backend, _openvino(backend, model, fp32, threads, calibration, spec, workdir))
         if backend == "onnxruntime":
             return Runner(backend, _onnxruntime(fp32, threads))
         int8 = workdir / "model.int8.onnx"
         if not int8.exists():
-            if isinstance(calibration, int):  # rendered frames of the model's dataset where a2j.data.synth has it
-                dataset = metadata.get("dataset")
-                calibration = synthetic_crops(calibration, size, seed=1,
-                                              dataset=dataset if dataset in DATASETS else "icvl")
-            quantize_onnx(fp32, int8, calibration)
+            crops = calibration.crops if isinstance(calibration, EvalSet) else calibration
+            quantize_onnx(fp32, int8, crops)
         return Runner(backend, _onnxruntime(int8, threads))
     if backend in CUDA_BACKENDS:
         if not torch.cuda.is_available():
@@ -155,4 +201,5 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
         dtype = {"cuda": None, "cuda-fp16": torch.float16, "cuda-bf16": torch.bfloat16,
                  "cuda-graphs": torch.float16}[backend]
         return Runner(backend, _cuda(model, dtype, graphs=backend == "cuda-graphs"), device="cuda")
-    raise ValueError(f"unknown backend {backend!r}; known: {', '.join(CPU_BACKENDS + CUDA_BACKENDS)}")
+    known = CPU_BACKENDS + OPENVINO_BACKENDS + CUDA_BACKENDS
+    raise ValueError(f"unknown backend {backend!r}; known: {', '.join(known)}")

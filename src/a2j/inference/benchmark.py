@@ -18,54 +18,51 @@ on the weights, but int8 accuracy does, so int8 numbers on random weights are on
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
-import json
 import tempfile
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from a2j.data.specs import DATASETS, DatasetSpec
-from a2j.inference.backends import CPU_BACKENDS, CUDA_BACKENDS, build_runner
+from a2j.inference.backends import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS, available_cpu_backends, build_runner
 from a2j.inference.evalset import EvalSet, mean_error_mm, synthetic_eval_set
 
-__all__ = ["add_model_arguments", "run_model", "count_gflop", "matmul_gflops", "time_call", "benchmark_rows",
-           "format_table"]
+__all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops", "time_call",
+           "format_table", "float64_joints"]
 
 
-def add_model_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``a2j benchmark model`` (called by ``a2j.cli.benchmark``)."""
-    default_backends = CPU_BACKENDS + (CUDA_BACKENDS if torch.cuda.is_available() else ())
-    parser.add_argument("--backbones", default="resnet18,resnet50", help="comma-separated (default: %(default)s)")
-    parser.add_argument("--sizes", default="176,288", help="input sizes S (default: %(default)s)")
-    parser.add_argument("--batches", default="1,8", help="batch sizes (default: %(default)s)")
-    parser.add_argument("--backends", default=",".join(default_backends),
-                        help=f"comma-separated from {', '.join(CPU_BACKENDS + CUDA_BACKENDS)} (default: %(default)s); "
-                             "CUDA backends are skipped when no GPU is present")
-    parser.add_argument("--joints", type=int, default=None,
-                        help="K (default: that of the first dataset with this input size: 14 at 176, 15 at 288)")
-    parser.add_argument("--checkpoint", default=None,
-                        help="benchmark this trained checkpoint (its backbone, size and K) instead of random weights")
-    parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch and ONNX Runtime (default: 1)")
-    parser.add_argument("--warmup", type=int, default=3, help="untimed runs per row (default: %(default)s)")
-    parser.add_argument("--iters", type=int, default=10, help="timed runs per row, median reported (default: 10)")
-    parser.add_argument("--eval-crops", type=int, default=16,
-                        help="rendered test frames on which each backend is compared with eager (default: %(default)s)")
-    parser.add_argument("--calibration", type=int, default=32, help="rendered frames calibrating int8 (default: 32)")
-    parser.add_argument("--json", dest="json_out", default=None, help="write {\"rows\": [...]} to this file")
+@dataclass(frozen=True)
+class ModelBenchmarkSettings:
+    """What ``a2j benchmark model`` measures (its options, parsed by ``a2j.cli.benchmark``)."""
 
+    backbones: tuple[str, ...] = ("resnet18", "resnet50")
+    sizes: tuple[int, ...] = (176, 288)
+    batches: tuple[int, ...] = (1, 8)
+    backends: tuple[str, ...] | None = None  # None: every CPU backend installed, plus CUDA ones with a GPU
+    joints: int | None = None                # K; None: that of the first dataset with the input size
+    checkpoint: str | None = None            # a trained checkpoint instead of random weights
+    threads: int = 1
+    warmup: int = 3
+    iters: int = 10
+    eval_crops: int = 16
+    calibration: int = 32
 
-def _csv(text: str, cast: Callable = str) -> list:
-    items = [t.strip() for t in text.split(",") if t.strip()]
-    try:
-        return [cast(t) for t in items]
-    except ValueError as err:
-        raise ValueError(f"could not parse {text!r} as a comma-separated list: {err}") from None
+    def __post_init__(self) -> None:
+        for name in ("threads", "iters", "eval_crops", "calibration"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.warmup < 0 or any(b < 1 for b in self.batches) or any(s < 16 or s % 16 for s in self.sizes):
+            raise ValueError("--warmup must be >= 0, --batches >= 1 and --sizes multiples of 16")
+        known = CPU_BACKENDS + OPENVINO_BACKENDS + CUDA_BACKENDS
+        unknown = [b for b in self.backends or () if b not in known]
+        if unknown:
+            raise ValueError(f"unknown backend(s) {', '.join(unknown)}; known: {', '.join(known)}")
 
 
 def time_call(fn: Callable[[], object], *, warmup: int, iters: int) -> float:
@@ -151,17 +148,18 @@ def _write_native(spec: DatasetSpec, depth: np.ndarray, workdir: Path) -> Path:
     return path
 
 
-def _load_model(args: argparse.Namespace, backbone: str, size: int) -> tuple[torch.nn.Module, dict, DatasetSpec]:
+def _load_model(settings: ModelBenchmarkSettings, backbone: str,
+                size: int) -> tuple[torch.nn.Module, dict, DatasetSpec]:
     from a2j.models import build_a2j
 
-    if args.checkpoint:
+    if settings.checkpoint:
         from a2j.checkpoint import load_checkpoint
         from a2j.data.specs import get_spec
 
-        model, meta = load_checkpoint(args.checkpoint)
+        model, meta = load_checkpoint(settings.checkpoint)
         spec = dataclasses.replace(get_spec(meta["dataset"]), input_size=int(meta["input_size"]))
         return model.eval(), meta, spec
-    spec = _spec_for(size, args.joints)
+    spec = _spec_for(size, settings.joints)
     torch.manual_seed(0)
     model = build_a2j(backbone, num_joints=spec.num_joints, depth=not spec.is_2d, input_size=size).eval()
     meta = {"architecture": backbone, "input_size": size, "num_joints": spec.num_joints, "dataset": spec.name}
@@ -196,50 +194,50 @@ def _tile(crops: np.ndarray, batch: int) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([crops] * reps)[:batch])
 
 
-def benchmark_rows(args: argparse.Namespace, log: Callable[[str], None] = print) -> list[dict]:
+def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] = print) -> list[dict]:
     """Run the whole grid; one dict per (backbone, size, batch, backend)."""
-    torch.set_num_threads(args.threads)
-    backends = _csv(args.backends)
-    unknown = [b for b in backends if b not in CPU_BACKENDS + CUDA_BACKENDS]
-    if unknown:
-        raise ValueError(f"unknown backend(s) {', '.join(unknown)}; known: {', '.join(CPU_BACKENDS + CUDA_BACKENDS)}")
+    torch.set_num_threads(settings.threads)
+    if settings.backends is None:
+        backends = list(available_cpu_backends() + (CUDA_BACKENDS if torch.cuda.is_available() else ()))
+    else:
+        backends = list(settings.backends)
     if not torch.cuda.is_available():
         skipped = [b for b in backends if b in CUDA_BACKENDS]
         if skipped:
             log(f"no CUDA device: skipping {', '.join(skipped)}")
         backends = [b for b in backends if b not in CUDA_BACKENDS]
-    batches = _csv(args.batches, int)
-    grid = [(None, None)] if args.checkpoint else [(b, s) for b in _csv(args.backbones) for s in _csv(args.sizes, int)]
+    batches = list(settings.batches)
+    grid = [(None, None)] if settings.checkpoint else [(b, s) for b in settings.backbones for s in settings.sizes]
     ceiling = matmul_gflops()
     gpu_ceiling = matmul_gflops(device="cuda") if any(b in CUDA_BACKENDS for b in backends) else None
-    log(f"threads={args.threads}  float32 matmul 2048^3 ceiling: {ceiling:.1f} GFLOP/s (CPU)"
+    log(f"threads={settings.threads}  float32 matmul 2048^3 ceiling: {ceiling:.1f} GFLOP/s (CPU)"
         + (f", {gpu_ceiling:.1f} GFLOP/s (CUDA)" if gpu_ceiling else ""))
     rows: list[dict] = []
     for backbone, size in grid:
-        model, meta, spec = _load_model(args, backbone, size)
+        model, meta, spec = _load_model(settings, backbone, size)
         backbone, size = meta["architecture"], int(meta["input_size"])
         gflop = count_gflop(model, size)
         with tempfile.TemporaryDirectory(prefix="a2j-bench-") as tmp:
             workdir = Path(tmp)
-            prep = _prep_ms(spec, workdir, warmup=args.warmup, iters=max(args.iters, 20))
+            prep = _prep_ms(spec, workdir, warmup=settings.warmup, iters=max(settings.iters, 20))
             mode = str(meta.get("preprocessing") or "a2j")
-            evalset = synthetic_eval_set(spec, args.eval_crops, seed=2, mode=mode)
-            calibration = synthetic_eval_set(spec, args.calibration, seed=1, mode=mode).crops
+            evalset = synthetic_eval_set(spec, settings.eval_crops, seed=2, mode=mode)
+            calibration = synthetic_eval_set(spec, settings.calibration, seed=1, mode=mode)
             crops = evalset.crops
             exact = float64_joints(model, crops)
             runners, setup_s = {}, {}
             for backend in ["eager"] + [b for b in backends if b != "eager"]:  # eager: always, as the reference
                 t0 = time.perf_counter()
-                runners[backend] = build_runner(backend, model, meta, workdir=workdir, threads=args.threads,
-                                                calibration=calibration)
+                runners[backend] = build_runner(backend, model, meta, workdir=workdir, threads=settings.threads,
+                                                calibration=calibration, spec=spec)
                 setup_s[backend] = time.perf_counter() - t0
             for batch in batches:
                 joints = {name: _batched(run, crops, batch) for name, run in runners.items()}
-                ms = _interleaved_ms(runners, _tile(crops, batch), warmup=args.warmup, iters=args.iters)
+                ms = _interleaved_ms(runners, _tile(crops, batch), warmup=settings.warmup, iters=settings.iters)
                 for backend in [b for b in runners if b in backends]:
                     rows.append(_row(spec, meta, backend, batch, prep, ms[backend] / batch, gflop, ceiling,
                                      gpu_ceiling, joints[backend], joints["eager"], ms["eager"] / batch,
-                                     setup_s[backend], args.threads, evalset, exact))
+                                     setup_s[backend], settings.threads, evalset, exact))
                     log(format_table([rows[-1]], header=len(rows) == 1))
             del runners
     return rows
@@ -306,7 +304,7 @@ _COLUMNS = (("backbone", "backbone", "{}"), ("input_size", "S", "{}"), ("batch",
             ("ceiling_gflops", "matmul GFLOP/s", "{:.1f}"), ("max_abs_diff_px", "max|d| px", "{:.2e}"),
             ("max_abs_diff_fp64_px", "vs fp64 px", "{:.2e}"),
             ("mean_error_mm", "err mm", "{:.2f}"), ("mean_error_delta_mm", "d err mm", "{:+.4f}"))
-_WIDTHS = (9, 4, 3, 17, 12, 10, 7, 9, 7, 11, 8, 14, 9, 10, 8, 9)
+_WIDTHS = (18, 4, 3, 17, 12, 10, 7, 9, 7, 11, 8, 14, 9, 10, 8, 9)
 
 
 def format_table(rows: Sequence[dict], header: bool = True) -> str:
@@ -323,19 +321,9 @@ def format_table(rows: Sequence[dict], header: bool = True) -> str:
     return "\n".join(lines)
 
 
-def _write_json(path: str | Path, rows: list[dict], args: argparse.Namespace) -> None:
-    from a2j.evaluation.predictions import atomic_write
+def write_json(path: str | Path, rows: list[dict], settings: ModelBenchmarkSettings) -> None:
+    """``{"rows": [...], "settings": ..., versions}`` written atomically."""
+    from a2j.fileio import write_json_atomic
 
-    doc = {"rows": rows, "command": "a2j benchmark model", "threads": args.threads,
-           "torch": torch.__version__, "cuda": torch.cuda.is_available()}
-    with atomic_write(path, "w") as f:  # temporary file + rename; removed if writing fails
-        json.dump(doc, f, indent=1)
-
-
-def run_model(args: argparse.Namespace) -> int:
-    """Entry point of ``a2j benchmark model``: print the table, optionally write ``--json``."""
-    rows = benchmark_rows(args)
-    if args.json_out:
-        _write_json(args.json_out, rows, args)
-        print(f"wrote {len(rows)} rows to {args.json_out}")
-    return 0
+    write_json_atomic(path, {"rows": rows, "command": "a2j benchmark model", "settings": dataclasses.asdict(settings),
+                             "torch": torch.__version__, "cuda": torch.cuda.is_available()})

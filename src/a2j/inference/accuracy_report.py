@@ -1,0 +1,139 @@
+"""``a2j benchmark accuracy``: how far every low-precision backend moves the joints of trained models.
+
+Models are trained on synthetic NYU-layout hands by the demo's pipeline (``a2j.demo.run_demo``:
+``a2j synth`` frames, ``a2j train``, a fixed number of epochs) unless checkpoints are given. Each
+backend runs on rendered test frames of the model's dataset (seed 2) and is compared with eager
+float32 on the same crops (:func:`a2j.inference.accuracy.joint_change`); int8 calibrates on other
+rendered frames (seed 1). A row keeps the budget when its mean and largest single-joint change
+are within it.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from a2j.inference.accuracy import AccuracyBudget
+
+__all__ = ["AccuracySettings", "accuracy_report", "format_accuracy", "LOW_PRECISION_BACKENDS"]
+
+LOW_PRECISION_BACKENDS = ("onnxruntime", "onnxruntime-int8", "openvino", "openvino-bf16", "openvino-int8",
+                          "openvino-int8-ac")
+
+
+@dataclass(frozen=True)
+class AccuracySettings:
+    checkpoints: tuple[str, ...] = ()
+    train: tuple[str, ...] = ("resnet50:176", "resnet18:64")   # BACKBONE:SIZE, trained when no checkpoints
+    frames: int = 300
+    epochs: int = 3
+    workdir: str = "a2j-accuracy"
+    backends: tuple[str, ...] | None = None    # None: every low-precision CPU backend installed
+    test_frames: int = 64
+    calibration: int = 64
+    budget: AccuracyBudget = field(default_factory=AccuracyBudget)
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if min(self.frames, self.epochs, self.test_frames, self.calibration, self.threads) < 1:
+            raise ValueError("--frames, --epochs, --test-frames, --calibration and --threads must be >= 1")
+        for item in self.train:
+            name, _, size = item.partition(":")
+            if not name or not size.isdigit() or int(size) % 16:
+                raise ValueError(f"--train {item!r}: expected BACKBONE:SIZE with SIZE a multiple of 16")
+
+
+def _train(settings: AccuracySettings, log: Callable[[str], None]) -> list[Path]:
+    from a2j.demo import DemoSettings, run_demo
+
+    out = []
+    for item in settings.train:
+        backbone, _, size = item.partition(":")
+        folder = Path(settings.workdir) / f"{backbone}-{size}"
+        log(f"training {backbone} at {size}x{size} on {settings.frames} synthetic hands, {settings.epochs} epochs "
+            f"({folder})")
+        run_demo(DemoSettings(out=folder, frames=settings.frames, test_frames=32, input_size=int(size),
+                              epochs=settings.epochs, backbone=backbone, threads=settings.threads, progress=False))
+        out.append(folder / "a2j_demo.safetensors")
+    return out
+
+
+def _backends(settings: AccuracySettings) -> list[str]:
+    from a2j.inference.backends import available_cpu_backends
+
+    if settings.backends is not None:
+        return list(settings.backends)
+    available = set(available_cpu_backends())
+    return [b for b in LOW_PRECISION_BACKENDS if b in available]
+
+
+def accuracy_report(settings: AccuracySettings, log: Callable[[str], None] = print) -> list[dict]:
+    """One row per (checkpoint, backend): joint change against eager float32, and the budget verdict."""
+    import torch
+
+    from a2j.checkpoint import load_checkpoint
+    from a2j.inference.accuracy import joint_change
+    from a2j.inference.backends import build_runner
+    from a2j.inference.evalset import mean_error_mm, synthetic_eval_set
+    from a2j.inference.predictor import spec_from_metadata
+
+    torch.set_num_threads(settings.threads)
+    checkpoints = [Path(c) for c in settings.checkpoints] or _train(settings, log)
+    backends = _backends(settings)
+    rows: list[dict] = []
+    for ckpt in checkpoints:
+        model, meta = load_checkpoint(ckpt)
+        model.eval()
+        spec = spec_from_metadata(meta)
+        mode = str(meta.get("preprocessing") or "a2j")
+        test = synthetic_eval_set(spec, settings.test_frames, seed=2, mode=mode)
+        calib = synthetic_eval_set(spec, settings.calibration, seed=1, mode=mode)
+        with tempfile.TemporaryDirectory(prefix="a2j-accuracy-") as tmp:
+            eager = build_runner("eager", model, meta, workdir=Path(tmp), threads=settings.threads)
+            reference = _batched(eager, test.crops)
+            eager_error = mean_error_mm(test, reference, spec)
+            log(f"{ckpt}: {meta['architecture']} at {meta['input_size']}, eager float32 error on "
+                f"{len(test.crops)} rendered test frames: {_fmt(eager_error)} mm")
+            for backend in backends:
+                runner = build_runner(backend, model, meta, workdir=Path(tmp), threads=settings.threads,
+                                      calibration=calib, spec=spec)
+                change = joint_change(_batched(runner, test.crops), reference, test, spec)
+                rows.append({"checkpoint": str(ckpt), "backbone": meta["architecture"],
+                             "input_size": int(meta["input_size"]), "backend": backend,
+                             "eager_error_mm": None if eager_error is None else round(eager_error, 3),
+                             **change.to_dict(), "within_budget": change.within(settings.budget),
+                             "budget_mm": [settings.budget.mean_mm, settings.budget.joint_mm]})
+                log(format_accuracy([rows[-1]], header=len(rows) == 1))
+    return rows
+
+
+def _batched(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int = 8) -> np.ndarray:
+    return np.concatenate([run(crops[i : i + batch]) for i in range(0, len(crops), batch)])
+
+
+def _fmt(value: float | None, spec: str = "{:.2f}") -> str:
+    return "-" if value is None else spec.format(value)
+
+
+_COLUMNS = (("backbone", "backbone", "{}", 18), ("input_size", "S", "{}", 4), ("backend", "backend", "{}", 17),
+            ("eager_error_mm", "fp32 err mm", "{:.2f}", 11), ("mean_mm", "mean d mm", "{:.3f}", 9),
+            ("max_joint_mm", "max d mm", "{:.3f}", 8), ("mean_px", "mean d px", "{:.3f}", 9),
+            ("max_joint_px", "max d px", "{:.3f}", 8), ("mean_error_delta_mm", "d err mm", "{:+.3f}", 9),
+            ("within_budget", "budget", "{}", 6))
+
+
+def format_accuracy(rows: Sequence[dict], header: bool = True) -> str:
+    """Fixed-width table of accuracy rows."""
+    lines = [" ".join(f"{t:>{w}}" for _, t, _, w in _COLUMNS)] if header else []
+    for row in rows:
+        cells = []
+        for key, _, fmt, w in _COLUMNS:
+            value = row.get(key)
+            text = ("ok" if value else "OVER") if key == "within_budget" else _fmt(value, fmt)
+            cells.append(f"{text:>{w}}")
+        lines.append(" ".join(cells))
+    return "\n".join(lines)
