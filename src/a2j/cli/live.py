@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many predicted frames")
     parser.add_argument("--anchor-joint", default=None, metavar="NAME|INDEX", help="joint whose anchors are drawn")
     parser.add_argument("--backend", default="auto",
-                        choices=("auto", "torch", "torchscript", "onnxruntime", "openvino"))
+                        choices=("auto", "torch", "torchscript", "onnxruntime", "openvino", "fastest"))
     parser.add_argument("--threads", type=int, default=None,
                         help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
     parser.add_argument("--device", default="cpu")

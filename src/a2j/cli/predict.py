@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     prior.add_argument("--centers", metavar="FILE", help="one centre per frame (.mat centre_pixel, .npy, text)")
     prior.add_argument("--boxes", metavar="FILE", help="one box per frame (.mat FRbndbox_test/bndbox, .npy, text)")
     parser.add_argument("--backend", default="auto",
-                        choices=("auto", "torch", "torchscript", "onnxruntime", "openvino"),
+                        choices=("auto", "torch", "torchscript", "onnxruntime", "openvino", "fastest"),
                         help="auto: openvino for .xml, onnxruntime for .onnx, torchscript for exported .pt, else torch")
     parser.add_argument("--threads", type=int, default=None,
                         help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")

@@ -30,7 +30,7 @@ from a2j.data.specs import DatasetSpec, get_spec
 
 __all__ = ["Predictor", "Prediction", "BACKENDS", "backend_for", "check_depth_units", "spec_from_metadata"]
 
-BACKENDS = ("auto", "torch", "torchscript", "onnxruntime", "openvino")
+BACKENDS = ("auto", "torch", "torchscript", "onnxruntime", "openvino", "fastest")
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -197,6 +197,12 @@ class Predictor:
 
             ov_model, meta, precision = read_openvino_model(self.path)
             self._run = OpenVINORunner(ov_model, precision=precision, threads=threads)
+        elif backend == "fastest":  # a checkpoint: probe the runtimes, keep the fastest within the budget
+            from a2j.checkpoint import load_checkpoint
+            from a2j.inference.autoselect import fastest_runner
+
+            model, meta = load_checkpoint(self.path, dataset=dataset)
+            self._run, self.backend = fastest_runner(model, meta, threads=threads)
         else:
             raise ValueError(f"unknown backend {backend!r}; use torch, torchscript or onnxruntime")
         self.metadata = meta
