@@ -173,3 +173,18 @@ def test_fastest_backend_probe_says_what_it_picked(trained, capsys):
     a, b = Predictor(ckpt).predict(f.depth, center=f.center), p.predict(f.depth, center=f.center)
     # whichever runtime won, it kept the default budget (0.3 mm mean, 2 mm per joint) on rendered frames
     assert np.abs(b.joints_xyz - a.joints_xyz).max() < 2.0
+
+
+def test_accuracy_report_rows(trained, tmp_path, capsys):
+    import json
+
+    _, _, ckpt = trained
+    out = tmp_path / "acc.json"
+    assert main(["benchmark", "accuracy", "--checkpoint", str(ckpt), "--backends", "onnxruntime,openvino",
+                 "--test-frames", "4", "--calibration", "4", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["backend"] for r in rows] == ["onnxruntime", "openvino"]
+    for row in rows:  # float32 runtimes: rounding only, far inside the 0.3 mm / 2 mm budget
+        assert row["mean_mm"] < 0.01 and row["max_joint_mm"] < 0.05 and row["within_budget"] is True
+        assert row["max_joint_px"] >= row["mean_px"] >= 0
+    assert "budget" in capsys.readouterr().out
