@@ -76,7 +76,7 @@ class AugmentSettings:
 
 @dataclass
 class ModelConfig:
-    architecture: Literal["resnet18", "resnet34", "resnet50", "resnet101"] = "resnet50"
+    architecture: Literal["resnet18", "resnet34", "resnet50", "resnet101", "mobilenet_v3_large"] = "resnet50"
     # ImageNet trunk as in the paper; needs torchvision's weights cached or downloadable.
     pretrained: bool = True
     # BatchNorm with running statistics (eval mode), affine parameters still trained. Useful
