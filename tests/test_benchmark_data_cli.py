@@ -59,7 +59,7 @@ def test_cli_bad_arguments_and_missing_model_module(monkeypatch, capsys):
     assert main(["benchmark", "data", "--frames", "0"]) == 2
     assert "--frames" in capsys.readouterr().err
     monkeypatch.setitem(sys.modules, "a2j.inference.benchmark", None)  # import now fails
-    assert main(["benchmark", "model", "--help"]) == 2
+    assert main(["benchmark", "model", "--iters", "1"]) == 2  # options parse in the CLI; running needs the module
     assert "not available" in capsys.readouterr().err
 
 
