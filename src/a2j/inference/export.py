@@ -62,7 +62,7 @@ def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int
     """Write ``model`` (with decoding) as ONNX with a dynamic batch; metadata in ``metadata_props``."""
     import onnx
 
-    from a2j.evaluation.predictions import atomic_write
+    from a2j.fileio import atomic_write
 
     out = Path(out)
     wrapper = DeployedA2J(model).eval()
@@ -93,7 +93,7 @@ def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int
 
 def export_torchscript(model: nn.Module, metadata: dict, out: str | Path) -> Path:
     """Trace ``model`` (with decoding) to TorchScript; metadata stored as extra file ``a2j.json``."""
-    from a2j.evaluation.predictions import atomic_write
+    from a2j.fileio import atomic_write
 
     out = Path(out)
     wrapper = DeployedA2J(model).eval()
