@@ -55,10 +55,13 @@ def _copy_metadata(src: Path, dst: Path) -> None:
     """Carry the a2j metadata_props over (the quantiser writes a fresh model proto)."""
     import onnx
 
+    from a2j.fileio import atomic_write
+
     source = onnx.load(str(src), load_external_data=False)
     target = onnx.load(str(dst))
     keys = {p.key for p in target.metadata_props}
     for prop in source.metadata_props:
         if prop.key not in keys:
             target.metadata_props.add(key=prop.key, value=prop.value)
-    onnx.save(target, str(dst))
+    with atomic_write(dst) as f:
+        f.write(target.SerializeToString())
