@@ -28,7 +28,7 @@ from a2j.data.specs import DatasetSpec
 
 __all__ = ["Predictor", "Prediction", "BACKENDS", "backend_for", "check_depth_units", "spec_from_metadata"]
 
-BACKENDS = ("auto", "torch", "torchscript", "onnxruntime")
+BACKENDS = ("auto", "torch", "torchscript", "onnxruntime", "openvino", "fastest")
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -98,7 +98,7 @@ def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None, *,
 
 
 # File kind (a2j.checkpoint.file_kind) -> the backend "auto" picks for it.
-_AUTO_BACKEND = {"onnx": "onnxruntime", "torchscript": "torchscript"}
+_AUTO_BACKEND = {"onnx": "onnxruntime", "torchscript": "torchscript", "openvino": "openvino"}
 
 
 def backend_for(path: str | Path, backend: str = "auto") -> str:
@@ -216,6 +216,23 @@ class Predictor:
         except Exception as err:  # onnxruntime raises its own exception types for bad graphs
             raise ValueError(f"{self.path}: ONNX Runtime cannot load this model: {str(err).splitlines()[0]}") from err
         return self._run_onnx, meta
+
+    def _load_openvino(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
+        from a2j.checkpoint import validate_metadata
+        from a2j.inference.openvino import OpenVINORunner, read_openvino_model
+
+        ov_model, meta, precision = read_openvino_model(self.path)
+        validate_metadata(meta, str(self.path))
+        return OpenVINORunner(ov_model, precision=precision, threads=threads), meta
+
+    def _load_fastest(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
+        # A PyTorch checkpoint: probe the runtimes, keep the fastest within the accuracy budget.
+        from a2j.checkpoint import load_checkpoint
+        from a2j.inference.autoselect import fastest_runner
+
+        model, meta = load_checkpoint(self.path, dataset=dataset)
+        run, self.backend = fastest_runner(model, meta, threads=threads)
+        return run, meta
 
     # ------------------------------------------------------------------ network
     def _run_module(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -348,4 +365,6 @@ _LOADERS = {
     "torch": Predictor._load_torch,
     "torchscript": Predictor._load_torchscript,
     "onnxruntime": Predictor._load_onnx,
+    "openvino": Predictor._load_openvino,
+    "fastest": Predictor._load_fastest,
 }

@@ -33,6 +33,7 @@ __all__ = [
     "a2j_resnet34",
     "a2j_resnet50",
     "a2j_resnet101",
+    "a2j_mobilenet_v3_large",
 ]
 
 
@@ -271,6 +272,13 @@ def check_finite(tensors: dict[str, torch.Tensor], source: str) -> None:
     for key, value in tensors.items():
         if value.is_floating_point() and not value.is_meta and not bool(torch.isfinite(value).all()):
             raise ValueError(f"{source}: tensor {key!r} holds NaN or infinite values; the file is corrupt")
+def a2j_mobilenet_v3_large(
+    *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
+) -> A2J:
+    """A2J on a dilated MobileNetV3-Large (output stride 16; layer split in a2j.models.backbone)."""
+    return _a2j(
+        "mobilenet_v3_large", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches
+    )
 
 
 def load_state(model: A2J, state: dict[str, torch.Tensor], source: str) -> None:
