@@ -83,13 +83,3 @@ def test_settings_refuse_bad_values():
         ModelBenchmarkSettings(sizes=(100,))
     assert main(["benchmark", "model", "--backends", "nope"]) == 2
 
-
-def test_openvino_and_mobilenet_rows(tmp_path):
-    pytest.importorskip("openvino")
-    out = tmp_path / "ov.json"
-    assert main(["benchmark", "model", "--backbones", "mobilenet_v3_large", "--sizes", "32", "--batches", "1",
-                 "--backends", "openvino,openvino-bf16", "--iters", "1", "--warmup", "0", "--eval-crops", "2",
-                 "--json", str(out)]) == 0
-    rows = {r["backend"]: r for r in json.loads(out.read_text())["rows"]}
-    assert rows["openvino"]["backbone"] == "mobilenet_v3_large"
-    assert rows["openvino"]["max_abs_diff_px"] < 1e-3  # float32: rounding only

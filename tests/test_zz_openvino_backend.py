@@ -1,10 +1,13 @@
-"""OpenVINO backend: IR round trip (metadata back, joints equal to eager within each precision's
-tolerance) on a briefly trained tiny model, the Predictor and CLI on an ``.xml``, and the accuracy
+"""OpenVINO backend (named test_zz_ to run last: a Lightning fit with a forked DataLoader worker
+in the same process after OpenVINO has run segfaults — seen with torch 2.14.1 / OpenVINO 2026.5;
+the library trains before it converts, so only test order is affected). IR round trip
+(metadata back, joints equal to eager within each precision's tolerance) on a briefly trained tiny model, the Predictor and CLI on an ``.xml``, and the accuracy
 guard of the low-precision exports refusing a file over budget (nothing written)."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -176,7 +179,7 @@ def test_fastest_backend_probe_says_what_it_picked(trained, capsys):
 
 
 def test_accuracy_report_rows(trained, tmp_path, capsys):
-    import json
+
 
     _, _, ckpt = trained
     out = tmp_path / "acc.json"
@@ -188,3 +191,13 @@ def test_accuracy_report_rows(trained, tmp_path, capsys):
         assert row["mean_mm"] < 0.01 and row["max_joint_mm"] < 0.05 and row["within_budget"] is True
         assert row["max_joint_px"] >= row["mean_px"] >= 0
     assert "budget" in capsys.readouterr().out
+
+
+def test_openvino_and_mobilenet_benchmark_rows(tmp_path):
+    out = tmp_path / "ov.json"
+    assert main(["benchmark", "model", "--backbones", "mobilenet_v3_large", "--sizes", "32", "--batches", "1",
+                 "--backends", "openvino,openvino-bf16", "--iters", "1", "--warmup", "0", "--eval-crops", "2",
+                 "--json", str(out)]) == 0
+    rows = {r["backend"]: r for r in json.loads(out.read_text())["rows"]}
+    assert rows["openvino"]["backbone"] == "mobilenet_v3_large"
+    assert rows["openvino"]["max_abs_diff_px"] < 1e-3  # float32: rounding only
