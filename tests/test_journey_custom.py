@@ -55,6 +55,12 @@ def test_custom_data_journey(tmp_path: Path) -> None:
     ckpt = tmp_path / "run" / "best.safetensors"
     assert ckpt.is_file()
 
+    # An unlabelled joint (nan in the label file) is left out of the test metrics, not an error.
+    labels = (tmp_path / "data" / "test.txt").read_text().splitlines()
+    first = labels[0].split()
+    labels[0] = " ".join(first[:-3] + ["nan"] * 3)
+    (tmp_path / "data" / "test.txt").write_text("\n".join(labels) + "\n")
+
     out = a2j("test", "--dataset", "custom", "--data-root", "data", "--checkpoint", str(ckpt), "--out", "test.txt",
               "--json", "test.json", "--workers", "0", cwd=tmp_path)
     assert "mean error" in out.lower()

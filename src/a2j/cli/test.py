@@ -76,7 +76,13 @@ def run(args: argparse.Namespace) -> int:
     if gt is None:
         print("a2j test: this split has no labels; no metrics (submit the file to the benchmark)")
         return 0
-    result = evaluate(preds.spec, preds.uvd, gt[..., : preds.uvd.shape[-1]])
+    import numpy as np
+
+    gt = np.asarray(gt, dtype=np.float64)[..., : preds.uvd.shape[-1]]
+    # Unlabelled joints (nan in a custom label file) are left out of every average (mask=).
+    mask = np.isfinite(gt).all(axis=-1)
+    result = evaluate(preds.spec, preds.uvd, np.where(mask[..., None], gt, 0.0),
+                      mask=None if mask.all() else mask)
     print(format_summary(result))
     if args.json:
         write_json_atomic(args.json, result)
