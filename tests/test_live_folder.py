@@ -74,3 +74,17 @@ def test_cli_loop_stops_after_max_frames(setup, tmp_path, capsys):
 def test_realsense_without_package_says_how_to_install():
     with pytest.raises(OSError, match=r"pip install 'a2j\[realsense\]'"):
         next(realsense_source("mm"))
+
+
+def test_same_stem_frames_keep_their_own_overlays(setup, tmp_path):
+    ckpt, frames = setup
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    depth = cv2.imread(str(frames / "image_0000.png"), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(mixed / "a.png"), depth)
+    np.save(mixed / "a.npy", depth.astype(np.float32))
+    out = tmp_path / "out"
+    stats = run_live(Predictor(ckpt), folder_source(mixed), save=out, log=lambda _: None)
+    assert stats["frames"] == 2
+    # Two inputs named "a" give two overlays, named by their extension (as `a2j predict` names results).
+    assert sorted(p.name for p in out.glob("*.png")) == ["a.npy.png", "a.png.png"]

@@ -133,10 +133,10 @@ def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -
     (the one place that names training-config keys)."""
     decay = max(1, int(round(s.decay_at * s.epochs)))  # one decay late in the run
     return {
-        "data.root": root, "data.input_size": s.input_size, "data.batch_size": s.batch_size,
+        "data.root": root, "model.input_size": s.input_size, "data.batch_size": s.batch_size,
         # one loader worker: its seeded draws make the augmentation, hence the figure, reproducible
         "data.num_workers": 1, "data.cache_frames": True, "data.val_fraction": 0.1, "data.val_seed": s.seed,
-        "model.architecture": s.backbone, "model.pretrained": False,
+        "model.backbone": s.backbone, "model.pretrained": False,
         "optim.lr": s.lr, "optim.epochs": s.epochs, "optim.decay_every": decay, "optim.decay_factor": 0.1,
         "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.seed": s.seed,
         "trainer.progress_bar": False, "trainer.log_every_n_steps": 10, "trainer.precision": precision,

@@ -37,15 +37,17 @@ def folder_source(path: str | Path, *, loop: bool = False, png_mode: str = "auto
     ``unit``: the model's depth unit, to refuse 8-bit PNGs for a metric model (see ``FrameRef.load``).
     """
     from a2j.inference.frames import list_frames
+    from a2j.inference.outputs import result_names
 
     refs = list_frames([path], png_mode=png_mode, defer_errors=True)  # a broken file comes as its error
+    names = result_names(refs)  # a.npy and a.png get distinct names, so their overlays do not collide
     while True:
-        for ref in refs:
+        for ref, name in zip(refs, names, strict=True):
             try:
                 depth: np.ndarray | ValueError = ref.load(unit) * np.float32(depth_scale)
             except ValueError as err:  # unreadable file, 8-bit levels for a metric model
                 depth = err
-            yield ref.name, depth, None
+            yield name, depth, None
         if not loop:
             return
 

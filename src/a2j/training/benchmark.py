@@ -44,7 +44,7 @@ def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: in
     torch.set_num_threads(threads)
     clock = Clock()
     config = load_config("synth-hand", [
-        f"data.root={root}", f"data.input_size={input_size}", f"data.batch_size={batch_size}", "data.num_workers=1",
+        f"data.root={root}", f"model.input_size={input_size}", f"data.batch_size={batch_size}", "data.num_workers=1",
         f"data.cache_frames={str(cache).lower()}", "data.val_fraction=0", "model.pretrained=false",
         f"trainer.run_dir={run_dir}", "trainer.accelerator=cpu", "trainer.devices=1", f"trainer.precision={precision}",
         f"trainer.max_steps={steps}", "trainer.progress_bar=false", "trainer.tensorboard=false", "trainer.export=false",
