@@ -441,6 +441,17 @@ def test_torch_errors_keep_their_traceback(ws, tmp_path, monkeypatch):
     assert not (tmp_path / "r").exists()
 
 
+def test_a_missing_module_of_a2j_itself_keeps_its_traceback(ws, tmp_path, monkeypatch):
+    """A missing optional package is the machine (exit 1); a missing a2j module is a bug."""
+    import a2j.inference.predictor as predictor
+
+    def broken(*args, **kwargs):
+        raise ModuleNotFoundError("No module named 'a2j.inference.gone'", name="a2j.inference.gone")
+    monkeypatch.setattr(predictor.Predictor, "predict_batch", broken)
+    with pytest.raises(ModuleNotFoundError, match="a2j.inference.gone"):
+        main(["predict", str(ws.nyu_ckpt), str(ws.frame), "--out", str(tmp_path / "r")])
+
+
 def test_skip_bad_skips_only_the_bad_frame(ws, tmp_path, capsys):
     """--skip-bad: an oversized PNG header (once a cv2 error) and an all-NaN frame are reported and
     skipped; the good frame is predicted, and no NaN reaches a file."""

@@ -95,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exit_:  # a nested parser (a2j benchmark model) refused its arguments
         return exit_.code if isinstance(exit_.code, int) else 2
     except ModuleNotFoundError as err:  # an optional dependency (onnx, pyrealsense2, ...) is missing
+        if (err.name or "a2j").split(".")[0] == "a2j":
+            raise  # a module of a2j itself: a bug, keep the traceback
         print(f"a2j {args.command}: error: needs the Python package {err.name!r}, which is not installed "
               "(see the optional extras in README: pip install 'a2j[onnx]', 'a2j[realsense]')", file=sys.stderr)
         return 1
