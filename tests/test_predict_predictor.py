@@ -149,6 +149,30 @@ def test_wrong_units_and_empty_frames_are_refused(nyu, tmp_path):
         body.predict(body_depth * 1000.0)
 
 
+def test_nan_pixels_are_no_measurement(nyu):
+    # A float frame from a library user may hold NaN where the sensor saw nothing: the pose must be
+    # the one of the same frame with 0 there (no measurement), not NaN.
+    f = _frame("nyu", 2)
+    holes = f.depth.copy()
+    u, v = int(f.center[0]), int(f.center[1])
+    holes[v - 20 : v + 20, u - 20 : u + 20 : 3] = 0.0  # holes inside the crop
+    with_nan = np.where(holes == 0, np.float32(np.nan), holes)
+    a, b = nyu.predict(holes, center=f.center), nyu.predict(with_nan, center=f.center)
+    assert np.isfinite(b.joints_uvd).all()
+    np.testing.assert_array_equal(b.joints_uvd, a.joints_uvd)
+
+
+def test_corrupt_weights_are_refused_at_load(tmp_path):
+    # NaN weights that a file check did not catch (an exported graph's constants, say) are refused by
+    # the warm-up crop, naming the file, before any frame is predicted.
+    from a2j.inference.predictor import Predictor as P
+
+    p = P(_checkpoint(tmp_path / "ok.safetensors", "nyu"))
+    p._module.model.offset_head.output.bias.data.fill_(float("nan"))
+    with pytest.raises(ValueError, match=r"ok\.safetensors: the network gives NaN or infinite outputs"):
+        p.run_crops(np.zeros((1, 1, S, S), np.float32))
+
+
 def test_spec_from_metadata_applies_checkpoint_facts(nyu):
     assert nyu.spec == dataclasses.replace(get_spec("nyu"), input_size=S)
     assert nyu.mode == "a2j"

@@ -168,15 +168,20 @@ def test_cli_budget_refusal_exits_2(trained, tmp_path, capsys):
         assert not (tmp_path / "b.xml").exists()
 
 
-def test_fastest_backend_probe_says_what_it_picked(trained, capsys):
+def test_auto_backend_probe_says_what_it_picked(trained, tmp_path, capsys):
     _, model, ckpt = trained
-    p = Predictor(ckpt, backend="fastest", threads=1)
+    p = Predictor(ckpt, backend="auto", threads=1)
     printed = capsys.readouterr().out
     assert f"picked {p.backend}" in printed and "torch" in printed
     f = synth_frame(preset("nyu"), 0, "test", 4)
     a, b = Predictor(ckpt).predict(f.depth, center=f.center), p.predict(f.depth, center=f.center)
     # whichever runtime won, it kept the default budget (0.3 mm mean, 2 mm per joint) on rendered frames
     assert np.abs(b.joints_xyz - a.joints_xyz).max() < 2.0
+    # an exported file has its precision fixed: "auto" runs it on the runtime it needs, without a probe
+    assert main(["export", str(ckpt), str(tmp_path / "m.onnx")]) == 0
+    capsys.readouterr()
+    assert Predictor(tmp_path / "m.onnx", backend="auto").backend == "onnxruntime"
+    assert "--backend auto" not in capsys.readouterr().out
 
 
 def test_accuracy_report_rows(trained, tmp_path, capsys):

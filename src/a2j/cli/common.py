@@ -57,6 +57,22 @@ def device() -> argparse.ArgumentParser:
     return p
 
 
+# The names of a2j.inference.predictor.BACKENDS (kept here so that the CLI builds without torch;
+# tests/test_cli_common.py checks that they agree).
+BACKENDS = ("native", "auto", "torch", "torchscript", "onnxruntime", "openvino")
+
+
+def backend() -> argparse.ArgumentParser:
+    """``--backend`` (default ``native``: the runtime the file needs)."""
+    p = _parent()
+    p.add_argument("--backend", default="native", choices=BACKENDS,
+                   help="native: the file's runtime (openvino for an IR .xml, onnxruntime for .onnx, torchscript "
+                        "for an exported .pt, else torch); auto: for a PyTorch checkpoint, a short timed probe "
+                        "of torch, ONNX Runtime and OpenVINO (fp32, and bf16 where native) that keeps the "
+                        "fastest within the accuracy budget and says what it picked (default: native)")
+    return p
+
+
 def threads() -> argparse.ArgumentParser:
     """``--threads N``."""
     p = _parent()

@@ -16,7 +16,7 @@ HELP = ("live prediction from a RealSense or Azure Kinect / Orbbec Femto camera 
 
 
 PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint"),
-           common.device, common.threads)
+           common.device, common.threads, common.backend)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,10 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd",
                         help="log every frame to the Rerun 3D viewer: to FILE.rrd, or without a file to a viewer "
                              "spawned now (pip install 'a2j[viewer]')")
-    parser.add_argument("--backend", default="auto",
-                        choices=("auto", "torch", "torchscript", "onnxruntime", "openvino", "fastest"),
-                        help="auto: by the file's kind (openvino for an IR .xml, onnxruntime for .onnx, torchscript "
-                             "for exported .pt, else torch); fastest: a timed probe within the accuracy budget")
     parser.add_argument("--depth-scale", type=float, default=1.0, help="folder source: multiply frame values")
     parser.add_argument("--width", type=int, default=640, help="realsense stream width")
     parser.add_argument("--height", type=int, default=480, help="realsense stream height")

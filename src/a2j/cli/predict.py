@@ -30,7 +30,7 @@ def _numbers(text: str, n: int, what: str):
     return values
 
 
-PARENTS = (common.device, common.threads)
+PARENTS = (common.device, common.threads, common.backend)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,10 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="body box for every frame (pixels)")
     prior.add_argument("--centers", metavar="FILE", help="one centre per frame (.mat centre_pixel, .npy, text)")
     prior.add_argument("--boxes", metavar="FILE", help="one box per frame (.mat FRbndbox_test/bndbox, .npy, text)")
-    parser.add_argument("--backend", default="auto",
-                        choices=("auto", "torch", "torchscript", "onnxruntime", "openvino", "fastest"),
-                        help="auto: by the file's kind (openvino for an IR .xml, onnxruntime for .onnx, torchscript "
-                             "for exported .pt, else torch); fastest: a timed probe within the accuracy budget")
     parser.add_argument("--depth-scale", type=float, default=1.0,
                         help="multiply the frames' values by this first (e.g. 1000 for metres -> mm)")
     parser.add_argument("--png-mode", choices=("auto", "raw", "packed", "gray"), default="auto",

@@ -23,7 +23,7 @@ Formats (--format, default from the suffix: .txt uvd-txt, .mat result-mat, .npz 
 """
 
 
-PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device,
+PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device, common.backend,
            lambda: common.json_out("also write the metrics as JSON to FILE"))
 
 
@@ -59,8 +59,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{args.data_root}: the {args.split!r} split of {args.dataset} has no frames")
     # Any checkpoint kind (a2j, Lightning, authors' .pth, exported ONNX/TorchScript); the frames'
     # facts come from the reader, the crop and normalisation from the checkpoint.
-    predictor = Predictor(args.checkpoint, device=device, dataset=args.dataset, batch_size=args.batch_size,
-                          data=reader.spec)
+    predictor = Predictor(args.checkpoint, device=device, backend=args.backend, dataset=args.dataset,
+                          batch_size=args.batch_size, data=reader.spec)
     meta = predictor.metadata
     prior = getattr(reader, "prior_source", "unknown")
     print(f"a2j test: {len(reader)} frames of {args.dataset}/{args.split}; {meta.get('architecture')} checkpoint, "
@@ -85,6 +85,6 @@ def run(args: argparse.Namespace) -> int:
                       mask=None if mask.all() else mask)
     print(format_summary(result))
     if args.json:
-        write_json_atomic(args.json, result)
+        write_json_atomic(args.json, result, undefined_as_null=True)  # unlabelled joint: null
         print(f"a2j test: metrics written to {args.json}")
     return 0

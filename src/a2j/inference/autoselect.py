@@ -1,4 +1,4 @@
-"""``--backend fastest``: the fastest runtime for a checkpoint on this CPU within its accuracy budget.
+"""``--backend auto``: the fastest runtime for a checkpoint on this CPU within its accuracy budget.
 
 A short probe, run every time (nothing is cached): each candidate — torch eager float32, ONNX
 Runtime float32, OpenVINO float32 and, where the CPU computes it natively, OpenVINO bfloat16 — is
@@ -33,8 +33,15 @@ def _candidates(model: torch.nn.Module, metadata: dict, threads: int | None, wor
     wrapper = DeployedA2J(model).eval()
 
     def eager(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        with torch.inference_mode():
-            joints, weights = wrapper(torch.from_numpy(crops))
+        # with the thread count the other runtimes get, or the probe would compare unlike things
+        before = torch.get_num_threads()
+        if threads:
+            torch.set_num_threads(threads)
+        try:
+            with torch.inference_mode():
+                joints, weights = wrapper(torch.from_numpy(crops))
+        finally:
+            torch.set_num_threads(before)
         return joints.numpy(), weights.numpy()
 
     out: dict[str, Run] = {"torch": eager}
@@ -89,7 +96,7 @@ def fastest_runner(model: torch.nn.Module, metadata: dict, *, budget: AccuracyBu
         if ok:
             allowed[name] = ms
     best = min(allowed, key=allowed.get)
-    log(f"--backend fastest: probed on {frames} rendered {spec.name} frames at batch 1 (budget {budget.mean_mm:g} mm "
+    log(f"--backend auto: probed on {frames} rendered {spec.name} frames at batch 1 (budget {budget.mean_mm:g} mm "
         f"mean, {budget.joint_mm:g} mm largest joint): " + "; ".join(report))
-    log(f"--backend fastest: picked {best} ({allowed[best]:.1f} ms/frame, the fastest within the budget)")
+    log(f"--backend auto: picked {best} ({allowed[best]:.1f} ms/frame, the fastest within the budget)")
     return runs[best], best

@@ -28,7 +28,8 @@ from a2j.data.specs import DatasetSpec
 
 __all__ = ["Predictor", "Prediction", "BACKENDS", "backend_for", "check_depth_units", "spec_from_metadata"]
 
-BACKENDS = ("auto", "torch", "torchscript", "onnxruntime", "openvino", "fastest")
+# "native": the runtime the file needs; "auto": the fastest runtime on this CPU within the accuracy budget.
+BACKENDS = ("native", "auto", "torch", "torchscript", "onnxruntime", "openvino")
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -97,21 +98,24 @@ def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None, *,
     return from_metadata(meta, dataset=dataset, source=source)
 
 
-# File kind (a2j.checkpoint.file_kind) -> the backend "auto" picks for it.
-_AUTO_BACKEND = {"onnx": "onnxruntime", "torchscript": "torchscript", "openvino": "openvino"}
+# File kind (a2j.checkpoint.file_kind) -> the backend "native" picks for it.
+_NATIVE_BACKEND = {"onnx": "onnxruntime", "torchscript": "torchscript", "openvino": "openvino"}
 
 
-def backend_for(path: str | Path, backend: str = "auto") -> str:
-    """The backend that runs ``path``: ``backend`` itself, or for "auto" by the file's content —
-    an ONNX model -> "onnxruntime", a TorchScript archive (``torch.jit.save``) -> "torchscript",
-    else "torch" (a2j .safetensors, Lightning .ckpt, authors' .pth)."""
+def backend_for(path: str | Path, backend: str = "native") -> str:
+    """The backend that runs ``path``: ``backend`` itself, or for "native" by the file's content —
+    an ONNX model -> "onnxruntime", an OpenVINO IR -> "openvino", a TorchScript archive
+    (``torch.jit.save``) -> "torchscript", else "torch" (a2j .safetensors, Lightning .ckpt, authors'
+    .pth). "auto" stays "auto" for a PyTorch checkpoint (a probe picks the runtime, see
+    :mod:`a2j.inference.autoselect`); an exported file's precision is fixed, so it runs natively."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; use {', '.join(BACKENDS)}")
-    if backend != "auto":
+    if backend not in ("native", "auto"):
         return backend
     from a2j.checkpoint import file_kind
 
-    return _AUTO_BACKEND.get(file_kind(path), "torch")
+    native = _NATIVE_BACKEND.get(file_kind(path), "torch")
+    return "auto" if backend == "auto" and native == "torch" else native
 
 
 def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame") -> np.ndarray:
@@ -145,14 +149,15 @@ class Predictor:
 
     ``checkpoint``: an a2j ``.safetensors``, a Lightning ``.ckpt`` or an authors' ``.pth`` (backend
     "torch"), an exported ``.onnx`` (backend "onnxruntime") or TorchScript ``.pt`` ("torchscript");
-    the default "auto" picks the backend from the file (:func:`backend_for`).
+    the default "native" picks the backend from the file (:func:`backend_for`); "auto" probes the
+    runtimes for a PyTorch checkpoint and keeps the fastest within the accuracy budget.
     ``dataset`` is needed only for the authors' files. ``threshold``: informative-anchor weight.
     ``data``: the spec of the frames to come (e.g. a reader's, at test time): joints and camera
     from it, crop and normalisation from the checkpoint; default: all from the checkpoint.
     ``device``: "auto" (CUDA when available), "cpu", "cuda:1", ...
     """
 
-    def __init__(self, checkpoint: str | Path, device: str = "auto", backend: str = "auto", *,
+    def __init__(self, checkpoint: str | Path, device: str = "auto", backend: str = "native", *,
                  dataset: str | None = None, threshold: float = 0.02, batch_size: int = 16,
                  threads: int | None = None, data: DatasetSpec | None = None) -> None:
         self.path = Path(checkpoint)
@@ -225,10 +230,15 @@ class Predictor:
         validate_metadata(meta, str(self.path))
         return OpenVINORunner(ov_model, precision=precision, threads=threads), meta
 
-    def _load_fastest(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
-        # A PyTorch checkpoint: probe the runtimes, keep the fastest within the accuracy budget.
+    def _load_auto(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
+        # A PyTorch checkpoint: probe the CPU runtimes, keep the fastest within the accuracy budget.
         from a2j.checkpoint import load_checkpoint
         from a2j.inference.autoselect import fastest_runner
+
+        if self.device.type != "cpu":  # the probe compares CPU runtimes; on a GPU, torch runs there
+            print(f"--backend auto: on {self.device}, torch (the probe compares CPU runtimes only)")
+            self.backend = "torch"
+            return self._load_torch(dataset, threads)
 
         model, meta = load_checkpoint(self.path, dataset=dataset)
         run, self.backend = fastest_runner(model, meta, threads=threads)
@@ -262,15 +272,20 @@ class Predictor:
                 f"{tuple(weights.shape[1:])} per crop, but its metadata describes ({k}, {c}) and "
                 f"({len(self.anchors)}, {k}) (field 'num_joints' / 'depth' / 'input_size')"
             )
+        # Finite crops in, so NaN/inf out means the weights (e.g. of an exported file, whose tensors
+        # are not checked when read) are corrupt; the blank warm-up crop catches it at load time.
+        if not (np.isfinite(joints).all() and np.isfinite(weights).all()):
+            raise ValueError(f"{self.path}: the network gives NaN or infinite outputs; its weights are corrupt")
 
     # ------------------------------------------------------------------ frames
     def prepare(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
                 box: np.ndarray | None = None, name: str = "frame") -> tuple[np.ndarray, CropInfo, np.ndarray]:
         """One frame -> (normalised crop (S, S) float32, CropInfo, prior used (3,) or (4,))."""
         from a2j.data.priors import auto_box, auto_center
+        from a2j.data.readers.files import finite_depth
 
         spec = self.spec
-        depth = np.asarray(depth, dtype=np.float32)
+        depth = finite_depth(depth)  # NaN/inf = no measurement, as in every reader
         check_depth_units(depth, spec, name)
         intr = intrinsics or spec.intrinsics
         if spec.kind == "hand":
@@ -366,5 +381,5 @@ _LOADERS = {
     "torchscript": Predictor._load_torchscript,
     "onnxruntime": Predictor._load_onnx,
     "openvino": Predictor._load_openvino,
-    "fastest": Predictor._load_fastest,
+    "auto": Predictor._load_auto,
 }
