@@ -56,6 +56,16 @@ def test_same_seed_gives_byte_identical_files(roots, tmp_path):
     assert (tmp_path / "nyu2" / png).read_bytes() == (roots["nyu"] / png).read_bytes()
 
 
+def test_worker_processes_write_the_same_bytes_as_one(tmp_path):
+    # 20 frames: enough for the process pool to be used (it is skipped below 16); the serial
+    # output is the truth, the pool must reproduce it byte for byte and in order
+    write_dataset("nyu", tmp_path / "one", 20, seed=SEED, split="train", progress=False, workers=1)
+    write_dataset("nyu", tmp_path / "two", 20, seed=SEED, split="train", progress=False, workers=2)
+    one, two = _files(tmp_path / "one"), _files(tmp_path / "two")
+    assert len(one) == 20 + 3  # 20 PNGs, joint_data.mat, the centre file and the marker
+    assert one == two
+
+
 def test_every_layout_passes_data_check(roots):
     """What a new user runs first: `a2j synth` then `a2j data check` finds nothing wrong."""
     from a2j.data.check import check_dataset

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import argparse
 
+from a2j.cli import common
+
 HELP = "generate synthetic depth frames (articulated hand or body) in a dataset's native layout"
+
+PARENTS = (common.progress,)
 
 _DATASETS = ("nyu", "icvl", "msra", "hands2017", "itop-side", "itop-top", "k2hpd", "custom")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from a2j.cli import common
-
     common.flag_or_positional(parser, "--out", metavar="DIR", help="output folder (created if missing)")
     parser.add_argument("--dataset", required=True, choices=_DATASETS, help="native layout to write")
     parser.add_argument("--frames", type=int, default=100, help="frames per split (default 100)")
@@ -21,16 +23,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="which split(s) to write (default both; MSRA has none and writes one set)")
     parser.add_argument("--kind", choices=("hand", "body"), default="hand",
                         help="custom layout only: a hand (21 joints) or a body (ITOP's 15 joints)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="rendering processes (default: one per CPU core, at most 8; any number gives the "
+                             "same bytes)")
+    # the shared --no-progress comes from PARENTS; --quiet is its older spelling, kept, hidden
+    parser.add_argument("--quiet", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.cli import common
     from a2j.data.synth import write_dataset
 
     common.check_out_dir(args.out)
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
 
     summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
-                            test_frames=args.test_frames, kind=args.kind, progress=not args.quiet)
+                            test_frames=args.test_frames, kind=args.kind, progress=not args.no_progress,
+                            workers=args.workers)
     print(summary.line())
     return 0

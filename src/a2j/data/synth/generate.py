@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from a2j.data.synth.scene import preset
 from a2j.data.synth.writers import WRITERS
-from a2j.data.synth.writers.common import write_bytes
+from a2j.data.synth.writers.common import Rendering, write_bytes
 
 __all__ = ["SynthSummary", "write_dataset", "DATASET_NAMES", "MARKER"]
 
@@ -38,6 +39,15 @@ class SynthSummary:
                 f"in {self.seconds:.1f} s ({rate:.1f} frames/s)")
 
 
+def default_workers() -> int:
+    """Rendering processes by default: the CPU cores this process may use, at most 8."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        cores = os.cpu_count() or 1
+    return max(1, min(8, cores))
+
+
 def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
     if split not in ("train", "test", "both"):
         raise ValueError(f"split must be train, test or both, got {split!r}")
@@ -48,13 +58,16 @@ def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
 
 
 def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split: str = "both", *,
-                  test_frames: int | None = None, kind: str = "hand", progress: bool = True) -> SynthSummary:
+                  test_frames: int | None = None, kind: str = "hand", progress: bool = True,
+                  workers: int | None = None) -> SynthSummary:
     """Generate ``frames`` synthetic frames per split and write them under ``out`` in the native
     layout of dataset ``name`` (``nyu icvl msra hands2017 itop-side itop-top k2hpd custom``).
 
     ``split``: "train", "test" or "both"; ``test_frames`` overrides the test split's count;
     ``kind`` ("hand" | "body") is only used by ``custom``. The same arguments give
     byte-identical files, and frame i of a split does not depend on how many are made.
+    ``workers``: rendering processes (default: one per usable CPU core, at most 8); any number
+    gives the same bytes.
     ``out`` must be new, empty, or an earlier output of this function (whose files are replaced);
     the folder also gets ``a2j-synth.json`` listing what was written."""
     key = name.strip().lower().replace("_", "-")
@@ -72,7 +85,8 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     before = _listing(root)
     # A marker first: an interrupted run leaves a folder that the next run may still clean up.
     _write_marker(root, {"complete": False, "preexisting": sorted(before)})
-    written = writer(root, preset(preset_name), int(seed), splits, progress)
+    run = Rendering(progress=progress, workers=default_workers() if workers is None else int(workers))
+    written = writer(root, preset(preset_name), int(seed), splits, run)
     _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
                          "kind": kind if preset_name.startswith("custom") else None,
                          "files": sorted(_listing(root) - before)})

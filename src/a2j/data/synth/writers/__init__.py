@@ -1,5 +1,5 @@
 """One writer per native dataset layout. Each has the signature
-``write(out: Path, preset: ScenePreset, seed: int, splits: dict[str, int], progress: bool) -> dict[str, int]``
+``write(out: Path, preset: ScenePreset, seed: int, splits: dict[str, int], run: Rendering) -> dict[str, int]``
 and returns the number of frames it wrote per split."""
 
 from __future__ import annotations

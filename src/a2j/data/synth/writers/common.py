@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import io
+import multiprocessing
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -15,18 +17,50 @@ from a2j.data.synth.frames import SynthFrame, synth_frame
 from a2j.data.synth.scene import ScenePreset
 from a2j.fileio import atomic_write
 
-__all__ = ["frames", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16", "fmt_row"]
+__all__ = ["Rendering", "frames", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16", "fmt_row"]
 
 # MAT-file v5 header text (116 bytes): fixed, because scipy stamps the creation time there and
 # the generator promises byte-identical files for a seed.
 _MAT_HEADER = b"MATLAB 5.0 MAT-file, Platform: a2j synth, Created on: fixed for reproducibility"
 
 
-def frames(p: ScenePreset, seed: int, split: str, n: int, desc: str, progress: bool = True,
+@dataclass(frozen=True)
+class Rendering:
+    """How a writer renders: ``progress`` bar on or off; ``workers`` processes rendering frames
+    (1 = in this process). Each frame has its own generator (``frame_rng``), so the files are
+    byte-identical for any number of workers."""
+
+    progress: bool = True
+    workers: int = 1
+
+
+# Frames per task handed to a worker: enough to amortise the pickling, few enough to keep the order.
+_CHUNK = 4
+
+
+def _render(job: tuple) -> SynthFrame:
+    p, seed, split, index, hints = job
+    return synth_frame(p, seed, split, index, **hints)
+
+
+def frames(p: ScenePreset, seed: int, split: str, n: int, desc: str, run: Rendering = Rendering(),
            hints: list[dict] | None = None) -> Iterator[tuple[int, SynthFrame]]:
-    """Yield ``(index, frame)`` for frames 0..n-1 of ``split``, with a tqdm progress bar."""
-    for i in tqdm(range(n), desc=desc, unit="frame", disable=not progress, leave=False):
-        yield i, synth_frame(p, seed, split, i, **(hints[i] if hints else {}))
+    """Yield ``(index, frame)`` for frames 0..n-1 of ``split`` in order, with a tqdm progress bar.
+
+    With ``run.workers > 1`` the frames are rendered in that many processes while this one writes
+    them; "spawn" processes, because the caller may hold threads (torch, OpenMP) that fork would copy."""
+    jobs = ((p, seed, split, i, hints[i] if hints else {}) for i in range(n))
+    bar = tqdm(total=n, desc=desc, unit="frame", disable=not run.progress, leave=False)
+    with bar:
+        if run.workers <= 1 or n < 4 * _CHUNK:
+            for i, job in enumerate(jobs):
+                yield i, _render(job)
+                bar.update(1)
+            return
+        with multiprocessing.get_context("spawn").Pool(run.workers) as pool:
+            for i, frame in enumerate(pool.imap(_render, jobs, chunksize=_CHUNK)):
+                yield i, frame
+                bar.update(1)
 
 
 def write_bytes(path: Path, data: bytes) -> None:

@@ -10,7 +10,15 @@ from pathlib import Path
 from a2j.data.specs import get_spec
 from a2j.data.synth.joints import CUSTOM_HAND_NAMES, CUSTOM_HAND_SKELETON
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import depth_to_uint16, fmt_row, frames, write_bytes, write_png, write_text
+from a2j.data.synth.writers.common import (
+    Rendering,
+    depth_to_uint16,
+    fmt_row,
+    frames,
+    write_bytes,
+    write_png,
+    write_text,
+)
 
 __all__ = ["write_custom", "custom_meta"]
 
@@ -28,13 +36,14 @@ def custom_meta(p: ScenePreset) -> dict:
     return meta
 
 
-def write_custom(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], progress: bool = True) -> dict[str, int]:
+def write_custom(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
+                 run: Rendering) -> dict[str, int]:
     """Write the custom layout for each split in ``splits`` (name -> frame count)."""
     write_bytes(out / "meta.json", (json.dumps(custom_meta(p), indent=2) + "\n").encode())
     for split, n in splits.items():
         labels = ["# <depth png> u1 v1 d1 ... (pixels, mm); written by a2j synth"]
         priors = []
-        for i, f in frames(p, seed, split, n, f"custom-{p.kind} {split}", progress):
+        for i, f in frames(p, seed, split, n, f"custom-{p.kind} {split}", run):
             rel = f"depth/{split}_{i + 1:06d}.png"
             write_png(out / rel, depth_to_uint16(f.depth))
             labels.append(f"{rel} {fmt_row(f.joints_uvd)}")

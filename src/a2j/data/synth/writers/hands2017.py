@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import depth_to_uint16, fmt_row, frames, save_mat, write_png, write_text
+from a2j.data.synth.writers.common import Rendering, depth_to_uint16, fmt_row, frames, save_mat, write_png, write_text
 
 __all__ = ["write_hands2017"]
 
@@ -19,13 +19,13 @@ _FOLDERS = {"train": ("training", "Training_Annotation.txt"), "test": ("frame", 
 
 
 def write_hands2017(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
-                    progress: bool = True) -> dict[str, int]:
+                    run: Rendering) -> dict[str, int]:
     """Write HANDS 2017's native files for each split in ``splits`` (name -> frame count)."""
     for split, n in splits.items():
         folder, annotation = _FOLDERS[split]
         lines = []
         centres = np.zeros((n, 1, 3))
-        for i, f in frames(p, seed, split, n, f"hands2017 {split}", progress):
+        for i, f in frames(p, seed, split, n, f"hands2017 {split}", run):
             name = f"image_D{i + 1:08d}.png"
             write_png(out / folder / "images" / name, depth_to_uint16(f.depth))
             lines.append(f"{name} {fmt_row(f.joints_xyz)}")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import depth_to_uint16, fmt_row, frames, save_mat, write_png, write_text
+from a2j.data.synth.writers.common import Rendering, depth_to_uint16, fmt_row, frames, save_mat, write_png, write_text
 
 __all__ = ["write_icvl", "icvl_paths"]
 
@@ -30,14 +30,15 @@ def icvl_paths(split: str, n: int) -> list[tuple[str, str]]:
     return [(s, f"{s}/image_{k:04d}.png") for s, k in zip(seqs, idx, strict=True)]
 
 
-def write_icvl(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], progress: bool = True) -> dict[str, int]:
+def write_icvl(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
+               run: Rendering) -> dict[str, int]:
     """Write ICVL's native files for each split in ``splits`` (name -> frame count)."""
     for split, n in splits.items():
         top = out / ("Training" if split == "train" else "Testing")
         paths = icvl_paths(split, n)
         lines: dict[str, list[str]] = {}
         centres = np.zeros((n, 1, 3))
-        for i, f in frames(p, seed, split, n, f"icvl {split}", progress):
+        for i, f in frames(p, seed, split, n, f"icvl {split}", run):
             seq, rel = paths[i]
             write_png(top / "Depth" / rel, depth_to_uint16(f.depth))
             key = "labels" if split == "train" else seq

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import frames, save_mat, write_bytes
+from a2j.data.synth.writers.common import Rendering, frames, save_mat, write_bytes
 
 __all__ = ["write_itop", "itop_ids"]
 
@@ -38,7 +38,8 @@ def _h5_bytes(datasets: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
-def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], progress: bool = True) -> dict[str, int]:
+def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
+               run: Rendering) -> dict[str, int]:
     """Write ITOP's two HDF5 files (and the test boxes) for each split in ``splits``."""
     w, h = p.image_size
     for split, n in splits.items():
@@ -49,7 +50,7 @@ def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], pro
         image = np.zeros((n, 15, 2), dtype=np.int32)
         world = np.zeros((n, 15, 3), dtype=np.float16)
         boxes = []
-        for i, f in frames(p, seed, split, n, f"itop-{p.view} {split}", progress):
+        for i, f in frames(p, seed, split, n, f"itop-{p.view} {split}", run):
             depth[i] = f.depth.astype(np.float16)
             seg[i] = f.label
             valid[i] = int(f.valid)

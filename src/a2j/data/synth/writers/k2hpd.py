@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import fmt_row, frames, save_mat, write_png, write_text
+from a2j.data.synth.writers.common import Rendering, fmt_row, frames, save_mat, write_png, write_text
 
 __all__ = ["write_k2hpd", "k2hpd_name"]
 
@@ -29,7 +29,8 @@ def k2hpd_name(split: str, i: int) -> str:
     return f"{_FIRST[split] + i:08d}.png"
 
 
-def write_k2hpd(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], progress: bool = True) -> dict[str, int]:
+def write_k2hpd(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
+                run: Rendering) -> dict[str, int]:
     """Write K2HPD-style files for each split in ``splits`` (name -> frame count). Labels are whole
     pixels, clipped to the image, as in the authors' integer label files."""
     w, h = p.image_size
@@ -38,7 +39,7 @@ def write_k2hpd(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], pr
         keypoints = np.zeros((n, 19, 2))
         boxes = np.zeros((n, 4))
         lines = []
-        for i, f in frames(p, seed, split, n, f"k2hpd {split}", progress):
+        for i, f in frames(p, seed, split, n, f"k2hpd {split}", run):
             name = k2hpd_name(split, i)
             img = f.depth.astype(np.uint8)
             write_png(out / "depth_data" / "depth_images" / name, np.repeat(img[:, :, None], 3, axis=2))

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import fmt_row, frames, write_bytes, write_text
+from a2j.data.synth.writers.common import Rendering, fmt_row, frames, write_bytes, write_text
 
 __all__ = ["write_msra", "GESTURES", "msra_folders", "msra_hints", "msra_bin"]
 
@@ -52,7 +52,8 @@ def msra_bin(depth: np.ndarray) -> bytes:
     return header.tobytes() + np.ascontiguousarray(depth[top:bottom, left:right], dtype="<f4").tobytes()
 
 
-def write_msra(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], progress: bool = True) -> dict[str, int]:
+def write_msra(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
+               run: Rendering) -> dict[str, int]:
     """Write MSRA's folders. MSRA has no train/test split (leave one subject out): the frame
     counts of ``splits`` are added up and generated as one set (split code "train")."""
     n = sum(splits.values())
@@ -61,7 +62,7 @@ def write_msra(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], pro
     labels: dict[tuple[str, str], list[str]] = {}
     for subject in SUBJECTS:  # every fold's subject exists, even with fewer than 9 frames
         (out / subject).mkdir(parents=True, exist_ok=True)
-    for i, f in frames(p, seed, "train", n, "msra", progress, hints=hints):
+    for i, f in frames(p, seed, "train", n, "msra", run, hints=hints):
         subject, gesture, k = folders[i]
         write_bytes(out / subject / gesture / f"{k:06d}_depth.bin", msra_bin(f.depth))
         stored = f.joints_xyz * np.array([1.0, 1.0, -1.0])

@@ -11,7 +11,7 @@ from a2j.camera import xyz_to_uvd
 from a2j.data.specs import get_spec
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import depth_to_uint16, frames, save_mat, write_png
+from a2j.data.synth.writers.common import Rendering, depth_to_uint16, frames, save_mat, write_png
 
 __all__ = ["write_nyu", "nyu_png"]
 
@@ -27,7 +27,8 @@ def nyu_png(depth_mm: np.ndarray) -> np.ndarray:
     return img
 
 
-def write_nyu(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], progress: bool = True) -> dict[str, int]:
+def write_nyu(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
+              run: Rendering) -> dict[str, int]:
     """Write NYU's native files for each split in ``splits`` (name -> frame count).
 
     Only Kinect 1 depth frames are written; Kinects 2 and 3 of ``joint_data.mat`` repeat
@@ -37,7 +38,7 @@ def write_nyu(out: Path, p: ScenePreset, seed: int, splits: dict[str, int], prog
         uvd = np.zeros((n, 36, 3))
         xyz = np.zeros((n, 36, 3))
         centres = np.zeros((n, 1, 3))
-        for i, f in frames(p, seed, split, n, f"nyu {split}", progress):
+        for i, f in frames(p, seed, split, n, f"nyu {split}", run):
             write_png(out / split / f"depth_1_{i + 1:07d}.png", nyu_png(f.depth))
             xyz[i] = all36.apply(f.points_xyz)
             uvd[i] = xyz_to_uvd(xyz[i], p.intrinsics)
