@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -297,3 +298,13 @@ def test_safetensors_whose_header_length_starts_with_0x80(world, command, tmp_pa
             shutil.rmtree(out)
         else:
             out.unlink()
+
+
+def test_openvino_missing_is_the_machine_and_names_the_extra(world, tmp_path, monkeypatch, capsys):
+    # exit 1 (a package to install, not bad input), no traceback, the extra to install named
+    monkeypatch.setitem(sys.modules, "openvino", None)  # import openvino -> ImportError
+    out = tmp_path / "m.xml"
+    assert main(["export", str(world["good"]), str(out), "--format", "openvino", "--no-check"]) == 1
+    err = capsys.readouterr().err
+    assert "'openvino'" in err and "a2j[openvino]" in err and "Traceback" not in err
+    assert not out.exists()

@@ -55,6 +55,10 @@ CONFIG_CASES = [
     ("bad literal", {"loss.variant": "mine"}, "field 'loss.variant'"),
     ("max_steps<-1", {"trainer.max_steps": -5}, "field 'trainer.max_steps'"),
     ("weight_decay<0", {"optim.weight_decay": -1}, "field 'optim.weight_decay'"),
+    ("max_minutes=inf", {"trainer.max_minutes": "inf"}, "field 'trainer.max_minutes'"),
+    ("loss.lam=inf", {"loss.lam": "inf"}, "field 'loss.lam'"),
+    ("noise_sigma=nan", {"augment.noise_sigma": "nan"}, "field 'augment"),
+    ("scale to inf", {"augment.scale": "0.5,inf"}, "field 'augment"),
 ]
 
 

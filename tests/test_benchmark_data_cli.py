@@ -64,8 +64,10 @@ def test_cli_bad_arguments_and_missing_model_module(monkeypatch, capsys):
     assert main(["benchmark", "data", "--frames", "0"]) == 2
     assert "--frames" in capsys.readouterr().err
     monkeypatch.setitem(sys.modules, "a2j.inference.benchmark", None)  # import now fails
-    assert main(["benchmark", "model", "--iters", "1"]) == 2  # options parse in the CLI; running needs the module
-    assert "not available" in capsys.readouterr().err
+    # options parse in the CLI; running needs the module, and a missing module of a2j itself is a
+    # broken installation (a bug): it keeps its traceback rather than passing for bad input
+    with pytest.raises(ModuleNotFoundError):
+        main(["benchmark", "model", "--iters", "1"])
 
 
 def test_model_subcommand_reaches_the_inference_module(capsys):

@@ -175,6 +175,24 @@ def test_cli_pack_exit_status_and_summary(synth_roots, tmp_path, capsys) -> None
     assert main([*args, "--out", str(tmp_path / "none")]) == 2  # nothing could be read
 
 
+def test_cli_pack_needs_the_priors_training_needs(synth_roots, tmp_path, capsys) -> None:
+    # Without the centre file, unpacked training refuses (crops would come from the labels); so
+    # must the pack, naming the file, unless the recipe says data.label_priors=true.
+    import shutil
+
+    from a2j.cli import main
+
+    root = tmp_path / "nyu"
+    shutil.copytree(synth_roots["nyu"], root)
+    (root / "nyu_center_train.mat").unlink()
+    args = ["data", "pack", "--dataset", "nyu", "--data-root", str(root), "--config", "nyu", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "refused")]) == 2
+    assert "nyu_center_train.mat" in capsys.readouterr().err
+    assert not (tmp_path / "refused").exists()
+    assert main([*args, "--out", str(tmp_path / "labels"), "data.label_priors=true"]) == 0
+    assert json.loads((tmp_path / "labels" / "a2j-pack.json").read_text())["reader_options"]["label_priors"] == "True"
+
+
 @pytest.mark.slow
 def test_pack_killed_mid_shard_resumes_to_the_same_pack(synth_roots, tmp_path) -> None:
     import signal

@@ -55,10 +55,10 @@ def test_custom_data_journey(tmp_path: Path) -> None:
     ckpt = tmp_path / "run" / "best.safetensors"
     assert ckpt.is_file()
 
-    # An unlabelled joint (nan in the label file) is left out of the test metrics, not an error.
+    # An unlabelled joint (nan in the label file) is left out of the test metrics, not an error: here the
+    # last joint in every test frame, so its own mean is undefined (null in the JSON), the others not.
     labels = (tmp_path / "data" / "test.txt").read_text().splitlines()
-    first = labels[0].split()
-    labels[0] = " ".join(first[:-3] + ["nan"] * 3)
+    labels = [" ".join(line.split()[:-3] + ["nan"] * 3) for line in labels]
     (tmp_path / "data" / "test.txt").write_text("\n".join(labels) + "\n")
 
     out = a2j("test", "--dataset", "custom", "--data-root", "data", "--checkpoint", str(ckpt), "--out", "test.txt",
@@ -66,6 +66,8 @@ def test_custom_data_journey(tmp_path: Path) -> None:
     assert "mean error" in out.lower()
     metrics = json.loads((tmp_path / "test.json").read_text())
     assert metrics["num_frames"] == 4 and np.isfinite(metrics["mean_error_mm"])
+    per_joint = list(metrics["per_joint_error_mm"].values())
+    assert per_joint[-1] is None and all(np.isfinite(v) for v in per_joint[:-1])
     assert len((tmp_path / "test.txt").read_text().splitlines()) == 4
 
     a2j("predict", str(ckpt), "data/depth", "--out", "pred", cwd=tmp_path)

@@ -42,11 +42,15 @@ def atomic_write(path: str | Path, mode: str = "wb", *, fsync: bool = False) -> 
         raise
 
 
-def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2) -> None:
+def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2, undefined_as_null: bool = False) -> None:
     """``value`` as standard JSON (trailing newline) to ``path`` through :func:`atomic_write`.
 
     A NaN or inf is a ValueError naming ``path`` before anything is written: JSON has no such numbers.
+    ``undefined_as_null``: a NaN is written as ``null`` instead — for metrics where NaN means "not
+    defined" (a joint that no frame labels has no mean error); an infinity is still refused.
     """
+    if undefined_as_null:
+        value = _nan_to_none(value)
     try:
         text = json.dumps(value, indent=indent, allow_nan=False)
     except ValueError as err:
@@ -54,6 +58,16 @@ def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2) -> None:
     with atomic_write(path, "w") as f:
         f.write(text)
         f.write("\n")
+
+
+def _nan_to_none(value: Any) -> Any:
+    if isinstance(value, float):
+        return None if value != value else value
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_nan_to_none(v) for v in value]
+    return value
 
 
 def umask() -> int:

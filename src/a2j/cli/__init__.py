@@ -47,6 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# A missing optional package -> the extra of pyproject.toml that installs it.
+_EXTRAS = {"onnx": "onnx", "onnxruntime": "onnx", "onnxscript": "onnx", "openvino": "openvino", "nncf": "openvino",
+           "tensorboard": "tensorboard", "pyrealsense2": "realsense", "pyk4a": "k4a", "rerun": "viewer",
+           "zstd": "stream"}
+
 # Bad input (exit 2): our own refusals, plus the OSErrors a user's path argument causes (a folder
 # where a file is expected, a file where a folder is). Every other OSError is the machine (exit 1).
 _BAD_INPUT = (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, FileExistsError)
@@ -97,8 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     except ModuleNotFoundError as err:  # an optional dependency (onnx, pyrealsense2, ...) is missing
         if (err.name or "a2j").split(".")[0] == "a2j":
             raise  # a module of a2j itself: a bug, keep the traceback
-        print(f"a2j {args.command}: error: needs the Python package {err.name!r}, which is not installed "
-              "(see the optional extras in README: pip install 'a2j[onnx]', 'a2j[realsense]')", file=sys.stderr)
+        top = (err.name or "").split(".")[0]
+        extra = _EXTRAS.get(top)
+        hint = f"pip install 'a2j[{extra}]'" if extra else "see the optional extras in README"
+        print(f"a2j {args.command}: error: needs the Python package {err.name!r}, which is not installed ({hint})",
+              file=sys.stderr)
         return 1
     except _BAD_INPUT as err:
         print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)

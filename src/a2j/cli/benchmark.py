@@ -130,13 +130,7 @@ def _run_data(args: argparse.Namespace) -> int:
 
 
 def _run_model(args: argparse.Namespace) -> int:
-    import sys
-
-    try:
-        from a2j.inference.benchmark import ModelBenchmarkSettings, benchmark_rows, write_json
-    except ImportError as err:  # a broken or partial installation: say so instead of a traceback
-        print(f"a2j benchmark model: not available ({err})", file=sys.stderr)
-        return 2
+    from a2j.inference.benchmark import ModelBenchmarkSettings, benchmark_rows, write_json
 
     settings = ModelBenchmarkSettings(
         backbones=args.backbones, sizes=args.sizes, batches=args.batches, backends=args.backends,

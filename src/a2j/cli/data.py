@@ -142,14 +142,17 @@ def _pack(args: argparse.Namespace) -> int:
 
     from a2j.data.pack import pack_dataset
     from a2j.data.reach import reach_for
-    from a2j.training.datamodule import augment_config
+    from a2j.training.datamodule import augment_config, check_training_priors, training_reader_options
 
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # bad frames are reported once each
     config = pack_config(args)
     reach = reach_for(augment_config(config), config.data.preprocessing)
+    # the recipe's reader options and priors (as unpacked training reads them), then the command line's
+    options = {**training_reader_options(config), **reader_options(args)}
     summary = pack_dataset(
         args.dataset, args.data_root, args.split, args.out, reach=reach, val_fraction=config.data.val_fraction,
-        val_seed=config.data.val_seed, reader_options=reader_options(args), recipe=config.name,
+        val_seed=config.data.val_seed, reader_options=options, recipe=config.name,
+        check_reader=lambda reader: check_training_priors(reader, args.split, args.dataset),
         depth_dtype=args.depth_dtype, shard_frames=args.shard_frames,
         compression=None if args.compression == "none" else args.compression, num_workers=args.workers,
         progress=not args.no_progress, log=lambda line: print(line, file=sys.stderr))

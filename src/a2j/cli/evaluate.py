@@ -35,6 +35,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"predictions:  {args.predictions}\nground truth: {args.ground_truth}")
     print(format_summary(result))
     if args.json:
-        write_json_atomic(args.json, result)
+        write_json_atomic(args.json, result, undefined_as_null=True)  # unlabelled joint: null
         print(f"metrics written to {args.json}")
     return 0

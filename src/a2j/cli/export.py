@@ -35,8 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="use the TorchScript-based ONNX exporter (dynamo=False) instead of torch.export")
     parser.add_argument("--no-check", action="store_true", help="skip the comparison with PyTorch")
     parser.add_argument("--tolerance", type=float, default=TOLERANCE,
-                        help="largest accepted |joints(export) - joints(PyTorch)|; above it the file is removed "
-                             "and the exit status is 1 (default: %(default)g)")
+                        help="ONNX / TorchScript: largest accepted |joints(export) - joints(PyTorch)|; above it the "
+                             "file is removed and the exit status is 1 (default: %(default)g). OpenVINO files are "
+                             "checked against --max-mean-change / --max-joint-change instead")
     ov = parser.add_argument_group("OpenVINO (--format openvino; needs a2j[openvino])")
     ov.add_argument("--precision", choices=("f32", "bf16", "int8"), default="f32",
                     help="f32; bf16 (AMX / AVX-512 BF16 CPUs); int8 (NNCF post-training quantisation, falling "
@@ -44,9 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ov.add_argument("--accuracy-control", action="store_true",
                     help="int8: go straight to NNCF accuracy control (keeps layers that move joints in float)")
     ov.add_argument("--max-mean-change", type=float, default=0.3, metavar="MM",
-                    help="bf16/int8 budget: mean joint change vs float32 on the calibration frames (default 0.3 mm)")
+                    help="budget of every OpenVINO precision: mean joint change vs PyTorch float32 on the calibration "
+                         "frames; over it nothing is written, exit 2 (default 0.3 mm)")
     ov.add_argument("--max-joint-change", type=float, default=2.0, metavar="MM",
-                    help="bf16/int8 budget: largest single-joint change (default 2 mm)")
+                    help="budget: largest single-joint change (default 2 mm)")
     ov.add_argument("--calibration", type=int, default=64, metavar="N",
                     help="rendered frames of the model's dataset calibrating int8 and checking the budget (default 64)")
 

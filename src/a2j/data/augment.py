@@ -63,7 +63,7 @@ class AugmentConfig(BaseModel):
     (``spec.std``): 0.05 is 1.4 mm on NYU. Defaults: the paper's hand recipe (spec §4).
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
     enabled: bool = True                                  # False: training frames are not augmented
     rotation: Annotated[float, Field(ge=0.0, le=180.0)] = 180.0   # angle ~ U[-rotation, rotation)

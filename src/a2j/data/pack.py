@@ -181,8 +181,12 @@ def pack_dataset(
     num_workers: int = 1,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    check_reader: Callable[[Any], None] | None = None,
 ) -> PackSummary:
     """Pack split ``split`` of ``dataset`` at ``root`` into the local folder ``out`` (see module doc).
+
+    ``check_reader(reader)`` runs on the opened reader before anything is written (the CLI refuses
+    there a split without the centre/box file its recipe needs, as training does).
 
     Re-running with the same arguments resumes an interrupted pack; other arguments on an
     existing pack are a ValueError (choose another ``out`` or delete it).
@@ -201,6 +205,8 @@ def pack_dataset(
     reader = open_dataset(dataset, root, split=split, **options)
     if len(reader) == 0:
         raise ValueError(f"{root}: the {split!r} split of {dataset} has no frames")
+    if check_reader is not None:
+        check_reader(reader)
     spec = reader.spec
     dtype = depth_dtype_for(spec) if depth_dtype == "auto" else depth_dtype
     if dtype not in _DTYPES:

@@ -182,7 +182,8 @@ class PackedData:
     """Training and validation loaders from ``config.data.packed`` (checked against the recipe)."""
 
     def __init__(self, config) -> None:
-        from a2j.training.datamodule import augment_config, resolve_training_spec
+        from a2j.training.datamodule import augment_config
+        from a2j.training.module import resolve_spec
 
         d = config.data
         self.cfg, self.url = config, d.packed
@@ -198,7 +199,7 @@ class PackedData:
                                  f"{key!r}), but data.{key}={getattr(d, key)}: set data.{key}={meta[key]} or re-pack")
         if d.max_frames > 0:
             raise ValueError("data.max_frames does not apply to a packed set; use trainer.limit_train_batches")
-        self.spec = resolve_training_spec(base, config)
+        self.spec = resolve_spec(base, config)
         self.augment = augment_config(config)
         check_reach(d.packed, meta, reach_for(self.augment, d.preprocessing), self.spec)
         self.train_indices = np.arange(int(meta["frames"]["train"]))

@@ -38,7 +38,9 @@ def _ov():
     try:
         import openvino
     except ImportError as err:  # the optional extra
-        raise ImportError("the OpenVINO backend needs the openvino package: pip install 'a2j[openvino]'") from err
+        # ModuleNotFoundError naming the package: the CLI turns it into exit 1 and the extra to install
+        raise ModuleNotFoundError("the OpenVINO backend needs the openvino package: pip install 'a2j[openvino]'",
+                                  name="openvino") from err
     return openvino
 
 
@@ -50,8 +52,10 @@ def cpu_has_bf16() -> bool:
 
 def save_ir(model: Any, out: str | Path, metadata: dict, precision: str = "f32") -> Path:
     """Write ``model`` (an ``openvino.Model``) as ``out`` (.xml) + its ``.bin``, float32 weights, with
-    the a2j metadata and checked precision in rt_info. Both files go through ``a2j.fileio.atomic_write``
-    (the ``.bin`` first: an ``.xml`` never points at a missing or older ``.bin``)."""
+    the a2j metadata and checked precision in rt_info. Each file goes through ``a2j.fileio.atomic_write``
+    (the ``.bin`` first, so a new ``.xml`` never points at a missing ``.bin``). The pair is not replaced
+    as one: an interrupt between the two renames leaves the new ``.bin`` beside an older ``.xml`` of
+    the same name; export again (or to a new name) after an interrupted export."""
     from a2j.fileio import atomic_write
 
     ov = _ov()
@@ -245,8 +249,9 @@ def export_checked(model: Any, metadata: dict, out: str | Path, *, precision: st
 
     if precision in PRECISIONS:
         change = check(fp32, precision, f"OpenVINO {precision}")
-        if precision == "bf16" and not change.within(budget):
-            raise AccuracyBudgetError(f"{out}: not written: bfloat16 exceeds the accuracy budget ({budget.mean_mm:g} "
+        if not change.within(budget):  # f32 too: a float IR off by that much is a broken conversion
+            what = "bfloat16" if precision == "bf16" else "the float32 IR"
+            raise AccuracyBudgetError(f"{out}: not written: {what} exceeds the accuracy budget ({budget.mean_mm:g} "
                                       f"mm mean, {budget.joint_mm:g} mm largest joint): {change.describe()}")
         return save_ir(fp32, out, metadata, precision), change
     change = None

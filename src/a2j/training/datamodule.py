@@ -26,7 +26,7 @@ from a2j.training.module import resolve_spec
 
 __all__ = [
     "A2JDataModule", "EpochSampler", "FrameView", "split_indices", "open_training_reader",
-    "augment_config", "expected_prior_files", "resolve_training_spec",
+    "augment_config", "expected_prior_files", "training_reader_options", "check_training_priors",
 ]
 
 
@@ -147,6 +147,35 @@ def expected_prior_files(reader: Any) -> list[Path]:
     return [reader.root / p.format(split=reader.split, self=reader) for p in patterns]
 
 
+def training_reader_options(config: TrainConfig) -> dict[str, Any]:
+    """The reader keyword options a recipe reads its frames with: ``data.reader_options`` plus the
+    prior files (``data.centers`` / ``data.boxes``) and ``data.label_priors``. Shared by training and
+    ``a2j data pack``, so that a pack holds the frames and crops the unpacked run would use."""
+    d = config.data
+    options: dict[str, Any] = dict(d.reader_options)
+    if d.centers:
+        options["centers"] = d.centers
+    if d.boxes:
+        options["boxes"] = d.boxes
+    options["label_priors"] = d.label_priors
+    return options
+
+
+def check_training_priors(reader: Any, split: str, dataset: str) -> None:
+    """FileNotFoundError naming the expected file when ``reader`` has no centre/box prior (training
+    crops around precomputed priors, as at test time; labels only with ``data.label_priors=true``)."""
+    hand = reader.spec.kind == "hand"
+    if (reader.centers if hand else reader.boxes) is None:
+        what, key = ("centre", "data.centers") if hand else ("box", "data.boxes")
+        files = expected_prior_files(reader)
+        looked = " or ".join(str(f) for f in files) if files else f"no usual {what} file for {dataset}"
+        raise FileNotFoundError(
+            f"{looked}: {what} file not found for the {split!r} split; training crops around precomputed "
+            f"{what}s as at test time (spec §4.1). Give {key}=FILE, or data.label_priors=true to derive "
+            f"the {what}s from the labels"
+        )
+
+
 def open_training_reader(config: TrainConfig, split: str | None = None):
     """Open ``data.dataset`` at ``data.root`` (split ``data.split``), with clear errors.
 
@@ -163,25 +192,10 @@ def open_training_reader(config: TrainConfig, split: str | None = None):
     root = Path(d.root).expanduser()
     if not root.exists():
         raise FileNotFoundError(f"data.root {str(root)!r}: folder not found")
-    options: dict[str, Any] = dict(d.reader_options)
-    if d.centers:
-        options["centers"] = d.centers
-    if d.boxes:
-        options["boxes"] = d.boxes
-    options["label_priors"] = d.label_priors
-    reader = open_dataset(d.dataset, root, split=split, **options)
+    reader = open_dataset(d.dataset, root, split=split, **training_reader_options(config))
     if len(reader) == 0:
         raise ValueError(f"{root}: the {split!r} split of {d.dataset} has no frames (empty dataset)")
-    hand = reader.spec.kind == "hand"
-    if (reader.centers if hand else reader.boxes) is None:
-        what, key = ("centre", "data.centers") if hand else ("box", "data.boxes")
-        files = expected_prior_files(reader)
-        looked = " or ".join(str(f) for f in files) if files else f"no usual {what} file for {d.dataset}"
-        raise FileNotFoundError(
-            f"{looked}: {what} file not found for the {split!r} split; training crops around precomputed "
-            f"{what}s as at test time (spec §4.1). Give {key}=FILE, or data.label_priors=true to derive "
-            f"the {what}s from the labels"
-        )
+    check_training_priors(reader, split, d.dataset)
     return reader
 
 
@@ -213,7 +227,7 @@ class A2JDataModule(L.LightningDataModule):
             raise ValueError(f"{d.root}: the {d.split!r} split of {d.dataset} has no joint labels; cannot train on it")
         self.reader = reader
         self.prior_source = reader.prior_source
-        self.spec = resolve_training_spec(reader.spec, config)
+        self.spec = resolve_spec(reader.spec, config)
         n = len(reader) if d.max_frames <= 0 else min(len(reader), d.max_frames)
         self.train_indices, self.val_indices = split_indices(n, d.val_fraction, d.val_seed)
         if len(self.train_indices) == 0:
@@ -268,10 +282,3 @@ class A2JDataModule(L.LightningDataModule):
         sampler = EpochSampler(len(dataset), shuffle=False, seed=0, num_replicas=world, rank=rank)
         return self._loader(dataset, sampler, drop_last=False)
 
-
-def resolve_training_spec(spec: DatasetSpec, config: TrainConfig) -> DatasetSpec:
-    """The dataset spec with the config's overrides: ``resolve_spec`` plus ``model.input_size``."""
-    spec = resolve_spec(spec, config)
-    if config.model.input_size:
-        spec = replace(spec, input_size=config.model.input_size)
-    return spec

@@ -30,13 +30,14 @@ class NonFiniteLossError(RuntimeError):
 
 
 def resolve_spec(spec: DatasetSpec, config: TrainConfig) -> DatasetSpec:
-    """The dataset spec with the config's overrides (input size, normalisation, crop cube)."""
+    """The dataset spec with the config's overrides: ``model.input_size`` and the ``data`` section's
+    normalisation and crop cube (0/None: the dataset's own)."""
     from a2j.checkpoint import spec_from_metadata
 
     d = config.data
     # The config's crop facts are metadata-to-be: the one metadata -> spec function applies them.
     facts = {key: getattr(d, key) for key in ("mean", "std", "cube_xy", "cube_depth")}
-    facts["input_size"] = d.input_size or None
+    facts["input_size"] = config.model.input_size or None
     return spec_from_metadata(facts, data=spec, source="training config: data")
 
 
@@ -165,7 +166,7 @@ class A2JModule(L.LightningModule):
         )
 
     def configure_optimizers(self) -> dict[str, Any]:
-        """Adam (coupled L2 weight decay) and the step decay of ``optim.decay_schedule`` as a LambdaLR:
+        """Adam (coupled L2 weight decay) and the decay of ``optim.decay_schedule`` as a LambdaLR:
         Lightning steps it once per epoch end, so the rate in epoch e is lr * ``lr_factor(e, ...)``."""
         from functools import partial
 
@@ -173,7 +174,8 @@ class A2JModule(L.LightningModule):
 
         o = self.cfg.optim
         opt = torch.optim.Adam(self.model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
-        factor = partial(lr_factor, every=o.decay_every, factor=o.decay_factor, schedule=o.decay_schedule)
+        factor = partial(lr_factor, every=o.decay_every, factor=o.decay_factor, schedule=o.decay_schedule,
+                         epochs=o.epochs)
         sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
 
