@@ -86,11 +86,11 @@ def test_paper_presets(name: str) -> None:
     assert augment_config(c) == AugmentConfig.paper_hand()
 
 
-def _rates(name: str) -> list[float]:
+def _rates(name: str, *extra: str) -> list[float]:
     """Per-epoch learning rates as Lightning applies them: the scheduler stepped once per epoch end."""
     from a2j.training.module import A2JModule
 
-    c = load_config(name, ["model.backbone=resnet18", "model.pretrained=false", "model.input_size=32"])
+    c = load_config(name, ["model.backbone=resnet18", "model.pretrained=false", "model.input_size=32", *extra])
     spec = dataclasses.replace(get_spec(c.data.dataset), input_size=32)
     conf = A2JModule(c, spec).configure_optimizers()
     opt, sched = conf["optimizer"], conf["lr_scheduler"]["scheduler"]
@@ -113,6 +113,13 @@ def test_itop_schedule_matches_spec_42(name: str) -> None:
     # spec §4.2: epochs 0-9 at 3.5e-4, 10-19 at 7e-5, 20-26 at 1.4e-5.
     want = [3.5e-4] * 10 + [7e-5] * 10 + [1.4e-5] * 7
     assert np.allclose(_rates(name), want, rtol=1e-12, atol=0)
+
+
+def test_cosine_schedule_by_hand() -> None:
+    # 4 epochs at lr 1e-3: (1 + cos(pi e / 4)) / 2 for e = 0..3 = 1, (2 + sqrt 2) / 4, 1/2, (2 - sqrt 2) / 4
+    want = 1e-3 * np.array([1.0, (2 + 2**0.5) / 4, 0.5, (2 - 2**0.5) / 4])
+    got = _rates("synth-hand", "optim.decay_schedule=cosine", "optim.epochs=4", "optim.lr=1e-3")
+    assert np.allclose(got, want, rtol=1e-12, atol=0)
 
 
 def test_every_preset_resolves_and_has_provenance() -> None:
@@ -139,6 +146,13 @@ def test_model_section_is_a2jconfig() -> None:
     c = load_config("nyu", ["model.backbone=resnet18", "model.input_size=64"])
     assert isinstance(c.model, A2JConfig) and c.model.backbone == "resnet18" and c.model.input_size == 64
     assert c.model.num_joints == 0 and c.model.depth is None  # from the dataset
+
+
+def test_a_partial_model_section_keeps_imagenet_weights(tmp_path) -> None:
+    # A file giving only the backbone trains as the paper does (ImageNet initialisation), not from scratch.
+    (tmp_path / "c.yaml").write_text("model:\n  backbone: resnet18\n")
+    assert load_config(str(tmp_path / "c.yaml"), []).model.pretrained is True
+    assert TrainConfig.from_dict({"model": {"backbone": "resnet18", "pretrained": False}}).model.pretrained is False
 
 
 def test_overrides_are_parsed_for_the_field_type() -> None:

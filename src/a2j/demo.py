@@ -31,17 +31,22 @@ __all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides"]
 @dataclass
 class DemoSettings:
     out: Path = Path("a2j-demo")
-    frames: int = 1200           # synthetic training frames (10 % become the validation split)
+    # 3,000 frames for 20 epochs beat 1,200 for 30 at about the same number of steps (22.4 vs 25.1 mm):
+    # the small set was learnt by heart; rendering them takes < 1 min on 2 cores.
+    frames: int = 3000           # synthetic training frames (10 % become the validation split)
     test_frames: int = 200       # held-out synthetic test frames
     input_size: int = 64         # crop side (multiple of 16); the paper uses 176
-    epochs: int = 30             # fixed: the figure must not depend on the machine's speed
+    epochs: int = 20             # fixed: the figure must not depend on the machine's speed
     batch_size: int = 32
-    decay_at: float = 0.8        # one x0.1 learning-rate decay after this fraction of the epochs
+    # "cosine": the rate falls smoothly to 0 over the run; "step": one x0.1 decay after decay_at
+    schedule: str = "cosine"
+    decay_at: float = 0.8
     lr: float = 1e-3
-    # One torch thread (+ one data-loader process: the 2 cores of the target machine). Two OpenMP threads
-    # are ~1.7x faster on an idle 2-core machine but several times slower when other processes share
-    # the cores (threads wait for each other at every barrier); part of the fixed work.
-    threads: int = 1
+    # Two torch threads (+ one data-loader process) for the 2 cores of the target machine: ~1.5x faster
+    # than one on an idle machine. When other processes share the cores, OpenMP threads wait for each
+    # other at every barrier and one thread is faster: pass --threads 1 there (same figure up to
+    # float rounding, which differs with the thread count).
+    threads: int = 2
     backbone: str = "resnet18"
     # "auto": bfloat16 autocast where the CPU computes it natively (AVX-512 BF16 / AMX), else float32.
     precision: str = "auto"
@@ -99,31 +104,41 @@ def mean_pose_baseline(train_reader: Any, test_reader: Any, spec: Any) -> np.nda
 
 def _generate(s: DemoSettings, root: Path) -> float:
     from a2j.data.synth import write_dataset
+    from a2j.fileio import write_json_atomic
 
     marker = root.parent / "a2j-demo-data.json"  # beside, not inside, the synth output folder
     wanted = {"frames": s.frames, "test_frames": s.test_frames, "seed": s.seed}
-    if marker.is_file() and json.loads(marker.read_text()) == wanted:
+    try:
+        reuse = json.loads(marker.read_text()) == wanted
+    except (OSError, ValueError):  # absent, or unreadable: render again
+        reuse = False
+    if reuse:
         _say(f"1/5 synthetic data: reusing {root} ({s.frames} training + {s.test_frames} test frames)")
         return 0.0
     _say(f"1/5 synthetic data: rendering {s.frames} training + {s.test_frames} test hand frames in the NYU "
          f"layout (640x480 depth PNGs, joint_data.mat, centre files) into {root} ...")
     start = time.perf_counter()
+    # The marker goes first, so that a render interrupted half-way is never taken for a finished one.
+    marker.unlink(missing_ok=True)
     summary = write_dataset("nyu", root, frames=s.frames, test_frames=s.test_frames, seed=s.seed,
                             progress=s.progress)
-    marker.write_text(json.dumps(wanted))
+    write_json_atomic(marker, wanted)
     _say(summary.line())
     return time.perf_counter() - start
 
 
 def cpu_precision(choice: str = "auto") -> str:
-    """The Lightning precision for CPU training: ``auto`` picks bf16-mixed where oneDNN has bf16."""
+    """The Lightning precision for CPU training: ``auto`` picks bf16-mixed where the CPU computes
+    bfloat16 natively (AVX-512 BF16 or AMX), else 32-true. oneDNN also "supports" bf16 on plain
+    AVX-512 by emulation, which trains 2.5x slower than float32 (measured on an AVX-512 Xeon
+    without BF16), so that support is not enough."""
     import torch
 
     if choice != "auto":
         return choice
     try:
-        native = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
+        native = bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    except (AttributeError, RuntimeError):  # private helpers: absent in other torch versions
         native = False
     return "bf16-mixed" if native else "32-true"
 
@@ -131,13 +146,16 @@ def cpu_precision(choice: str = "auto") -> str:
 def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> dict[str, Any]:
     """The demo's training configuration: the ``synth-hand`` preset with these dotted overrides
     (the one place that names training-config keys)."""
-    decay = max(1, int(round(s.decay_at * s.epochs)))  # one decay late in the run
+    if s.schedule not in ("cosine", "step"):
+        raise ValueError(f"demo: schedule must be cosine or step, got {s.schedule!r}")
+    decay = max(1, int(round(s.decay_at * s.epochs)))  # step: one decay late in the run
     return {
         "data.root": root, "model.input_size": s.input_size, "data.batch_size": s.batch_size,
         # one loader worker: its seeded draws make the augmentation, hence the figure, reproducible
         "data.num_workers": 1, "data.cache_frames": True, "data.val_fraction": 0.1, "data.val_seed": s.seed,
         "model.backbone": s.backbone, "model.pretrained": False,
-        "optim.lr": s.lr, "optim.epochs": s.epochs, "optim.decay_every": decay, "optim.decay_factor": 0.1,
+        "optim.lr": s.lr, "optim.epochs": s.epochs, "optim.decay_schedule": s.schedule,
+        "optim.decay_every": decay, "optim.decay_factor": 0.1,
         "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.seed": s.seed,
         "trainer.progress_bar": False, "trainer.log_every_n_steps": 10, "trainer.precision": precision,
         "trainer.tensorboard": False,
@@ -199,7 +217,7 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     from a2j.checkpoint import load_checkpoint
     from a2j.data.readers import open_dataset
     from a2j.evaluation.protocol import evaluate
-    from a2j.fileio import write_json_atomic
+    from a2j.fileio import atomic_write, write_json_atomic
     from a2j.inference.split import predict_split, write_predictions
     from a2j.training.run import train
 
@@ -217,8 +235,8 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a fresh run each time; the data are reused
     _say(f"2/5 training: A2J {s.backbone} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
-         f"{s.batch_size}, Adam lr {s.lr:g}, {config.trainer.precision}, {s.threads} CPU threads "
-         f"(logs and checkpoints in {run_dir})")
+         f"{s.batch_size}, Adam lr {s.lr:g} ({s.schedule} schedule), {config.trainer.precision}, "
+         f"{s.threads} CPU threads (logs and checkpoints in {run_dir})")
     t_train = time.perf_counter()
     result = train(config, log=_say, callbacks=(_progress_callback(),) if s.progress else ())
     train_seconds_used = time.perf_counter() - t_train
@@ -226,7 +244,8 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     if weights is None:
         raise RuntimeError(f"training wrote no weights into {run_dir}")
     checkpoint = out / "a2j_demo.safetensors"
-    shutil.copyfile(weights, checkpoint)
+    with open(weights, "rb") as src, atomic_write(checkpoint, "wb", fsync=True) as dst:
+        shutil.copyfileobj(src, dst)
     best = float("nan") if result.best_score is None else result.best_score
     _say(f"training done in {train_seconds_used / 60:.1f} min ({train_seconds_used / s.epochs:.1f} s per epoch), "
          f"{result.global_step} steps; best validation {result.monitor} = {best:.2f}")

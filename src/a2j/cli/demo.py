@@ -22,8 +22,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"crop side in pixels, a multiple of 16 (default {d.input_size}; the paper: 176)")
     parser.add_argument("--backbone", default=d.backbone, help=f"trunk (default {d.backbone})")
     parser.add_argument("--batch-size", type=int, default=d.batch_size)
+    parser.add_argument("--schedule", choices=("cosine", "step"), default=d.schedule,
+                        help=f"learning rate: cosine to 0 over the run, or one x0.1 step at 80%% of it "
+                             f"(default {d.schedule})")
     parser.add_argument("--threads", type=int, default=d.threads,
-                        help=f"CPU threads (default {d.threads}); the same seed and threads give the same figure")
+                        help=f"CPU threads (default {d.threads}; 1 is faster on a machine busy with other "
+                             "work); the same seed and threads give the same figure")
     parser.add_argument("--precision", default=d.precision,
                         help="auto (bf16-mixed where the CPU has native bfloat16, else 32-true), 32-true, bf16-mixed")
     parser.add_argument("--seed", type=int, default=d.seed)
@@ -37,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
 
     settings = DemoSettings(
         out=Path(args.out), frames=args.frames, test_frames=args.test_frames, epochs=args.epochs,
-        input_size=args.input_size, batch_size=args.batch_size, threads=args.threads, backbone=args.backbone,
+        input_size=args.input_size, batch_size=args.batch_size, schedule=args.schedule, threads=args.threads,
+        backbone=args.backbone,
         precision=args.precision, seed=args.seed, progress=not args.no_progress,
     )
     run_demo(settings)

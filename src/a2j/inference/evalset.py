@@ -1,5 +1,7 @@
 """Synthetic network inputs without a dataset: frames rendered by ``a2j.data.synth``, cropped by
-``a2j.data.crop`` around their label-derived prior.
+``a2j.data.crop`` around the prior a dataset's files would hold (hands: the centre of mass of the
+hand's pixels, as in the centre files; bodies: the box of the person's pixels), i.e. crops like
+the ones a model trained on the synthetic layouts saw.
 
 - :func:`synthetic_eval_set`: a labelled test set (crops, crop boxes, ground-truth camera
   coordinates) for comparing backends, and :func:`mean_error_mm` of a backend's joints on it;
@@ -34,24 +36,23 @@ class EvalSet:
 
 
 def synthetic_eval_set(spec: DatasetSpec, n: int, *, seed: int, mode: str = "a2j") -> EvalSet:
-    """``n`` rendered frames of ``spec``'s kind, cropped around the prior their labels give."""
-    from a2j.data.priors import box_from_joints, center_from_joints
-    from a2j.data.synth import render_body_frame, render_hand_frame
+    """``n`` rendered frames of ``spec``'s kind, cropped around the prior of their centre/box files."""
+    from a2j.data.synth.frames import render_frame
+    from a2j.data.synth.scene import preset_for_spec
 
+    p = preset_for_spec(spec)
     rng = np.random.default_rng(seed)
-    render = render_hand_frame if spec.kind == "hand" else render_body_frame
     crops, rows, xyz = [], [], []
     for _ in range(n):
-        depth, uvd, joints_xyz = render(spec, rng)
-        h, w = depth.shape
-        if spec.kind == "hand":
-            crop = compute_crop(spec, center=center_from_joints(uvd), mode=mode, image_size=(w, h))
-        else:
-            box = box_from_joints(uvd, spec.box_margin or 0.0, image_size=(w, h))
-            crop = compute_crop(spec, box=box, mode=mode, image_size=(w, h))
-        crops.append(crop_depth(depth, crop, spec, mode=mode))
+        f = render_frame(p, rng)
+        h, w = f.depth.shape
+        # Not the labels' centre: the models are trained on (and tested with) the pixels' prior, and
+        # the two differ by a few centimetres, which would measure backends on unfamiliar crops.
+        prior = {"center": f.center} if spec.kind == "hand" else {"box": f.box}
+        crop = compute_crop(spec, mode=mode, image_size=(w, h), **prior)
+        crops.append(crop_depth(f.depth, crop, spec, mode=mode))
         rows.append(crop.to_array())
-        xyz.append(joints_xyz)
+        xyz.append(f.joints_xyz)
     has_3d = not spec.is_2d and spec.intrinsics is not None
     return EvalSet(np.stack(crops)[:, None].astype(np.float32), np.stack(rows),
                    np.stack(xyz) if has_3d else None, spec.intrinsics)

@@ -172,9 +172,13 @@ def quantize_int8(model: Any, calibration: np.ndarray, *, accuracy_control: bool
     in mm of validation crops ``rows`` (crop coordinates when None); layers go back to float until the
     mean distance to ``reference`` is within ``max_drop_mm`` or ``max_iterations`` groups were tried.
     """
+    import logging
+
     import nncf
     from nncf.quantization.advanced_parameters import AdvancedAccuracyRestorerParameters
 
+    # NNCF logs every layer it leaves in float at INFO; a2j prints the outcome (log=) instead
+    logging.getLogger("nncf").setLevel(logging.WARNING)
     preset = nncf.QuantizationPreset.MIXED  # asymmetric activations: depth crops are not centred on 0
     first = lambda item: item[0]  # noqa: E731 - NNCF feeds the crop, the index stays for validation
     calib = nncf.Dataset([(calibration[i : i + 1].astype(np.float32), i) for i in range(len(calibration))], first)

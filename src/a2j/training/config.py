@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -30,7 +31,8 @@ __all__ = [
     "load_config", "apply_overrides", "parse_override", "lr_factor",
 ]
 
-_STRICT = ConfigDict(extra="forbid", validate_assignment=True, validate_default=True)
+# allow_inf_nan=False: "inf" or "nan" for a number is refused by name (inf minutes, an inf loss weight ...)
+_STRICT = ConfigDict(extra="forbid", validate_assignment=True, validate_default=True, allow_inf_nan=False)
 
 def _number_as_text(value: Any) -> Any:
     # YAML/JSON write `devices: 4` or `split: 1`: a number where a text field is declared.
@@ -108,7 +110,9 @@ class OptimConfig(BaseModel):
     #   "step":     lr * factor ** floor(e / every)   (the paper; the authors' ITOP code, spec §4.2)
     #   "nyu-code": lr * factor ** floor((e - 1) / every) for e >= 1, lr for e = 0 (the authors'
     #               NYU code calls StepLR.step(e) at the end of epoch e, spec §4.1)
-    decay_schedule: Literal["step", "nyu-code"] = "step"
+    #   "cosine":   lr * (1 + cos(pi * e / epochs)) / 2 (not in the paper; no decay_every/factor):
+    #               for short runs, where one late step wastes the epochs before it at a noisy rate
+    decay_schedule: Literal["step", "nyu-code", "cosine"] = "step"
     # BatchNorm with running statistics (eval mode), affine parameters still trained. Useful for
     # tiny per-device batches; it also makes DDP equal to one process on the whole batch. The
     # authors trained with batch statistics (False).
@@ -147,6 +151,8 @@ def _model_section(value: Any) -> Any:
         for key in value:
             if key not in known:
                 raise ValueError(f"unknown key {key!r}; known keys here: {', '.join(known)}")
+        # a partial section keeps the training default (ImageNet weights, as the paper), not A2JConfig's
+        return {"pretrained": True, **value}
     return value
 
 
@@ -183,14 +189,19 @@ class TrainConfig(BaseModel):
 # --------------------------------------------------------------------------- schedule
 
 
-def lr_factor(epoch: int, every: int, factor: float, schedule: str = "step") -> float:
-    """The learning-rate multiplier of epoch ``epoch`` (0-based) for ``optim.decay_schedule``."""
+def lr_factor(epoch: int, every: int, factor: float, schedule: str = "step", epochs: int = 0) -> float:
+    """The learning-rate multiplier of epoch ``epoch`` (0-based) for ``optim.decay_schedule``
+    (``epochs``: the run's length, used by "cosine")."""
+    if schedule == "cosine":
+        if epochs < 1:
+            raise ValueError("the cosine schedule needs the number of epochs")
+        return 0.5 * (1.0 + math.cos(math.pi * min(epoch, epochs) / epochs))
     if schedule == "nyu-code":
         steps = (epoch - 1) // every if epoch >= 1 else 0
     elif schedule == "step":
         steps = epoch // every
     else:
-        raise ValueError(f"unknown decay schedule {schedule!r}; expected 'step' or 'nyu-code'")
+        raise ValueError(f"unknown decay schedule {schedule!r}; expected 'step', 'nyu-code' or 'cosine'")
     return float(factor) ** steps
 
 

@@ -18,8 +18,10 @@ from __future__ import annotations
 
 import copy
 import json
+import logging
 import pickle
 import time
+import warnings
 import zipfile
 from dataclasses import dataclass
 from datetime import timedelta
@@ -148,10 +150,27 @@ def last_checkpoint_path(run_dir: str | Path) -> Path:
     return Path(run_dir) / "checkpoints" / "last.ckpt"
 
 
+class _NoAdverts(logging.Filter):
+    """Drops Lightning's "💡 Tip: try installing ..." lines (adverts for its cloud services)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("💡 Tip")
+
+
+def _quiet_lightning() -> None:
+    for name in ("lightning.pytorch", "lightning.fabric"):
+        log = logging.getLogger(name)
+        if not any(isinstance(f, _NoAdverts) for f in log.filters):
+            log.addFilter(_NoAdverts())
+    # raised inside Lightning by its own use of a torch API that torch deprecated; nothing a user can act on
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)` is deprecated")
+
+
 def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = True,
                   callbacks: tuple[Callback, ...] = ()) -> L.Trainer:
     """The Lightning ``Trainer`` for ``config``: DDP/precision from ``trainer.*``, best (when
     ``validate``) + last checkpoints, CSV (+ TensorBoard) logs, a progress bar with loss and samples/s."""
+    _quiet_lightning()
     t = config.trainer
     run_dir = Path(t.run_dir)
     ckpt_dir = run_dir / "checkpoints"
@@ -170,7 +189,8 @@ def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = Tr
         accelerator=t.accelerator, devices=_devices(t.devices), num_nodes=t.num_nodes, strategy=t.strategy,
         precision=t.precision, sync_batchnorm=t.sync_batchnorm, max_epochs=config.optim.epochs,
         max_steps=t.max_steps, max_time=timedelta(minutes=t.max_minutes) if t.max_minutes > 0 else None,
-        limit_train_batches=int(limit) if limit > 1 else limit,
+        # None for "all": an explicit 1.0 makes Lightning print a line about it
+        limit_train_batches=int(limit) if limit > 1 else (None if limit == 1 else limit),
         default_root_dir=str(run_dir), logger=_loggers(run_dir, t.tensorboard), callbacks=all_callbacks,
         plugins=[AtomicCheckpointIO()], log_every_n_steps=t.log_every_n_steps,
         enable_progress_bar=t.progress_bar, num_sanity_val_steps=0, enable_model_summary=t.progress_bar,
