@@ -66,6 +66,16 @@ def test_worker_processes_write_the_same_bytes_as_one(tmp_path):
     assert one == two
 
 
+def test_a_writer_stopping_early_shuts_the_workers_down():
+    from a2j.data.synth.writers.common import Rendering, frames
+
+    it = frames(preset("nyu"), SEED, "train", 40, "nyu", Rendering(progress=False, workers=2))
+    first = [next(it) for _ in range(3)]
+    assert [i for i, _ in first] == [0, 1, 2]
+    np.testing.assert_array_equal(first[2][1].depth, synth_frame(preset("nyu"), SEED, "train", 2).depth)
+    it.close()  # as when a writer raises: the pool is shut down, nothing hangs
+
+
 def test_every_layout_passes_data_check(roots):
     """What a new user runs first: `a2j synth` then `a2j data check` finds nothing wrong."""
     from a2j.data.check import check_dataset

@@ -104,6 +104,7 @@ def mean_pose_baseline(train_reader: Any, test_reader: Any, spec: Any) -> np.nda
 
 def _generate(s: DemoSettings, root: Path) -> float:
     from a2j.data.synth import write_dataset
+    from a2j.data.synth.generate import default_workers
     from a2j.fileio import write_json_atomic
 
     marker = root.parent / "a2j-demo-data.json"  # beside, not inside, the synth output folder
@@ -121,7 +122,7 @@ def _generate(s: DemoSettings, root: Path) -> float:
     # The marker goes first, so that a render interrupted half-way is never taken for a finished one.
     marker.unlink(missing_ok=True)
     summary = write_dataset("nyu", root, frames=s.frames, test_frames=s.test_frames, seed=s.seed,
-                            progress=s.progress)
+                            progress=s.progress, workers=default_workers())
     write_json_atomic(marker, wanted)
     _say(summary.line())
     return time.perf_counter() - start

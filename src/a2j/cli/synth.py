@@ -32,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from a2j.data.synth import write_dataset
+    from a2j.data.synth.generate import default_workers
 
     common.check_out_dir(args.out)
     if args.workers is not None and args.workers < 1:
@@ -39,6 +40,6 @@ def run(args: argparse.Namespace) -> int:
 
     summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
                             test_frames=args.test_frames, kind=args.kind, progress=not args.no_progress,
-                            workers=args.workers)
+                            workers=default_workers() if args.workers is None else args.workers)
     print(summary.line())
     return 0

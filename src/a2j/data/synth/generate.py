@@ -12,7 +12,7 @@ from a2j.data.synth.scene import preset
 from a2j.data.synth.writers import WRITERS
 from a2j.data.synth.writers.common import Rendering, write_bytes
 
-__all__ = ["SynthSummary", "write_dataset", "DATASET_NAMES", "MARKER"]
+__all__ = ["SynthSummary", "write_dataset", "default_workers", "DATASET_NAMES", "MARKER"]
 
 DATASET_NAMES: tuple[str, ...] = tuple(WRITERS)
 # Written last into every output folder: what was generated, and the files, so a rerun can replace them.
@@ -59,15 +59,16 @@ def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
 
 def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split: str = "both", *,
                   test_frames: int | None = None, kind: str = "hand", progress: bool = True,
-                  workers: int | None = None) -> SynthSummary:
+                  workers: int = 1) -> SynthSummary:
     """Generate ``frames`` synthetic frames per split and write them under ``out`` in the native
     layout of dataset ``name`` (``nyu icvl msra hands2017 itop-side itop-top k2hpd custom``).
 
     ``split``: "train", "test" or "both"; ``test_frames`` overrides the test split's count;
     ``kind`` ("hand" | "body") is only used by ``custom``. The same arguments give
     byte-identical files, and frame i of a split does not depend on how many are made.
-    ``workers``: rendering processes (default: one per usable CPU core, at most 8); any number
-    gives the same bytes.
+    ``workers``: rendering processes (any number gives the same bytes); more than 1 starts "spawn"
+    processes, which re-import the calling script: call it under ``if __name__ == "__main__":``
+    there (``a2j synth`` and ``a2j demo`` use :func:`default_workers`).
     ``out`` must be new, empty, or an earlier output of this function (whose files are replaced);
     the folder also gets ``a2j-synth.json`` listing what was written."""
     key = name.strip().lower().replace("_", "-")
@@ -85,7 +86,7 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     before = _listing(root)
     # A marker first: an interrupted run leaves a folder that the next run may still clean up.
     _write_marker(root, {"complete": False, "preexisting": sorted(before)})
-    run = Rendering(progress=progress, workers=default_workers() if workers is None else int(workers))
+    run = Rendering(progress=progress, workers=int(workers))
     written = writer(root, preset(preset_name), int(seed), splits, run)
     _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
                          "kind": kind if preset_name.startswith("custom") else None,

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import io
 import multiprocessing
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from itertools import islice
 from pathlib import Path
 
 import cv2
@@ -34,10 +37,6 @@ class Rendering:
     workers: int = 1
 
 
-# Frames per task handed to a worker: enough to amortise the pickling, few enough to keep the order.
-_CHUNK = 4
-
-
 def _render(job: tuple) -> SynthFrame:
     p, seed, split, index, hints = job
     return synth_frame(p, seed, split, index, **hints)
@@ -48,18 +47,26 @@ def frames(p: ScenePreset, seed: int, split: str, n: int, desc: str, run: Render
     """Yield ``(index, frame)`` for frames 0..n-1 of ``split`` in order, with a tqdm progress bar.
 
     With ``run.workers > 1`` the frames are rendered in that many processes while this one writes
-    them; "spawn" processes, because the caller may hold threads (torch, OpenMP) that fork would copy."""
+    them. "spawn" processes, because the caller may hold threads (torch, OpenMP) that a fork would
+    copy mid-operation; and a bounded window of frames in flight (a frame is ~3 MB), so fast workers
+    never pile up frames that the writer has not stored yet. A worker that dies raises
+    ``BrokenProcessPool`` here instead of being restarted for ever."""
     jobs = ((p, seed, split, i, hints[i] if hints else {}) for i in range(n))
-    bar = tqdm(total=n, desc=desc, unit="frame", disable=not run.progress, leave=False)
-    with bar:
-        if run.workers <= 1 or n < 4 * _CHUNK:
+    with tqdm(total=n, desc=desc, unit="frame", disable=not run.progress, leave=False) as bar:
+        if run.workers <= 1 or n < 2 * run.workers:
             for i, job in enumerate(jobs):
                 yield i, _render(job)
                 bar.update(1)
             return
-        with multiprocessing.get_context("spawn").Pool(run.workers) as pool:
-            for i, frame in enumerate(pool.imap(_render, jobs, chunksize=_CHUNK)):
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(run.workers, mp_context=context) as pool:
+            pending = deque(pool.submit(_render, job) for job in islice(jobs, 4 * run.workers))
+            i = 0
+            while pending:
+                frame = pending.popleft().result()
+                pending.extend(pool.submit(_render, job) for job in islice(jobs, 1))
                 yield i, frame
+                i += 1
                 bar.update(1)
 
 
