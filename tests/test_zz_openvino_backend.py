@@ -149,8 +149,10 @@ def test_int8_export_refuses_a_file_over_budget(trained, tmp_path):
 @pytest.mark.slow
 def test_int8_within_a_generous_budget_is_written(trained, tmp_path):
     _, model, ckpt = trained
+    # The write path, not int8's accuracy: a budget no int8 file exceeds (on this 40-step model and
+    # 8 calibration frames int8 can move a joint by 25 cm; the accuracy tests are the ones above).
     out, change = export_checked(model, Predictor(ckpt).metadata, tmp_path / "q.xml", precision="int8",
-                                 budget=AccuracyBudget(50.0, 200.0), calibration=8, log=lambda _: None)
+                                 budget=AccuracyBudget(1e4, 1e5), calibration=8, log=lambda _: None)
     ov_model, _, precision = read_openvino_model(out)
     assert precision == "f32"  # the layers left in float run in float32
     types = {op.get_type_name() for op in ov_model.get_ops()}
@@ -178,7 +180,7 @@ def test_auto_backend_probe_says_what_it_picked(trained, tmp_path, capsys):
     # whichever runtime won, it kept the default budget (0.3 mm mean, 2 mm per joint) on rendered frames
     assert np.abs(b.joints_xyz - a.joints_xyz).max() < 2.0
     # an exported file has its precision fixed: "auto" runs it on the runtime it needs, without a probe
-    assert main(["export", str(ckpt), str(tmp_path / "m.onnx")]) == 0
+    assert main(["export", str(ckpt), str(tmp_path / "m.onnx"), "--format", "onnx"]) == 0
     capsys.readouterr()
     assert Predictor(tmp_path / "m.onnx", backend="auto").backend == "onnxruntime"
     assert "--backend auto" not in capsys.readouterr().out

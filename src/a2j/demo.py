@@ -230,6 +230,12 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     root, run_dir = out / "data", out / "run"
 
+    load = _load_average()
+    # a load of about one is often the install that just ran before; more means other work now
+    if s.threads > 1 and load is not None and load >= max(1.0, s.threads - 0.5):
+        # measured: 1.3 s per step alone, 5 s with the test suite running beside it (OpenMP barriers)
+        _say(f"note: the CPU is busy (1-minute load average {load}); {s.threads} torch threads then wait for "
+             "each other and training is several times slower: --threads 1 is faster on a busy machine")
     gen_seconds = _generate(s, root)
 
     config = _train_config(s, root, run_dir)
