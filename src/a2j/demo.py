@@ -32,7 +32,7 @@ __all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides"]
 class DemoSettings:
     out: Path = Path("a2j-demo")
     # 3,000 frames for 20 epochs beat 1,200 for 30 at about the same number of steps (22.4 vs 25.1 mm):
-    # the small set was learnt by heart; rendering them takes < 1 min on 2 cores.
+    # the small set was learnt by heart; rendering them takes about 2 min on 2 cores.
     frames: int = 3000           # synthetic training frames (10 % become the validation split)
     test_frames: int = 200       # held-out synthetic test frames
     input_size: int = 64         # crop side (multiple of 16); the paper uses 176
@@ -119,7 +119,7 @@ def _generate(s: DemoSettings, root: Path) -> float:
     _say(f"1/5 synthetic data: rendering {s.frames} training + {s.test_frames} test hand frames in the NYU "
          f"layout (640x480 depth PNGs, joint_data.mat, centre files) into {root} ...")
     start = time.perf_counter()
-    # The marker goes first, so that a render interrupted half-way is never taken for a finished one.
+    # Remove the marker first, so that a render interrupted half-way is never taken for a finished one.
     marker.unlink(missing_ok=True)
     summary = write_dataset("nyu", root, frames=s.frames, test_frames=s.test_frames, seed=s.seed,
                             progress=s.progress, workers=default_workers())
