@@ -158,10 +158,12 @@ class _NoAdverts(logging.Filter):
 
 
 def _quiet_lightning() -> None:
+    # On the handlers, not the loggers: the lines come from child loggers (…utilities.rank_zero), and
+    # a logger's own filters do not see records that propagate up from its children.
     for name in ("lightning.pytorch", "lightning.fabric"):
-        log = logging.getLogger(name)
-        if not any(isinstance(f, _NoAdverts) for f in log.filters):
-            log.addFilter(_NoAdverts())
+        for handler in logging.getLogger(name).handlers:
+            if not any(isinstance(f, _NoAdverts) for f in handler.filters):
+                handler.addFilter(_NoAdverts())
     # raised inside Lightning by its own use of a torch API that torch deprecated; nothing a user can act on
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)` is deprecated")
 
