@@ -186,6 +186,25 @@ def test_auto_backend_probe_says_what_it_picked(trained, tmp_path, capsys):
     assert "--backend auto" not in capsys.readouterr().out
 
 
+def test_every_float32_runner_gives_eager_joints_and_weights(trained, tmp_path):
+    # build_runner is the one builder of the benchmark, the accuracy report and --backend auto's probe:
+    # each float32 runtime must give the network's two outputs, not only its joints
+    from a2j.inference.backends import build_runner
+
+    _, model, ckpt = trained
+    meta = metadata_for(get_spec("nyu"), "resnet18", input_size=S)
+    crops = synthetic_eval_set(SPEC, 3, seed=13).crops
+    with torch.no_grad():
+        joints, weights = (t.numpy() for t in DeployedA2J(model)(torch.from_numpy(crops)))
+    for backend in ("eager", "channels_last", "torchscript", "onnxruntime", "openvino"):
+        runner = build_runner(backend, model, meta, workdir=tmp_path, threads=1)
+        j, w = runner.outputs(crops)
+        assert w.shape == (3, (S // 16) ** 2 * 16, 14), backend
+        np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-5, err_msg=backend)  # a softmax over anchors
+        assert np.abs(w - weights).max() < 1e-4 and np.abs(j - joints).max() < 1e-3, backend
+        assert np.array_equal(runner(crops), j), backend  # runner(crops): the joints alone
+
+
 def test_accuracy_report_rows(trained, tmp_path, capsys):
 
 

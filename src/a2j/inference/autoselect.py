@@ -26,41 +26,25 @@ __all__ = ["fastest_runner"]
 
 Run = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
+# backends.build_runner's name of each probed runtime -> the name reported (Predictor.backend)
+_PROBED = {"eager": "torch", "onnxruntime": "onnxruntime", "openvino": "openvino", "openvino-bf16": "openvino-bf16"}
+
 
 def _candidates(model: torch.nn.Module, metadata: dict, threads: int | None, workdir: Path) -> dict[str, Run]:
-    from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
+    """The probed runtimes this installation has, each built by :func:`a2j.inference.backends.build_runner`."""
+    from a2j.inference.backends import build_runner
 
-    wrapper = DeployedA2J(model).eval()
-
-    def eager(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # with the thread count the other runtimes get, or the probe would compare unlike things
-        before = torch.get_num_threads()
-        if threads:
-            torch.set_num_threads(threads)
+    out: dict[str, Run] = {}
+    for backend, name in _PROBED.items():
         try:
-            with torch.inference_mode():
-                joints, weights = wrapper(torch.from_numpy(crops))
-        finally:
-            torch.set_num_threads(before)
-        return joints.numpy(), weights.numpy()
+            if backend == "openvino-bf16":
+                from a2j.inference.openvino import cpu_has_bf16
 
-    out: dict[str, Run] = {"torch": eager}
-    onnx_path = export_onnx(model, metadata, workdir / "model.onnx")
-    try:
-        session = onnx_session(onnx_path, threads=threads)
-        out["onnxruntime"] = lambda crops: tuple(session.run(["joints", "anchor_weights"], {"crop": crops}))
-    except ImportError:
-        pass
-    try:
-        import openvino as ov
-
-        from a2j.inference.openvino import OpenVINORunner, cpu_has_bf16
-    except ImportError:
-        return out
-    ir = ov.convert_model(str(onnx_path))
-    out["openvino"] = OpenVINORunner(ir, precision="f32", threads=threads)
-    if cpu_has_bf16():
-        out["openvino-bf16"] = OpenVINORunner(ir, precision="bf16", threads=threads)
+                if not cpu_has_bf16():  # emulated bf16 is slower than float32: not a candidate
+                    continue
+            out[name] = build_runner(backend, model, metadata, workdir=workdir, threads=threads).outputs
+        except ImportError:  # an optional extra (onnx / onnxruntime / openvino) not installed
+            continue
     return out
 
 

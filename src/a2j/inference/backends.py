@@ -1,8 +1,10 @@
-"""Ways to run an A2J forward pass + decoding on a batch of crops, for the benchmark.
+"""Ways to run an A2J forward pass + decoding on a batch of crops: the one runner builder, used by
+``a2j benchmark model``, ``a2j benchmark accuracy`` and ``--backend auto``'s probe.
 
-Each builder returns a :class:`Runner`: ``runner(crops (B, 1, S, S) float32) -> joints (B, K, 3|2)``
-as a NumPy array, with the work finished when it returns (CUDA synchronised), so wall-clock
-timing of the call is the latency.
+Each builder returns a :class:`Runner`: ``runner.outputs(crops (B, 1, S, S) float32) ->
+(joints (B, K, 3|2), anchor_weights (B, A, K))`` as NumPy arrays (``runner(crops)``: the joints
+alone), with the work finished when it returns (CUDA synchronised), so wall-clock timing of the
+call is the latency.
 
 CPU: ``eager``, ``channels_last``, ``torchscript`` (traced, frozen, ``optimize_for_inference``),
 ``onnxruntime``, ``onnxruntime-int8``, and with OpenVINO installed ``openvino`` (float32),
@@ -48,30 +50,46 @@ def available_cpu_backends() -> tuple[str, ...]:
 CUDA_BACKENDS = ("cuda", "cuda-fp16", "cuda-bf16", "cuda-graphs")
 
 
+Outputs = tuple[np.ndarray, np.ndarray]  # joints (B, K, 3|2), anchor weights (B, A, K)
+
+
 @dataclass
 class Runner:
     name: str
-    fn: Callable[[np.ndarray], np.ndarray]
+    fn: Callable[[np.ndarray], Outputs]
     device: str = "cpu"
 
     def __call__(self, crops: np.ndarray) -> np.ndarray:
+        """Joints (B, K, 3|2) of crops (B, 1, S, S)."""
+        return self.fn(crops)[0]
+
+    def outputs(self, crops: np.ndarray) -> Outputs:
+        """(joints (B, K, 3|2), anchor weights (B, A, K)) of crops (B, 1, S, S)."""
         return self.fn(crops)
 
 
-def _eager(model: nn.Module, channels_last: bool = False) -> Callable[[np.ndarray], np.ndarray]:
-    model = copy.deepcopy(model).eval()
+def _eager(model: nn.Module, channels_last: bool = False,
+           threads: int | None = None) -> Callable[[np.ndarray], Outputs]:
+    wrapper = DeployedA2J(copy.deepcopy(model)).eval()
     fmt = torch.channels_last if channels_last else torch.contiguous_format
-    model = model.to(memory_format=fmt)
+    wrapper = wrapper.to(memory_format=fmt)
 
-    def run(crops: np.ndarray) -> np.ndarray:
-        with torch.inference_mode():
-            x = torch.from_numpy(crops).contiguous(memory_format=fmt)
-            return model(x).joints.numpy()
+    def run(crops: np.ndarray) -> Outputs:
+        # with the thread count the other runtimes get, or a comparison would compare unlike things
+        before = torch.get_num_threads()
+        if threads:
+            torch.set_num_threads(threads)
+        try:
+            with torch.inference_mode():
+                joints, weights = wrapper(torch.from_numpy(crops).contiguous(memory_format=fmt))
+        finally:
+            torch.set_num_threads(before)
+        return joints.numpy(), weights.numpy()
 
     return run
 
 
-def _torchscript(model: nn.Module, input_size: int) -> Callable[[np.ndarray], np.ndarray]:
+def _torchscript(model: nn.Module, input_size: int) -> Callable[[np.ndarray], Outputs]:
     wrapper = DeployedA2J(copy.deepcopy(model)).eval()
     example = torch.zeros(2, 1, input_size, input_size)
     with torch.no_grad(), warnings.catch_warnings():
@@ -80,39 +98,44 @@ def _torchscript(model: nn.Module, input_size: int) -> Callable[[np.ndarray], np
         # freeze folds BatchNorm into the convolutions; optimize_for_inference picks oneDNN kernels
         module = torch.jit.optimize_for_inference(torch.jit.freeze(traced.eval()))
 
-    def run(crops: np.ndarray) -> np.ndarray:
+    def run(crops: np.ndarray) -> Outputs:
         with torch.no_grad():
-            return module(torch.from_numpy(crops))[0].numpy()
+            joints, weights = module(torch.from_numpy(crops))
+        return joints.numpy(), weights.numpy()
 
     return run
 
 
-def _onnxruntime(path: Path, threads: int | None) -> Callable[[np.ndarray], np.ndarray]:
+def _onnxruntime(path: Path, threads: int | None) -> Callable[[np.ndarray], Outputs]:
     session = onnx_session(path, threads=threads)
 
-    def run(crops: np.ndarray) -> np.ndarray:
-        return session.run(["joints"], {"crop": crops})[0]
+    def run(crops: np.ndarray) -> Outputs:
+        joints, weights = session.run(["joints", "anchor_weights"], {"crop": crops})
+        return joints, weights
 
     return run
 
 
-def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable[[np.ndarray], np.ndarray]:
+def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable[[np.ndarray], Outputs]:
     device = torch.device("cuda")
-    model = copy.deepcopy(model).eval().to(device)
+    wrapper = DeployedA2J(copy.deepcopy(model)).eval().to(device)
 
-    def forward(x: torch.Tensor) -> torch.Tensor:
+    def forward(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         with torch.autocast("cuda", dtype=dtype, enabled=dtype is not None):
-            return model(x).joints.float()
+            joints, weights = wrapper(x)
+        return joints.float(), weights.float()
+
+    def to_numpy(out: tuple[torch.Tensor, torch.Tensor]) -> Outputs:
+        return out[0].cpu().numpy(), out[1].cpu().numpy()  # .cpu() synchronises
 
     if not graphs:
-        def run(crops: np.ndarray) -> np.ndarray:
+        def run(crops: np.ndarray) -> Outputs:
             with torch.inference_mode():
-                out = forward(torch.from_numpy(crops).to(device, non_blocking=True))
-                return out.cpu().numpy()  # .cpu() synchronises
+                return to_numpy(forward(torch.from_numpy(crops).to(device, non_blocking=True)))
 
         return run
 
-    captured: dict[tuple[int, ...], tuple[torch.cuda.CUDAGraph, torch.Tensor, torch.Tensor]] = {}
+    captured: dict[tuple[int, ...], tuple[torch.cuda.CUDAGraph, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]] = {}
 
     def capture(shape: tuple[int, ...]):
         static_in = torch.zeros(shape, device=device)
@@ -127,19 +150,20 @@ def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable
             static_out = forward(static_in)
         return graph, static_in, static_out
 
-    def run(crops: np.ndarray) -> np.ndarray:
+    def run(crops: np.ndarray) -> Outputs:
         if crops.shape not in captured:
             captured[crops.shape] = capture(crops.shape)
         graph, static_in, static_out = captured[crops.shape]
         static_in.copy_(torch.from_numpy(crops).to(device, non_blocking=True))
         graph.replay()
-        return static_out.cpu().numpy()
+        return to_numpy(static_out)
 
     return run
 
 
-def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None, calibration: EvalSet | np.ndarray,
-              spec: DatasetSpec | None, workdir: Path) -> Callable[[np.ndarray], np.ndarray]:
+def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None,
+              calibration: Callable[[], EvalSet | np.ndarray],
+              spec: DatasetSpec | None) -> Callable[[np.ndarray], Outputs]:
     import openvino as ov
 
     from a2j.inference.accuracy import camera_mm
@@ -147,21 +171,22 @@ def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None, c
 
     ir = ov.convert_model(str(fp32))
     if backend in ("openvino", "openvino-bf16"):
-        return OpenVINORunner(ir, precision="bf16" if backend == "openvino-bf16" else "f32", threads=threads).joints
-    crops = calibration.crops if isinstance(calibration, EvalSet) else calibration
+        return OpenVINORunner(ir, precision="bf16" if backend == "openvino-bf16" else "f32", threads=threads)
+    frames = calibration()  # rendered only for the int8 backends
+    crops = frames.crops if isinstance(frames, EvalSet) else frames
     if backend == "openvino-int8":
-        return OpenVINORunner(quantize_int8(ir, crops), threads=threads).joints
-    if not isinstance(calibration, EvalSet) or spec is None:
+        return OpenVINORunner(quantize_int8(ir, crops), threads=threads)
+    if not isinstance(frames, EvalSet) or spec is None:
         raise ValueError("openvino-int8-ac needs labelled calibration frames (an EvalSet) and the dataset spec")
-    reference = _eager(model)(crops)
+    reference = _eager(model)(crops)[0]
 
     def to_mm(joints: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        mm = camera_mm(joints, calibration, spec, rows)
+        mm = camera_mm(joints, frames, spec, rows)
         return joints if mm is None else mm
 
     quiet = lambda _: None  # noqa: E731 - NNCF logs its own progress
     return OpenVINORunner(quantize_int8(ir, crops, accuracy_control=True, reference=reference, to_mm=to_mm,
-                                        log=quiet), threads=threads).joints
+                                        log=quiet), threads=threads)
 
 
 def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Path,
@@ -173,13 +198,17 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
     ``EvalSet``: needed by ``openvino-int8-ac`` with ``spec``), or a number of rendered crops.
     """
     size = int(metadata["input_size"])
-    if isinstance(calibration, int):  # rendered frames of the model's dataset where a2j.data.synth has it
-        dataset = metadata.get("dataset")
-        calibration = synthetic_crops(calibration, size, seed=1, dataset=dataset if dataset in DATASETS else "icvl")
+
+    def calibration_set() -> np.ndarray | EvalSet:
+        if isinstance(calibration, int):  # rendered frames of the model's dataset where a2j.data.synth has it
+            dataset = metadata.get("dataset")
+            return synthetic_crops(calibration, size, seed=1, dataset=dataset if dataset in DATASETS else "icvl")
+        return calibration
+
     if backend == "eager":
-        return Runner(backend, _eager(model))
+        return Runner(backend, _eager(model, threads=threads))
     if backend == "channels_last":
-        return Runner(backend, _eager(model, channels_last=True))
+        return Runner(backend, _eager(model, channels_last=True, threads=threads))
     if backend == "torchscript":
         return Runner(backend, _torchscript(model, size))
     if backend in ("onnxruntime", "onnxruntime-int8", *OPENVINO_BACKENDS):
@@ -187,13 +216,13 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
         if not fp32.exists():
             export_onnx(model, metadata, fp32)
         if backend in OPENVINO_BACKENDS:
-            return Runner(backend, _openvino(backend, model, fp32, threads, calibration, spec, workdir))
+            return Runner(backend, _openvino(backend, model, fp32, threads, calibration_set, spec))
         if backend == "onnxruntime":
             return Runner(backend, _onnxruntime(fp32, threads))
         int8 = workdir / "model.int8.onnx"
         if not int8.exists():
-            crops = calibration.crops if isinstance(calibration, EvalSet) else calibration
-            quantize_onnx(fp32, int8, crops)
+            crops = calibration_set()
+            quantize_onnx(fp32, int8, crops.crops if isinstance(crops, EvalSet) else crops)
         return Runner(backend, _onnxruntime(int8, threads))
     if backend in CUDA_BACKENDS:
         if not torch.cuda.is_available():
