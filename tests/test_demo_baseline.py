@@ -39,3 +39,12 @@ def test_a_test_pose_moved_back_by_20_mm_costs_20_mm() -> None:
     test = _frames(5, OFFSETS + [0.0, 0.0, 20.0])  # joints 20 mm behind, centre prior where it was
     pred = mean_pose_baseline(train, test, SPEC)
     assert evaluate("nyu", pred, test.joints_uvd)["mean_error_mm"] == pytest.approx(20.0, abs=1e-6)
+
+
+def test_slowdown_note_compares_epochs_step_times() -> None:
+    from a2j.demo import slowdown
+
+    assert slowdown([1.3]) is None  # nothing to compare yet
+    assert slowdown([1.6, 1.3, 1.4]) is None  # the first epoch's warm-up and noise are no slowdown
+    assert slowdown([1.6, 1.25, 5.0]) == pytest.approx(4.0)  # 5.0 / 1.25: the test suite came
+    assert slowdown([2.0, 1.0, 1.9]) is None and slowdown([2.0, 1.0, 1.9], factor=1.5) == pytest.approx(1.9)

@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides"]
+__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides", "slowdown"]
 
 
 @dataclass
@@ -86,6 +87,51 @@ def _progress_callback():
                 self.bar.close()
 
     return WholeRunBar()
+
+
+def slowdown(seconds_per_step: Sequence[float], factor: float = 2.0) -> float | None:
+    """How many times slower the last epoch's steps were than the fastest epoch's, when that is at
+    least ``factor``; else None. ``seconds_per_step``: one mean per finished epoch.
+
+    The step time, not the load average, tells that other processes came: the demo's own threads
+    and loader keep the load near the core count even on an idle machine."""
+    if len(seconds_per_step) < 2:
+        return None
+    ratio = seconds_per_step[-1] / min(seconds_per_step)
+    return ratio if ratio >= factor else None
+
+
+def _slowdown_callback(threads: int):
+    """Says once, at an epoch's end, when steps became much slower than in the fastest epoch."""
+    from lightning.pytorch.callbacks import Callback
+    from tqdm.auto import tqdm
+
+    class SlowdownNote(Callback):
+        def __init__(self) -> None:
+            self.epochs: list[float] = []
+            self.busy, self.steps, self.t0, self.said = 0.0, 0, 0.0, False
+
+        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+            self.t0 = time.perf_counter()
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+            self.busy += time.perf_counter() - self.t0
+            self.steps += 1
+
+        def on_train_epoch_end(self, trainer, pl_module) -> None:
+            if self.steps:
+                self.epochs.append(self.busy / self.steps)
+            self.busy, self.steps = 0.0, 0
+            ratio = slowdown(self.epochs)
+            if ratio is not None and not self.said:
+                self.said = True
+                hint = (f"; with {threads} threads each step waits for the slowest one: on a busy machine "
+                        "--threads 1 is faster (same figure up to float rounding)") if threads > 1 else ""
+                tqdm.write(f"[a2j demo] note: epoch {len(self.epochs)}'s steps took {ratio:.1f}x as long as "
+                           f"the fastest epoch's ({self.epochs[-1]:.2f} vs {min(self.epochs):.2f} s): other "
+                           f"processes share the CPU{hint}")
+
+    return SlowdownNote()
 
 
 def mean_pose_baseline(train_reader: Any, test_reader: Any, spec: Any) -> np.ndarray:
@@ -233,7 +279,8 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     load = _load_average()
     # a load of about one is often the install that just ran before; more means other work now
     if s.threads > 1 and load is not None and load >= max(1.0, s.threads - 0.5):
-        # measured: 1.3 s per step alone, 5 s with the test suite running beside it (OpenMP barriers)
+        # measured: 1.3 s per step alone, 5 s with the test suite running beside it (OpenMP barriers);
+        # load that comes later is seen by the slowdown note instead
         _say(f"note: the CPU is busy (1-minute load average {load}); {s.threads} torch threads then wait for "
              "each other and training is several times slower: --threads 1 is faster on a busy machine")
     gen_seconds = _generate(s, root)
@@ -245,7 +292,8 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
          f"{s.batch_size}, Adam lr {s.lr:g} ({s.schedule} schedule), {config.trainer.precision}, "
          f"{s.threads} CPU threads (logs and checkpoints in {run_dir})")
     t_train = time.perf_counter()
-    result = train(config, log=_say, callbacks=(_progress_callback(),) if s.progress else ())
+    callbacks = (_slowdown_callback(s.threads), *((_progress_callback(),) if s.progress else ()))
+    result = train(config, log=_say, callbacks=callbacks)
     train_seconds_used = time.perf_counter() - t_train
     weights = result.exported.get("best") or result.exported.get("last")
     if weights is None:
