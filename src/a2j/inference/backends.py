@@ -39,12 +39,13 @@ OPENVINO_BACKENDS = ("openvino", "openvino-bf16", "openvino-int8", "openvino-int
 
 def available_cpu_backends() -> tuple[str, ...]:
     """The CPU backends this installation can run (OpenVINO ones when ``openvino`` and ``nncf`` import)."""
+    from a2j.inference.openvino import cpu_has_bf16, nncf_module
+
     try:
-        import nncf  # noqa: F401
+        nncf_module()
         import openvino  # noqa: F401
     except ImportError:
         return CPU_BACKENDS
-    from a2j.inference.openvino import cpu_has_bf16
 
     return CPU_BACKENDS + tuple(b for b in OPENVINO_BACKENDS if b != "openvino-bf16" or cpu_has_bf16())
 CUDA_BACKENDS = ("cuda", "cuda-fp16", "cuda-bf16", "cuda-graphs")

@@ -44,6 +44,19 @@ def _ov():
     return openvino
 
 
+def nncf_module():
+    """``import nncf``, quietened: its quantisation loads torch's C++-extension helpers, which warn
+    "No CUDA runtime is found" on every CPU-only machine, and it logs every layer it leaves in float
+    at INFO (a2j prints the outcome instead)."""
+    import logging
+
+    logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)
+    import nncf
+
+    logging.getLogger("nncf").setLevel(logging.WARNING)
+    return nncf
+
+
 def cpu_has_bf16() -> bool:
     """Whether OpenVINO's CPU plugin computes bfloat16 natively here (AVX-512 BF16 / AMX)."""
     ov = _ov()
@@ -147,7 +160,7 @@ def _decoding_scope(model: Any):
     """NNCF ignored scope: the decoding (softmax over anchors, weighted sums, anchor offsets), found
     as every node that is not a convolution and feeds no convolution. Residual additions of the
     trunk feed later convolutions and stay quantisable; the heads' output convolutions too."""
-    import nncf
+    nncf = nncf_module()
 
     ops = list(model.get_ordered_ops())  # topological order
     feeds_conv: dict[str, bool] = {}
@@ -172,13 +185,9 @@ def quantize_int8(model: Any, calibration: np.ndarray, *, accuracy_control: bool
     in mm of validation crops ``rows`` (crop coordinates when None); layers go back to float until the
     mean distance to ``reference`` is within ``max_drop_mm`` or ``max_iterations`` groups were tried.
     """
-    import logging
-
-    import nncf
+    nncf = nncf_module()
     from nncf.quantization.advanced_parameters import AdvancedAccuracyRestorerParameters
 
-    # NNCF logs every layer it leaves in float at INFO; a2j prints the outcome (log=) instead
-    logging.getLogger("nncf").setLevel(logging.WARNING)
     preset = nncf.QuantizationPreset.MIXED  # asymmetric activations: depth crops are not centred on 0
     first = lambda item: item[0]  # noqa: E731 - NNCF feeds the crop, the index stays for validation
     calib = nncf.Dataset([(calibration[i : i + 1].astype(np.float32), i) for i in range(len(calibration))], first)
