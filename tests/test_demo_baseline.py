@@ -48,3 +48,14 @@ def test_slowdown_note_compares_epochs_step_times() -> None:
     assert slowdown([1.6, 1.3, 1.4]) is None  # the first epoch's warm-up and noise are no slowdown
     assert slowdown([1.6, 1.25, 5.0]) == pytest.approx(4.0)  # 5.0 / 1.25: the test suite came
     assert slowdown([2.0, 1.0, 1.9]) is None and slowdown([2.0, 1.0, 1.9], factor=1.5) == pytest.approx(1.9)
+
+
+def test_busy_cores_from_two_proc_stat_readings() -> None:
+    from a2j.demo import busy_cores
+
+    #        user nice system idle iowait irq softirq steal (guest counters after these are ignored)
+    before = [100, 0, 50, 1000, 10, 0, 0, 0, 7, 0]
+    # 200 ticks passed: 60 user + 20 system + 10 steal busy, 100 idle + 10 iowait not
+    after = [160, 0, 70, 1100, 20, 0, 0, 10, 99, 0]
+    assert busy_cores(before, after, cpus=2) == pytest.approx(2 * 90 / 200)
+    assert busy_cores(before, before, cpus=2) == 0.0  # no time passed: nothing to tell

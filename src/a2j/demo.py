@@ -18,6 +18,7 @@ centre prior the network gets) and scored with the NYU protocol.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides", "slowdown"]
+__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides", "slowdown", "busy_cores"]
 
 
 @dataclass
@@ -276,13 +277,13 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     root, run_dir = out / "data", out / "run"
 
-    load = _load_average()
-    # a load of about one is often the install that just ran before; more means other work now
-    if s.threads > 1 and load is not None and load >= max(1.0, s.threads - 0.5):
+    in_use = _cores_in_use()
+    if s.threads > 1 and in_use is not None and in_use >= 0.5:
         # measured: 1.3 s per step alone, 5 s with the test suite running beside it (OpenMP barriers);
         # load that comes later is seen by the slowdown note instead
-        _say(f"note: the CPU is busy (1-minute load average {load}); {s.threads} torch threads then wait for "
-             "each other and training is several times slower: --threads 1 is faster on a busy machine")
+        _say(f"note: the CPU is busy (other processes use {in_use:.1f} of {os.cpu_count()} cores now); "
+             f"{s.threads} torch threads then wait for each other and training is several times slower: "
+             "--threads 1 is faster on a busy machine")
     gen_seconds = _generate(s, root)
 
     config = _train_config(s, root, run_dir)
@@ -346,9 +347,33 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     return metrics
 
 
-def _load_average() -> float | None:
-    import os
+def busy_cores(before: Sequence[int], after: Sequence[int], cpus: int) -> float:
+    """Cores in use between two readings of ``/proc/stat``'s aggregate ``cpu`` line (its first 8
+    counters: user nice system idle iowait irq softirq steal; time stolen by a hypervisor is busy)."""
+    delta = [b - a for a, b in zip(before[:8], after[:8], strict=True)]
+    total = sum(delta)
+    if total <= 0:
+        return 0.0
+    return cpus * (total - delta[3] - delta[4]) / total
 
+
+def _cores_in_use(seconds: float = 0.5) -> float | None:
+    """Cores other processes use now (this one sleeps while it measures), or None without ``/proc/stat``.
+    Not the load average: a 1-minute average still counts a job that ended seconds ago."""
+    def read() -> list[int]:
+        with open("/proc/stat") as f:
+            return [int(v) for v in f.readline().split()[1:9]]
+
+    try:
+        before = read()
+        time.sleep(seconds)
+        after = read()
+    except (OSError, ValueError):  # not Linux, or an unexpected format
+        return None
+    return busy_cores(before, after, os.cpu_count() or 1)
+
+
+def _load_average() -> float | None:
     try:
         return round(os.getloadavg()[0], 2)
     except (AttributeError, OSError):  # not on every platform
