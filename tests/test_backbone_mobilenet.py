@@ -25,6 +25,28 @@ def test_both_maps_at_stride_16(size):
     assert tuple(c4.shape) == (2, 960, size // 16, size // 16)
 
 
+@pytest.mark.parametrize("name", ["mobilenet_v3_large", "resnet18"])
+def test_running_statistics_catch_up_within_a_short_run(name):
+    # A2J's runs are short: after 200 training-mode passes over one batch, eval mode (running
+    # statistics) must give about what train mode (the batch's own statistics) gives. Measured on
+    # these inputs: momentum 0.1 leaves the maps 1-25 % apart (the unbiased running variance of
+    # 4x4 maps, amplified by near-constant channels of a random net); torchvision's MobileNetV3
+    # momentum of 0.01 leaves them 100 % apart (0.99**200 = 13 % of the initial statistics remain,
+    # against channel variances far below 1), ResNet-18 at 0.01 about 75 %.
+    torch.manual_seed(0)
+    trunk = build_trunk(name)
+    x = torch.randn(8, 3, 64, 64)  # a normalised depth crop is of this order
+    with torch.no_grad():
+        trunk.train()
+        for _ in range(200):
+            train_maps = trunk(x)
+        trunk.eval()
+        eval_maps = trunk(x)
+    for train_map, eval_map in zip(train_maps, eval_maps, strict=True):
+        relative = (eval_map - train_map).norm() / train_map.norm()
+        assert relative < 0.5, f"{name}: eval mode differs from train mode by {relative:.1%}"
+
+
 def test_split_reassembles_torchvision_features():
     torch.manual_seed(0)
     net = tvm.mobilenet_v3_large(weights=None, dilated=True).eval()

@@ -165,6 +165,14 @@ def build_trunk(name: str, weights: WeightsEnum | str | None = None) -> ResNetTr
     enum = resolve_weights(name, weights)
     if kind == "mobilenet_v3":
         net = builder(weights=None, dilated=True)
+        # torchvision builds these BatchNorms with momentum 0.01 (its long ImageNet recipe). A2J
+        # trains for a few hundred to a few thousand steps, and the huge activation variances of
+        # the first steps from scratch then linger in the running statistics (0.99**400 = 2 %):
+        # a demo-sized run scored at the mean-pose baseline in eval mode (54 mm) while the same
+        # weights with recomputed statistics scored 34 mm. 0.1 is what the ResNet trunks use.
+        for module in net.modules():
+            if isinstance(module, nn.BatchNorm2d):
+                module.momentum = 0.1
         if enum is not None:
             state = {k: v for k, v in _load_imagenet(enum).items() if not k.startswith("classifier.")}
             net.features.load_state_dict({k.removeprefix("features."): v for k, v in state.items()}, strict=True)
