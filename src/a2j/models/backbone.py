@@ -19,6 +19,7 @@ The split mirrors ResNet's layer3 / layer4:
 - regression trunk = ``features[13:17]``: the three dilated 160-channel blocks and the final 1×1 conv
   (960 channels, hardswish), like ResNet's dilated layer4; the offset / depth heads read it (C4 = 960).
   The classifier (avgpool, linear layers) is dropped. Depth is repeated to 3 channels as for ResNets.
+  Its BatchNorms get momentum 0.1, as the ResNets' (torchvision's 0.01 lags in A2J's short runs).
 
 ImageNet initialisation goes through torchvision's weights enums; when the download fails
 (offline machine) the error says which file to fetch and where to put it.
