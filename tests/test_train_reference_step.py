@@ -173,12 +173,13 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("preset", sorted(CASES))
-def test_one_authors_training_step_equals_the_reference(preset: str) -> None:
+@pytest.mark.parametrize(("preset", "channels_last"), [(p, False) for p in sorted(CASES)] + [("nyu", True)])
+def test_one_authors_training_step_equals_the_reference(preset: str, channels_last: bool) -> None:
     dataset, hand, depth_scaling, erase_scale, alpha, lam = CASES[preset]
     torch.manual_seed(0)
     rng = np.random.default_rng(1)
-    config = load_config(preset, ["model.backbone=resnet18", "model.pretrained=false", f"model.input_size={S}"])
+    config = load_config(preset, ["model.backbone=resnet18", "model.pretrained=false", f"model.input_size={S}",
+                                  f"trainer.channels_last={str(channels_last).lower()}"])
     spec = dataclasses.replace(get_spec(dataset), input_size=S)
     scene = _hand_scene(rng, spec) if hand else _body_scene(rng, spec)
     if hand:
@@ -227,6 +228,8 @@ def test_one_authors_training_step_equals_the_reference(preset: str) -> None:
     opt.step()
 
     assert terms["total"].dtype == torch.float64
+    # trainer.channels_last: the same step (the reference is laid out plainly), NHWC weights
+    assert module.model.backbone.conv1.weight.is_contiguous(memory_format=torch.channels_last) == channels_last
     assert math.isclose(float(terms["total"].detach()), float(ref_loss.detach()), rel_tol=1e-9)
     got = list(module.model.parameters())
     worst = max(float((g.detach() - w).abs().max()) for g, w in zip(got, want, strict=True))

@@ -76,15 +76,18 @@ def _eager(model: nn.Module, channels_last: bool = False,
     wrapper = wrapper.to(memory_format=fmt)
 
     def run(crops: np.ndarray) -> Outputs:
-        # with the thread count the other runtimes get, or a comparison would compare unlike things
+        # with the thread count the other runtimes get, or a comparison would compare unlike things;
+        # the caller's count is restored, and nothing is set when the two agree (the benchmark's case)
         before = torch.get_num_threads()
-        if threads:
+        switch = bool(threads) and threads != before
+        if switch:
             torch.set_num_threads(threads)
         try:
             with torch.inference_mode():
                 joints, weights = wrapper(torch.from_numpy(crops).contiguous(memory_format=fmt))
         finally:
-            torch.set_num_threads(before)
+            if switch:
+                torch.set_num_threads(before)
         return joints.numpy(), weights.numpy()
 
     return run
@@ -162,6 +165,11 @@ def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable
     return run
 
 
+def _crops_of(frames: EvalSet | np.ndarray) -> np.ndarray:
+    """The crops (N, 1, S, S) of labelled frames, or the crops themselves."""
+    return frames.crops if isinstance(frames, EvalSet) else frames
+
+
 def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None,
               calibration: Callable[[], EvalSet | np.ndarray],
               spec: DatasetSpec | None) -> Callable[[np.ndarray], Outputs]:
@@ -174,7 +182,7 @@ def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None,
     if backend in ("openvino", "openvino-bf16"):
         return OpenVINORunner(ir, precision="bf16" if backend == "openvino-bf16" else "f32", threads=threads)
     frames = calibration()  # rendered only for the int8 backends
-    crops = frames.crops if isinstance(frames, EvalSet) else frames
+    crops = _crops_of(frames)
     if backend == "openvino-int8":
         return OpenVINORunner(quantize_int8(ir, crops), threads=threads)
     if not isinstance(frames, EvalSet) or spec is None:
@@ -222,8 +230,7 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
             return Runner(backend, _onnxruntime(fp32, threads))
         int8 = workdir / "model.int8.onnx"
         if not int8.exists():
-            crops = calibration_set()
-            quantize_onnx(fp32, int8, crops.crops if isinstance(crops, EvalSet) else crops)
+            quantize_onnx(fp32, int8, _crops_of(calibration_set()))
         return Runner(backend, _onnxruntime(int8, threads))
     if backend in CUDA_BACKENDS:
         if not torch.cuda.is_available():

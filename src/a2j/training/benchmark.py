@@ -1,11 +1,13 @@
-"""Training throughput on the CPU: what bfloat16 autocast and the frame cache buy (``a2j demo``'s settings).
+"""Training throughput on the CPU: what the frame cache, channels-last and bf16 autocast buy (the demo's settings).
 
     python -m a2j.training.benchmark [--frames 256] [--steps 24] [--input-size 96] [--batch-size 32]
 
 Renders a small synthetic NYU-layout set once, then runs real ``a2j train`` steps (Lightning,
 data loader with one worker, augmentation, validation off) for each setting in turn and prints
 the training samples/s measured between the end of step 4 and the last step; the baseline is
-float32 without the cache, in the same run. Prints a JSON line per setting with ``--json``.
+float32 without the cache, in the same run. The bf16 rows run only where the CPU computes bfloat16
+natively (AVX-512 BF16 / AMX; elsewhere oneDNN emulates it, several times slower than float32).
+Prints a JSON line per setting with ``--json``.
 """
 
 from __future__ import annotations
@@ -18,15 +20,18 @@ from pathlib import Path
 
 __all__ = ["measure", "main"]
 
+# name: (precision, frame cache, channels-last)
 SETTINGS = {
-    "float32, no cache (baseline)": ("32-true", False),
-    "bf16-mixed, no cache": ("bf16-mixed", False),
-    "bf16-mixed + frame cache": ("bf16-mixed", True),
+    "float32, no cache (baseline)": ("32-true", False, False),
+    "float32 + frame cache": ("32-true", True, False),
+    "float32 + cache + channels-last": ("32-true", True, True),
+    "bf16-mixed + frame cache": ("bf16-mixed", True, False),
+    "bf16-mixed + cache + channels-last": ("bf16-mixed", True, True),
 }
 
 
 def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: int, input_size: int,
-            batch_size: int, threads: int) -> float:
+            batch_size: int, threads: int, channels_last: bool = False) -> float:
     """Training samples/s of ``steps`` steps (the first 4 are warm-up)."""
     import torch
     from lightning.pytorch.callbacks import Callback
@@ -47,6 +52,7 @@ def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: in
         f"data.root={root}", f"model.input_size={input_size}", f"data.batch_size={batch_size}", "data.num_workers=1",
         f"data.cache_frames={str(cache).lower()}", "data.val_fraction=0", "model.pretrained=false",
         f"trainer.run_dir={run_dir}", "trainer.accelerator=cpu", "trainer.devices=1", f"trainer.precision={precision}",
+        f"trainer.channels_last={str(channels_last).lower()}",
         f"trainer.max_steps={steps}", "trainer.progress_bar=false", "trainer.tensorboard=false", "trainer.export=false",
         "trainer.checkpoint_every_n_steps=0", "optim.epochs=1000",
     ])
@@ -65,21 +71,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     from a2j.data.synth import write_dataset
+    from a2j.demo import cpu_precision
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "data"
         write_dataset("nyu", root, frames=args.frames, split="train", progress=False)
+        native_bf16 = cpu_precision("auto") == "bf16-mixed"
         rates = {}
-        for i, (name, (precision, cache)) in enumerate(SETTINGS.items()):
+        for i, (name, (precision, cache, channels_last)) in enumerate(SETTINGS.items()):
+            if precision.startswith("bf16") and not native_bf16:
+                continue
             rates[name] = measure(root, Path(tmp) / f"run{i}", precision=precision, cache=cache, steps=args.steps,
-                                  input_size=args.input_size, batch_size=args.batch_size, threads=args.threads)
+                                  input_size=args.input_size, batch_size=args.batch_size, threads=args.threads,
+                                  channels_last=channels_last)
         base = rates["float32, no cache (baseline)"]
         print(f"A2J ResNet-18 training at {args.input_size}x{args.input_size}, batch {args.batch_size}, "
               f"{args.threads} threads + 1 loader worker, synthetic NYU frames (640x480 PNG)")
         for name, rate in rates.items():
-            print(f"  {name:<30} {rate:7.1f} samples/s   {rate / base:4.2f}x")
+            print(f"  {name:<36} {rate:7.1f} samples/s   {rate / base:4.2f}x")
             if args.json:
                 print(json.dumps({"setting": name, "samples_per_s": rate, "speedup": rate / base}))
+        if not native_bf16:
+            print("  (no bf16 rows: this CPU has no native bfloat16, AVX-512 BF16 or AMX)")
     return 0
 
 

@@ -99,6 +99,9 @@ class A2JModule(L.LightningModule):
         self.cfg = config if isinstance(config, TrainConfig) else TrainConfig.from_dict(config)
         self.spec = spec
         self.model = build_model(self.cfg, spec)
+        # the parameters (and Adam's state, made like them) keep this layout, checkpoints too
+        self._layout = torch.channels_last if self.cfg.trainer.channels_last else torch.contiguous_format
+        self.model.to(memory_format=self._layout)
         lc = self.cfg.loss
         self.criterion = A2JLoss(lc.variant, surrounding=lc.surrounding, alpha=lc.alpha, lam=lc.lam,
                                  tau1=lc.tau1, tau2=lc.tau2)
@@ -134,7 +137,7 @@ class A2JModule(L.LightningModule):
 
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The loss terms of one batch (``A2JLoss`` with the batch's ``valid`` mask)."""
-        out = self.model(batch["image"])
+        out = self.model(batch["image"].contiguous(memory_format=self._layout))
         return self.criterion(out, batch["target"], self.model.anchors, mask=batch.get("valid"))
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
@@ -186,7 +189,7 @@ class A2JModule(L.LightningModule):
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         from a2j.data.crop import crop_to_image
 
-        out = self.model(batch["image"])
+        out = self.model(batch["image"].contiguous(memory_format=self._layout))
         pred = crop_to_image(out.joints.float(), batch["crop"].float(), size=self.spec.input_size)
         valid = batch.get("valid", torch.ones(pred.shape[:2], dtype=torch.bool, device=pred.device))
         self._val.append((batch["index"].detach(), pred.detach(), batch["joints_uvd"].detach().float(), valid))
