@@ -59,3 +59,18 @@ def test_busy_cores_from_two_proc_stat_readings() -> None:
     after = [160, 0, 70, 1100, 20, 0, 0, 10, 99, 0]
     assert busy_cores(before, after, cpus=2) == pytest.approx(2 * 90 / 200)
     assert busy_cores(before, before, cpus=2) == 0.0  # no time passed: nothing to tell
+
+
+def test_cpu_counters_sum_the_cores_this_process_may_use() -> None:
+    from a2j.demo import busy_cores, cpu_counters
+
+    stat = ("cpu  300 0 30 900 0 0 0 0 0 0\n"
+            "cpu0 100 0 10 300 0 0 0 0 0 0\n"
+            "cpu1 120 0 10 270 0 0 0 0 0 0\n"
+            "cpu2 80 0 10 330 0 0 0 0 0 0\n"
+            "intr 12345 1 2\nctxt 999\n")
+    assert cpu_counters(stat) == [300, 0, 30, 900, 0, 0, 0, 0]
+    assert cpu_counters(stat, {0, 2}) == [180, 0, 20, 630, 0, 0, 0, 0]  # cpu1 is outside the core set
+    later = stat.replace("cpu1 120 0 10 270", "cpu1 220 0 10 270")  # only core 1 got busy
+    assert busy_cores(cpu_counters(stat, {0, 2}), cpu_counters(later, {0, 2}), cpus=2) == 0.0
+    assert busy_cores(cpu_counters(stat, {1}), cpu_counters(later, {1}), cpus=1) == pytest.approx(1.0)

@@ -18,12 +18,12 @@ from a2j.evaluation.predictions import read_uvd_txt
 def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames", "12", "--test-frames", "3", "--epochs", "1",
-                 "--input-size", "64", "--batch-size", "4", "--no-progress"]) == 0
+                 "--input-size", "64", "--batch-size", "4", "--lr", "5e-4", "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "[a2j demo] 1/5" in printed and "[a2j demo] 5/5" in printed
 
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["test_frames"] == 3
+    assert metrics["test_frames"] == 3 and metrics["settings"]["lr"] == 5e-4
     assert metrics["mean_error_mm"] > 0 and metrics["baseline_mean_error_mm"] > 0
     assert metrics["improvement_factor"] == pytest.approx(
         metrics["baseline_mean_error_mm"] / metrics["mean_error_mm"])
@@ -63,3 +63,10 @@ def test_demo_same_seed_same_figure(tmp_path) -> None:
         assert metrics["epochs"] == 2 and metrics["steps"] > 0
         figures.append((metrics["steps"], metrics["mean_error_mm"], metrics["per_joint_error_mm"]))
     assert figures[0] == figures[1]
+
+
+def test_demo_refuses_a_learning_rate_that_is_not_positive(tmp_path, capsys) -> None:
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--lr", "0", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lr > 0" in err[0]
+    assert not (tmp_path / "demo").exists()  # refused before anything was rendered or made

@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides", "slowdown", "busy_cores"]
+__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides", "slowdown", "busy_cores",
+           "cpu_counters"]
 
 
 @dataclass
@@ -269,8 +270,8 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     from a2j.inference.split import predict_split, write_predictions
     from a2j.training.run import train
 
-    if s.frames < 10 or s.test_frames < 1 or s.epochs < 1 or s.threads < 1:
-        raise ValueError("demo: frames must be >= 10, test frames, epochs and threads >= 1")
+    if s.frames < 10 or s.test_frames < 1 or s.epochs < 1 or s.threads < 1 or not s.lr > 0:
+        raise ValueError("demo: frames must be >= 10, test frames, epochs and threads >= 1, lr > 0")
     t_start = time.perf_counter()
     torch.set_num_threads(s.threads)
     out = Path(s.out)
@@ -357,12 +358,33 @@ def busy_cores(before: Sequence[int], after: Sequence[int], cpus: int) -> float:
     return cpus * (total - delta[3] - delta[4]) / total
 
 
+def cpu_counters(proc_stat: str, cpus: set[int] | None = None) -> list[int]:
+    """The 8 counters of ``/proc/stat`` text summed over the per-core lines ``cpuN`` of ``cpus`` (the
+    cores this process may run on), or its aggregate ``cpu`` line when ``cpus`` is None."""
+    total = [0] * 8
+    for line in proc_stat.splitlines():
+        name, *values = line.split()
+        if not name.startswith("cpu"):
+            continue
+        core = name[3:]
+        if (cpus is None and core == "") or (cpus is not None and core.isdigit() and int(core) in cpus):
+            total = [t + int(v) for t, v in zip(total, values[:8], strict=True)]
+    return total
+
+
 def _cores_in_use(seconds: float = 0.5) -> float | None:
-    """Cores other processes use now (this one sleeps while it measures), or None without ``/proc/stat``.
-    Not the load average: a 1-minute average still counts a job that ended seconds ago."""
+    """Cores other processes use now on the cores this one may run on (its CPU affinity: a
+    container's or taskset's cores, not the host's), or None without ``/proc/stat``. This process
+    sleeps while it measures. Not the load average: a 1-minute average still counts a job that
+    ended seconds ago. A CPU quota without a core set is not seen (the note is advice only)."""
+    try:
+        cpus: set[int] | None = set(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on every platform
+        cpus = None
+
     def read() -> list[int]:
         with open("/proc/stat") as f:
-            return [int(v) for v in f.readline().split()[1:9]]
+            return cpu_counters(f.read(), cpus)
 
     try:
         before = read()
@@ -370,7 +392,7 @@ def _cores_in_use(seconds: float = 0.5) -> float | None:
         after = read()
     except (OSError, ValueError):  # not Linux, or an unexpected format
         return None
-    return busy_cores(before, after, os.cpu_count() or 1)
+    return busy_cores(before, after, len(cpus) if cpus else os.cpu_count() or 1)
 
 
 def _load_average() -> float | None:

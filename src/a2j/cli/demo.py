@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--schedule", choices=("cosine", "step"), default=d.schedule,
                         help=f"learning rate: cosine to 0 over the run, or one x0.1 step at 80%% of it "
                              f"(default {d.schedule})")
+    parser.add_argument("--lr", type=float, default=d.lr,
+                        help=f"Adam's learning rate at the start (default {d.lr:g}); it falls on the schedule")
     parser.add_argument("--threads", type=int, default=d.threads,
                         help=f"CPU threads (default {d.threads}; 1 is faster on a machine busy with other "
                              "work); the same seed and threads give the same figure")
@@ -41,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
 
     settings = DemoSettings(
         out=Path(args.out), frames=args.frames, test_frames=args.test_frames, epochs=args.epochs,
-        input_size=args.input_size, batch_size=args.batch_size, schedule=args.schedule, threads=args.threads,
+        input_size=args.input_size, batch_size=args.batch_size, schedule=args.schedule, lr=args.lr,
+        threads=args.threads,
         backbone=args.backbone,
         precision=args.precision, seed=args.seed, progress=not args.no_progress,
     )
