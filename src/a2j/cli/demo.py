@@ -44,9 +44,8 @@ def run(args: argparse.Namespace) -> int:
     settings = DemoSettings(
         out=Path(args.out), frames=args.frames, test_frames=args.test_frames, epochs=args.epochs,
         input_size=args.input_size, batch_size=args.batch_size, schedule=args.schedule, lr=args.lr,
-        threads=args.threads,
-        backbone=args.backbone,
-        precision=args.precision, seed=args.seed, progress=not args.no_progress,
+        threads=args.threads, backbone=args.backbone, precision=args.precision, seed=args.seed,
+        progress=not args.no_progress,
     )
     run_demo(settings)
     return 0
