@@ -74,3 +74,16 @@ def test_cpu_counters_sum_the_cores_this_process_may_use() -> None:
     later = stat.replace("cpu1 120 0 10 270", "cpu1 220 0 10 270")  # only core 1 got busy
     assert busy_cores(cpu_counters(stat, {0, 2}), cpu_counters(later, {0, 2}), cpus=2) == 0.0
     assert busy_cores(cpu_counters(stat, {1}), cpu_counters(later, {1}), cpus=1) == pytest.approx(1.0)
+
+
+def test_demo_alpha_keeps_the_papers_weight_per_millimetre() -> None:
+    from a2j.demo import DemoSettings, demo_alpha, demo_overrides
+
+    # The paper: alpha = 0.5 per pixel of a 176-px hand crop; a 64-px crop's pixel is 176/64 = 2.75x wider.
+    assert demo_alpha(176) == pytest.approx(0.5)
+    assert demo_alpha(64) == pytest.approx(1.375)
+    assert demo_alpha(88) == pytest.approx(1.0)
+    from pathlib import Path
+
+    overrides = demo_overrides(DemoSettings(input_size=64), Path("data"), Path("run"), "32-true")
+    assert overrides["loss.alpha"] == pytest.approx(1.375)

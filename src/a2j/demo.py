@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides", "slowdown", "busy_cores",
-           "cpu_counters"]
+__all__ = ["DemoSettings", "run_demo", "mean_pose_baseline", "demo_overrides", "demo_alpha", "slowdown",
+           "busy_cores", "cpu_counters"]
 
 
 @dataclass
@@ -192,6 +192,19 @@ def cpu_precision(choice: str = "auto") -> str:
     return "bf16-mixed" if native else "32-true"
 
 
+def demo_alpha(input_size: int, dataset: str = "nyu") -> float:
+    """The in-plane loss factor α for a crop of ``input_size`` pixels: the paper's α = 0.5 per crop
+    pixel at the dataset's own crop (176² for hands) scaled by the pixel's size, so that a millimetre
+    of in-plane error weighs what it weighs in the paper against a millimetre of depth error.
+
+    Kept at 0.5 per pixel, a 64² crop (3.4 mm pixels on NYU, against 1.25 mm at 176²) weighs the
+    in-plane error 2.75x less per mm: measured at 5 demo epochs, 28.76 mm with 0.5 against 27.28 mm
+    with 1.375; the in-plane error is most of the demo's (fingertips)."""
+    from a2j.data.specs import get_spec
+
+    return 0.5 * get_spec(dataset).input_size / input_size
+
+
 def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> dict[str, Any]:
     """The demo's training configuration: the ``synth-hand`` preset with these dotted overrides
     (the one place that names training-config keys)."""
@@ -199,6 +212,7 @@ def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -
         raise ValueError(f"demo: schedule must be cosine or step, got {s.schedule!r}")
     decay = max(1, int(round(s.decay_at * s.epochs)))  # step: one decay late in the run
     return {
+        "loss.alpha": demo_alpha(s.input_size),
         "data.root": root, "model.input_size": s.input_size, "data.batch_size": s.batch_size,
         # one loader worker: its seeded draws make the augmentation, hence the figure, reproducible
         "data.num_workers": 1, "data.cache_frames": True, "data.val_fraction": 0.1, "data.val_seed": s.seed,
@@ -291,7 +305,8 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a fresh run each time; the data are reused
     _say(f"2/5 training: A2J {s.backbone} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
-         f"{s.batch_size}, Adam lr {s.lr:g} ({s.schedule} schedule), {config.trainer.precision}, "
+         f"{s.batch_size}, Adam lr {s.lr:g} ({s.schedule} schedule), in-plane loss factor {config.loss.alpha:.4g}, "
+         f"{config.trainer.precision}, "
          f"{s.threads} CPU threads (logs and checkpoints in {run_dir})")
     t_train = time.perf_counter()
     callbacks = (_slowdown_callback(s.threads), *((_progress_callback(),) if s.progress else ()))
