@@ -249,3 +249,18 @@ def test_validation_split_is_deterministic_and_disjoint() -> None:
     assert len(split_indices(5, 0.0, 0)[1]) == 0
     with pytest.raises(ValueError, match="val_fraction"):
         split_indices(5, 1.0, 0)
+
+
+def test_python_values_as_overrides_load_back() -> None:
+    from pathlib import Path
+
+    from a2j.training.config import as_overrides
+
+    values = {"data.root": Path("/data/synth"), "data.cache_frames": True, "trainer.tensorboard": False,
+              "optim.lr": 1e-3, "loss.alpha": 1.375, "data.batch_size": 16}
+    text = as_overrides(values)
+    assert text[1:3] == ["data.cache_frames=true", "trainer.tensorboard=false"]
+    config = load_config("synth-hand", text)
+    assert config.data.root == "/data/synth" and config.data.cache_frames is True
+    assert config.trainer.tensorboard is False and config.data.batch_size == 16
+    assert (config.optim.lr, config.loss.alpha) == (1e-3, 1.375)

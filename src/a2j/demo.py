@@ -176,22 +176,6 @@ def _generate(s: DemoSettings, root: Path) -> float:
     return time.perf_counter() - start
 
 
-def cpu_precision(choice: str = "auto") -> str:
-    """The Lightning precision for CPU training: ``auto`` picks bf16-mixed where the CPU computes
-    bfloat16 natively (AVX-512 BF16 or AMX), else 32-true. oneDNN also "supports" bf16 on plain
-    AVX-512 by emulation, which trains 2.5x slower than float32 (measured on an AVX-512 Xeon
-    without BF16), so that support is not enough."""
-    import torch
-
-    if choice != "auto":
-        return choice
-    try:
-        native = bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
-    except (AttributeError, RuntimeError):  # private helpers: absent in other torch versions
-        native = False
-    return "bf16-mixed" if native else "32-true"
-
-
 def demo_alpha(input_size: int, dataset: str = "nyu") -> float:
     """The in-plane loss factor α for a crop of ``input_size`` pixels: the paper's α = 0.5 per crop
     pixel at the dataset's own crop (176² for hands) scaled by the pixel's size, so that a millimetre
@@ -226,13 +210,10 @@ def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -
 
 
 def _train_config(s: DemoSettings, root: Path, run_dir: Path):
-    from a2j.training.config import load_config
+    from a2j.training.config import as_overrides, load_config
+    from a2j.training.run import cpu_precision
 
-    def text(v: Any) -> str:
-        return str(v).lower() if isinstance(v, bool) else str(v)
-
-    overrides = demo_overrides(s, root, run_dir, cpu_precision(s.precision))
-    return load_config("synth-hand", [f"{k}={text(v)}" for k, v in overrides.items()])
+    return load_config("synth-hand", as_overrides(demo_overrides(s, root, run_dir, cpu_precision(s.precision))))
 
 
 def _figures(out: Path, spec: Any, results: dict[str, dict], preds: Any, test_reader: Any, n_show: int) -> None:

@@ -36,7 +36,7 @@ def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: in
     import torch
     from lightning.pytorch.callbacks import Callback
 
-    from a2j.training.config import load_config
+    from a2j.training.config import as_overrides, load_config
     from a2j.training.run import train
 
     class Clock(Callback):
@@ -48,14 +48,14 @@ def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: in
 
     torch.set_num_threads(threads)
     clock = Clock()
-    config = load_config("synth-hand", [
-        f"data.root={root}", f"model.input_size={input_size}", f"data.batch_size={batch_size}", "data.num_workers=1",
-        f"data.cache_frames={str(cache).lower()}", "data.val_fraction=0", "model.pretrained=false",
-        f"trainer.run_dir={run_dir}", "trainer.accelerator=cpu", "trainer.devices=1", f"trainer.precision={precision}",
-        f"trainer.channels_last={str(channels_last).lower()}",
-        f"trainer.max_steps={steps}", "trainer.progress_bar=false", "trainer.tensorboard=false", "trainer.export=false",
-        "trainer.checkpoint_every_n_steps=0", "optim.epochs=1000",
-    ])
+    config = load_config("synth-hand", as_overrides({
+        "data.root": root, "model.input_size": input_size, "data.batch_size": batch_size, "data.num_workers": 1,
+        "data.cache_frames": cache, "data.val_fraction": 0, "model.pretrained": False,
+        "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.precision": precision,
+        "trainer.channels_last": channels_last, "trainer.max_steps": steps, "trainer.progress_bar": False,
+        "trainer.tensorboard": False, "trainer.export": False, "trainer.checkpoint_every_n_steps": 0,
+        "optim.epochs": 1000,
+    }))
     train(config, callbacks=(clock,), log=lambda *_: None)
     warm = 4
     return (len(clock.times) - 1 - warm) * batch_size / (clock.times[-1] - clock.times[warm])
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     from a2j.data.synth import write_dataset
-    from a2j.demo import cpu_precision
+    from a2j.training.run import cpu_precision
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "data"

@@ -28,7 +28,7 @@ from a2j.models.config import A2JConfig
 
 __all__ = [
     "DataConfig", "AugmentConfig", "LossConfig", "OptimConfig", "TrainerConfig", "TrainConfig",
-    "load_config", "apply_overrides", "parse_override", "lr_factor",
+    "load_config", "apply_overrides", "parse_override", "as_overrides", "lr_factor",
 ]
 
 # allow_inf_nan=False: "inf" or "nan" for a number is refused by name (inf minutes, an inf loss weight ...)
@@ -407,3 +407,9 @@ def parse_override(item: str) -> tuple[str, str]:
     if not key or any(not p for p in key.split(".")):
         raise ValueError(f"override {item!r}: empty key")
     return key, value.strip()
+
+
+def as_overrides(values: dict[str, Any]) -> list[str]:
+    """``{"optim.lr": 1e-3, "data.cache_frames": True}`` -> ``["optim.lr=0.001", "data.cache_frames=true"]``:
+    Python values as the ``key=value`` text ``load_config`` reads (booleans as YAML's true/false)."""
+    return [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in values.items()]

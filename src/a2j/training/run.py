@@ -41,8 +41,22 @@ from a2j.training.module import A2JModule, checkpoint_metadata
 
 __all__ = [
     "AtomicCheckpointIO", "LastCheckpoint", "Throughput", "TrainResult", "build_trainer", "train",
-    "last_checkpoint_path",
+    "last_checkpoint_path", "cpu_precision",
 ]
+
+
+def cpu_precision(choice: str = "auto") -> str:
+    """The Lightning precision for CPU training: ``auto`` picks bf16-mixed where the CPU computes
+    bfloat16 natively (AVX-512 BF16 or AMX), else 32-true. oneDNN also "supports" bf16 on plain
+    AVX-512 by emulation, which trains 2.5x slower than float32 (measured on an AVX-512 Xeon
+    without BF16), so that support is not enough."""
+    if choice != "auto":
+        return choice
+    try:
+        native = bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    except (AttributeError, RuntimeError):  # private helpers: absent in other torch versions
+        native = False
+    return "bf16-mixed" if native else "32-true"
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
