@@ -185,8 +185,9 @@ def demo_alpha(input_size: int, dataset: str = "nyu") -> float:
     in-plane error 2.75x less per mm: measured at 5 demo epochs, 28.76 mm with 0.5 against 27.28 mm
     with 1.375; the in-plane error is most of the demo's (fingertips)."""
     from a2j.data.specs import get_spec
+    from a2j.training.config import LossConfig
 
-    return 0.5 * get_spec(dataset).input_size / input_size
+    return LossConfig().alpha * get_spec(dataset).input_size / input_size  # LossConfig: the paper's 0.5
 
 
 def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> dict[str, Any]:
@@ -287,8 +288,7 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
         shutil.rmtree(run_dir)  # a fresh run each time; the data are reused
     _say(f"2/5 training: A2J {s.backbone} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
          f"{s.batch_size}, Adam lr {s.lr:g} ({s.schedule} schedule), in-plane loss factor {config.loss.alpha:.4g}, "
-         f"{config.trainer.precision}, "
-         f"{s.threads} CPU threads (logs and checkpoints in {run_dir})")
+         f"{config.trainer.precision}, {s.threads} CPU threads (logs and checkpoints in {run_dir})")
     t_train = time.perf_counter()
     callbacks = (_slowdown_callback(s.threads), *((_progress_callback(),) if s.progress else ()))
     result = train(config, log=_say, callbacks=callbacks)
