@@ -51,6 +51,9 @@ class DemoSettings:
     # float rounding, which differs with the thread count).
     threads: int = 2
     backbone: str = "resnet18"
+    # True: the trunk starts from torchvision's ImageNet weights, as in the paper (downloaded once into
+    # torch's hub cache, 45 MB for R-18). False: from scratch, so the demo needs no download.
+    pretrained: bool = False
     # "auto": bfloat16 autocast where the CPU computes it natively (AVX-512 BF16 / AMX), else float32.
     precision: str = "auto"
     seed: int = 0
@@ -201,7 +204,7 @@ def demo_overrides(s: DemoSettings, root: Path, run_dir: Path, precision: str) -
         "data.root": root, "model.input_size": s.input_size, "data.batch_size": s.batch_size,
         # one loader worker: its seeded draws make the augmentation, hence the figure, reproducible
         "data.num_workers": 1, "data.cache_frames": True, "data.val_fraction": 0.1, "data.val_seed": s.seed,
-        "model.backbone": s.backbone, "model.pretrained": False,
+        "model.backbone": s.backbone, "model.pretrained": s.pretrained,
         "optim.lr": s.lr, "optim.epochs": s.epochs, "optim.decay_schedule": s.schedule,
         "optim.decay_every": decay, "optim.decay_factor": 0.1,
         "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.seed": s.seed,
@@ -281,12 +284,18 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
         _say(f"note: the CPU is busy (other processes use {in_use:.1f} of {os.cpu_count()} cores now); "
              f"{s.threads} torch threads then wait for each other and training is several times slower: "
              "--threads 1 is faster on a busy machine")
+    if s.pretrained:
+        # Fetch the ImageNet weights before rendering, so that an offline machine fails in seconds.
+        from a2j.models.backbone import build_trunk
+
+        build_trunk(s.backbone, "imagenet")
     gen_seconds = _generate(s, root)
 
     config = _train_config(s, root, run_dir)
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a fresh run each time; the data are reused
-    _say(f"2/5 training: A2J {s.backbone} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
+    trunk = f"{s.backbone} (ImageNet-initialised)" if s.pretrained else s.backbone
+    _say(f"2/5 training: A2J {trunk} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
          f"{s.batch_size}, Adam lr {s.lr:g} ({s.schedule} schedule), in-plane loss factor {config.loss.alpha:.4g}, "
          f"{config.trainer.precision}, {s.threads} CPU threads (logs and checkpoints in {run_dir})")
     t_train = time.perf_counter()

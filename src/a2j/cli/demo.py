@@ -21,6 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input-size", type=int, default=d.input_size,
                         help=f"crop side in pixels, a multiple of 16 (default {d.input_size}; the paper: 176)")
     parser.add_argument("--backbone", default=d.backbone, help=f"trunk (default {d.backbone})")
+    parser.add_argument("--pretrained", action="store_true",
+                        help="start the trunk from torchvision's ImageNet weights, as the paper does "
+                             "(downloaded once; default: from scratch, nothing to download)")
     parser.add_argument("--batch-size", type=int, default=d.batch_size)
     parser.add_argument("--schedule", choices=("cosine", "step"), default=d.schedule,
                         help=f"learning rate: cosine to 0 over the run, or one x0.1 step at 80%% of it "
@@ -44,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     settings = DemoSettings(
         out=Path(args.out), frames=args.frames, test_frames=args.test_frames, epochs=args.epochs,
         input_size=args.input_size, batch_size=args.batch_size, schedule=args.schedule, lr=args.lr,
-        threads=args.threads, backbone=args.backbone, precision=args.precision, seed=args.seed,
+        threads=args.threads, backbone=args.backbone, pretrained=args.pretrained, precision=args.precision,
+        seed=args.seed,
         progress=not args.no_progress,
     )
     run_demo(settings)
