@@ -91,7 +91,7 @@ def test_demo_pretrained_offline_fails_in_one_line_before_rendering(tmp_path, mo
     assert not (out / "data").exists()  # failed before minutes of rendering
 
 
-def test_demo_pretrained_trains_from_the_imagenet_file(tmp_path, monkeypatch) -> None:
+def test_demo_pretrained_builds_its_trunk_from_the_imagenet_file(tmp_path, monkeypatch) -> None:
     import torch
     import torchvision
 
