@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from _files import flip_tensor_byte
 from _train_data import tiny_overrides, write_hand_dataset
 from a2j.cli import main
 
@@ -120,7 +121,8 @@ def test_missing_data_and_prior_files(tmp_path, capsys) -> None:
     (b"\x80\x02garbage that is no pickle", "is not a readable training checkpoint"),
     (b"PK\x03\x04 truncated zip", "is not a readable training checkpoint"),
     ("torch-dict", "is not an a2j training checkpoint"),
-], ids=["empty", "garbage", "truncated-zip", "not-lightning"])
+    ("flipped", "fails its CRC-32 check"),
+], ids=["empty", "garbage", "truncated-zip", "not-lightning", "changed-byte"])
 def test_resume_from_a_broken_last_ckpt(tiny, tmp_path, capsys, content, must) -> None:
     root, done = tiny
     run = tmp_path / "run"
@@ -128,6 +130,8 @@ def test_resume_from_a_broken_last_ckpt(tiny, tmp_path, capsys, content, must) -
     last = run / "checkpoints" / "last.ckpt"
     if content == "torch-dict":
         torch.save({"weights": torch.zeros(2)}, last)
+    elif content == "flipped":  # one byte of a stored tensor: torch.load alone would resume from it
+        flip_tensor_byte(last, last)
     else:
         last.write_bytes(content)
     before = _snapshot(run)

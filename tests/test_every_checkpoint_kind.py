@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from _files import flip_tensor_byte
 from _train_data import write_hand_dataset
 from a2j.checkpoint import file_kind, metadata_for, save_checkpoint
 from a2j.cli import main
@@ -44,6 +45,36 @@ def test_file_kinds_by_content(files) -> None:
         renamed = path.with_name(f"renamed_{kind}.bin")  # the suffix plays no part
         renamed.write_bytes(path.read_bytes())
         assert file_kind(renamed) == kind
+
+
+def test_zip_of_unknown_version_is_refused_naming_the_file(files, tmp_path, capsys) -> None:
+    # Found by flipping bytes of an exported .pt: a central-directory entry whose "version needed to
+    # extract" (offset 6 of the entry, after the 4-byte signature and "version made by") reads 189 makes
+    # zipfile raise NotImplementedError("zip file version 18.9"), which used to escape as a traceback.
+    raw = bytearray(files["kinds"]["torchscript"].read_bytes())
+    entry = raw.rfind(b"PK\x01\x02")
+    assert entry > 0
+    raw[entry + 6] = 189
+    bad = tmp_path / "bent.pt"
+    bad.write_bytes(raw)
+    assert file_kind(bad) == "unknown"
+    capsys.readouterr()
+    assert main(["predict", str(bad), str(files["data"] / "depth"), "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bent.pt" in err[0], err
+
+
+@pytest.mark.parametrize("kind", ["torchscript", "torch"])
+def test_changed_tensor_byte_is_refused_by_the_zip_checksum(files, tmp_path, capsys, kind) -> None:
+    # torch's own reader skips the CRC-32 of each member: without the check this file loads and runs
+    # with one weight changed.
+    bad = tmp_path / f"flipped_{kind}.bin"
+    flip_tensor_byte(files["kinds"][kind], bad)
+    assert file_kind(bad) == kind  # the archive's structure is intact
+    capsys.readouterr()
+    assert main(["predict", str(bad), str(files["data"] / "depth"), "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and bad.name in err[0] and "CRC-32" in err[0], err
 
 
 def test_test_and_predict_agree_across_kinds(files) -> None:

@@ -354,7 +354,8 @@ def file_kind(path: str | Path) -> str:
         try:
             with zipfile.ZipFile(path) as archive:
                 names = archive.namelist()
-        except (zipfile.BadZipFile, OSError, ValueError):
+        except (zipfile.BadZipFile, OSError, ValueError, NotImplementedError):
+            # NotImplementedError: a corrupt header claims a zip version or method zipfile lacks
             return "unknown"
         if any("/code/" in n or n.endswith("/constants.pkl") for n in names):
             return "torchscript"

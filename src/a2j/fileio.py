@@ -1,16 +1,19 @@
-"""Atomic file writes shared by every stage: result files, reports and metadata are never left half-written."""
+"""Atomic file writes shared by every stage (result files, reports and metadata are never left half-written),
+and the integrity check of the zip archives torch writes."""
 
 from __future__ import annotations
 
 import json
 import os
 import tempfile
+import zipfile
+import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_write", "write_json_atomic", "umask"]
+__all__ = ["atomic_write", "write_json_atomic", "umask", "check_zip_crc"]
 
 
 @contextmanager
@@ -75,3 +78,20 @@ def umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def check_zip_crc(path: str | Path) -> None:
+    """ValueError naming ``path`` when a zip archive (``torch.save``, TorchScript) fails its own CRC-32 check.
+
+    torch's reader skips the checksums the writer stores, so a changed byte in a tensor's data loads
+    as a silently different weight; reading the archive once more through :mod:`zipfile` (about a
+    sixth of the time ``torch.jit.load`` takes) catches it. OSError (an unreadable disk) passes through.
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, EOFError, ValueError, NotImplementedError, zlib.error) as err:
+        raise ValueError(f"{path}: a damaged zip archive ({type(err).__name__}: {err})") from None
+    if bad is not None:
+        raise ValueError(f"{path}: archive member {bad!r} fails its CRC-32 check; the file is corrupt "
+                         "(copy, download or export it again)")

@@ -30,6 +30,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from a2j.fileio import check_zip_crc
+
 if TYPE_CHECKING:
     import onnxruntime
 
@@ -164,6 +166,7 @@ def read_torchscript(path: str | Path) -> tuple[torch.jit.ScriptModule, dict]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such TorchScript file")
+    check_zip_crc(path)
     extra = {"a2j.json": ""}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)  # torch.jit deprecation notice

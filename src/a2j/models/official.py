@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import pickle
 import re
+import zipfile
 from pathlib import Path
 
 import torch
 
+from a2j.fileio import check_zip_crc
 from a2j.models.a2j import A2J, load_state
 from a2j.models.anchors import ANCHORS_PER_CELL
 from a2j.models.config import A2JConfig
@@ -59,6 +61,8 @@ def read_state_dict(path: str | Path) -> dict:
         raise FileNotFoundError(f"checkpoint not found: {path}")
     if path.stat().st_size == 0:
         raise ValueError(f"{path}: the file is empty")
+    if zipfile.is_zipfile(path):  # torch.save's format since 1.6; older files are plain pickles
+        check_zip_crc(path)
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:

@@ -34,7 +34,7 @@ from lightning.pytorch.callbacks import Checkpoint, LearningRateMonitor, ModelCh
 from lightning.pytorch.callbacks.callback import Callback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from a2j.fileio import atomic_write, write_json_atomic
+from a2j.fileio import atomic_write, check_zip_crc, write_json_atomic
 from a2j.training.config import TrainConfig
 from a2j.training.datamodule import A2JDataModule
 from a2j.training.module import A2JModule, checkpoint_metadata
@@ -247,6 +247,11 @@ def _config_changes(saved: dict[str, Any], current: dict[str, Any], prefix: str 
 
 def read_resume_checkpoint(path: Path) -> dict[str, Any]:
     """``last.ckpt`` loaded (``weights_only``), or a ValueError naming the file when it is not one."""
+    if zipfile.is_zipfile(path):
+        try:
+            check_zip_crc(path)
+        except ValueError as err:
+            raise ValueError(f"--resume: {err}") from None
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, KeyError) as err:
