@@ -113,7 +113,9 @@ def test_layout_reads_back(layouts, name):
 def test_mutated_dataset_file_is_refused_or_read(layouts, name, data, mutation):
     """One file of the layout (labels, .mat, PNG, .bin, .h5, meta.json, ...) mutated."""
     files = sorted(p.relative_to(layouts[name]) for p in layouts[name].rglob("*") if p.is_file())
-    if name.startswith("itop"):  # HDF5 is fuzzed by truncation only: libhdf5 is not built for hostile bytes
+    # HDF5 is fuzzed here by truncation only: libhdf5 is not built for hostile bytes, and a random flip
+    # that crashed it would kill the worker. Changed bytes: the seeded corpus in test_readers_itop.py.
+    if name.startswith("itop"):
         mutation = ("truncate", mutation[1]) if mutation[0] == "truncate" else ("truncate", 0.5)
     target = data.draw(st.sampled_from(files))
     root = _tmp()

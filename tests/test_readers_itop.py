@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import random
+
 import h5py
 import numpy as np
 import pytest
@@ -117,3 +119,91 @@ def test_unreadable_files_are_named(itop_root, tmp_path):
     del reader  # HDF5 would reuse the open handle of the same path
     with pytest.raises(ValueError, match=r"ITOP_side_test_depth_map\.h5: not a readable HDF5 file"):
         open_dataset("itop-side", root, "test")
+
+
+def _damage_object_header(path, name: str) -> None:
+    """Set the version byte of dataset ``name``'s object header (version 1, as h5py writes by default) to 7."""
+    with h5py.File(path, "r") as f:
+        address = h5py.h5o.get_info(f[name].id).addr
+    raw = bytearray(path.read_bytes())
+    assert raw[address] == 1  # object header version 1
+    raw[address] = 7
+    path.write_bytes(bytes(raw))
+
+
+@pytest.mark.parametrize("file, field", [("labels", "real_world_coordinates"), ("depth_map", "data")])
+def test_damaged_object_header_is_named(itop_root, file, field):
+    # h5py raises KeyError("Unable to synchronously open object (bad object header version number)"),
+    # naming no file; every ITOP path of a2j must turn it into a ValueError naming the file.
+    from a2j.evaluation.predictions import read_itop_labels_h5
+    from a2j.inference.frames import list_frames
+
+    root, _ = itop_root
+    path = root / f"ITOP_side_test_{file}.h5"
+    _damage_object_header(path, field)
+    name = path.name.replace(".", r"\.")
+    with pytest.raises(ValueError, match=rf"{name}: not a readable HDF5 file \(KeyError: .*object header version"):
+        open_dataset("itop-side", root, "test")
+    with pytest.raises(ValueError, match=rf"{name}: not a readable"):
+        read_itop_labels_h5(path) if file == "labels" else list_frames([path])
+
+
+def test_damaged_names_and_kinds_of_fields(itop_root):
+    from a2j.evaluation.predictions import read_itop_labels_h5
+
+    root, _ = itop_root
+    labels = root / "ITOP_side_test_labels.h5"
+    # A field whose name is not UTF-8 any more: h5py lists it as bytes, which sorted() could not mix
+    # with the other names (TypeError before); the message shows it with a replacement character.
+    raw = labels.read_bytes()
+    assert raw.count(b"visible_joints") == 1
+    labels.write_bytes(raw.replace(b"visible_joints", b"vis\xbdble_joints"))
+    with pytest.raises(ValueError, match="field 'visible_joints' missing; found .*'vis\ufffdble_joints'"):
+        open_dataset("itop-side", root, "test")
+    # A field that opens as a named datatype instead of a dataset (indexing it was a TypeError).
+    with h5py.File(labels, "w") as f:
+        f["is_valid"] = np.dtype("u1")
+        f["real_world_coordinates"] = np.zeros((N, K, 3), np.float32)
+    with pytest.raises(ValueError, match=r"labels\.h5: field 'is_valid' is an HDF5 Datatype, not a dataset"):
+        read_itop_labels_h5(labels)
+    with pytest.raises(ValueError, match=r"labels\.h5: field 'is_valid' is an HDF5 Datatype, not a dataset"):
+        open_dataset("itop-side", root, "test")
+
+
+def test_seeded_byte_flips_are_read_or_refused_by_name(itop_root, tmp_path):
+    # A fixed corpus of 1-8 changed bytes in either file, the first 4 KiB (superblock, object headers,
+    # heaps) favoured: each damaged copy reads, or fails with a ValueError naming the damaged file.
+    # Seeded, so CI always runs the same bytes: libhdf5 is not built for hostile input, and a random
+    # corpus could one day hit a crash no Python code can catch (none in ~2,000 fork-isolated trials).
+    from a2j.evaluation.predictions import read_itop_labels_h5
+    from a2j.inference.frames import list_frames
+
+    root, _ = itop_root
+    files = {name: (root / name).read_bytes() for name in ("ITOP_side_test_labels.h5", "ITOP_side_test_depth_map.h5")}
+    rng = random.Random(13)
+    refused = 0
+    for trial in range(120):
+        name = rng.choice(sorted(files))
+        raw = bytearray(files[name])
+        for _ in range(rng.randint(1, 8)):
+            raw[rng.randrange(4096) if rng.random() < 0.6 else rng.randrange(len(raw))] = rng.randrange(256)
+        copy = tmp_path / f"t{trial}"  # a new path each time: HDF5 reuses an open handle of the same path
+        copy.mkdir()
+        for other, content in files.items():
+            (copy / other).write_bytes(bytes(raw) if other == name else content)
+        damaged = copy / name
+        for way in ("reader", "labels" if "labels" in name else "frames"):
+            try:
+                if way == "reader":
+                    reader = open_dataset("itop-side", copy, "test")
+                    for i in range(len(reader)):
+                        reader.load_depth(i)
+                elif way == "labels":
+                    read_itop_labels_h5(damaged)
+                else:
+                    for frame in list_frames([damaged]):
+                        frame.load()
+            except ValueError as err:
+                assert str(err).startswith(str(damaged)), (trial, way, str(err))
+                refused += 1
+    assert refused >= 40  # the corpus reaches the error paths (59 of 240 reads refused when written)

@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 
 # The dataset readers' parsers and checks are reused, so a file reads the same in both places.
-from a2j.data.readers.files import finite_depth, read_image
+from a2j.data.readers.files import H5_ERRORS, finite_depth, h5_dataset, open_h5, read_image
 from a2j.data.readers.msra import read_msra_bin
 from a2j.data.readers.nyu import unpack_nyu_depth
 
@@ -134,44 +134,32 @@ def _load_npy(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: not a readable .npy depth array ({err})") from err
 
 
-def _open_h5(path: Path):
-    """An h5py file; h5py's OSError (truncated, not HDF5) becomes a ValueError naming the file."""
-    import h5py
-
-    try:
-        return h5py.File(path, "r")
-    except OSError as err:
-        raise ValueError(f"{path}: not a readable HDF5 file ({err})") from err
-
-
 def read_itop_h5(path: str | Path, index: int) -> np.ndarray:
     """(H, W) float32 metres: frame ``index`` of an ITOP ``*_depth_map.h5`` (dataset ``data``)."""
     path = Path(path)
-    with _open_h5(path) as f:
+    with open_h5(path) as f:
         data = _h5_data(f, path)
         if not 0 <= index < data.shape[0]:
             raise ValueError(f"{path}: frame index {index} out of range for 'data' with {data.shape[0]} frames")
         try:
             return finite_depth(data[index])
-        except OSError as err:  # a damaged chunk shows only when read
+        except H5_ERRORS as err:  # a damaged chunk shows only when read
             raise ValueError(f"{path}: field 'data' frame {index} is not readable ({err})") from err
 
 
 def _h5_data(f, path: Path):
-    if "data" not in f:
-        raise ValueError(f"{path}: field 'data' missing (expected ITOP's *_depth_map.h5); found {sorted(f.keys())}")
-    data = f["data"]
+    data = h5_dataset(path, f, "data", " (expected ITOP's *_depth_map.h5)")
     if data.ndim != 3:
         raise ValueError(f"{path}: 'data' must be (N, H, W), got shape {data.shape}")
     return data
 
 
 def _itop_names(path: Path) -> list[str]:
-    with _open_h5(path) as f:
+    with open_h5(path) as f:
         n = _h5_data(f, path).shape[0]
-        if "id" in f and f["id"].shape[:1] == (n,):
-            ids = [i.decode() if isinstance(i, bytes) else str(i) for i in f["id"][()]]
-            return [f"{path.stem}_{i}" for i in ids]
+        ids = h5_dataset(path, f, "id") if "id" in f else None
+        if ids is not None and ids.shape == (n,):
+            return [f"{path.stem}_{i.decode('utf-8', 'replace') if isinstance(i, bytes) else i}" for i in ids[()]]
         return [f"{path.stem}_{i:06d}" for i in range(n)]
 
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 import os
 import re
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -21,6 +22,9 @@ __all__ = [
     "check_image_size",
     "check_split",
     "load_mat",
+    "open_h5",
+    "h5_dataset",
+    "H5_ERRORS",
     "mat_array",
     "check_shape",
     "read_label_lines",
@@ -37,6 +41,46 @@ __all__ = [
 #: more is a damaged or hostile file, refused before OpenCV allocates for it.
 MAX_IMAGE_PIXELS = 1 << 26
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+#: What h5py raises for a damaged HDF5 file: OSError (not HDF5, truncated, a bad chunk), KeyError
+#: (an object header that does not parse, when opening ``f[name]``), RuntimeError (a bad link or
+#: heap, from ``name in f``), ValueError (a stored number type NumPy has no dtype for). Found by
+#: flipping bytes of ITOP files; none of them names the file.
+H5_ERRORS = (OSError, KeyError, RuntimeError, ValueError)
+
+
+@contextmanager
+def open_h5(path: Path, what: str = "HDF5 file") -> Iterator:
+    """``h5py.File(path, "r")`` for a ``with`` block; h5py's errors in the block (:data:`H5_ERRORS`)
+    become a ValueError naming the file. Keep the block to HDF5 reads: a KeyError of other code in
+    it would be reported as a damaged file too."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            yield f
+    except H5_ERRORS as err:
+        if isinstance(err, ValueError) and str(err).startswith(f"{path}:"):
+            raise  # a2j's own check in the block, which names the file already
+        raise ValueError(f"{path}: not a readable {what} ({type(err).__name__}: {err})") from err
+
+
+def _h5_keys(f) -> list[str]:
+    """The sorted member names of an HDF5 group, for messages (h5py returns bytes for a name that is not UTF-8)."""
+    return sorted(k if isinstance(k, str) else k.decode("utf-8", "replace") for k in f.keys())
+
+
+def h5_dataset(path: Path, f, name: str, hint: str = ""):
+    """The dataset ``f[name]`` (an ``h5py.Dataset``, not read yet); a ValueError naming the file and field
+    when it is missing or, in a damaged file, opens as another kind of object (a group, a datatype)."""
+    import h5py
+
+    if name not in f:
+        raise ValueError(f"{path}: field '{name}' missing{hint}; found {_h5_keys(f)}")
+    obj = f[name]
+    if not isinstance(obj, h5py.Dataset):
+        raise ValueError(f"{path}: field '{name}' is an HDF5 {type(obj).__name__}, not a dataset; the file is damaged")
+    return obj
 
 
 def finite_depth(depth: np.ndarray) -> np.ndarray:
@@ -135,11 +179,8 @@ def load_mat(path: Path) -> dict[str, np.ndarray]:
         raise ValueError(f"{path}: not a readable .mat file ({err})") from err
     import h5py
 
-    try:
-        with h5py.File(path, "r") as f:
-            return {k: np.asarray(f[k]).T for k in f.keys() if isinstance(f[k], h5py.Dataset)}
-    except OSError as err:
-        raise ValueError(f"{path}: not a readable .mat file ({err})") from err
+    with open_h5(path, "MATLAB v7.3 (HDF5) file") as f:
+        return {k: np.asarray(f[k]).T for k in f.keys() if isinstance(f[k], h5py.Dataset)}
 
 
 def mat_array(path: Path, keys: Sequence[str] | str | None = None) -> tuple[str, np.ndarray]:

@@ -22,7 +22,7 @@ import numpy as np
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import check_shape, check_split, finite_depth
+from a2j.data.readers.files import H5_ERRORS, check_shape, check_split, finite_depth, h5_dataset, open_h5
 from a2j.data.specs import get_spec
 
 __all__ = ["ITOPReader", "ITOPSideReader", "ITOPTopReader"]
@@ -31,13 +31,7 @@ _SPLITS = ("train", "test")
 
 
 def _field(path: Path, f, name: str) -> np.ndarray:
-    if name not in f:
-        raise ValueError(f"{path}: field '{name}' missing; found {sorted(f.keys())}")
-    return np.asarray(f[name])
-
-
-def _unreadable(path: Path, err: OSError) -> ValueError:
-    return ValueError(f"{path}: not a readable HDF5 file ({err})")
+    return np.asarray(h5_dataset(path, f, name))
 
 
 def _ids(values: np.ndarray) -> list[str]:
@@ -60,8 +54,6 @@ class ITOPReader(Reader):
         boxes: PathLike | None = None,
         label_priors: bool = True,
     ) -> None:
-        import h5py
-
         check_split("itop", split, _SPLITS)
         spec = get_spec(f"itop-{self.view}")
         root = Path(root)
@@ -72,25 +64,17 @@ class ITOPReader(Reader):
         for path in (self.depth_file, label_file):
             if not path.is_file():
                 raise FileNotFoundError(f"{path}: file not found")
-        try:
-            with h5py.File(label_file, "r") as f:
-                valid = _field(label_file, f, "is_valid").reshape(-1).astype(bool)
-                n = len(valid)
-                label_ids = _field(label_file, f, "id")
-                xyz = _field(label_file, f, "real_world_coordinates").astype(np.float64)
-                image_uv = _field(label_file, f, "image_coordinates")
-                visible = _field(label_file, f, "visible_joints")
-        except OSError as err:  # h5py's errors do not always carry the file name
-            raise _unreadable(label_file, err) from err
-        try:
-            with h5py.File(self.depth_file, "r") as f:
-                data = f["data"] if "data" in f else None
-                if data is None:
-                    raise ValueError(f"{self.depth_file}: field 'data' missing; found {sorted(f.keys())}")
-                check_shape(self.depth_file, "data", data, (n, H, W), f"({n}, {H}, {W}) like the labels' is_valid")
-                depth_ids = _field(self.depth_file, f, "id")
-        except OSError as err:
-            raise _unreadable(self.depth_file, err) from err
+        with open_h5(label_file) as f:
+            valid = _field(label_file, f, "is_valid").reshape(-1).astype(bool)
+            n = len(valid)
+            label_ids = _field(label_file, f, "id")
+            xyz = _field(label_file, f, "real_world_coordinates").astype(np.float64)
+            image_uv = _field(label_file, f, "image_coordinates")
+            visible = _field(label_file, f, "visible_joints")
+        with open_h5(self.depth_file) as f:
+            data = h5_dataset(self.depth_file, f, "data")
+            check_shape(self.depth_file, "data", data, (n, H, W), f"({n}, {H}, {W}) like the labels' is_valid")
+            depth_ids = _field(self.depth_file, f, "id")
         check_shape(label_file, "real_world_coordinates", xyz, (n, K, 3), f"({n}, {K}, 3)")
         check_shape(label_file, "image_coordinates", image_uv, (n, K, 2), f"({n}, {K}, 2)")
         check_shape(label_file, "visible_joints", visible, (n, K), f"({n}, {K})")
@@ -122,7 +106,7 @@ class ITOPReader(Reader):
                 self._h5 = h5py.File(self.depth_file, "r")
                 self._h5_pid = os.getpid()
             return finite_depth(self._h5["data"][row])
-        except OSError as err:  # e.g. a truncated download: the damaged chunk is found only when read
+        except H5_ERRORS as err:  # e.g. a truncated download: the damaged chunk is found only when read
             raise ValueError(f"{self.depth_file}: field 'data' row {row} ({self.names[index]}) is not readable "
                              f"({err})") from err
 
