@@ -85,8 +85,11 @@ def check_zip_crc(path: str | Path) -> None:
 
     torch's reader skips the checksums the writer stores, so a changed byte in a tensor's data loads
     as a silently different weight; reading the archive once more through :mod:`zipfile` (about a
-    sixth of the time ``torch.jit.load`` takes) catches it. OSError (an unreadable disk) passes through.
+    sixth of the time ``torch.jit.load`` takes) catches it. A file that is no zip archive (torch's
+    legacy pickle format, before 1.6) has no checksums and passes. OSError (an unreadable disk) passes through.
     """
+    if not zipfile.is_zipfile(path):
+        return
     try:
         with zipfile.ZipFile(path) as archive:
             bad = archive.testzip()

@@ -289,7 +289,7 @@ def write_result_uvd_mat(path: str | Path, uvd: np.ndarray) -> None:
 
 def read_itop_labels_h5(path: str | Path) -> Keypoints:
     """ITOP ``*_labels.h5``: ``real_world_coordinates`` (metres) of the ``is_valid`` frames only."""
-    from a2j.data.readers.files import h5_dataset, open_h5
+    from a2j.data.readers.files import h5_dataset, h5_strings, open_h5
 
     path = _require_file(path)
     with open_h5(path, "ITOP labels file (HDF5)") as h5:
@@ -298,8 +298,7 @@ def read_itop_labels_h5(path: str | Path) -> Keypoints:
             raise ValueError(f"{path}: missing field(s) {', '.join(missing)} of an ITOP labels file")
         valid = np.asarray(h5_dataset(path, h5, "is_valid")[()]).astype(bool).reshape(-1)
         xyz = np.asarray(h5_dataset(path, h5, "real_world_coordinates")[()])
-        ids = ([i.decode("utf-8", "replace") if isinstance(i, bytes) else str(i)
-                for i in np.asarray(h5_dataset(path, h5, "id")[()]).reshape(-1)] if "id" in h5 else None)
+        ids = h5_strings(np.asarray(h5_dataset(path, h5, "id")[()]).reshape(-1)) if "id" in h5 else None
     if len(valid) != len(xyz):
         raise ValueError(f"{path}: is_valid has {len(valid)} entries but real_world_coordinates {len(xyz)} frames")
     values = _check_array(path, xyz[valid], "real_world_coordinates")

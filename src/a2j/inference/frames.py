@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 
 # The dataset readers' parsers and checks are reused, so a file reads the same in both places.
-from a2j.data.readers.files import H5_ERRORS, finite_depth, h5_dataset, open_h5, read_image
+from a2j.data.readers.files import H5_ERRORS, finite_depth, h5_dataset, h5_strings, open_h5, read_image
 from a2j.data.readers.msra import read_msra_bin
 from a2j.data.readers.nyu import unpack_nyu_depth
 
@@ -159,7 +159,7 @@ def _itop_names(path: Path) -> list[str]:
         n = _h5_data(f, path).shape[0]
         ids = h5_dataset(path, f, "id") if "id" in f else None
         if ids is not None and ids.shape == (n,):
-            return [f"{path.stem}_{i.decode('utf-8', 'replace') if isinstance(i, bytes) else i}" for i in ids[()]]
+            return [f"{path.stem}_{i}" for i in h5_strings(ids[()])]
         return [f"{path.stem}_{i:06d}" for i in range(n)]
 
 

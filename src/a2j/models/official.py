@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import pickle
 import re
-import zipfile
 from pathlib import Path
 
 import torch
@@ -61,8 +60,7 @@ def read_state_dict(path: str | Path) -> dict:
         raise FileNotFoundError(f"checkpoint not found: {path}")
     if path.stat().st_size == 0:
         raise ValueError(f"{path}: the file is empty")
-    if zipfile.is_zipfile(path):  # torch.save's format since 1.6; older files are plain pickles
-        check_zip_crc(path)
+    check_zip_crc(path)
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:

@@ -247,11 +247,10 @@ def _config_changes(saved: dict[str, Any], current: dict[str, Any], prefix: str 
 
 def read_resume_checkpoint(path: Path) -> dict[str, Any]:
     """``last.ckpt`` loaded (``weights_only``), or a ValueError naming the file when it is not one."""
-    if zipfile.is_zipfile(path):
-        try:
-            check_zip_crc(path)
-        except ValueError as err:
-            raise ValueError(f"--resume: {err}") from None
+    try:
+        check_zip_crc(path)
+    except ValueError as err:
+        raise ValueError(f"--resume: {err}") from None
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, KeyError) as err:

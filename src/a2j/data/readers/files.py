@@ -24,6 +24,7 @@ __all__ = [
     "load_mat",
     "open_h5",
     "h5_dataset",
+    "h5_strings",
     "H5_ERRORS",
     "mat_array",
     "check_shape",
@@ -65,9 +66,10 @@ def open_h5(path: Path, what: str = "HDF5 file") -> Iterator:
         raise ValueError(f"{path}: not a readable {what} ({type(err).__name__}: {err})") from err
 
 
-def _h5_keys(f) -> list[str]:
-    """The sorted member names of an HDF5 group, for messages (h5py returns bytes for a name that is not UTF-8)."""
-    return sorted(k if isinstance(k, str) else k.decode("utf-8", "replace") for k in f.keys())
+def h5_strings(values: Iterable) -> list[str]:
+    """HDF5 strings as ``str``: h5py gives bytes for fixed-length strings and for member names that
+    are not UTF-8 (undecodable bytes become U+FFFD)."""
+    return [v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v) for v in values]
 
 
 def h5_dataset(path: Path, f, name: str, hint: str = ""):
@@ -76,7 +78,7 @@ def h5_dataset(path: Path, f, name: str, hint: str = ""):
     import h5py
 
     if name not in f:
-        raise ValueError(f"{path}: field '{name}' missing{hint}; found {_h5_keys(f)}")
+        raise ValueError(f"{path}: field '{name}' missing{hint}; found {sorted(h5_strings(f.keys()))}")
     obj = f[name]
     if not isinstance(obj, h5py.Dataset):
         raise ValueError(f"{path}: field '{name}' is an HDF5 {type(obj).__name__}, not a dataset; the file is damaged")

@@ -22,7 +22,7 @@ import numpy as np
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.readers.base import PathLike, Reader
-from a2j.data.readers.files import H5_ERRORS, check_shape, check_split, finite_depth, h5_dataset, open_h5
+from a2j.data.readers.files import H5_ERRORS, check_shape, check_split, finite_depth, h5_dataset, h5_strings, open_h5
 from a2j.data.specs import get_spec
 
 __all__ = ["ITOPReader", "ITOPSideReader", "ITOPTopReader"]
@@ -32,10 +32,6 @@ _SPLITS = ("train", "test")
 
 def _field(path: Path, f, name: str) -> np.ndarray:
     return np.asarray(h5_dataset(path, f, name))
-
-
-def _ids(values: np.ndarray) -> list[str]:
-    return [v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v) for v in values.reshape(-1)]
 
 
 class ITOPReader(Reader):
@@ -78,8 +74,8 @@ class ITOPReader(Reader):
         check_shape(label_file, "real_world_coordinates", xyz, (n, K, 3), f"({n}, {K}, 3)")
         check_shape(label_file, "image_coordinates", image_uv, (n, K, 2), f"({n}, {K}, 2)")
         check_shape(label_file, "visible_joints", visible, (n, K), f"({n}, {K})")
-        ids = _ids(label_ids)
-        if len(ids) != n or ids != _ids(depth_ids):
+        ids = h5_strings(label_ids.reshape(-1))
+        if len(ids) != n or ids != h5_strings(depth_ids.reshape(-1)):
             raise ValueError(f"{label_file}: field 'id' does not match field 'id' of {self.depth_file}")
         keep = np.nonzero(valid)[0]
         self._rows = keep
