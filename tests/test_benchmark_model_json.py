@@ -23,7 +23,7 @@ def _one_thread():
 def test_json_rows_have_required_keys(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["benchmark", "model", "--backbones", "resnet18", "--sizes", "64", "--batches", "1,2", "--backends",
-                 "eager,channels_last,torchscript,cuda-fp16", "--iters", "2", "--warmup", "1",
+                 "torch,channels_last,torchscript,cuda-fp16", "--iters", "2", "--warmup", "1",
                  "--eval-crops", "3", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["rows"]
     expected = 3 * 2 + (2 if torch.cuda.is_available() else 0)
@@ -34,10 +34,10 @@ def test_json_rows_have_required_keys(tmp_path, capsys):
             assert key in row, key
         assert row["backbone"] == "resnet18" and row["input_size"] == 64 and row["fps"] > 0
     fp32 = [r for r in rows if r["backend"] != "cuda-fp16"]
-    assert {(r["backend"], r["batch"]) for r in fp32} == {(b, n) for b in ("eager", "channels_last", "torchscript")
+    assert {(r["backend"], r["batch"]) for r in fp32} == {(b, n) for b in ("torch", "channels_last", "torchscript")
                                                           for n in (1, 2)}
     assert all(r["max_abs_diff_px"] < 1e-3 for r in fp32)
-    assert all(r["max_abs_diff_px"] == 0.0 for r in rows if r["backend"] == "eager")
+    assert all(r["max_abs_diff_px"] == 0.0 for r in rows if r["backend"] == "torch")
     printed = capsys.readouterr().out
     assert "matmul" in printed and "torchscript" in printed
     if not torch.cuda.is_available():
@@ -78,7 +78,7 @@ def test_float64_reference_agrees_with_float32_model():
 
 def test_settings_refuse_bad_values():
     with pytest.raises(ValueError, match="unknown backend"):
-        ModelBenchmarkSettings(backends=("eager", "tensorrt"))
+        ModelBenchmarkSettings(backends=("torch", "tensorrt"))
     with pytest.raises(ValueError, match="multiples of 16"):
         ModelBenchmarkSettings(sizes=(100,))
     assert main(["benchmark", "model", "--backends", "nope"]) == 2

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import pytest
+
 from a2j.cli import common
-from a2j.inference.predictor import BACKENDS
+from a2j.inference.registry import BACKENDS
 
 
-def test_backend_choices_are_the_predictors():
-    # the CLI keeps its own copy (it builds without importing torch); both must name the same runtimes
-    assert common.BACKENDS == BACKENDS
+def test_backend_flag_takes_every_registered_runtime():
+    parser = common.backend()
+    for name in ("native", "auto", *BACKENDS):
+        assert parser.parse_args(["--backend", name]).backend == name
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--backend", "eager"])  # the registry's name is torch
     args = common.backend().parse_args([])
     assert args.backend == "native"

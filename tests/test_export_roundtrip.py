@@ -8,12 +8,13 @@ import pytest
 import torch
 
 from a2j import Predictor
-from a2j.checkpoint import metadata_for, save_checkpoint
+from a2j.checkpoint import metadata_for, read_exported, save_checkpoint
+from a2j.checkpoint.exported import read_torchscript
 from a2j.cli import main
 from a2j.data.specs import get_spec
 from a2j.data.synth import preset, synth_frame
 from a2j.inference.evalset import synthetic_crops
-from a2j.inference.export import DeployedA2J, read_onnx_metadata, read_torchscript
+from a2j.inference.export import DeployedA2J
 from a2j.models import a2j_resnet18
 
 S = 64
@@ -81,7 +82,7 @@ def test_export_cli_reports_difference(exported, tmp_path, capsys):
 
 def test_onnx_metadata_and_predictor_backend(exported):
     root, _ = exported
-    meta = read_onnx_metadata(root / "tiny.onnx")
+    meta = read_exported(root / "tiny.onnx", "onnx")[1]
     assert meta["dataset"] == "nyu" and meta["input_size"] == S and meta["cube_xy"] == 110.0
     torch_p = Predictor(root / "tiny.safetensors")
     onnx_p = Predictor(root / "tiny.onnx", backend="onnxruntime")
@@ -131,7 +132,7 @@ def test_int8_copy_keeps_metadata_and_stays_close(exported, tmp_path):
 
     root, model = exported
     int8 = quantize_onnx(root / "tiny.onnx", tmp_path / "tiny.int8.onnx", synthetic_crops(32, S, seed=1))
-    assert read_onnx_metadata(int8)["dataset"] == "nyu"
+    assert read_exported(int8, "onnx")[1]["dataset"] == "nyu"
     session = ort.InferenceSession(str(int8), providers=["CPUExecutionProvider"])
     ops = {node.op_type for node in __import__("onnx").load(str(int8)).graph.node}
     assert "QuantizeLinear" in ops and "DequantizeLinear" in ops

@@ -14,7 +14,7 @@ from a2j.data.dataset import A2JDataset
 from a2j.data.reach import Reach, reach_for
 from a2j.data.readers import open_dataset
 from a2j.data.synth import write_dataset
-from a2j.training.datamodule import FrameView
+from a2j.data.views import FrameView
 
 
 @pytest.fixture(scope="module")

@@ -14,9 +14,10 @@ import torch
 
 from a2j.data.augment import AugmentConfig
 from a2j.data.specs import get_spec
+from a2j.data.views import split_indices
 from a2j.models.config import A2JConfig
 from a2j.training.config import TrainConfig, load_config
-from a2j.training.datamodule import augment_config, split_indices
+from a2j.training.datamodule import augment_config
 from a2j.training.presets import PRESETS, SOURCES, provenance
 
 # spec §4.1 and §4.2, typed from the spec's text.

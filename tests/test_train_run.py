@@ -17,10 +17,10 @@ from _train_data import tiny_overrides, write_hand_dataset
 from a2j.checkpoint import load_checkpoint, read_metadata
 from a2j.cli import main
 from a2j.data.readers import open_dataset
+from a2j.data.views import FrameView, split_indices
 from a2j.evaluation.protocol import evaluate
 from a2j.inference.split import predict_split
 from a2j.training.config import load_config
-from a2j.training.datamodule import FrameView, split_indices
 from a2j.training.module import NonFiniteLossError
 from a2j.training.run import train
 

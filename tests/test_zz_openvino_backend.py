@@ -19,6 +19,7 @@ pytest.importorskip("openvino")
 from a2j import Predictor  # noqa: E402
 from a2j.camera import xyz_to_uvd  # noqa: E402
 from a2j.checkpoint import metadata_for, save_checkpoint  # noqa: E402
+from a2j.checkpoint.exported import read_openvino  # noqa: E402
 from a2j.cli import main  # noqa: E402
 from a2j.data.crop import joints_to_crop  # noqa: E402
 from a2j.data.specs import get_spec  # noqa: E402
@@ -30,7 +31,6 @@ from a2j.inference.openvino import (  # noqa: E402
     OpenVINORunner,
     cpu_has_bf16,
     export_checked,
-    read_openvino_model,
 )
 from a2j.losses import A2JLoss  # noqa: E402
 from a2j.models import a2j_resnet18  # noqa: E402
@@ -82,7 +82,7 @@ def test_ir_round_trip_f32_matches_eager(trained, tmp_path):
     _, model, ckpt = trained
     assert main(["export", str(ckpt), str(tmp_path / "tiny.xml"), "--format", "openvino", "--calibration", "4"]) == 0
     assert (tmp_path / "tiny.bin").is_file()
-    ov_model, meta, precision = read_openvino_model(tmp_path / "tiny.xml")
+    ov_model, meta, precision = read_openvino(tmp_path / "tiny.xml")
     assert precision == "f32" and meta["dataset"] == "nyu" and meta["input_size"] == S and meta["cube_xy"] == 110.0
     crops = synthetic_eval_set(SPEC, 3, seed=11).crops
     for batch in (1, 3):  # dynamic batch survives the conversion
@@ -153,7 +153,7 @@ def test_int8_within_a_generous_budget_is_written(trained, tmp_path):
     # 8 calibration frames int8 can move a joint by 25 cm; the accuracy tests are the ones above).
     out, change = export_checked(model, Predictor(ckpt).metadata, tmp_path / "q.xml", precision="int8",
                                  budget=AccuracyBudget(1e4, 1e5), calibration=8, log=lambda _: None)
-    ov_model, _, precision = read_openvino_model(out)
+    ov_model, _, precision = read_openvino(out)
     assert precision == "f32"  # the layers left in float run in float32
     types = {op.get_type_name() for op in ov_model.get_ops()}
     assert "FakeQuantize" in types  # int8 layers really are in the file
@@ -197,7 +197,7 @@ def test_every_float32_runner_gives_eager_joints_and_weights(trained, tmp_path):
     crops = synthetic_eval_set(SPEC, 3, seed=13).crops
     with torch.no_grad():
         joints, weights = (t.numpy() for t in DeployedA2J(model)(torch.from_numpy(crops)))
-    for backend in ("eager", "channels_last", "torchscript", "onnxruntime", "openvino"):
+    for backend in ("torch", "channels_last", "torchscript", "onnxruntime", "openvino"):
         runner = build_runner(backend, model, meta, workdir=tmp_path, threads=1)
         j, w = runner.outputs(crops)
         assert w.shape == (3, (S // 16) ** 2 * 16, 14), backend

@@ -9,6 +9,9 @@ model zoo). Options are parsed here; the libraries take typed settings.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from a2j.inference.registry import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS
 
 HELP = "speed benchmarks: the data pipeline (data) and the model (model)"
 
@@ -35,9 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(_bench=None, _parser=parser)
 
 
-_CPU = "eager, channels_last, torchscript, onnxruntime, onnxruntime-int8"
-_OPENVINO = "openvino, openvino-bf16, openvino-int8, openvino-int8-ac"
-_CUDA = "cuda, cuda-fp16, cuda-bf16, cuda-graphs"
+_CPU, _OPENVINO, _CUDA = (", ".join(names) for names in (CPU_BACKENDS, OPENVINO_BACKENDS, CUDA_BACKENDS))
 
 
 def _csv(cast=str):
@@ -143,6 +144,16 @@ def _run_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _demo_trainer(backbone: str, input_size: int, frames: int, epochs: int, threads: int, folder: Path) -> Path:
+    """The models `a2j benchmark accuracy` measures: the demo's pipeline (synthetic hands, a fixed
+    number of epochs) at ``backbone`` and ``input_size``."""
+    from a2j.demo import DemoSettings, run_demo
+
+    run_demo(DemoSettings(out=folder, frames=frames, test_frames=32, input_size=input_size, epochs=epochs,
+                          backbone=backbone, threads=threads, progress=False))
+    return folder / "a2j_demo.safetensors"
+
+
 def _run_accuracy(args: argparse.Namespace) -> int:
     from a2j.fileio import write_json_atomic
     from a2j.inference.accuracy import AccuracyBudget
@@ -152,7 +163,7 @@ def _run_accuracy(args: argparse.Namespace) -> int:
         checkpoints=tuple(args.checkpoint), train=args.train, frames=args.frames, epochs=args.epochs,
         workdir=args.workdir, backends=args.backends, test_frames=args.test_frames, calibration=args.calibration,
         budget=AccuracyBudget(args.max_mean_change, args.max_joint_change), threads=args.threads)
-    rows = accuracy_report(settings)
+    rows = accuracy_report(settings, train=_demo_trainer)
     print(format_accuracy(rows))
     if args.json_out:
         write_json_atomic(args.json_out, {"rows": rows, "command": "a2j benchmark accuracy"})

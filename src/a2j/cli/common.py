@@ -23,6 +23,8 @@ import argparse
 import os
 from pathlib import Path
 
+from a2j.inference.registry import CHOICES
+
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
            "progress", "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
            "flag_or_positional", "merge_either"]
@@ -57,19 +59,15 @@ def device() -> argparse.ArgumentParser:
     return p
 
 
-# The names of a2j.inference.predictor.BACKENDS (kept here so that the CLI builds without torch;
-# tests/test_cli_common.py checks that they agree).
-BACKENDS = ("native", "auto", "torch", "torchscript", "onnxruntime", "openvino")
-
-
 def backend() -> argparse.ArgumentParser:
     """``--backend`` (default ``native``: the runtime the file needs)."""
     p = _parent()
-    p.add_argument("--backend", default="native", choices=BACKENDS,
+    p.add_argument("--backend", default="native", choices=CHOICES, metavar="BACKEND",
                    help="native: the file's runtime (openvino for an IR .xml, onnxruntime for .onnx, torchscript "
                         "for an exported .pt, else torch); auto: for a PyTorch checkpoint, a short timed probe "
                         "of torch, ONNX Runtime and OpenVINO (fp32, and bf16 where native) that keeps the "
-                        "fastest within the accuracy budget and says what it picked (default: native)")
+                        "fastest within the accuracy budget and says what it picked; any other runtime of "
+                        "`a2j benchmark model` runs a PyTorch checkpoint converted to it (default: native)")
     return p
 
 

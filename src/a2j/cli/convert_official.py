@@ -20,14 +20,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.checkpoint import checkpoint_format, load_checkpoint, save_checkpoint
+    from a2j.checkpoint import file_kind, load_checkpoint, save_checkpoint
     from a2j.cli import common
 
     common.check_out_file(args.out)
     source = Path(args.input)
     if not source.is_file():
         raise FileNotFoundError(f"checkpoint not found: {source}")
-    if checkpoint_format(source) == "safetensors":  # also an earlier conversion: nothing to convert
+    if file_kind(source) == "safetensors":  # also an earlier conversion: nothing to convert
         raise ValueError(f"{source}: already an a2j .safetensors checkpoint, not an authors' .pth file")
     model, meta = load_checkpoint(source, dataset=args.dataset)
     if meta.get("preprocessing") != "authors":

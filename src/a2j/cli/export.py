@@ -57,22 +57,25 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from a2j.checkpoint import load_checkpoint
-    from a2j.inference.export import check_export, export_model
+    from a2j.inference.export import check_export, export_onnx, export_torchscript
 
     suffixes = {"onnx": (".onnx",), "openvino": (".xml",)}.get(args.format, ())
     common.check_out_file(args.out, suffixes=suffixes)
     torch.manual_seed(0)
     model, meta = load_checkpoint(args.checkpoint, dataset=args.dataset)
-    options: dict = {"opset": args.opset, "dynamo": not args.legacy_onnx} if args.format == "onnx" else {}
-    if args.format == "openvino":
+    if args.format == "onnx":
+        out = export_onnx(model, meta, args.out, opset=args.opset, dynamo=not args.legacy_onnx)
+    elif args.format == "torchscript":
+        out = export_torchscript(model, meta, args.out)
+    else:
         from a2j.inference.accuracy import AccuracyBudget
+        from a2j.inference.openvino import export_checked
 
         if args.calibration < 1:
             raise ValueError("--calibration must be >= 1")
-        options = {"precision": args.precision, "accuracy_control": args.accuracy_control,
-                   "budget": AccuracyBudget(args.max_mean_change, args.max_joint_change),
-                   "calibration": args.calibration}
-    out = export_model(model, meta, args.out, args.format, **options)
+        out = export_checked(model, meta, args.out, precision=args.precision, accuracy_control=args.accuracy_control,
+                             budget=AccuracyBudget(args.max_mean_change, args.max_joint_change),
+                             calibration=args.calibration)[0]
     print(f"wrote {out} ({args.format}, input crop (B, 1, {meta['input_size']}, {meta['input_size']}), dynamic B)")
     if not args.no_check and args.format != "openvino":  # the OpenVINO export checks itself (printed above)
         runtime = "ONNX Runtime" if args.format == "onnx" else "reloaded TorchScript"

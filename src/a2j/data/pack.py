@@ -11,7 +11,7 @@ the valid mask, the prior, the un-augmented crop and the frame name. Layout of `
     val/              the validation frames (data.val_fraction / data.val_seed of the recipe)
 
 The validation frames are chosen at pack time with the same deterministic split as unpacked
-training (``a2j.training.datamodule.split_indices``), so a packed run trains and validates on
+training (``a2j.data.views.split_indices``), so a packed run trains and validates on
 the same frames as an unpacked one; training refuses a pack made with another hold-out.
 
 Frames are written in shards of ``shard_frames`` consecutive frames, each one
@@ -28,46 +28,22 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from a2j.data.reach import Reach
-from a2j.data.specs import DatasetSpec
+from a2j.data.specs import DatasetSpec, spec_to_dict
+from a2j.data.views import split_indices
 from a2j.fileio import write_json_atomic
 
-__all__ = ["PACK_FORMAT", "META_FILE", "PackSummary", "pack_dataset", "pack_item", "spec_to_dict",
-           "spec_from_dict", "depth_dtype_for"]
+__all__ = ["PACK_FORMAT", "META_FILE", "PackSummary", "pack_dataset", "pack_item", "depth_dtype_for"]
 
 PACK_FORMAT = 1
 META_FILE = "a2j-pack.json"
 _DTYPES = ("uint16", "float16", "float32", "uint8")
-
-
-def spec_to_dict(spec: DatasetSpec) -> dict[str, Any]:
-    """A JSON-able dict of a ``DatasetSpec`` (custom datasets travel with their pack)."""
-    values = asdict(spec)
-    if spec.intrinsics is not None:
-        i = spec.intrinsics
-        values["intrinsics"] = [i.fx, i.fy, i.cx, i.cy]
-    return values
-
-
-def _tuples(value: Any) -> Any:
-    return tuple(_tuples(v) for v in value) if isinstance(value, list | tuple) else value
-
-
-def spec_from_dict(values: dict[str, Any]) -> DatasetSpec:
-    """Inverse of ``spec_to_dict``."""
-    from a2j.camera import Intrinsics
-
-    known = {f.name for f in fields(DatasetSpec)}
-    kw = {k: _tuples(v) for k, v in values.items() if k in known}
-    if kw.get("intrinsics") is not None:
-        kw["intrinsics"] = Intrinsics(*kw["intrinsics"])
-    return DatasetSpec(**kw)
 
 
 def depth_dtype_for(spec: DatasetSpec) -> str:
@@ -194,7 +170,6 @@ def pack_dataset(
     import litdata
 
     from a2j.data.readers import open_dataset
-    from a2j.training.datamodule import split_indices
 
     t0 = time.perf_counter()
     out = Path(out)

@@ -10,7 +10,7 @@ the unpacked pipeline makes from the original frame with the same draws.
 LitData shuffles (per epoch, seeded), shards across DDP ranks and workers, and its
 ``StreamingDataLoader`` saves and restores the position inside an epoch; the augmentation of
 frame i in epoch e is drawn from ``(seed, e, i)``, so a resumed run sees the same items.
-``PackedData`` is what ``A2JDataModule`` uses when ``data.packed`` is set.
+``a2j.training.datamodule.PackedData`` checks a recipe against a pack and makes its loaders.
 """
 
 from __future__ import annotations
@@ -24,15 +24,16 @@ from typing import Any
 import numpy as np
 from litdata import StreamingDataLoader, StreamingDataset
 
-from a2j.data.pack import META_FILE, PACK_FORMAT, spec_from_dict
-from a2j.data.reach import Reach, reach_for
-from a2j.data.specs import DatasetSpec, get_spec
+from a2j.data.pack import META_FILE, PACK_FORMAT
+from a2j.data.reach import Reach
+from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
-__all__ = ["read_pack_meta", "packed_sample", "PackedDataset", "PackedData", "ResumableLoader", "check_reach"]
+__all__ = ["read_pack_meta", "packed_sample", "PackedDataset", "ResumableLoader", "check_reach", "pack_url"]
 
 
-def _join(url: str, name: str) -> str:
+def pack_url(url: str, name: str) -> str:
+    """``name`` inside the pack at ``url`` (a folder or an object-store URL)."""
     return url.rstrip("/") + "/" + name
 
 
@@ -49,9 +50,9 @@ def read_pack_meta(url: str) -> dict[str, Any]:
         with tempfile.TemporaryDirectory() as tmp:
             local = os.path.join(tmp, META_FILE)
             try:
-                _get_fs_provider(url).download_file(_join(url, META_FILE), local)
+                _get_fs_provider(url).download_file(pack_url(url, META_FILE), local)
             except Exception as err:  # noqa: BLE001 - any client error: say which file
-                raise FileNotFoundError(f"data.packed={url}: cannot read {_join(url, META_FILE)}: {err}") from None
+                raise FileNotFoundError(f"data.packed={url}: cannot read {pack_url(url, META_FILE)}: {err}") from None
             text = open(local).read()
     meta = json.loads(text)
     if meta.get("format") != PACK_FORMAT:
@@ -176,50 +177,3 @@ def check_reach(url: str, meta: dict[str, Any], need: Reach, spec: DatasetSpec) 
         raise ValueError(f"data.packed={url}: this recipe reads beyond the packed regions ({'; '.join(problems)}); "
                          f"{META_FILE} field 'reach' is {meta['reach']}: re-pack with `a2j data pack` for this "
                          "recipe (same --config and overrides as a2j train)")
-
-
-class PackedData:
-    """Training and validation loaders from ``config.data.packed`` (checked against the recipe)."""
-
-    def __init__(self, config) -> None:
-        from a2j.training.datamodule import augment_config
-        from a2j.training.module import resolve_spec
-
-        d = config.data
-        self.cfg, self.url = config, d.packed
-        meta = read_pack_meta(d.packed)
-        self.meta = meta
-        base = spec_from_dict(meta["spec"])
-        if d.dataset != "custom" and get_spec(d.dataset).name != base.name:
-            raise ValueError(f"data.packed={d.packed}: the pack holds {base.name} ({META_FILE} field 'dataset'), "
-                             f"but data.dataset is {d.dataset}")
-        for key in ("val_fraction", "val_seed"):
-            if abs(float(meta[key]) - float(getattr(d, key))) > 1e-12:
-                raise ValueError(f"data.packed={d.packed}: packed with {key}={meta[key]} ({META_FILE} field "
-                                 f"{key!r}), but data.{key}={getattr(d, key)}: set data.{key}={meta[key]} or re-pack")
-        if d.max_frames > 0:
-            raise ValueError("data.max_frames does not apply to a packed set; use trainer.limit_train_batches")
-        self.spec = resolve_spec(base, config)
-        self.augment = augment_config(config)
-        check_reach(d.packed, meta, reach_for(self.augment, d.preprocessing), self.spec)
-        self.train_indices = np.arange(int(meta["frames"]["train"]))
-        self.val_indices = np.arange(int(meta["frames"]["val"]))
-        if len(self.train_indices) == 0:
-            raise ValueError(f"data.packed={d.packed}: the pack has no training frames")
-
-    def dataset(self, half: str, train: bool) -> PackedDataset:
-        d = self.cfg.data
-        return PackedDataset(
-            _join(self.url, half), spec=self.spec, frames_in_split=int(self.meta["frames_in_split"]), train=train,
-            augment=self.augment if train else None, mode=d.preprocessing, seed=self.cfg.trainer.seed,
-            # Validation: None = all frames on one process, equal shares under DDP (all_gather needs them).
-            shuffle=train and d.shuffle, drop_last=True if train else None,
-        )
-
-    def loader(self, half: str, train: bool):
-        import torch
-
-        d = self.cfg.data
-        return ResumableLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
-                                   drop_last=train, pin_memory=torch.cuda.is_available(),
-                                   persistent_workers=d.num_workers > 0)

@@ -7,12 +7,12 @@ Numbers come from ``shared/spec/A2J.md`` §5 (the authors' test code) and
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Literal
 
 from a2j.camera import Intrinsics
 
-__all__ = ["DatasetSpec", "DATASETS", "get_spec", "dataset_names"]
+__all__ = ["DatasetSpec", "DATASETS", "get_spec", "dataset_names", "spec_to_dict", "spec_from_dict"]
 
 
 @dataclass(frozen=True)
@@ -184,3 +184,33 @@ def get_spec(name: str) -> DatasetSpec:
         return DATASETS[key]
     except KeyError:
         raise ValueError(f"unknown dataset {name!r}; known: {', '.join(DATASETS)}") from None
+
+
+def spec_to_dict(spec: DatasetSpec) -> dict[str, Any]:
+    """Every field of ``spec`` as JSON-able values (intrinsics as [fx, fy, cx, cy], tuples as lists).
+
+    The one conversion: packs store it whole, checkpoint metadata and the weights enums a part."""
+    values = asdict(spec)
+    if spec.intrinsics is not None:
+        i = spec.intrinsics
+        values["intrinsics"] = [i.fx, i.fy, i.cx, i.cy]
+    return _lists(values)
+
+
+def _lists(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _lists(v) for k, v in value.items()}
+    return [_lists(v) for v in value] if isinstance(value, list | tuple) else value
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, list | tuple) else value
+
+
+def spec_from_dict(values: dict[str, Any]) -> DatasetSpec:
+    """Inverse of :func:`spec_to_dict` (fields it does not know are ignored)."""
+    known = {f.name for f in fields(DatasetSpec)}
+    kw = {k: _tuples(v) for k, v in values.items() if k in known}
+    if kw.get("intrinsics") is not None:
+        kw["intrinsics"] = Intrinsics(*kw["intrinsics"])
+    return DatasetSpec(**kw)

@@ -1,7 +1,8 @@
 """``a2j benchmark accuracy``: how far every low-precision backend moves the joints of trained models.
 
-Models are trained on synthetic NYU-layout hands by the demo's pipeline (``a2j.demo.run_demo``:
-``a2j synth`` frames, ``a2j train``, a fixed number of epochs) unless checkpoints are given. Each
+Models are trained by the caller's ``train`` function (``a2j benchmark accuracy`` hands over the
+demo's pipeline: ``a2j synth`` frames, ``a2j train``, a fixed number of epochs) unless checkpoints
+are given. Each
 backend runs on rendered test frames of the model's dataset (seed 2) and is compared with eager
 float32 on the same crops (:func:`a2j.inference.accuracy.joint_change`); int8 calibrates on other
 rendered frames (seed 1). A row keeps the budget when its mean and largest single-joint change
@@ -16,8 +17,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from a2j.inference.accuracy import AccuracyBudget
+from a2j.checkpoint import load_checkpoint
+from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.inference.accuracy import AccuracyBudget, joint_change
+from a2j.inference.backends import available_cpu_backends, build_runner
+from a2j.inference.evalset import mean_error_mm, synthetic_eval_set
 
 __all__ = ["AccuracySettings", "accuracy_report", "format_accuracy", "LOW_PRECISION_BACKENDS"]
 
@@ -47,53 +53,47 @@ class AccuracySettings:
                 raise ValueError(f"--train {item!r}: expected BACKBONE:SIZE with SIZE a multiple of 16")
 
 
-def _train(settings: AccuracySettings, log: Callable[[str], None]) -> list[Path]:
-    from a2j.demo import DemoSettings, run_demo
+# train(backbone, input_size, frames, epochs, threads, folder) -> the trained checkpoint
+Trainer = Callable[[str, int, int, int, int, Path], Path]
 
+
+def _train(settings: AccuracySettings, train: Trainer | None, log: Callable[[str], None]) -> list[Path]:
+    if train is None:
+        raise ValueError("no checkpoints given and no trainer to make them (pass train=)")
     out = []
     for item in settings.train:
         backbone, _, size = item.partition(":")
         folder = Path(settings.workdir) / f"{backbone}-{size}"
         log(f"training {backbone} at {size}x{size} on {settings.frames} synthetic hands, {settings.epochs} epochs "
             f"({folder})")
-        run_demo(DemoSettings(out=folder, frames=settings.frames, test_frames=32, input_size=int(size),
-                              epochs=settings.epochs, backbone=backbone, threads=settings.threads, progress=False))
-        out.append(folder / "a2j_demo.safetensors")
+        out.append(train(backbone, int(size), settings.frames, settings.epochs, settings.threads, folder))
     return out
 
 
 def _backends(settings: AccuracySettings) -> list[str]:
-    from a2j.inference.backends import available_cpu_backends
-
     if settings.backends is not None:
         return list(settings.backends)
     available = set(available_cpu_backends())
     return [b for b in LOW_PRECISION_BACKENDS if b in available]
 
 
-def accuracy_report(settings: AccuracySettings, log: Callable[[str], None] = print) -> list[dict]:
-    """One row per (checkpoint, backend): joint change against eager float32, and the budget verdict."""
-    import torch
-
-    from a2j.checkpoint import load_checkpoint
-    from a2j.inference.accuracy import joint_change
-    from a2j.inference.backends import build_runner
-    from a2j.inference.evalset import mean_error_mm, synthetic_eval_set
-    from a2j.inference.predictor import spec_from_metadata
-
+def accuracy_report(settings: AccuracySettings, log: Callable[[str], None] = print, *,
+                    train: Trainer | None = None) -> list[dict]:
+    """One row per (checkpoint, backend): joint change against eager float32, and the budget verdict.
+    Without ``settings.checkpoints``, ``train`` makes one per ``settings.train`` entry."""
     torch.set_num_threads(settings.threads)
-    checkpoints = [Path(c) for c in settings.checkpoints] or _train(settings, log)
+    checkpoints = [Path(c) for c in settings.checkpoints] or _train(settings, train, log)
     backends = _backends(settings)
     rows: list[dict] = []
     for ckpt in checkpoints:
         model, meta = load_checkpoint(ckpt)
         model.eval()
         spec = spec_from_metadata(meta)
-        mode = str(meta.get("preprocessing") or "a2j")
+        mode = preprocessing_of(meta)
         test = synthetic_eval_set(spec, settings.test_frames, seed=2, mode=mode)
         calib = synthetic_eval_set(spec, settings.calibration, seed=1, mode=mode)
         with tempfile.TemporaryDirectory(prefix="a2j-accuracy-") as tmp:
-            eager = build_runner("eager", model, meta, workdir=Path(tmp), threads=settings.threads)
+            eager = build_runner("torch", model, meta, workdir=Path(tmp), threads=settings.threads)
             reference = _batched(eager, test.crops)
             eager_error = mean_error_mm(test, reference, spec)
             log(f"{ckpt}: {meta['architecture']} at {meta['input_size']}, eager float32 error on "

@@ -20,29 +20,26 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from a2j.inference.accuracy import AccuracyBudget
+from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.inference.accuracy import AccuracyBudget, joint_change
+from a2j.inference.backends import build_runner
+from a2j.inference.evalset import synthetic_eval_set
+from a2j.inference.openvino import cpu_has_bf16
+from a2j.inference.registry import PROBED
 
 __all__ = ["fastest_runner"]
 
 Run = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
-# backends.build_runner's name of each probed runtime -> the name reported (Predictor.backend)
-_PROBED = {"eager": "torch", "onnxruntime": "onnxruntime", "openvino": "openvino", "openvino-bf16": "openvino-bf16"}
-
 
 def _candidates(model: torch.nn.Module, metadata: dict, threads: int | None, workdir: Path) -> dict[str, Run]:
-    """The probed runtimes this installation has, each built by :func:`a2j.inference.backends.build_runner`."""
-    from a2j.inference.backends import build_runner
-
+    """The probed runtimes (registry ``probed``) this installation has, each built by ``build_runner``."""
     out: dict[str, Run] = {}
-    for backend, name in _PROBED.items():
+    for name in PROBED:
         try:
-            if backend == "openvino-bf16":
-                from a2j.inference.openvino import cpu_has_bf16
-
-                if not cpu_has_bf16():  # emulated bf16 is slower than float32: not a candidate
-                    continue
-            out[name] = build_runner(backend, model, metadata, workdir=workdir, threads=threads).outputs
+            if name == "openvino-bf16" and not cpu_has_bf16():  # emulated bf16 is slower than float32
+                continue
+            out[name] = build_runner(name, model, metadata, workdir=workdir, threads=threads).outputs
         except ImportError:  # an optional extra (onnx / onnxruntime / openvino) not installed
             continue
     return out
@@ -52,13 +49,9 @@ def fastest_runner(model: torch.nn.Module, metadata: dict, *, budget: AccuracyBu
                    threads: int | None = None, frames: int = 16, iters: int = 7,
                    log: Callable[[str], None] = print) -> tuple[Run, str]:
     """``(run, name)``: ``run(crops) -> (joints, anchor_weights)`` of the fastest backend within ``budget``."""
-    from a2j.inference.accuracy import joint_change
-    from a2j.inference.evalset import synthetic_eval_set
-    from a2j.inference.predictor import spec_from_metadata
-
     budget = budget or AccuracyBudget()
     spec = spec_from_metadata(metadata)
-    data = synthetic_eval_set(spec, frames, seed=1, mode=str(metadata.get("preprocessing") or "a2j"))
+    data = synthetic_eval_set(spec, frames, seed=1, mode=preprocessing_of(metadata))
     with tempfile.TemporaryDirectory(prefix="a2j-fastest-") as tmp:
         runs = _candidates(model.eval(), metadata, threads, Path(tmp))
     reference = runs["torch"](data.crops)[0]

@@ -1,17 +1,15 @@
-"""Ways to run an A2J forward pass + decoding on a batch of crops: the one runner builder, used by
-``a2j benchmark model``, ``a2j benchmark accuracy`` and ``--backend auto``'s probe.
+"""The runners of A2J (forward pass + decoding on a batch of crops), one for every backend of
+:mod:`a2j.inference.registry`: what ``a2j.Predictor`` (predict, test, live), ``a2j benchmark model``,
+``a2j benchmark accuracy`` and ``--backend auto``'s probe run.
 
-Each builder returns a :class:`Runner`: ``runner.outputs(crops (B, 1, S, S) float32) ->
-(joints (B, K, 3|2), anchor_weights (B, A, K))`` as NumPy arrays (``runner(crops)``: the joints
-alone), with the work finished when it returns (CUDA synchronised), so wall-clock timing of the
-call is the latency.
+A :class:`Runner`'s ``outputs(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights
+(B, A, K))`` gives NumPy arrays in crop coordinates (``runner(crops)``: the joints alone), with the
+work finished when it returns (CUDA synchronised), so wall-clock timing of the call is the latency.
+The decoding runs inside every graph (``a2j.inference.export.DeployedA2J``); mapping to the image
+is the codec's (``a2j.models.codec.A2JCodec``).
 
-CPU: ``eager``, ``channels_last``, ``torchscript`` (traced, frozen, ``optimize_for_inference``),
-``onnxruntime``, ``onnxruntime-int8``, and with OpenVINO installed ``openvino`` (float32),
-``openvino-bf16`` (where the CPU has native bfloat16), ``openvino-int8`` (NNCF, every convolution)
-and ``openvino-int8-ac`` (NNCF accuracy control: mean joint change within 0.3 mm on the calibration
-frames, mixed precision). CUDA (when present): ``cuda``, ``cuda-fp16``,
-``cuda-bf16`` (autocast) and ``cuda-graphs`` (fp16 autocast captured once per batch size).
+:func:`build_runner` builds a backend for a PyTorch model; :func:`file_runner` runs an exported
+file (ONNX, TorchScript, OpenVINO IR) as written.
 """
 
 from __future__ import annotations
@@ -21,34 +19,33 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from a2j.checkpoint.exported import read_exported
+from a2j.checkpoint.kinds import ModelFile
 from a2j.data.specs import DATASETS, DatasetSpec
 from a2j.inference.evalset import EvalSet, synthetic_crops
 from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
+from a2j.inference.openvino import OpenVINORunner, cpu_has_bf16, nncf_module, quantize_int8
 from a2j.inference.quantize import quantize_onnx
+from a2j.inference.registry import CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, backend_info
 
-__all__ = ["Runner", "CPU_BACKENDS", "OPENVINO_BACKENDS", "CUDA_BACKENDS", "build_runner", "available_cpu_backends"]
-
-CPU_BACKENDS = ("eager", "channels_last", "torchscript", "onnxruntime", "onnxruntime-int8")
-OPENVINO_BACKENDS = ("openvino", "openvino-bf16", "openvino-int8", "openvino-int8-ac")
+__all__ = ["Runner", "build_runner", "file_runner", "available_cpu_backends"]
 
 
 def available_cpu_backends() -> tuple[str, ...]:
-    """The CPU backends this installation can run (OpenVINO ones when ``openvino`` and ``nncf`` import)."""
-    from a2j.inference.openvino import cpu_has_bf16, nncf_module
-
+    """The CPU backends this installation can run (OpenVINO ones when ``openvino`` and ``nncf`` import;
+    bf16 where the CPU computes it natively)."""
     try:
         nncf_module()
-        import openvino  # noqa: F401
+        import openvino  # noqa: F401 - the optional extra a2j[openvino]
     except ImportError:
         return CPU_BACKENDS
-
     return CPU_BACKENDS + tuple(b for b in OPENVINO_BACKENDS if b != "openvino-bf16" or cpu_has_bf16())
-CUDA_BACKENDS = ("cuda", "cuda-fp16", "cuda-bf16", "cuda-graphs")
 
 
 Outputs = tuple[np.ndarray, np.ndarray]  # joints (B, K, 3|2), anchor weights (B, A, K)
@@ -56,9 +53,12 @@ Outputs = tuple[np.ndarray, np.ndarray]  # joints (B, K, 3|2), anchor weights (B
 
 @dataclass
 class Runner:
+    """A backend ready to run. ``from_file``: its graph was read from a file (a failure is the file's)."""
+
     name: str
     fn: Callable[[np.ndarray], Outputs]
     device: str = "cpu"
+    from_file: bool = False
 
     def __call__(self, crops: np.ndarray) -> np.ndarray:
         """Joints (B, K, 3|2) of crops (B, 1, S, S)."""
@@ -69,11 +69,11 @@ class Runner:
         return self.fn(crops)
 
 
-def _eager(model: nn.Module, channels_last: bool = False,
-           threads: int | None = None) -> Callable[[np.ndarray], Outputs]:
+def _eager(model: nn.Module, channels_last: bool = False, threads: int | None = None,
+           device: torch.device | str = "cpu") -> Callable[[np.ndarray], Outputs]:
     wrapper = DeployedA2J(copy.deepcopy(model)).eval()
     fmt = torch.channels_last if channels_last else torch.contiguous_format
-    wrapper = wrapper.to(memory_format=fmt)
+    wrapper = wrapper.to(device=device, memory_format=fmt)
 
     def run(crops: np.ndarray) -> Outputs:
         # with the thread count the other runtimes get, or a comparison would compare unlike things;
@@ -84,11 +84,11 @@ def _eager(model: nn.Module, channels_last: bool = False,
             torch.set_num_threads(threads)
         try:
             with torch.inference_mode():
-                joints, weights = wrapper(torch.from_numpy(crops).contiguous(memory_format=fmt))
+                joints, weights = wrapper(torch.from_numpy(crops).to(device).contiguous(memory_format=fmt))
         finally:
             if switch:
                 torch.set_num_threads(before)
-        return joints.numpy(), weights.numpy()
+        return joints.float().cpu().numpy(), weights.float().cpu().numpy()
 
     return run
 
@@ -110,8 +110,9 @@ def _torchscript(model: nn.Module, input_size: int) -> Callable[[np.ndarray], Ou
     return run
 
 
-def _onnxruntime(path: Path, threads: int | None) -> Callable[[np.ndarray], Outputs]:
-    session = onnx_session(path, threads=threads)
+def _onnxruntime(path: Path, threads: int | None, device: str = "cpu") -> Callable[[np.ndarray], Outputs]:
+    providers = ["CUDAExecutionProvider", "CPUExecutionProvider"] if device == "cuda" else None
+    session = onnx_session(path, threads=threads, providers=providers)
 
     def run(crops: np.ndarray) -> Outputs:
         joints, weights = session.run(["joints", "anchor_weights"], {"crop": crops})
@@ -173,39 +174,33 @@ def _crops_of(frames: EvalSet | np.ndarray) -> np.ndarray:
 def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None,
               calibration: Callable[[], EvalSet | np.ndarray],
               spec: DatasetSpec | None) -> Callable[[np.ndarray], Outputs]:
-    import openvino as ov
-
-    from a2j.inference.accuracy import camera_mm
-    from a2j.inference.openvino import OpenVINORunner, quantize_int8
+    import openvino as ov  # the optional extra a2j[openvino]
 
     ir = ov.convert_model(str(fp32))
     if backend in ("openvino", "openvino-bf16"):
         return OpenVINORunner(ir, precision="bf16" if backend == "openvino-bf16" else "f32", threads=threads)
     frames = calibration()  # rendered only for the int8 backends
-    crops = _crops_of(frames)
     if backend == "openvino-int8":
-        return OpenVINORunner(quantize_int8(ir, crops), threads=threads)
+        return OpenVINORunner(quantize_int8(ir, _crops_of(frames)), threads=threads)
     if not isinstance(frames, EvalSet) or spec is None:
         raise ValueError("openvino-int8-ac needs labelled calibration frames (an EvalSet) and the dataset spec")
-    reference = _eager(model)(crops)[0]
-
-    def to_mm(joints: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        mm = camera_mm(joints, frames, spec, rows)
-        return joints if mm is None else mm
-
+    reference = _eager(model)(frames.crops)[0]
     quiet = lambda _: None  # noqa: E731 - NNCF logs its own progress
-    return OpenVINORunner(quantize_int8(ir, crops, accuracy_control=True, reference=reference, to_mm=to_mm,
-                                        log=quiet), threads=threads)
+    return OpenVINORunner(quantize_int8(ir, frames, accuracy_control=True, reference=reference, spec=spec, log=quiet),
+                          threads=threads)
 
 
-def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Path,
+def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Path | None = None,
                  threads: int | None = None, calibration: np.ndarray | EvalSet | int = 32,
-                 spec: DatasetSpec | None = None) -> Runner:
-    """Build backend ``backend`` for ``model``; ONNX files go to ``workdir`` (exported once per model).
+                 spec: DatasetSpec | None = None, device: torch.device | str = "cpu") -> Runner:
+    """Build backend ``backend`` (a name of :mod:`a2j.inference.registry`) for ``model``.
 
-    ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, labelled rendered frames (an
-    ``EvalSet``: needed by ``openvino-int8-ac`` with ``spec``), or a number of rendered crops.
+    ONNX files go to ``workdir`` (exported once per model; needed by the ONNX Runtime and OpenVINO
+    backends). ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, labelled rendered
+    frames (an ``EvalSet``: needed by ``openvino-int8-ac`` with ``spec``), or a number of rendered
+    crops. ``device``: where "torch" runs (CPU or a CUDA device).
     """
+    info = backend_info(backend)
     size = int(metadata["input_size"])
 
     def calibration_set() -> np.ndarray | EvalSet:
@@ -214,13 +209,16 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
             return synthetic_crops(calibration, size, seed=1, dataset=dataset if dataset in DATASETS else "icvl")
         return calibration
 
-    if backend == "eager":
-        return Runner(backend, _eager(model, threads=threads))
+    if backend == "torch":
+        device = torch.device(device)
+        return Runner(backend, _eager(model, threads=threads, device=device), device=device.type)
     if backend == "channels_last":
         return Runner(backend, _eager(model, channels_last=True, threads=threads))
     if backend == "torchscript":
         return Runner(backend, _torchscript(model, size))
-    if backend in ("onnxruntime", "onnxruntime-int8", *OPENVINO_BACKENDS):
+    if info.extra in ("onnx", "openvino"):
+        if workdir is None:
+            raise ValueError(f"backend {backend} converts the model through ONNX: pass workdir=")
         fp32 = workdir / "model.onnx"
         if not fp32.exists():
             export_onnx(model, metadata, fp32)
@@ -232,11 +230,30 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
         if not int8.exists():
             quantize_onnx(fp32, int8, _crops_of(calibration_set()))
         return Runner(backend, _onnxruntime(int8, threads))
-    if backend in CUDA_BACKENDS:
-        if not torch.cuda.is_available():
-            raise RuntimeError(f"backend {backend} needs a CUDA device; none is available")
-        dtype = {"cuda": None, "cuda-fp16": torch.float16, "cuda-bf16": torch.bfloat16,
-                 "cuda-graphs": torch.float16}[backend]
-        return Runner(backend, _cuda(model, dtype, graphs=backend == "cuda-graphs"), device="cuda")
-    known = CPU_BACKENDS + OPENVINO_BACKENDS + CUDA_BACKENDS
-    raise ValueError(f"unknown backend {backend!r}; known: {', '.join(known)}")
+    if not torch.cuda.is_available():
+        raise RuntimeError(f"backend {backend} needs a CUDA device; none is available")
+    dtype = {"cuda": None, "cuda-fp16": torch.float16, "cuda-bf16": torch.bfloat16,
+             "cuda-graphs": torch.float16}[backend]
+    return Runner(backend, _cuda(model, dtype, graphs=backend == "cuda-graphs"), device="cuda")
+
+
+def file_runner(file: ModelFile, *, threads: int | None = None,
+                device: torch.device | str = "cpu") -> tuple[Runner, dict[str, Any]]:
+    """(runner, checked metadata) of an exported file, run by its native backend (``NATIVE[file.kind]``)
+    as written; ValueError naming the file when it is not an a2j export or its weights are not finite."""
+    backend = NATIVE[file.kind]
+    device = torch.device(device)
+    model, meta = read_exported(file, file.kind)
+    if backend == "torchscript":
+        module = model.to(device)
+
+        def run(crops: np.ndarray) -> Outputs:
+            with torch.inference_mode():
+                joints, weights = module(torch.from_numpy(crops).to(device))
+            return joints.float().cpu().numpy(), weights.float().cpu().numpy()
+
+        return Runner(backend, run, device=device.type, from_file=True), meta
+    if backend == "onnxruntime":
+        return Runner(backend, _onnxruntime(file.path, threads, device.type), from_file=True), meta
+    ov_model, precision = model
+    return Runner(backend, OpenVINORunner(ov_model, precision=precision, threads=threads), from_file=True), meta

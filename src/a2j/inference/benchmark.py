@@ -30,8 +30,9 @@ import numpy as np
 import torch
 
 from a2j.data.specs import DATASETS, DatasetSpec
-from a2j.inference.backends import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS, available_cpu_backends, build_runner
+from a2j.inference.backends import available_cpu_backends, build_runner
 from a2j.inference.evalset import EvalSet, mean_error_mm, synthetic_eval_set
+from a2j.inference.registry import BACKENDS, CUDA_BACKENDS
 
 __all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops", "time_call",
            "format_table", "float64_joints"]
@@ -59,10 +60,9 @@ class ModelBenchmarkSettings:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.warmup < 0 or any(b < 1 for b in self.batches) or any(s < 16 or s % 16 for s in self.sizes):
             raise ValueError("--warmup must be >= 0, --batches >= 1 and --sizes multiples of 16")
-        known = CPU_BACKENDS + OPENVINO_BACKENDS + CUDA_BACKENDS
-        unknown = [b for b in self.backends or () if b not in known]
+        unknown = [b for b in self.backends or () if b not in BACKENDS]
         if unknown:
-            raise ValueError(f"unknown backend(s) {', '.join(unknown)}; known: {', '.join(known)}")
+            raise ValueError(f"unknown backend(s) {', '.join(unknown)}; known: {', '.join(BACKENDS)}")
 
 
 def time_call(fn: Callable[[], object], *, warmup: int, iters: int) -> float:
@@ -225,7 +225,7 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
             crops = evalset.crops
             exact = float64_joints(model, crops)
             runners, setup_s = {}, {}
-            for backend in ["eager"] + [b for b in backends if b != "eager"]:  # eager: always, as the reference
+            for backend in ["torch"] + [b for b in backends if b != "torch"]:  # torch eager: always, the reference
                 t0 = time.perf_counter()
                 runners[backend] = build_runner(backend, model, meta, workdir=workdir, threads=settings.threads,
                                                 calibration=calibration, spec=spec)
@@ -235,7 +235,7 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
                 ms = _interleaved_ms(runners, _tile(crops, batch), warmup=settings.warmup, iters=settings.iters)
                 for backend in [b for b in runners if b in backends]:
                     rows.append(_row(spec, meta, backend, batch, prep, ms[backend] / batch, gflop, ceiling,
-                                     gpu_ceiling, joints[backend], joints["eager"], ms["eager"] / batch,
+                                     gpu_ceiling, joints[backend], joints["torch"], ms["torch"] / batch,
                                      setup_s[backend], settings.threads, evalset, exact))
                     log(format_table([rows[-1]], header=len(rows) == 1))
             del runners

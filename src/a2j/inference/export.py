@@ -6,9 +6,9 @@ The exported graph maps a normalised crop ``crop`` (B, 1, S, S) to
 - ``anchor_weights`` (B, A, K): softmax of the anchor responses over the anchors,
 
 with a dynamic batch dimension B. The a2j checkpoint metadata (dataset, input size,
-normalisation, preprocessing mode) travels with the file — ONNX ``metadata_props`` key
-``a2j``, TorchScript extra file ``a2j.json``, OpenVINO IR rt_info ``a2j/metadata`` (see
-:mod:`a2j.inference.openvino`) — so that :class:`a2j.Predictor` can run it alone.
+normalisation, preprocessing mode) travels with the file under the names of
+:mod:`a2j.checkpoint.exported`, which reads it back, so that :class:`a2j.Predictor` can run it alone.
+OpenVINO IR files are written by :mod:`a2j.inference.openvino` from this module's ONNX graph.
 
 ONNX path: ``torch.onnx.export(..., dynamo=True)`` (the default exporter of torch 2.x; it
 traces with ``torch.export`` and handles the dynamic batch through ``dynamic_shapes``). The
@@ -30,15 +30,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from a2j.fileio import check_zip_crc
+from a2j.checkpoint.exported import ONNX_METADATA_KEY, TORCHSCRIPT_METADATA_FILE, read_torchscript
+from a2j.fileio import atomic_write
+from a2j.models.codec import anchor_weights
 
 if TYPE_CHECKING:
     import onnxruntime
 
-__all__ = ["DeployedA2J", "export_onnx", "export_torchscript", "export_model", "check_export",
-           "read_onnx_metadata", "read_torchscript", "onnx_session", "METADATA_KEY"]
+__all__ = ["DeployedA2J", "export_onnx", "export_torchscript", "check_export", "onnx_session", "OUTPUT_NAMES"]
 
-METADATA_KEY = "a2j"
 OUTPUT_NAMES = ("joints", "anchor_weights")
 
 
@@ -51,7 +51,7 @@ class DeployedA2J(nn.Module):
 
     def forward(self, crop: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.model(crop)
-        return out.joints, torch.softmax(out.anchor_logits, dim=1)
+        return out.joints, anchor_weights(out.anchor_logits)
 
 
 def _example(input_size: int, batch: int = 2) -> torch.Tensor:
@@ -62,9 +62,7 @@ def _example(input_size: int, batch: int = 2) -> torch.Tensor:
 def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int | None = None,
                 dynamo: bool = True) -> Path:
     """Write ``model`` (with decoding) as ONNX with a dynamic batch; metadata in ``metadata_props``."""
-    import onnx
-
-    from a2j.fileio import atomic_write
+    import onnx  # the optional extra a2j[onnx]
 
     out = Path(out)
     wrapper = DeployedA2J(model).eval()
@@ -87,7 +85,7 @@ def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int
             )
             proto = onnx.load_from_string(buffer.getvalue())
     entry = proto.metadata_props.add()
-    entry.key, entry.value = METADATA_KEY, json.dumps(metadata)
+    entry.key, entry.value = ONNX_METADATA_KEY, json.dumps(metadata)
     with atomic_write(out) as f:  # temporary file + rename, normal file permissions
         f.write(proto.SerializeToString())  # A2J stays far below protobuf's 2 GB limit
     return out
@@ -95,8 +93,6 @@ def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int
 
 def export_torchscript(model: nn.Module, metadata: dict, out: str | Path) -> Path:
     """Trace ``model`` (with decoding) to TorchScript; metadata stored as extra file ``a2j.json``."""
-    from a2j.fileio import atomic_write
-
     out = Path(out)
     wrapper = DeployedA2J(model).eval()
     example = _example(int(metadata["input_size"]))
@@ -104,43 +100,8 @@ def export_torchscript(model: nn.Module, metadata: dict, out: str | Path) -> Pat
         warnings.simplefilter("ignore")  # torch.jit deprecation notices
         traced = torch.jit.trace(wrapper, example, check_trace=False)
         with atomic_write(out) as f:
-            torch.jit.save(traced, f, _extra_files={"a2j.json": json.dumps(metadata)})
+            torch.jit.save(traced, f, _extra_files={TORCHSCRIPT_METADATA_FILE: json.dumps(metadata)})
     return out
-
-
-def export_model(model: nn.Module, metadata: dict, out: str | Path,
-                 fmt: Literal["onnx", "torchscript", "openvino"], **options) -> Path:
-    """Write ``model`` as ``fmt``; ``options`` go to :func:`export_onnx` (opset, dynamo) or to
-    :func:`a2j.inference.openvino.export_checked` (precision, accuracy_control, budget, calibration, log)."""
-    if fmt == "onnx":
-        return export_onnx(model, metadata, out, **options)
-    if fmt == "torchscript":
-        return export_torchscript(model, metadata, out)
-    if fmt == "openvino":
-        from a2j.inference.openvino import export_checked
-
-        return export_checked(model, metadata, out, **options)[0]
-    raise ValueError(f"unknown export format {fmt!r}; use onnx, torchscript or openvino")
-
-
-def read_onnx_metadata(path: str | Path) -> dict:
-    """The a2j metadata dict stored in an exported ``.onnx`` file."""
-    import onnx
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such ONNX file")
-    try:
-        proto = onnx.load(str(path), load_external_data=False)
-    except Exception as err:  # protobuf's DecodeError and friends: a damaged or non-ONNX file
-        raise ValueError(f"{path}: not a readable ONNX file ({type(err).__name__})") from None
-    for entry in proto.metadata_props:
-        if entry.key == METADATA_KEY:
-            try:
-                return json.loads(entry.value)
-            except json.JSONDecodeError as err:
-                raise ValueError(f"{path}: metadata entry '{METADATA_KEY}' is not JSON ({err})") from None
-    raise ValueError(f"{path}: ONNX file has no '{METADATA_KEY}' metadata_props entry; export it with `a2j export`")
 
 
 def onnx_session(path: str | Path, *, threads: int | None = None,
@@ -159,21 +120,6 @@ def onnx_session(path: str | Path, *, threads: int | None = None,
     except (ort.capi.onnxruntime_pybind11_state.InvalidProtobuf, ort.capi.onnxruntime_pybind11_state.InvalidGraph,
             ort.capi.onnxruntime_pybind11_state.Fail) as err:  # a damaged file, not a bug of ours
         raise ValueError(f"{path}: ONNX Runtime cannot load the model ({' '.join(str(err).split())[:200]})") from None
-
-
-def read_torchscript(path: str | Path) -> tuple[torch.jit.ScriptModule, dict]:
-    """Load an exported TorchScript file and its a2j metadata."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such TorchScript file")
-    check_zip_crc(path)
-    extra = {"a2j.json": ""}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)  # torch.jit deprecation notice
-        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    if not extra["a2j.json"]:
-        raise ValueError(f"{path}: TorchScript file has no a2j.json metadata; export it with `a2j export`")
-    return module.eval(), json.loads(extra["a2j.json"])
 
 
 def check_export(path: str | Path, model: nn.Module, fmt: Literal["onnx", "torchscript"], input_size: int,

@@ -1,11 +1,12 @@
 """OpenVINO backend (optional extra ``a2j[openvino]``): IR files from a2j's ONNX graph, compiled
 CPU sessions in float32 or bfloat16, and int8 through NNCF post-training quantisation.
 
-- :func:`export_openvino` converts an exported ``.onnx`` (decoding included, dynamic batch) with
-  ``openvino.convert_model`` and saves ``.xml`` + ``.bin`` with float32 weights. The a2j metadata
-  (the same dict the ONNX file carries) is stored in the IR's ``rt_info`` under ``a2j/metadata``,
-  so :class:`a2j.Predictor` runs the ``.xml`` alone; ``a2j/precision`` records the inference
-  precision the export checked ("f32" or "bf16"), which sessions use unless told otherwise.
+- :func:`export_checked` converts a2j's ONNX graph (decoding included, dynamic batch) with
+  ``openvino.convert_model``, checks it, and :func:`save_ir` saves ``.xml`` + ``.bin`` with float32
+  weights. The a2j metadata (the same dict the ONNX file carries) is stored in the IR's ``rt_info``
+  (:mod:`a2j.checkpoint.exported`, which reads it back), so :class:`a2j.Predictor` runs the ``.xml``
+  alone; ``a2j/precision`` records the inference precision the export checked ("f32" or "bf16"),
+  which sessions use unless told otherwise.
 - :func:`openvino_session` compiles for the CPU with one stream and a latency hint. The inference
   precision is always set explicitly: OpenVINO's own default on a CPU with AMX / AVX-512 BF16 is
   bfloat16, which would change results silently.
@@ -19,37 +20,33 @@ CPU sessions in float32 or bfloat16, and int8 through NNCF post-training quantis
 from __future__ import annotations
 
 import json
+import logging
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
-__all__ = ["export_openvino", "save_ir", "read_openvino_metadata", "read_openvino_model", "openvino_session",
-           "OpenVINORunner", "quantize_int8", "cpu_has_bf16", "PRECISIONS", "METADATA_PATH", "PRECISION_PATH"]
+from a2j.checkpoint.exported import OPENVINO_METADATA_PATH, OPENVINO_PRECISION_PATH, openvino_module, read_openvino
+from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.data.specs import DatasetSpec
+from a2j.fileio import atomic_write
+from a2j.inference.accuracy import AccuracyBudget, AccuracyBudgetError, camera_mm, joint_change
+from a2j.inference.evalset import EvalSet, synthetic_eval_set
+from a2j.inference.export import DeployedA2J, export_onnx
 
-METADATA_PATH = ["a2j", "metadata"]
-PRECISION_PATH = ["a2j", "precision"]
+__all__ = ["export_checked", "save_ir", "openvino_session", "OpenVINORunner", "quantize_int8", "cpu_has_bf16",
+           "nncf_module", "PRECISIONS"]
+
 PRECISIONS = ("f32", "bf16")
-
-
-def _ov():
-    try:
-        import openvino
-    except ImportError as err:  # the optional extra
-        # ModuleNotFoundError naming the package: the CLI turns it into exit 1 and the extra to install
-        raise ModuleNotFoundError("the OpenVINO backend needs the openvino package: pip install 'a2j[openvino]'",
-                                  name="openvino") from err
-    return openvino
 
 
 def nncf_module():
     """``import nncf``, quietened: its quantisation loads torch's C++-extension helpers, which warn
     "No CUDA runtime is found" on every CPU-only machine, and it logs every layer it leaves in float
     at INFO (a2j prints the outcome instead)."""
-    import logging
-
     logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)
     import nncf
 
@@ -59,7 +56,7 @@ def nncf_module():
 
 def cpu_has_bf16() -> bool:
     """Whether OpenVINO's CPU plugin computes bfloat16 natively here (AVX-512 BF16 / AMX)."""
-    ov = _ov()
+    ov = openvino_module()
     return "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
 
 
@@ -69,16 +66,14 @@ def save_ir(model: Any, out: str | Path, metadata: dict, precision: str = "f32")
     (the ``.bin`` first, so a new ``.xml`` never points at a missing ``.bin``). The pair is not replaced
     as one: an interrupt between the two renames leaves the new ``.bin`` beside an older ``.xml`` of
     the same name; export again (or to a new name) after an interrupted export."""
-    from a2j.fileio import atomic_write
-
-    ov = _ov()
+    ov = openvino_module()
     if precision not in PRECISIONS:
         raise ValueError(f"OpenVINO precision {precision!r}: use one of {', '.join(PRECISIONS)}")
     out = Path(out)
     if out.suffix.lower() != ".xml":
         raise ValueError(f"{out}: an OpenVINO IR file name ends in .xml (the weights go beside it as .bin)")
-    model.set_rt_info(json.dumps(metadata), METADATA_PATH)
-    model.set_rt_info(precision, PRECISION_PATH)
+    model.set_rt_info(json.dumps(metadata), OPENVINO_METADATA_PATH)
+    model.set_rt_info(precision, OPENVINO_PRECISION_PATH)
     with tempfile.TemporaryDirectory() as tmp:
         staged = Path(tmp) / "model.xml"
         ov.save_model(model, str(staged), compress_to_fp16=False)  # the default would halve the weights
@@ -90,49 +85,15 @@ def save_ir(model: Any, out: str | Path, metadata: dict, precision: str = "f32")
     return out
 
 
-def export_openvino(onnx_path: str | Path, out: str | Path, *, metadata: dict | None = None,
-                    precision: str = "f32") -> Path:
-    """Convert an a2j ``.onnx`` (from :func:`a2j.inference.export.export_onnx`) to an IR ``out`` (.xml)."""
-    from a2j.inference.export import read_onnx_metadata
-
-    ov = _ov()
-    meta = read_onnx_metadata(onnx_path) if metadata is None else metadata
-    return save_ir(ov.convert_model(str(onnx_path)), out, meta, precision)
-
-
-def read_openvino_model(path: str | Path) -> tuple[Any, dict, str]:
-    """``(openvino.Model, a2j metadata, checked precision)`` of an IR ``.xml`` written by a2j."""
-    ov = _ov()
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such OpenVINO IR file")
-    if not path.with_suffix(".bin").is_file():
-        raise FileNotFoundError(f"{path}: its weights file {path.with_suffix('.bin').name} is missing")
-    try:
-        model = ov.Core().read_model(str(path))
-    except RuntimeError as err:  # OpenVINO reports unreadable IR as RuntimeError
-        raise ValueError(f"{path}: not a readable OpenVINO IR file ({str(err).splitlines()[0]})") from None
-    if not model.has_rt_info(METADATA_PATH):
-        raise ValueError(f"{path}: IR has no a2j metadata (rt_info a2j/metadata); export it with `a2j export`")
-    meta = json.loads(model.get_rt_info(METADATA_PATH).astype(str))
-    precision = model.get_rt_info(PRECISION_PATH).astype(str) if model.has_rt_info(PRECISION_PATH) else "f32"
-    return model, meta, precision
-
-
-def read_openvino_metadata(path: str | Path) -> dict:
-    """The a2j metadata dict stored in an IR ``.xml``."""
-    return read_openvino_model(path)[1]
-
-
 def openvino_session(model: Any, *, precision: str = "f32", threads: int | None = None, device: str = "CPU") -> Any:
     """A compiled model (``openvino.CompiledModel``) for latency: one stream, ``threads`` threads,
     inference precision ``precision`` ("f32" | "bf16"; int8 layers of a quantised model stay int8)."""
-    ov = _ov()
+    ov = openvino_module()
     if precision not in PRECISIONS:
         raise ValueError(f"OpenVINO precision {precision!r}: use one of {', '.join(PRECISIONS)}")
     core = ov.Core()
     if isinstance(model, (str, Path)):
-        model = read_openvino_model(model)[0]
+        model = read_openvino(model)[0]
     config: dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": "1", "INFERENCE_PRECISION_HINT": precision}
     if threads:
         config["INFERENCE_NUM_THREADS"] = int(threads)
@@ -174,30 +135,38 @@ def _decoding_scope(model: Any):
     return nncf.IgnoredScope(names=names, validate=False)
 
 
-def quantize_int8(model: Any, calibration: np.ndarray, *, accuracy_control: bool = False,
-                  validation: np.ndarray | None = None, reference: np.ndarray | None = None,
-                  to_mm: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None, max_drop_mm: float = 0.3,
+def quantize_int8(model: Any, calibration: np.ndarray | EvalSet, *, accuracy_control: bool = False,
+                  reference: np.ndarray | None = None, spec: DatasetSpec | None = None, max_drop_mm: float = 0.3,
                   max_iterations: int = 30, log: Callable[[str], None] = print) -> Any:
-    """An int8 copy of ``model`` (``openvino.Model``, float32) calibrated on ``calibration`` (N, 1, S, S).
+    """An int8 copy of ``model`` (``openvino.Model``, float32) calibrated on ``calibration``: crops
+    (N, 1, S, S), or labelled frames (an ``EvalSet``).
 
-    ``accuracy_control``: ``validation`` crops (default: the calibration crops), their float32 joints
-    ``reference`` (N, K, C) and ``to_mm(joints (n, K, C), rows (n,)) -> (n, K, 3)`` camera coordinates
-    in mm of validation crops ``rows`` (crop coordinates when None); layers go back to float until the
-    mean distance to ``reference`` is within ``max_drop_mm`` or ``max_iterations`` groups were tried.
+    ``accuracy_control`` validates on the calibration frames, an ``EvalSet`` of ``spec``'s model, against
+    their float32 joints ``reference`` (N, K, C): layers go back to float until the mean 3D distance (mm;
+    crop coordinates for 2D models) to ``reference`` is within ``max_drop_mm`` or ``max_iterations``
+    groups were tried.
     """
     nncf = nncf_module()
     from nncf.quantization.advanced_parameters import AdvancedAccuracyRestorerParameters
 
+    frames = calibration if isinstance(calibration, EvalSet) else None
+    calibration = calibration.crops if frames is not None else calibration
     preset = nncf.QuantizationPreset.MIXED  # asymmetric activations: depth crops are not centred on 0
     first = lambda item: item[0]  # noqa: E731 - NNCF feeds the crop, the index stays for validation
     calib = nncf.Dataset([(calibration[i : i + 1].astype(np.float32), i) for i in range(len(calibration))], first)
     if not accuracy_control:
         return nncf.quantize(model, calib, preset=preset, subset_size=len(calibration),
                              ignored_scope=_decoding_scope(model))
-    val = calibration if validation is None else validation
+    val = calibration
+    if frames is None or spec is None:
+        raise ValueError("accuracy control needs labelled calibration frames (an EvalSet) and the model's spec")
     if reference is None or len(reference) != len(val):
         raise ValueError("accuracy control needs the float32 joints of every validation crop (reference=)")
-    convert = to_mm or (lambda joints, rows: joints)
+
+    def convert(joints: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        mm = camera_mm(joints, frames, spec, rows)
+        return joints if mm is None else mm
+
     ref = convert(np.asarray(reference, dtype=np.float64), np.arange(len(val)))
 
     def validate(compiled: Any, items: Sequence[Any]) -> tuple[float, list[float]]:
@@ -231,14 +200,7 @@ def export_checked(model: Any, metadata: dict, out: str | Path, *, precision: st
     directly with ``accuracy_control``; still over budget, it refuses (``AccuracyBudgetError``) and
     writes nothing. Returns the file and the measured :class:`JointChange`.
     """
-    import torch
-
-    from a2j.inference.accuracy import AccuracyBudget, AccuracyBudgetError, camera_mm, joint_change
-    from a2j.inference.evalset import synthetic_eval_set
-    from a2j.inference.export import DeployedA2J, export_onnx
-    from a2j.inference.predictor import spec_from_metadata
-
-    ov = _ov()
+    ov = openvino_module()
     if precision not in (*PRECISIONS, "int8"):
         raise ValueError(f"OpenVINO export precision {precision!r}: use f32, bf16 or int8")
     budget = budget or AccuracyBudget()
@@ -246,8 +208,7 @@ def export_checked(model: Any, metadata: dict, out: str | Path, *, precision: st
     if out.suffix.lower() != ".xml":
         raise ValueError(f"{out}: an OpenVINO IR file name ends in .xml (the weights go beside it as .bin)")
     spec = spec_from_metadata(metadata)
-    mode = str(metadata.get("preprocessing") or "a2j")
-    frames = synthetic_eval_set(spec, max(1, int(calibration)), seed=1, mode=mode)
+    frames = synthetic_eval_set(spec, max(1, int(calibration)), seed=1, mode=preprocessing_of(metadata))
     with torch.no_grad():
         reference = DeployedA2J(model).eval()(torch.from_numpy(frames.crops))[0].float().numpy()
     with tempfile.TemporaryDirectory() as tmp:
@@ -275,11 +236,7 @@ def export_checked(model: Any, metadata: dict, out: str | Path, *, precision: st
             log("int8 exceeds the accuracy budget: falling back to NNCF accuracy control, which keeps the "
                 "layers that move the joints most in float (a mixed-precision file)")
     if change is None or not change.within(budget):
-        def to_mm(joints: np.ndarray, rows: np.ndarray) -> np.ndarray:
-            mm = camera_mm(joints, frames, spec, rows)
-            return joints if mm is None else mm
-
-        int8 = quantize_int8(fp32, frames.crops, accuracy_control=True, reference=reference, to_mm=to_mm,
+        int8 = quantize_int8(fp32, frames, accuracy_control=True, reference=reference, spec=spec,
                              max_drop_mm=budget.mean_mm, max_iterations=max_iterations, log=log)
         change = check(int8, "f32", "mixed int8/float (NNCF accuracy control)")
         if not change.within(budget):

@@ -13,6 +13,7 @@ image pixels and camera coordinates, and the informative anchors (weight > 0.02)
 
 from __future__ import annotations
 
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -23,13 +24,18 @@ import numpy as np
 import torch
 
 from a2j.camera import Intrinsics, uvd_to_xyz
-from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, crop_to_image, warp_depth
+from a2j.checkpoint import load_checkpoint, open_model_file, preprocessing_of, spec_from_metadata
+from a2j.checkpoint.kinds import ModelFile
+from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, warp_depth
+from a2j.data.priors import auto_box, auto_center
+from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
+from a2j.inference.autoselect import fastest_runner
+from a2j.inference.backends import Runner, build_runner, file_runner
+from a2j.inference.registry import CHOICES, NATIVE
+from a2j.models.codec import A2JCodec
 
-__all__ = ["Predictor", "Prediction", "BACKENDS", "backend_for", "check_depth_units", "spec_from_metadata"]
-
-# "native": the runtime the file needs; "auto": the fastest runtime on this CPU within the accuracy budget.
-BACKENDS = ("native", "auto", "torch", "torchscript", "onnxruntime", "openvino")
+__all__ = ["Predictor", "Prediction", "backend_for", "check_depth_units"]
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -90,32 +96,23 @@ class Prediction:
         }
 
 
-def spec_from_metadata(meta: dict[str, Any], dataset: str | None = None, *,
-                       source: str | Path = "checkpoint") -> DatasetSpec:
-    """The checkpoint's spec (see :func:`a2j.checkpoint.spec_from_metadata`, the one implementation)."""
-    from a2j.checkpoint import spec_from_metadata as from_metadata
-
-    return from_metadata(meta, dataset=dataset, source=source)
-
-
-# File kind (a2j.checkpoint.file_kind) -> the backend "native" picks for it.
-_NATIVE_BACKEND = {"onnx": "onnxruntime", "torchscript": "torchscript", "openvino": "openvino"}
-
-
-def backend_for(path: str | Path, backend: str = "native") -> str:
-    """The backend that runs ``path``: ``backend`` itself, or for "native" by the file's content —
-    an ONNX model -> "onnxruntime", an OpenVINO IR -> "openvino", a TorchScript archive
-    (``torch.jit.save``) -> "torchscript", else "torch" (a2j .safetensors, Lightning .ckpt, authors'
-    .pth). "auto" stays "auto" for a PyTorch checkpoint (a probe picks the runtime, see
-    :mod:`a2j.inference.autoselect`); an exported file's precision is fixed, so it runs natively."""
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; use {', '.join(BACKENDS)}")
-    if backend not in ("native", "auto"):
-        return backend
-    from a2j.checkpoint import file_kind
-
-    native = _NATIVE_BACKEND.get(file_kind(path), "torch")
-    return "auto" if backend == "auto" and native == "torch" else native
+def backend_for(path: str | Path | ModelFile, backend: str = "native") -> str:
+    """The backend that runs ``path``: for "native" (and "auto", whose probe needs a PyTorch model) the
+    file's own, by its content — an ONNX model -> "onnxruntime", an OpenVINO IR -> "openvino", a
+    TorchScript archive -> "torchscript", else "torch" (a2j .safetensors, Lightning .ckpt, authors'
+    .pth); "auto" stays "auto" for a PyTorch checkpoint (:mod:`a2j.inference.autoselect`). Any other
+    name of :mod:`a2j.inference.registry` runs a PyTorch checkpoint converted to that runtime; an
+    exported file runs only on its own backend (its precision is fixed)."""
+    if backend not in CHOICES:
+        raise ValueError(f"unknown backend {backend!r}; use {', '.join(CHOICES)}")
+    file = path if isinstance(path, ModelFile) else open_model_file(path)
+    native = NATIVE.get(file.kind)
+    if native is None:  # a PyTorch checkpoint (or a file load_checkpoint will refuse, naming it)
+        return "torch" if backend == "native" else backend
+    if backend not in ("native", "auto", native):
+        raise ValueError(f"{file.path}: an exported {file.kind} file runs on backend {native} (or native), not "
+                         f"{backend}; pick the backend that fits the file, or give the PyTorch checkpoint")
+    return native
 
 
 def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame") -> np.ndarray:
@@ -160,109 +157,61 @@ class Predictor:
     def __init__(self, checkpoint: str | Path, device: str = "auto", backend: str = "native", *,
                  dataset: str | None = None, threshold: float = 0.02, batch_size: int = 16,
                  threads: int | None = None, data: DatasetSpec | None = None) -> None:
-        self.path = Path(checkpoint)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"checkpoint not found: {self.path}")
+        file = open_model_file(checkpoint)
+        self.path = file.path
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
-        backend = backend_for(self.path, backend)
-        self.backend = backend
+        self.backend = backend_for(file, backend)
         self.threshold = threshold
         self.batch_size = max(1, int(batch_size))
         self.last_timing: dict[str, float] = {}
-        loader = _LOADERS.get(backend)
-        if loader is None:
-            raise ValueError(f"unknown backend {backend!r}; use {', '.join(_LOADERS)}")
-        from a2j.checkpoint import preprocessing_of
-        from a2j.checkpoint import spec_from_metadata as from_metadata
-        from a2j.models.anchors import anchor_grid
-
-        self._run, meta = loader(self, dataset, threads)
+        runner, meta = self._open(file, dataset, threads)
+        self._run = runner.fn
+        self.backend = runner.name
         self.metadata = meta
         # the one metadata -> spec function: validated, custom-data checkpoints included
-        self.spec = from_metadata(meta, data=data, dataset=dataset, source=self.path)
+        self.spec = spec_from_metadata(meta, data=data, dataset=dataset, source=self.path)
         self.mode = preprocessing_of(meta)
-        self.anchors = anchor_grid(self.spec.input_size, self.spec.input_size).numpy().astype(np.float64)
+        self.codec = A2JCodec(self.spec.input_size)
         # One blank crop through the network now (also a warm-up): a graph that disagrees with its
         # metadata is refused before any output is written.
         size = self.spec.input_size
         try:
             outputs = self._run(np.zeros((1, 1, size, size), np.float32))
         except Exception as err:
-            if backend not in _FILE_GRAPHS:
+            if not runner.from_file:
                 raise  # a2j's own network code failed: a bug, with its traceback
             # the graph came from the file: a changed byte can leave it loadable but unrunnable
-            raise ValueError(f"{self.path}: its {backend} graph fails on a blank (1, 1, {size}, {size}) crop "
+            raise ValueError(f"{self.path}: its {runner.name} graph fails on a blank (1, 1, {size}, {size}) crop "
                              f"({str(err).strip().splitlines()[0][:300]}); the file is corrupt or was not "
                              "written by a2j export") from err
         self._check_outputs(*outputs)
 
-    # ------------------------------------------------------------------ backends
-    # Each loader opens the file for one backend -> (run(crops) -> (joints, weights), metadata).
-    def _load_torch(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
-        from a2j.checkpoint import load_checkpoint
-        from a2j.inference.export import DeployedA2J
+    @property
+    def anchors(self) -> np.ndarray:
+        """The anchors (A, 2) as (u, v) crop pixels."""
+        return self.codec.anchors
 
-        model, meta = load_checkpoint(self.path, dataset=dataset, map_location=self.device)
-        self._module = DeployedA2J(model).eval()
-        return self._run_module, meta
-
-    def _load_torchscript(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
-        from a2j.checkpoint import read_exported
-        from a2j.models.a2j import check_finite
-
-        module, meta = read_exported(self.path, "torchscript")
-        check_finite(dict(module.state_dict()), str(self.path))
-        self._module = module.to(self.device)
-        return self._run_module, meta
-
-    def _load_onnx(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
-        from a2j.checkpoint import read_exported
-        from a2j.inference.export import onnx_session
-
-        _, meta = read_exported(self.path, "onnx")
-        providers = ["CPUExecutionProvider"]
-        if self.device.type == "cuda":
-            providers.insert(0, "CUDAExecutionProvider")
-        try:
-            self._session = onnx_session(self.path, threads=threads, providers=providers)
-        except Exception as err:  # onnxruntime raises its own exception types for bad graphs
-            raise ValueError(f"{self.path}: ONNX Runtime cannot load this model: {str(err).splitlines()[0]}") from err
-        return self._run_onnx, meta
-
-    def _load_openvino(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
-        from a2j.checkpoint import validate_metadata
-        from a2j.inference.openvino import OpenVINORunner, read_openvino_model
-
-        ov_model, meta, precision = read_openvino_model(self.path)
-        validate_metadata(meta, str(self.path))
-        return OpenVINORunner(ov_model, precision=precision, threads=threads), meta
-
-    def _load_auto(self, dataset: str | None, threads: int | None) -> tuple[Any, dict]:
-        # A PyTorch checkpoint: probe the CPU runtimes, keep the fastest within the accuracy budget.
-        from a2j.checkpoint import load_checkpoint
-        from a2j.inference.autoselect import fastest_runner
-
-        if self.device.type != "cpu":  # the probe compares CPU runtimes; on a GPU, torch runs there
+    def _open(self, file: ModelFile, dataset: str | None, threads: int | None) -> tuple[Runner, dict[str, Any]]:
+        """The runner of ``self.backend`` for ``file``, and the file's metadata."""
+        if file.kind in NATIVE:
+            return file_runner(file, threads=threads, device=self.device)
+        on_cpu = self.device.type == "cpu"
+        model, meta = load_checkpoint(file, dataset=dataset, map_location=self.device if on_cpu else "cpu")
+        backend = self.backend
+        if backend == "auto" and not on_cpu:  # the probe compares CPU runtimes; on a GPU, torch runs there
             print(f"--backend auto: on {self.device}, torch (the probe compares CPU runtimes only)")
-            self.backend = "torch"
-            return self._load_torch(dataset, threads)
-
-        model, meta = load_checkpoint(self.path, dataset=dataset)
-        run, self.backend = fastest_runner(model, meta, threads=threads)
-        return run, meta
+            backend = "torch"
+        if backend == "auto":
+            run, name = fastest_runner(model, meta, threads=threads)
+            return Runner(name, run), meta
+        if backend == "torch":
+            return build_runner("torch", model, meta, device=self.device), meta
+        with tempfile.TemporaryDirectory(prefix="a2j-backend-") as tmp:  # the ONNX graph a runtime reads
+            return build_runner(backend, model, meta, workdir=Path(tmp), threads=threads), meta
 
     # ------------------------------------------------------------------ network
-    def _run_module(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        with torch.inference_mode():
-            joints, weights = self._module(torch.from_numpy(crops).to(self.device))
-        return joints.float().cpu().numpy(), weights.float().cpu().numpy()
-
-    def _run_onnx(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        joints, weights = self._session.run(["joints", "anchor_weights"], {"crop": crops})
-        return joints, weights
-
     def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Network + decoding on normalised crops (B, 1, S, S) -> joints (B, K, 3|2) crop coords, weights (B, A, K)."""
         crops = np.ascontiguousarray(crops, dtype=np.float32)
@@ -290,9 +239,6 @@ class Predictor:
     def prepare(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
                 box: np.ndarray | None = None, name: str = "frame") -> tuple[np.ndarray, CropInfo, np.ndarray]:
         """One frame -> (normalised crop (S, S) float32, CropInfo, prior used (3,) or (4,))."""
-        from a2j.data.priors import auto_box, auto_center
-        from a2j.data.readers.files import finite_depth
-
         spec = self.spec
         depth = finite_depth(depth)  # NaN/inf = no measurement, as in every reader
         check_depth_units(depth, spec, name)
@@ -363,35 +309,13 @@ class Predictor:
     def _results(self, names: Sequence[str], prepared: Sequence[tuple[np.ndarray, CropInfo, np.ndarray]],
                  joints_crop: np.ndarray, weights: np.ndarray, intrinsics: Intrinsics | None) -> list[Prediction]:
         """Network outputs joints_crop (B, K, 3|2), weights (B, A, K) -> one Prediction per frame."""
-        size = self.spec.input_size
         rows = np.stack([p[1].to_array() for p in prepared])                         # (B, 6)
-        joints_uvd = crop_to_image(joints_crop.astype(np.float64), rows, size)        # (B, K, C)
+        joints_uvd = self.codec.decode(joints_crop, rows)                            # (B, K, C)
         intr = intrinsics or self.spec.intrinsics
         xyz = uvd_to_xyz(joints_uvd, intr) if joints_uvd.shape[-1] == 3 and intr is not None else None
-        anchors_img = crop_to_image(np.broadcast_to(self.anchors, (len(rows), *self.anchors.shape)), rows, size)
-        b_idx, a_idx, k_idx = np.nonzero(weights > self.threshold)                    # C order: sorted by frame
-        bounds = np.searchsorted(b_idx, np.arange(len(rows) + 1))
-        results = []
-        for b, name in enumerate(names):
-            sl = slice(bounds[b], bounds[b + 1])
-            a, k = a_idx[sl], k_idx[sl]
-            results.append(Prediction(
-                name=name, joints_uvd=joints_uvd[b], joints_xyz=None if xyz is None else xyz[b],
-                joints_crop=joints_crop[b], crop=prepared[b][1], prior=prepared[b][2], anchor_joint=k,
-                anchor_uv=anchors_img[b, a], anchor_weight=weights[b, a, k].astype(np.float64),
-                threshold=self.threshold,
-            ))
-        return results
-
-
-# Backends that run a graph read from the file (not a2j's own modules).
-_FILE_GRAPHS = frozenset({"torchscript", "onnxruntime", "openvino"})
-
-# backend name -> loader (an unbound Predictor method); a new backend adds one entry here and one in BACKENDS.
-_LOADERS = {
-    "torch": Predictor._load_torch,
-    "torchscript": Predictor._load_torchscript,
-    "onnxruntime": Predictor._load_onnx,
-    "openvino": Predictor._load_openvino,
-    "auto": Predictor._load_auto,
-}
+        anchors = self.codec.informative(weights, rows, self.threshold)
+        return [Prediction(
+            name=name, joints_uvd=joints_uvd[b], joints_xyz=None if xyz is None else xyz[b],
+            joints_crop=joints_crop[b], crop=prepared[b][1], prior=prepared[b][2], anchor_joint=anchors[b].joint,
+            anchor_uv=anchors[b].uv, anchor_weight=anchors[b].weight, threshold=self.threshold,
+        ) for b, name in enumerate(names)]

@@ -17,9 +17,17 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
+from tqdm import tqdm
 
+from a2j.camera import uvd_to_xyz
+from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.data.dataset import A2JDataset
 from a2j.data.specs import DatasetSpec
+from a2j.data.views import FrameView
+from a2j.evaluation import predictions as P
+from a2j.inference.backends import build_runner
 from a2j.models.a2j import A2J
+from a2j.models.codec import A2JCodec
 
 __all__ = ["SplitPredictions", "predict_split", "write_predictions", "resolve_format", "FORMATS"]
 
@@ -55,24 +63,19 @@ def predict_split(
     source: str | Path = "checkpoint",
 ) -> SplitPredictions:
     """Predict every frame of ``reader`` (crops from the reader's priors) with ``model``: an ``A2J``
-    or an object with ``run_crops(crops (B, 1, S, S)) -> (joints (B, K, C), weights (B, A, K))``."""
-    from tqdm import tqdm
-
-    from a2j.checkpoint import preprocessing_of, spec_from_metadata
-    from a2j.data.crop import crop_to_image
-    from a2j.data.dataset import A2JDataset
-    from a2j.training.datamodule import FrameView
-
+    (run by the "torch" backend on ``device``) or an object with ``run_crops(crops (B, 1, S, S)) ->
+    (joints (B, K, C), weights (B, A, K))`` (an ``a2j.Predictor``)."""
     spec = spec_from_metadata(meta, data=reader.spec, source=source)
     view = FrameView(reader, np.arange(len(reader)), spec)
     dataset = A2JDataset(view, train=False, mode=preprocessing_of(meta), prior="sample")
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
-    run = model.run_crops if hasattr(model, "run_crops") else _torch_runner(model, device)
+    run = model.run_crops if hasattr(model, "run_crops") else build_runner("torch", model, meta, device=device).outputs
+    codec = A2JCodec(spec.input_size)
     preds, crops, weights = [], [], []
     kept = 0
     for batch in tqdm(loader, desc="predict", unit="batch", disable=not progress):
         joints, w = run(batch["image"].numpy())
-        preds.append(crop_to_image(joints.astype(np.float64), batch["crop"].double().numpy(), size=spec.input_size))
+        preds.append(codec.decode(joints, batch["crop"].double().numpy()))
         crops.append(batch["crop"].double().numpy())
         if kept < keep_anchors:
             take = min(keep_anchors - kept, len(w))
@@ -81,19 +84,6 @@ def predict_split(
     uvd = np.concatenate(preds)
     names = list(getattr(reader, "names", [getattr(reader[i], "name", str(i)) for i in range(len(reader))]))
     return SplitPredictions(uvd, np.concatenate(weights) if weights else None, np.concatenate(crops), spec, names)
-
-
-def _torch_runner(model: A2J, device: str | torch.device):
-    """crops (B, 1, S, S) NumPy -> (joints (B, K, C), softmax anchor weights (B, A, K)) NumPy float32."""
-    model = model.to(device).eval()
-
-    def run(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        with torch.inference_mode():
-            out = model(torch.from_numpy(crops).to(device))
-            return (out.joints.float().cpu().numpy(),
-                    torch.softmax(out.anchor_logits.float(), dim=1).cpu().numpy())
-
-    return run
 
 
 def resolve_format(path: str | Path, fmt: str = "auto") -> str:
@@ -109,9 +99,6 @@ def resolve_format(path: str | Path, fmt: str = "auto") -> str:
 
 def write_predictions(path: str | Path, preds: SplitPredictions, fmt: str = "auto") -> str:
     """Write ``preds`` atomically in ``fmt`` (auto: by suffix); returns the format used."""
-    from a2j.camera import uvd_to_xyz
-    from a2j.evaluation import predictions as P
-
     fmt = resolve_format(path, fmt)
     if fmt == "uvd-txt":
         P.write_uvd_txt(path, preds.uvd)

@@ -10,8 +10,6 @@ Example::
 
 from __future__ import annotations
 
-from typing import Any
-
 from a2j.models.a2j import (
     A2J,
     A2JOutput,
@@ -23,9 +21,11 @@ from a2j.models.a2j import (
     aggregate,
     build_a2j,
     informative_anchors,
+    load_official_checkpoint,
 )
 from a2j.models.anchors import anchor_grid
 from a2j.models.config import A2JConfig
+from a2j.models.weights import A2J_ResNet50_Weights
 
 __all__ = [
     "A2J",
@@ -44,15 +44,3 @@ __all__ = [
     "load_official_checkpoint",
 ]
 
-
-def __getattr__(name: str) -> Any:
-    # The official-checkpoint loader is imported on first use only.
-    if name == "load_official_checkpoint":
-        from a2j.models.official import load_official_checkpoint
-
-        return load_official_checkpoint
-    if name == "A2J_ResNet50_Weights":
-        from a2j.models.weights import A2J_ResNet50_Weights
-
-        return A2J_ResNet50_Weights
-    raise AttributeError(f"module 'a2j.models' has no attribute {name!r}")

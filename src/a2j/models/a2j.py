@@ -8,17 +8,21 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 from torchvision.models import WeightsEnum
 
 from a2j.models.anchors import anchor_grid, check_input_size
 from a2j.models.backbone import build_trunk
+from a2j.models.codec import aggregate, informative_anchors, sum_dtype
 from a2j.models.config import A2JConfig
 from a2j.models.heads import A2JHead
+from a2j.models.official import is_official_state_dict, official_to_a2j
+from a2j.models.state import load_state, read_state_dict
+from a2j.models.weights import resolve_a2j_weights
 
 __all__ = [
     "A2J",
@@ -27,8 +31,7 @@ __all__ = [
     "aggregate",
     "informative_anchors",
     "build_a2j",
-    "load_state",
-    "check_finite",
+    "load_official_checkpoint",
     "a2j_resnet18",
     "a2j_resnet34",
     "a2j_resnet50",
@@ -51,41 +54,6 @@ class A2JOutput(NamedTuple):
     anchor_logits: torch.Tensor
     offsets: torch.Tensor
     depths: torch.Tensor | None
-
-
-def _sum_dtype(t: torch.Tensor) -> torch.dtype:
-    # Softmax and sums over thousands of anchors need at least float32 (half precision loses pixels).
-    return torch.promote_types(t.dtype, torch.float32)
-
-
-def aggregate(
-    anchors: torch.Tensor,
-    anchor_logits: torch.Tensor,
-    offsets: torch.Tensor,
-    depths: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """Anchor-to-joint aggregation: Ŝ_j = Σ_a P̃_j(a)(S(a) + O_j(a)), D̂_j = Σ_a P̃_j(a) D_j(a).
-
-    anchors (A, 2), anchor_logits (B, A, K), offsets (B, A, K, 2), depths (B, A, K) or None
-    → joints (B, K, 3) as (u, v, d), or (B, K, 2) without depths. Computed in float32 at least
-    (float64 inputs stay float64).
-    """
-    dtype = _sum_dtype(anchor_logits)
-    weights = F.softmax(anchor_logits.to(dtype), dim=1)  # P̃: softmax over anchors, (B, A, K)
-    # (B, A, K, 1) * ((1, A, 1, 2) + (B, A, K, 2)) summed over A -> (B, K, 2)
-    uv = (weights.unsqueeze(-1) * (anchors.to(dtype)[None, :, None, :] + offsets.to(dtype))).sum(dim=1)
-    if depths is None:
-        return uv
-    d = (weights * depths.to(dtype)).sum(dim=1)  # (B, K)
-    return torch.cat([uv, d.unsqueeze(-1)], dim=-1)
-
-
-def informative_anchors(anchor_logits: torch.Tensor, threshold: float = 0.02) -> torch.Tensor:
-    """Informative anchors per joint: softmax weight P̃_j(a) > ``threshold``.
-
-    anchor_logits (B, A, K) → bool (B, A, K).
-    """
-    return F.softmax(anchor_logits.to(_sum_dtype(anchor_logits)), dim=1) > threshold
 
 
 class A2J(nn.Module):
@@ -192,7 +160,7 @@ class A2J(nn.Module):
             else contextlib.nullcontext()
         )
         with no_autocast:
-            dtype = _sum_dtype(logits)
+            dtype = sum_dtype(logits)
             logits = logits.to(dtype)
             offsets = offsets.to(dtype)
             depths = None if depths is None else depths.to(dtype)
@@ -211,24 +179,45 @@ def build_a2j(architecture: str, *, backbone_weights: WeightsEnum | str | None =
 def _a2j(backbone: str, *, num_joints: int | None, depth: bool | None, backbone_weights: WeightsEnum | str | None,
          switches: dict[str, Any], weights: Any = None) -> A2J:
     # The one builder behind the public a2j_<backbone> functions (torchvision's pattern): the
-    # arguments become an A2JConfig; ``weights`` (an A2J weights enum) fills the dataset's fields
-    # and loads the trained file.
-    if weights is not None:
-        from a2j.models.weights import resolve_a2j_weights
+    # arguments become an A2JConfig and the builder builds; ``weights`` (an A2J weights enum) fills
+    # the dataset's fields and hands over the trained state dict.
+    if weights is None:
+        if num_joints is None:
+            raise ValueError(f"a2j_{backbone}: pass num_joints= (the dataset's joint count) or weights=")
+        config = A2JConfig(backbone=backbone, num_joints=num_joints, depth=True if depth is None else depth,
+                           **{"input_size": 176, **switches})
+        return A2J(config, backbone_weights=backbone_weights)
+    weights = resolve_a2j_weights(backbone, weights)
+    meta = weights.meta
+    for name, value in (("num_joints", num_joints), ("depth", depth), ("input_size", switches.get("input_size"))):
+        if value is not None and value != meta[name]:
+            raise ValueError(f"{weights}: {name}={value!r} but the weights are for {name}={meta[name]!r}")
+    if backbone_weights is not None:
+        raise ValueError(f"{weights}: pass weights= or backbone_weights=, not both")
+    config = A2JConfig(backbone=backbone, num_joints=meta["num_joints"], depth=meta["depth"],
+                       **{"input_size": meta["input_size"], **switches})
+    with torch.device("meta"):  # skip the random init: every tensor comes from the file
+        model = A2J(config)
+    load_state(model, weights.get_state_dict(), str(weights.path()))
+    return model.eval()
 
-        weights = resolve_a2j_weights(backbone, weights)
-        meta = weights.meta
-        for name, value in (("num_joints", num_joints), ("depth", depth), ("input_size", switches.get("input_size"))):
-            if value is not None and value != meta[name]:
-                raise ValueError(f"{weights}: {name}={value!r} but the weights are for {name}={meta[name]!r}")
-        if backbone_weights is not None:
-            raise ValueError(f"{weights}: pass weights= or backbone_weights=, not both")
-        return weights.load()
-    if num_joints is None:
-        raise ValueError(f"a2j_{backbone}: pass num_joints= (the dataset's joint count) or weights=")
-    config = A2JConfig(backbone=backbone, num_joints=num_joints, depth=True if depth is None else depth,
-                       **{"input_size": 176, **switches})
-    return A2J(config, backbone_weights=backbone_weights)
+
+def load_official_checkpoint(path: str | Path, num_joints: int, depth: bool = True, *, input_size: int = 176) -> A2J:
+    """Read an authors' released ``.pth`` file into an a2j ``A2J`` in eval mode.
+
+    ``num_joints`` and ``depth`` must match the file (e.g. NYU.pth: 14, True; K2HPD.pth: 19,
+    False); ``input_size`` only sets ``model.anchors`` (176 hands, 288 bodies). The returned
+    model's ``joints`` equal the authors' post-processing with (row, col) swapped to (u, v).
+    """
+    source = str(path)
+    state = read_state_dict(path)
+    if not is_official_state_dict(state):
+        raise ValueError(f"{source}: not an authors' A2J state dict (no 'Backbone.model.*' tensors)")
+    backbone, mapped = official_to_a2j(state, num_joints, depth, source=source)
+    with torch.device("meta"):  # skip the random init: every tensor comes from the file
+        model = A2J(A2JConfig(backbone=backbone, num_joints=num_joints, depth=depth, input_size=input_size))
+    load_state(model, mapped, source)
+    return model.eval()
 
 
 def a2j_resnet18(
@@ -266,12 +255,6 @@ def a2j_resnet101(
     return _a2j("resnet101", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches)
 
 
-def check_finite(tensors: dict[str, torch.Tensor], source: str) -> None:
-    """ValueError naming ``source`` and the first tensor holding NaN or infinity: such weights give
-    NaN joints for every frame, so a file with them is refused when read, not when run."""
-    for key, value in tensors.items():
-        if value.is_floating_point() and not value.is_meta and not bool(torch.isfinite(value).all()):
-            raise ValueError(f"{source}: tensor {key!r} holds NaN or infinite values; the file is corrupt")
 def a2j_mobilenet_v3_large(
     *, num_joints: int, depth: bool = True, backbone_weights: WeightsEnum | str | None = None, **switches: Any
 ) -> A2J:
@@ -279,32 +262,3 @@ def a2j_mobilenet_v3_large(
     return _a2j(
         "mobilenet_v3_large", num_joints=num_joints, depth=depth, backbone_weights=backbone_weights, switches=switches
     )
-
-
-def load_state(model: A2J, state: dict[str, torch.Tensor], source: str) -> None:
-    """Strict ``model.load_state_dict(state)`` whose errors name ``source`` and the offending tensors."""
-    own = model.state_dict()
-    missing = [k for k in own if k not in state]
-    unexpected = [k for k in state if k not in own]
-    if missing or unexpected:
-        raise ValueError(
-            f"{source}: weights do not match {model.architecture} A2J (K={model.num_joints}, depth={model.depth}): "
-            f"missing {missing[:6]}{'...' if len(missing) > 6 else ''}, "
-            f"unexpected {unexpected[:6]}{'...' if len(unexpected) > 6 else ''}"
-        )
-    for key, value in state.items():
-        if tuple(value.shape) != tuple(own[key].shape):
-            raise ValueError(
-                f"{source}: tensor {key!r} has shape {tuple(value.shape)}, expected {tuple(own[key].shape)}"
-            )
-    check_finite(state, source)
-    # Cast to the model's dtypes (e.g. half-precision files) before strict loading.
-    state = {k: v.to(own[k].dtype) for k, v in state.items()}
-    if any(t.is_meta for t in own.values()):
-        # A model built under torch.device("meta") (no wasted random init) takes the tensors as they are.
-        model.load_state_dict(state, strict=True, assign=True)
-    else:
-        model.load_state_dict(state, strict=True)
-    if model.anchors.is_meta:
-        device = next(model.parameters()).device
-        model.anchors = anchor_grid(model.input_size, model.input_size, device=device)

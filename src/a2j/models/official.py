@@ -1,4 +1,4 @@
-"""Load the authors' released A2J checkpoints (NYU.pth, ICVL.pth, …, K2HPD.pth; spec §6).
+"""The authors' released A2J state dicts (NYU.pth, ICVL.pth, …, K2HPD.pth; spec §6) mapped to a2j's names.
 
 The files are plain state dicts of the authors' ResNet-50 model:
 
@@ -17,28 +17,23 @@ What differs from a2j's layout, and how it is converted:
   a2j flattens cells row-major. That order comes from the heads' reshape, not from weights,
   so a2j's forward produces it without any weight change.
 
-Files are read with ``torch.load(weights_only=True)``: nothing but tensors is ever unpickled.
+Pure key mapping: reading the file is ``a2j.models.state.read_state_dict``, building the network
+``a2j.models.a2j.load_official_checkpoint``.
 """
 
 from __future__ import annotations
 
-import pickle
 import re
-from pathlib import Path
 
 import torch
 
-from a2j.fileio import check_zip_crc
-from a2j.models.a2j import A2J, load_state
 from a2j.models.anchors import ANCHORS_PER_CELL
-from a2j.models.config import A2JConfig
 
 __all__ = [
-    "load_official_checkpoint",
-    "read_state_dict",
     "inspect_official",
     "official_to_a2j",
     "is_official_state_dict",
+    "strip_module_prefix",
 ]
 
 _HEADS = {
@@ -49,40 +44,14 @@ _HEADS = {
 _BACKBONE = "Backbone.model."
 
 
-def read_state_dict(path: str | Path) -> dict:
-    """Read a PyTorch file with ``weights_only=True``, turning every failure into a clear error.
-
-    Returns whatever the file holds (a dict for checkpoints). Raises FileNotFoundError, or
-    ValueError naming the file for truncated/corrupt files and pickles holding Python objects.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    if path.stat().st_size == 0:
-        raise ValueError(f"{path}: the file is empty")
-    check_zip_crc(path)
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as err:
-        if "Weights only load failed" in str(err):
-            reason = str(err).strip().splitlines()[-1]
-            raise ValueError(
-                f"{path}: the file holds pickled Python objects, not a plain state dict of tensors; a2j "
-                f"never unpickles arbitrary objects (torch.load(weights_only=True) refused: {reason}). "
-                "Re-save it as a state dict (torch.save(model.state_dict(), ...)) on a machine you trust."
-            ) from None
-        raise ValueError(f"{path}: not a readable PyTorch file (truncated or corrupt?): {err}") from err
-    except Exception as err:  # zip/legacy readers raise OSError, RuntimeError, KeyError, EOFError...
-        raise ValueError(f"{path}: not a readable PyTorch file (truncated or corrupt?): {err!r}") from err
-    return obj
-
-
 def is_official_state_dict(obj: object) -> bool:
-    """True for a dict that looks like the authors' A2J state dict (``Backbone.model.*`` keys)."""
-    return isinstance(obj, dict) and any(isinstance(k, str) and k.startswith(_BACKBONE) for k in obj)
+    """True for a dict that looks like the authors' A2J state dict (``Backbone.model.*`` keys,
+    also behind nn.DataParallel's ``module.``)."""
+    return isinstance(obj, dict) and any(
+        isinstance(k, str) and k.startswith(_BACKBONE) for k in strip_module_prefix(obj))
 
 
-def _strip_module_prefix(state: dict) -> dict:
+def strip_module_prefix(state: dict) -> dict:
     # Files saved from nn.DataParallel carry "module." in front of every key.
     if state and all(isinstance(k, str) and k.startswith("module.") for k in state):
         return {k[len("module."):]: v for k, v in state.items()}
@@ -127,7 +96,7 @@ def official_to_a2j(
     Returns (backbone name, a2j state dict). Raises ValueError naming ``source`` when the file
     has another joint count, the wrong 2D/3D kind, or keys a2j does not know.
     """
-    state = _strip_module_prefix(state)
+    state = strip_module_prefix(state)
     backbone, file_joints, file_depth = inspect_official(state, source)
     if file_depth and not depth:
         raise ValueError(
@@ -167,21 +136,3 @@ def official_to_a2j(
         raise ValueError(f"{source}: unexpected keys not in the authors' A2J layout: {', '.join(unexpected[:8])}"
                          + (f" (+{len(unexpected) - 8} more)" if len(unexpected) > 8 else ""))
     return backbone, mapped
-
-
-def load_official_checkpoint(path: str | Path, num_joints: int, depth: bool = True, *, input_size: int = 176) -> A2J:
-    """Read an authors' released ``.pth`` file into an a2j ``A2J`` in eval mode.
-
-    ``num_joints`` and ``depth`` must match the file (e.g. NYU.pth: 14, True; K2HPD.pth: 19,
-    False); ``input_size`` only sets ``model.anchors`` (176 hands, 288 bodies). The returned
-    model's ``joints`` equal the authors' post-processing with (row, col) swapped to (u, v).
-    """
-    source = str(path)
-    state = read_state_dict(path)
-    if not is_official_state_dict(_strip_module_prefix(state) if isinstance(state, dict) else state):
-        raise ValueError(f"{source}: not an authors' A2J state dict (no 'Backbone.model.*' tensors)")
-    backbone, mapped = official_to_a2j(state, num_joints, depth, source=source)
-    with torch.device("meta"):  # skip the random init: every tensor comes from the file
-        model = A2J(A2JConfig(backbone=backbone, num_joints=num_joints, depth=depth, input_size=input_size))
-    load_state(model, mapped, source)
-    return model.eval()

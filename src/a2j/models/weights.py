@@ -24,7 +24,10 @@ import numpy as np
 import torch
 from torchvision.models import Weights, WeightsEnum
 
+from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.specs import get_spec
+from a2j.models.official import official_to_a2j
+from a2j.models.state import read_state_dict
 
 __all__ = ["A2J_ResNet50_Weights", "AuthorsPreprocess", "resolve_a2j_weights", "weights_path", "PUBLISHED_AT"]
 
@@ -45,8 +48,6 @@ class AuthorsPreprocess:
 
     def __call__(self, depth: np.ndarray, *, center: np.ndarray | None = None, box: np.ndarray | None = None,
                  intrinsics: Any = None) -> torch.Tensor:
-        from a2j.data.crop import compute_crop, crop_depth
-
         spec = get_spec(self.dataset)
         depth = np.asarray(depth, dtype=np.float32)
         h, w = depth.shape
@@ -95,10 +96,9 @@ class A2J_ResNet50_Weights(WeightsEnum):  # noqa: N801 - torchvision's naming
         """Where a2j looks for the file: ``torch.hub.get_dir()/checkpoints/<file_name>``."""
         return weights_path(self.meta["file_name"])
 
-    def load(self) -> torch.nn.Module:
-        """The released model (eval mode), read from the hub cache; FileNotFoundError says where to put it."""
-        from a2j.models.official import load_official_checkpoint
-
+    def get_state_dict(self, *args: Any, **kwargs: Any) -> dict[str, torch.Tensor]:
+        """The released weights as an a2j state dict, read from the hub cache (torchvision's API; no
+        download here: FileNotFoundError says where to put the file)."""
         path = self.path()
         if not path.is_file():
             raise FileNotFoundError(
@@ -107,10 +107,7 @@ class A2J_ResNet50_Weights(WeightsEnum):  # noqa: N801 - torchvision's naming
                 f"{PUBLISHED_AT['baidu_yun']}) and put it at {path} (the folder follows $TORCH_HOME)"
             )
         m = self.meta
-        return load_official_checkpoint(path, m["num_joints"], m["depth"], input_size=m["input_size"])
-
-    def get_state_dict(self, *args: Any, **kwargs: Any) -> dict:  # torchvision API; no download here
-        return self.load().state_dict()
+        return official_to_a2j(read_state_dict(path), m["num_joints"], m["depth"], source=str(path))[1]
 
 
 def weights_path(file_name: str) -> Path:

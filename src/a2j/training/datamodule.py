@@ -7,9 +7,6 @@ reader; only the training half is augmented.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import replace
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -18,80 +15,20 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from a2j.data.reach import Reach, reach_for
-from a2j.data.specs import DatasetSpec
-from a2j.data.types import Sample
+from a2j.data.dataset import A2JDataset
+from a2j.data.pack import META_FILE
+from a2j.data.packed import PackedDataset, ResumableLoader, check_reach, pack_url, read_pack_meta
+from a2j.data.reach import reach_for
+from a2j.data.readers import open_dataset
+from a2j.data.specs import get_spec, spec_from_dict
+from a2j.data.views import FrameView, split_indices
 from a2j.training.config import TrainConfig
 from a2j.training.module import resolve_spec
 
 __all__ = [
-    "A2JDataModule", "EpochSampler", "FrameView", "split_indices", "open_training_reader",
-    "augment_config", "expected_prior_files", "training_reader_options", "check_training_priors",
+    "A2JDataModule", "EpochSampler", "open_training_reader",
+    "augment_config", "expected_prior_files", "training_reader_options", "check_training_priors", "PackedData",
 ]
-
-
-class FrameView(Sequence[Sample]):
-    """Frames ``indices`` of ``reader``, seen with ``spec`` (e.g. another input size).
-
-    ``A2JDataset`` crops with ``view.spec``; the reader is left untouched. With ``reach`` (see
-    ``a2j.data.reach``) each frame's depth is decoded once: the part any crop of the recipe can
-    read is kept in memory and later loads return the frame with zeros elsewhere.
-    """
-
-    def __init__(self, reader: Sequence[Sample], indices: np.ndarray, spec: DatasetSpec, *,
-                 reach: Reach | None = None) -> None:
-        self.reader = reader
-        self.indices = np.asarray(indices, dtype=np.int64)
-        self.spec = spec
-        self.reach = reach
-        # frame -> (region x0, y0, x1, y1, frame shape, kept pixels); per process (DataLoader worker)
-        self._cache: dict[int, tuple[tuple[int, int, int, int], tuple[int, int], np.ndarray]] = {}
-
-    def __len__(self) -> int:
-        return len(self.indices)
-
-    def __getitem__(self, i):  # type: ignore[override]
-        sample = self.reader[int(self.indices[i])]
-        if self.reach is None:
-            return sample
-        return replace(sample, _loader=partial(self._depth, int(i), sample))
-
-    def _depth(self, i: int, sample: Sample) -> np.ndarray:
-        if i in self._cache:
-            (x0, y0, x1, y1), shape, kept = self._cache[i]
-            depth = np.zeros(shape, np.float32)
-            depth[y0:y1, x0:x1] = kept
-            return depth
-        from a2j.data.crop import compute_crop
-        from a2j.data.priors import prior_for
-
-        depth = sample.load_depth()
-        H, W = depth.shape
-        p = prior_for(sample, depth)
-        hand = self.spec.kind == "hand"
-        crop = compute_crop(self.spec, center=p if hand else None, box=None if hand else p,
-                            intrinsics=sample.intrinsics, image_size=(W, H))
-        x0, y0, x1, y1 = self.reach.region(crop, (W, H))
-        kept = depth[y0:y1, x0:x1]
-        as_u16 = kept.astype(np.uint16)
-        # Integer millimetres (every 16-bit PNG) take half the memory, losslessly.
-        self._cache[i] = ((x0, y0, x1, y1), (H, W), as_u16 if np.array_equal(as_u16, kept) else kept.copy())
-        return depth
-
-
-def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Deterministic split of frames 0..n-1 → (train indices, validation indices), both sorted.
-
-    ``round(n * val_fraction)`` frames (at least one when the fraction is positive and n >= 2)
-    drawn by a permutation seeded with ``seed``: the same n, fraction and seed, the same split.
-    """
-    if not 0.0 <= val_fraction < 1.0:
-        raise ValueError(f"data.val_fraction must lie in [0, 1), got {val_fraction}")
-    n_val = int(round(n * val_fraction))
-    if val_fraction > 0 and n >= 2:
-        n_val = max(n_val, 1)
-    perm = np.random.default_rng(seed).permutation(n)
-    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
 
 
 class EpochSampler(Sampler[tuple[int, int]]):
@@ -183,8 +120,6 @@ def open_training_reader(config: TrainConfig, split: str | None = None):
     dataset's usual file in the root) or, only with ``data.label_priors=true``, the labels.
     Without either, a FileNotFoundError names the file the recipe expects.
     """
-    from a2j.data.readers import open_dataset
-
     d = config.data
     split = split or d.split
     if not d.root:
@@ -204,6 +139,48 @@ def augment_config(config: TrainConfig):
     return config.augment if config.augment.enabled else None
 
 
+class PackedData:
+    """Training and validation loaders from ``config.data.packed`` (checked against the recipe)."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        d = config.data
+        self.cfg, self.url = config, d.packed
+        meta = read_pack_meta(d.packed)
+        self.meta = meta
+        base = spec_from_dict(meta["spec"])
+        if d.dataset != "custom" and get_spec(d.dataset).name != base.name:
+            raise ValueError(f"data.packed={d.packed}: the pack holds {base.name} ({META_FILE} field 'dataset'), "
+                             f"but data.dataset is {d.dataset}")
+        for key in ("val_fraction", "val_seed"):
+            if abs(float(meta[key]) - float(getattr(d, key))) > 1e-12:
+                raise ValueError(f"data.packed={d.packed}: packed with {key}={meta[key]} ({META_FILE} field "
+                                 f"{key!r}), but data.{key}={getattr(d, key)}: set data.{key}={meta[key]} or re-pack")
+        if d.max_frames > 0:
+            raise ValueError("data.max_frames does not apply to a packed set; use trainer.limit_train_batches")
+        self.spec = resolve_spec(base, config)
+        self.augment = augment_config(config)
+        check_reach(d.packed, meta, reach_for(self.augment, d.preprocessing), self.spec)
+        self.train_indices = np.arange(int(meta["frames"]["train"]))
+        self.val_indices = np.arange(int(meta["frames"]["val"]))
+        if len(self.train_indices) == 0:
+            raise ValueError(f"data.packed={d.packed}: the pack has no training frames")
+
+    def dataset(self, half: str, train: bool) -> PackedDataset:
+        d = self.cfg.data
+        return PackedDataset(
+            pack_url(self.url, half), spec=self.spec, frames_in_split=int(self.meta["frames_in_split"]), train=train,
+            augment=self.augment if train else None, mode=d.preprocessing, seed=self.cfg.trainer.seed,
+            # Validation: None = all frames on one process, equal shares under DDP (all_gather needs them).
+            shuffle=train and d.shuffle, drop_last=True if train else None,
+        )
+
+    def loader(self, half: str, train: bool) -> ResumableLoader:
+        d = self.cfg.data
+        return ResumableLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
+                                   drop_last=train, pin_memory=torch.cuda.is_available(),
+                                   persistent_workers=d.num_workers > 0)
+
+
 class A2JDataModule(L.LightningDataModule):
     """Train/validation loaders of ``A2JDataset`` over one reader (opened at construction, so the
     dataset spec — joints, intrinsics — is known before the model is built)."""
@@ -214,8 +191,6 @@ class A2JDataModule(L.LightningDataModule):
         d = config.data
         self.packed = None
         if d.packed:  # a pack of `a2j data pack`: LitData streaming (a2j.data.packed)
-            from a2j.data.packed import PackedData
-
             self.packed = PackedData(config)
             self.spec, self.train_indices, self.val_indices = (
                 self.packed.spec, self.packed.train_indices, self.packed.val_indices)
@@ -235,8 +210,6 @@ class A2JDataModule(L.LightningDataModule):
         self.train_sampler: EpochSampler | None = None
 
     def _dataset(self, indices: np.ndarray, train: bool):
-        from a2j.data.dataset import A2JDataset
-
         augment = augment_config(self.cfg) if train else None
         reach = reach_for(augment, self.cfg.data.preprocessing) if self.cfg.data.cache_frames else None
         view = FrameView(self.reader, indices, self.spec, reach=reach)

@@ -1,0 +1,107 @@
+"""The A2J codec: joints to the network's targets and back (paper §3.1-3.2), in one place.
+
+Two halves, as in mmpose's codecs:
+
+- inside the network (torch, also traced into every exported graph): :func:`aggregate` turns the
+  heads' outputs into joints, :func:`anchor_weights` gives the softmax weights P̃_j(a) that the
+  informative anchors are read from;
+- around it (NumPy, for every runtime): :class:`A2JCodec` ``encode``s image joints into crop
+  targets and ``decode``s a runtime's crop joints and anchor weights into image joints and the
+  informative anchors.
+
+Shapes: B batch, A anchors, K joints, C coordinates (3: u, v, d; 2 in 2D mode), crops (B, 6)
+rows ``[x0, y0, x1, y1, center_depth, depth_scale]`` (``a2j.data.crop.CropInfo.to_array``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from a2j.data.crop import crop_to_image, joints_to_crop
+from a2j.models.anchors import anchor_grid
+
+__all__ = ["aggregate", "anchor_weights", "informative_anchors", "sum_dtype", "A2JCodec", "Anchors"]
+
+
+def sum_dtype(t: torch.Tensor) -> torch.dtype:
+    """Softmax and sums over thousands of anchors need at least float32 (half precision loses pixels)."""
+    return torch.promote_types(t.dtype, torch.float32)
+
+
+def anchor_weights(anchor_logits: torch.Tensor) -> torch.Tensor:
+    """P̃_j(a): softmax of the anchor-proposal logits over the anchors, (B, A, K) -> (B, A, K)."""
+    return F.softmax(anchor_logits.to(sum_dtype(anchor_logits)), dim=1)
+
+
+def aggregate(
+    anchors: torch.Tensor,
+    anchor_logits: torch.Tensor,
+    offsets: torch.Tensor,
+    depths: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Anchor-to-joint aggregation: Ŝ_j = Σ_a P̃_j(a)(S(a) + O_j(a)), D̂_j = Σ_a P̃_j(a) D_j(a).
+
+    anchors (A, 2), anchor_logits (B, A, K), offsets (B, A, K, 2), depths (B, A, K) or None
+    → joints (B, K, 3) as (u, v, d), or (B, K, 2) without depths. Computed in float32 at least
+    (float64 inputs stay float64).
+    """
+    weights = anchor_weights(anchor_logits)
+    dtype = weights.dtype
+    # (B, A, K, 1) * ((1, A, 1, 2) + (B, A, K, 2)) summed over A -> (B, K, 2)
+    uv = (weights.unsqueeze(-1) * (anchors.to(dtype)[None, :, None, :] + offsets.to(dtype))).sum(dim=1)
+    if depths is None:
+        return uv
+    d = (weights * depths.to(dtype)).sum(dim=1)  # (B, K)
+    return torch.cat([uv, d.unsqueeze(-1)], dim=-1)
+
+
+def informative_anchors(anchor_logits: torch.Tensor, threshold: float = 0.02) -> torch.Tensor:
+    """Informative anchors per joint: softmax weight P̃_j(a) > ``threshold``.
+
+    anchor_logits (B, A, K) → bool (B, A, K).
+    """
+    return anchor_weights(anchor_logits) > threshold
+
+
+class Anchors(NamedTuple):
+    """The informative anchors of one frame: joint index (M,), position (M, 2) image px, weight (M,)."""
+
+    joint: np.ndarray
+    uv: np.ndarray
+    weight: np.ndarray
+
+
+class A2JCodec:
+    """Image joints <-> the crop coordinates the network works in, for crops of side ``input_size``.
+
+    ``encode(joints_uvd (..., K, C), crops) -> targets (..., K, C)``: crop pixels and depth target
+    μ(Z − θ); ``decode(joints_crop (B, K, C), crops (B, 6)) -> joints_uvd (B, K, C)``: image pixels
+    and depth units; ``informative(weights (B, A, K), crops, threshold)``: per frame, the anchors
+    whose weight exceeds ``threshold``, in image pixels.
+    """
+
+    def __init__(self, input_size: int) -> None:
+        self.input_size = int(input_size)
+        self.anchors = anchor_grid(self.input_size, self.input_size).numpy().astype(np.float64)  # (A, 2)
+
+    def encode(self, joints_uvd: np.ndarray, crops: np.ndarray) -> np.ndarray:
+        return joints_to_crop(np.asarray(joints_uvd, np.float64), crops, size=self.input_size)
+
+    def decode(self, joints_crop: np.ndarray, crops: np.ndarray) -> np.ndarray:
+        return crop_to_image(np.asarray(joints_crop, np.float64), crops, self.input_size)
+
+    def informative(self, weights: np.ndarray, crops: np.ndarray, threshold: float = 0.02) -> list[Anchors]:
+        rows = np.asarray(crops, np.float64)
+        anchors_img = crop_to_image(np.broadcast_to(self.anchors, (len(rows), *self.anchors.shape)), rows,
+                                    self.input_size)                                # (B, A, 2)
+        b_idx, a_idx, k_idx = np.nonzero(weights > threshold)                    # C order: sorted by frame
+        bounds = np.searchsorted(b_idx, np.arange(len(rows) + 1))
+        out = []
+        for b in range(len(rows)):
+            a, k = a_idx[bounds[b]:bounds[b + 1]], k_idx[bounds[b]:bounds[b + 1]]
+            out.append(Anchors(k, anchors_img[b, a], weights[b, a, k].astype(np.float64)))
+        return out
