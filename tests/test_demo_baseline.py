@@ -10,7 +10,7 @@ import pytest
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.specs import get_spec
-from a2j.demo import mean_pose_baseline
+from a2j.demo.baseline import mean_pose_baseline
 from a2j.evaluation.protocol import evaluate
 
 SPEC = get_spec("nyu")
@@ -42,7 +42,7 @@ def test_a_test_pose_moved_back_by_20_mm_costs_20_mm() -> None:
 
 
 def test_slowdown_note_compares_epochs_step_times() -> None:
-    from a2j.demo import slowdown
+    from a2j.demo.callbacks import slowdown
 
     assert slowdown([1.3]) is None  # nothing to compare yet
     assert slowdown([1.6, 1.3, 1.4]) is None  # the first epoch's warm-up and noise are no slowdown
@@ -51,7 +51,7 @@ def test_slowdown_note_compares_epochs_step_times() -> None:
 
 
 def test_busy_cores_from_two_proc_stat_readings() -> None:
-    from a2j.demo import busy_cores
+    from a2j.demo.cpuload import busy_cores
 
     #        user nice system idle iowait irq softirq steal (guest counters after these are ignored)
     before = [100, 0, 50, 1000, 10, 0, 0, 0, 7, 0]
@@ -62,7 +62,7 @@ def test_busy_cores_from_two_proc_stat_readings() -> None:
 
 
 def test_cpu_counters_sum_the_cores_this_process_may_use() -> None:
-    from a2j.demo import busy_cores, cpu_counters
+    from a2j.demo.cpuload import busy_cores, cpu_counters
 
     stat = ("cpu  300 0 30 900 0 0 0 0 0 0\n"
             "cpu0 100 0 10 300 0 0 0 0 0 0\n"
@@ -77,7 +77,8 @@ def test_cpu_counters_sum_the_cores_this_process_may_use() -> None:
 
 
 def test_demo_alpha_keeps_the_papers_weight_per_millimetre() -> None:
-    from a2j.demo import DemoSettings, demo_alpha, demo_overrides
+    from a2j.demo import DemoSettings
+    from a2j.demo.config import demo_alpha, demo_values
 
     # The paper: alpha = 0.5 per pixel of a 176-px hand crop; a 64-px crop's pixel is 176/64 = 2.75x wider.
     assert demo_alpha(176) == pytest.approx(0.5)
@@ -85,5 +86,5 @@ def test_demo_alpha_keeps_the_papers_weight_per_millimetre() -> None:
     assert demo_alpha(88) == pytest.approx(1.0)
     from pathlib import Path
 
-    overrides = demo_overrides(DemoSettings(input_size=64), Path("data"), Path("run"), "32-true")
+    overrides = demo_values(DemoSettings(input_size=64), Path("data"), Path("run"), "32-true")
     assert overrides["loss.alpha"] == pytest.approx(1.375)

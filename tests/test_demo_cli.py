@@ -86,7 +86,8 @@ def test_demo_pretrained_builds_its_trunk_from_the_imagenet_file(tmp_path, offli
     import torchvision
 
     from a2j.data.specs import get_spec
-    from a2j.demo import DemoSettings, _train_config
+    from a2j.demo import DemoSettings
+    from a2j.demo.config import demo_config
     from a2j.training.module import build_model
 
     torch.manual_seed(7)
@@ -94,7 +95,7 @@ def test_demo_pretrained_builds_its_trunk_from_the_imagenet_file(tmp_path, offli
     offline_torch_hub.mkdir(parents=True)
     torch.save(state, offline_torch_hub / "resnet18-f37072fd.pth")
     for pretrained in (True, False):
-        config = _train_config(DemoSettings(pretrained=pretrained), tmp_path / "data", tmp_path / "run")
+        config = demo_config(DemoSettings(pretrained=pretrained), tmp_path / "data", tmp_path / "run")
         assert config.model.pretrained is pretrained
         model = build_model(config, get_spec("nyu"))
         assert torch.equal(model.backbone.layer4[1].conv2.weight, state["layer4.1.conv2.weight"]) is pretrained

@@ -12,7 +12,7 @@ from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.cli import main
 from a2j.data.specs import get_spec
 from a2j.evaluation.predictions import write_uvd_txt
-from a2j.evaluation.report import default_method_name, parse_methods
+from a2j.evaluation.tables import default_method_name, parse_methods
 
 
 def _icvl_files(tmp_path, offsets_mm):

@@ -76,8 +76,8 @@ def test_old_last_ckpt_resumes(tmp_path) -> None:
 
 
 def test_old_pack_streams_the_unpacked_items(tmp_path) -> None:
-    from a2j.training.config import load_config
     from a2j.training.datamodule import A2JDataModule
+    from a2j.training.loading import load_config
 
     data = write_hand_dataset(tmp_path / "data", n=8, seed=3)
     pack = tmp_path / "pack"

@@ -16,8 +16,9 @@ from a2j.data.augment import AugmentConfig
 from a2j.data.specs import get_spec
 from a2j.data.views import split_indices
 from a2j.models.config import A2JConfig
-from a2j.training.config import TrainConfig, load_config
+from a2j.training.config import TrainConfig
 from a2j.training.datamodule import augment_config
+from a2j.training.loading import load_config
 from a2j.training.presets import PRESETS, SOURCES, provenance
 
 # spec §4.1 and §4.2, typed from the spec's text.
@@ -252,16 +253,20 @@ def test_validation_split_is_deterministic_and_disjoint() -> None:
         split_indices(5, 1.0, 0)
 
 
-def test_python_values_as_overrides_load_back() -> None:
+def test_python_values_set_like_overrides() -> None:
     from pathlib import Path
 
-    from a2j.training.config import as_overrides
+    from a2j.training.loading import apply_overrides, with_values
 
+    base = load_config("synth-hand")
     values = {"data.root": Path("/data/synth"), "data.cache_frames": True, "trainer.tensorboard": False,
               "optim.lr": 1e-3, "loss.alpha": 1.375, "data.batch_size": 16}
-    text = as_overrides(values)
-    assert text[1:3] == ["data.cache_frames=true", "trainer.tensorboard=false"]
-    config = load_config("synth-hand", text)
-    assert config.data.root == "/data/synth" and config.data.cache_frames is True
-    assert config.trainer.tensorboard is False and config.data.batch_size == 16
-    assert (config.optim.lr, config.loss.alpha) == (1e-3, 1.375)
+    config = with_values(base, values)
+    text = apply_overrides(base, ["data.root=/data/synth", "data.cache_frames=true", "trainer.tensorboard=false",
+                                  "optim.lr=1e-3", "loss.alpha=1.375", "data.batch_size=16"])
+    assert config.to_dict() == text.to_dict()
+    assert config.data.root == "/data/synth" and config.data.cache_frames is True and config.data.batch_size == 16
+    with pytest.raises(ValueError, match="optim.lr"):
+        with_values(base, {"optim.lr": -1.0})
+    with pytest.raises(ValueError, match="unknown key 'optimiser'"):
+        with_values(base, {"optimiser.lr": 1e-3})

@@ -27,7 +27,7 @@ LAUNCH = textwrap.dedent("""
     import sys
     import torch
     from lightning.pytorch.callbacks import Callback
-    from a2j.training.config import load_config
+    from a2j.training.loading import load_config
     from a2j.training.run import train
 
     out = sys.argv[1]

@@ -70,8 +70,8 @@ def test_packed_run_killed_and_resumed_matches_uninterrupted(tmp_path) -> None:
 def test_training_refuses_a_pack_made_for_a_narrower_recipe(tmp_path) -> None:
     from a2j.data.pack import pack_dataset
     from a2j.data.reach import Reach
-    from a2j.training.config import load_config
     from a2j.training.datamodule import A2JDataModule
+    from a2j.training.loading import load_config
 
     root = tmp_path / "nyu"
     write_dataset("nyu", root, 6, split="train", progress=False)
@@ -92,7 +92,7 @@ LAUNCH = """
 import json, sys
 import torch
 from lightning.pytorch.callbacks import Callback
-from a2j.training.config import load_config
+from a2j.training.loading import load_config
 from a2j.training.run import train
 
 out = sys.argv[1]

@@ -12,8 +12,8 @@ import torch
 
 from a2j.cli import main
 from a2j.data.synth import write_dataset
-from a2j.training.config import load_config
 from a2j.training.datamodule import open_training_reader
+from a2j.training.loading import load_config
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,7 @@ from a2j.data.augment import AugmentParams
 from a2j.data.dataset import A2JDataset
 from a2j.data.specs import get_spec
 from a2j.data.types import Sample
-from a2j.training.config import load_config
+from a2j.training.loading import load_config
 from a2j.training.module import A2JModule
 
 S = 32  # input size of the shrunk model (the recipe's own: 176 hands, 288 bodies)

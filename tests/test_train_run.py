@@ -20,7 +20,7 @@ from a2j.data.readers import open_dataset
 from a2j.data.views import FrameView, split_indices
 from a2j.evaluation.protocol import evaluate
 from a2j.inference.split import predict_split
-from a2j.training.config import load_config
+from a2j.training.loading import load_config
 from a2j.training.module import NonFiniteLossError
 from a2j.training.run import train
 

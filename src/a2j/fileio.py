@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_write", "write_json_atomic", "umask", "check_zip_crc"]
+__all__ = ["atomic_write", "write_json_atomic", "umask", "check_zip_crc", "model_path"]
 
 
 @contextmanager
@@ -78,6 +78,14 @@ def umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def model_path(path: str | Path) -> Path:
+    """``path`` as a Path; FileNotFoundError when it is not a file (the one "checkpoint not found")."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    return path
 
 
 def check_zip_crc(path: str | Path) -> None:

@@ -13,7 +13,9 @@ from pathlib import Path
 from typing import Any
 from xml.etree.ElementTree import ParseError, XMLPullParser
 
-__all__ = ["KINDS", "EXPORTED_KINDS", "ModelFile", "open_model_file", "file_kind", "model_path"]
+from a2j.fileio import model_path
+
+__all__ = ["KINDS", "EXPORTED_KINDS", "ModelFile", "open_model_file", "file_kind"]
 
 # "torch": a torch.save zip or legacy pickle (a2j train's .ckpt, the authors' .pth)
 KINDS = ("safetensors", "torch", "torchscript", "onnx", "openvino", "unknown")
@@ -28,14 +30,6 @@ class ModelFile:
     path: Path
     kind: str
     parsed: Any = None
-
-
-def model_path(path: str | Path) -> Path:
-    """``path`` as a Path; FileNotFoundError when it is not a file (the one "checkpoint not found")."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    return path
 
 
 def file_kind(path: str | Path | ModelFile) -> str:

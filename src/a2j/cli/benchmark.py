@@ -147,7 +147,8 @@ def _run_model(args: argparse.Namespace) -> int:
 def _demo_trainer(backbone: str, input_size: int, frames: int, epochs: int, threads: int, folder: Path) -> Path:
     """The models `a2j benchmark accuracy` measures: the demo's pipeline (synthetic hands, a fixed
     number of epochs) at ``backbone`` and ``input_size``."""
-    from a2j.demo import DemoSettings, run_demo
+    from a2j.demo import DemoSettings
+    from a2j.demo.run import run_demo
 
     run_demo(DemoSettings(out=folder, frames=frames, test_frames=32, input_size=input_size, epochs=epochs,
                           backbone=backbone, threads=threads, progress=False))

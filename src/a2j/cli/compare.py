@@ -25,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.evaluation.report import compare, parse_methods
+    from a2j.evaluation.report import compare
+    from a2j.evaluation.tables import parse_methods
 
     common.check_out_dir(args.out)
     paths = compare(args.dataset, args.ground_truth, parse_methods(args.methods), args.out,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 HELP = "convert an authors' released A2J .pth checkpoint into a2j's .safetensors format"
 
@@ -20,18 +19,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.checkpoint import file_kind, load_checkpoint, save_checkpoint
+    from a2j.checkpoint import load_checkpoint, open_model_file, preprocessing_of, save_checkpoint
     from a2j.cli import common
 
     common.check_out_file(args.out)
-    source = Path(args.input)
-    if not source.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {source}")
-    if file_kind(source) == "safetensors":  # also an earlier conversion: nothing to convert
-        raise ValueError(f"{source}: already an a2j .safetensors checkpoint, not an authors' .pth file")
+    source = open_model_file(args.input)
+    if source.kind == "safetensors":  # also an earlier conversion: nothing to convert
+        raise ValueError(f"{source.path}: already an a2j .safetensors checkpoint, not an authors' .pth file")
     model, meta = load_checkpoint(source, dataset=args.dataset)
-    if meta.get("preprocessing") != "authors":
-        raise ValueError(f"{source}: not an authors' checkpoint (it is an a2j training checkpoint)")
+    if preprocessing_of(meta) != "authors":
+        raise ValueError(f"{source.path}: not an authors' checkpoint (it is an a2j training checkpoint)")
     out = save_checkpoint(args.out, model, meta)
     print(
         f"wrote {out}: {meta['architecture']} A2J, {meta['num_joints']} joints, "

@@ -126,7 +126,8 @@ def _check(args: argparse.Namespace) -> int:
 
 def pack_config(args: argparse.Namespace):
     """The training config whose recipe (reach, validation hold-out) the pack serves."""
-    from a2j.training.config import TrainConfig, apply_overrides, load_config
+    from a2j.training.config import TrainConfig
+    from a2j.training.loading import apply_overrides, load_config
     from a2j.training.presets import PRESETS
 
     if args.config:

@@ -42,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from a2j.demo import DemoSettings, run_demo
+    from a2j.demo import DemoSettings
+    from a2j.demo.run import run_demo
 
     settings = DemoSettings(
         out=Path(args.out), frames=args.frames, test_frames=args.test_frames, epochs=args.epochs,

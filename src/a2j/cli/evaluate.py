@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from a2j.evaluation.protocol import evaluate_files
-    from a2j.evaluation.report import format_summary
+    from a2j.evaluation.tables import format_summary
     from a2j.fileio import write_json_atomic
 
     if args.json:

@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from a2j.data.readers import open_dataset
     from a2j.evaluation.protocol import evaluate
-    from a2j.evaluation.report import format_summary
+    from a2j.evaluation.tables import format_summary
     from a2j.fileio import write_json_atomic
     from a2j.inference.predictor import Predictor
     from a2j.inference.split import predict_split, resolve_format, write_predictions

@@ -38,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _resolve(args: argparse.Namespace):
-    from a2j.training.config import TrainConfig, apply_overrides, load_config
+    from a2j.training.config import TrainConfig
+    from a2j.training.loading import apply_overrides, load_config
 
     resume_dir = args.resume if isinstance(args.resume, str) else None
     if args.config:

@@ -32,7 +32,12 @@ import torch
 from a2j.data.augment import AugmentConfig, AugmentParams, augment_sample, sample_params
 from a2j.data.crop import compute_crop, crop_depth, joints_to_crop
 from a2j.data.dataset import A2JDataset
+from a2j.data.pack import pack_dataset
+from a2j.data.packed import PackedDataset, ResumableLoader
+from a2j.data.reach import reach_for
+from a2j.data.readers import open_dataset
 from a2j.data.specs import DatasetSpec
+from a2j.data.synth import write_dataset
 from a2j.data.types import Sample
 
 __all__ = ["SyntheticFrame", "synthetic_frames", "decode_png", "baseline_sample", "run_benchmark", "format_report",
@@ -239,12 +244,6 @@ def packed_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 3, see
                      workers: int | None = None, folder: str | Path | None = None) -> dict:
     """Packed vs unpacked training items from local disk, per crop mode (see the module doc)."""
     from torch.utils.data import DataLoader
-
-    from a2j.data.pack import pack_dataset
-    from a2j.data.packed import PackedDataset, ResumableLoader
-    from a2j.data.reach import reach_for
-    from a2j.data.readers import open_dataset
-    from a2j.data.synth import write_dataset
 
     torch.set_num_threads(1)
     cv2.setNumThreads(1)

@@ -34,7 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from a2j.data.crop import compute_crop
+from a2j.data.priors import prior_for
 from a2j.data.reach import Reach
+from a2j.data.readers import open_dataset
 from a2j.data.specs import DatasetSpec, spec_to_dict
 from a2j.data.views import split_indices
 from a2j.fileio import write_json_atomic
@@ -54,9 +57,6 @@ def depth_dtype_for(spec: DatasetSpec) -> str:
 
 def pack_item(reader, index: int, reach: Reach, dtype: str, crop_mode: str = "a2j") -> dict[str, Any]:
     """The record of frame ``index`` of ``reader`` (raises for an unusable frame)."""
-    from a2j.data.crop import compute_crop
-    from a2j.data.priors import prior_for
-
     spec = reader.spec
     sample = reader[index]
     depth = sample.load_depth()
@@ -168,8 +168,6 @@ def pack_dataset(
     existing pack are a ValueError (choose another ``out`` or delete it).
     """
     import litdata
-
-    from a2j.data.readers import open_dataset
 
     t0 = time.perf_counter()
     out = Path(out)

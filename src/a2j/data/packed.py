@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from litdata import StreamingDataLoader, StreamingDataset
 
+from a2j.data.dataset import A2JDataset
 from a2j.data.pack import META_FILE, PACK_FORMAT
 from a2j.data.reach import Reach
 from a2j.data.specs import DatasetSpec
@@ -109,8 +110,6 @@ class PackedDataset(StreamingDataset):
     def __init__(self, input_dir: str, *, spec: DatasetSpec, frames_in_split: int, train: bool, augment=None,
                  mode: str = "a2j", seed: int = 0, shuffle: bool = False, drop_last: bool | None = None,
                  **streaming: Any) -> None:
-        from a2j.data.dataset import A2JDataset
-
         # batch_decode=0: one record decoded per item. LitData's default decodes windows of 256
         # records, which under shuffling re-decodes a window for almost every item (~3 ms vs
         # 60 us per record measured). "full": a whole-chunk permutation rather than 256-blocks.

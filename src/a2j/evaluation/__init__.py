@@ -1,6 +1,7 @@
 """Evaluation: metrics (pure NumPy), prediction file formats, per-dataset protocols, reports.
 
-``a2j.evaluation.report`` (matplotlib) is imported on demand, not here.
+``a2j.evaluation.tables`` (text results), ``a2j.evaluation.figures`` (matplotlib) and
+``a2j.evaluation.report`` (``a2j compare``) are imported on demand, not here.
 """
 
 from __future__ import annotations

@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from a2j.data.readers.files import split_fields
+from a2j.data.readers.files import h5_dataset, h5_strings, load_mat, open_h5, split_fields
+from a2j.data.specs import DatasetSpec, get_spec
 from a2j.fileio import atomic_write
 
 if TYPE_CHECKING:
@@ -259,8 +260,6 @@ def write_hands2017(
 # --------------------------------------------------------------------------- .mat / .h5
 def read_keypoints_mat(path: str | Path) -> Keypoints:
     """The authors' ``.mat`` label / result files and NYU's ``joint_data.mat`` (see ``MAT_KEYS``)."""
-    from a2j.data.readers.files import load_mat  # MATLAB v5 and v7.3 alike
-
     path = _require_file(path)
     mat = load_mat(path)
     key = next((k for k in MAT_KEYS if k in mat), None)
@@ -289,8 +288,6 @@ def write_result_uvd_mat(path: str | Path, uvd: np.ndarray) -> None:
 
 def read_itop_labels_h5(path: str | Path) -> Keypoints:
     """ITOP ``*_labels.h5``: ``real_world_coordinates`` (metres) of the ``is_valid`` frames only."""
-    from a2j.data.readers.files import h5_dataset, h5_strings, open_h5
-
     path = _require_file(path)
     with open_h5(path, "ITOP labels file (HDF5)") as h5:
         missing = [k for k in ("is_valid", "real_world_coordinates") if k not in h5]
@@ -319,8 +316,6 @@ def write_a2j_predictions(
 
     ``dataset``: a name in ``DATASETS`` or a ``DatasetSpec`` (custom datasets read from a meta.json).
     """
-    from a2j.data.specs import DatasetSpec, get_spec
-
     spec = dataset if isinstance(dataset, DatasetSpec) else get_spec(dataset)
     uvd = np.asarray(uvd, dtype=np.float64)
     if uvd.ndim != 3 or uvd.shape[1] != spec.num_joints or not np.isfinite(uvd).all():

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from a2j.camera import uvd_to_xyz
+from a2j.data.crop import crop_to_image
 from a2j.data.specs import DatasetSpec
 from a2j.inference.evalset import EvalSet, mean_error_mm
 
@@ -67,9 +69,6 @@ def camera_mm(joints: np.ndarray, evalset: EvalSet, spec: DatasetSpec,
               rows: np.ndarray | None = None) -> np.ndarray | None:
     """(N, K, 3) camera coordinates in mm of crop-coordinate ``joints`` (N, K, 3) of ``evalset``'s
     crops ``rows`` (default all); None for 2D models or data without metric depth."""
-    from a2j.camera import uvd_to_xyz
-    from a2j.data.crop import crop_to_image
-
     if joints.shape[-1] != 3 or evalset.intrinsics is None or spec.depth_unit not in _MM_PER_UNIT:
         return None
     boxes = evalset.rows if rows is None else evalset.rows[np.asarray(rows)]

@@ -29,10 +29,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from a2j.camera import uvd_to_xyz
+from a2j.checkpoint.metadata import preprocessing_of
+from a2j.data.crop import compute_crop, crop_depth, crop_to_image
 from a2j.data.specs import DATASETS, DatasetSpec
+from a2j.data.synth import synth_frame
+from a2j.data.synth.scene import preset_for_spec
+from a2j.fileio import write_json_atomic
 from a2j.inference.backends import available_cpu_backends, build_runner
 from a2j.inference.evalset import EvalSet, mean_error_mm, synthetic_eval_set
+from a2j.inference.frames import read_depth
 from a2j.inference.registry import BACKENDS, CUDA_BACKENDS
+from a2j.models import build_a2j
 
 __all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops", "time_call",
            "format_table", "float64_joints"]
@@ -114,11 +122,6 @@ def _spec_for(size: int, joints: int | None) -> DatasetSpec:
 
 def _prep_ms(spec: DatasetSpec, workdir: Path, *, warmup: int, iters: int) -> float:
     """ms per frame to read a native-size frame file and crop it around its prior (as the paper's 1.5 ms)."""
-    from a2j.data.crop import compute_crop, crop_depth
-    from a2j.data.synth import synth_frame
-    from a2j.data.synth.scene import preset_for_spec
-    from a2j.inference.frames import read_depth
-
     frame = synth_frame(preset_for_spec(spec), 3, "test", 0)
     center, box = frame.center, frame.box  # hands: centre; bodies: box
     path = _write_native(spec, frame.depth, workdir)
@@ -150,8 +153,6 @@ def _write_native(spec: DatasetSpec, depth: np.ndarray, workdir: Path) -> Path:
 
 def _load_model(settings: ModelBenchmarkSettings, backbone: str,
                 size: int) -> tuple[torch.nn.Module, dict, DatasetSpec]:
-    from a2j.models import build_a2j
-
     if settings.checkpoint:
         from a2j.checkpoint import load_checkpoint, spec_from_metadata
 
@@ -219,7 +220,7 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
         with tempfile.TemporaryDirectory(prefix="a2j-bench-") as tmp:
             workdir = Path(tmp)
             prep = _prep_ms(spec, workdir, warmup=settings.warmup, iters=max(settings.iters, 20))
-            mode = str(meta.get("preprocessing") or "a2j")
+            mode = preprocessing_of(meta)
             evalset = synthetic_eval_set(spec, settings.eval_crops, seed=2, mode=mode)
             calibration = synthetic_eval_set(spec, settings.calibration, seed=1, mode=mode)
             crops = evalset.crops
@@ -288,9 +289,6 @@ def _row(spec: DatasetSpec, meta: dict, backend: str, batch: int, prep: float, f
 
 def _as_truth(evalset: EvalSet, joints: np.ndarray, spec: DatasetSpec) -> EvalSet:
     """``evalset`` with ``joints`` (crop coordinates) as the ground truth."""
-    from a2j.camera import uvd_to_xyz
-    from a2j.data.crop import crop_to_image
-
     xyz = uvd_to_xyz(crop_to_image(joints.astype(np.float64), evalset.rows, spec.input_size), evalset.intrinsics)
     return dataclasses.replace(evalset, joints_xyz=xyz)
 
@@ -322,7 +320,5 @@ def format_table(rows: Sequence[dict], header: bool = True) -> str:
 
 def write_json(path: str | Path, rows: list[dict], settings: ModelBenchmarkSettings) -> None:
     """``{"rows": [...], "settings": ..., versions}`` written atomically."""
-    from a2j.fileio import write_json_atomic
-
     write_json_atomic(path, {"rows": rows, "command": "a2j benchmark model", "settings": dataclasses.asdict(settings),
                              "torch": torch.__version__, "cuda": torch.cuda.is_available()})

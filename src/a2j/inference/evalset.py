@@ -16,7 +16,9 @@ import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.crop import compute_crop, crop_depth, crop_to_image
-from a2j.data.specs import DatasetSpec
+from a2j.data.specs import DatasetSpec, get_spec
+from a2j.data.synth.frames import render_frame
+from a2j.data.synth.scene import preset_for_spec
 
 __all__ = ["EvalSet", "synthetic_eval_set", "synthetic_crops", "mean_error_mm"]
 
@@ -37,9 +39,6 @@ class EvalSet:
 
 def synthetic_eval_set(spec: DatasetSpec, n: int, *, seed: int, mode: str = "a2j") -> EvalSet:
     """``n`` rendered frames of ``spec``'s kind, cropped around the prior of their centre/box files."""
-    from a2j.data.synth.frames import render_frame
-    from a2j.data.synth.scene import preset_for_spec
-
     p = preset_for_spec(spec)
     rng = np.random.default_rng(seed)
     crops, rows, xyz = [], [], []
@@ -63,8 +62,6 @@ def synthetic_crops(n: int, size: int, *, seed: int = 0, dataset: str = "icvl") 
     default: ICVL's 320x240 frames render fastest), with the crop side changed to ``size``.
 
     Used to calibrate int8 ranges and to compare backends when no data is given."""
-    from a2j.data.specs import get_spec
-
     spec = dataclasses.replace(get_spec(dataset), input_size=int(size))
     return synthetic_eval_set(spec, n, seed=seed).crops
 

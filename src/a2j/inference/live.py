@@ -19,6 +19,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from a2j.camera import Intrinsics
+from a2j.inference.draw import write_png
+from a2j.inference.frames import list_frames
+from a2j.inference.outputs import check_finite, overlay_image, result_names, safe_name
 
 if TYPE_CHECKING:
     from a2j.inference.predictor import Predictor
@@ -36,9 +39,6 @@ def folder_source(path: str | Path, *, loop: bool = False, png_mode: str = "auto
 
     ``unit``: the model's depth unit, to refuse 8-bit PNGs for a metric model (see ``FrameRef.load``).
     """
-    from a2j.inference.frames import list_frames
-    from a2j.inference.outputs import result_names
-
     refs = list_frames([path], png_mode=png_mode, defer_errors=True)  # a broken file comes as its error
     names = result_names(refs)  # a.npy and a.png get distinct names, so their overlays do not collide
     while True:
@@ -144,9 +144,6 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
     Returns ``{"frames", "skipped", "fps", "read_ms", "crop_ms", "forward_decode_ms"}`` (per-frame means;
     fps counts the whole loop: reading, prediction, drawing and saving).
     """
-    from a2j.inference.draw import write_png
-    from a2j.inference.outputs import check_finite, overlay_image, safe_name
-
     cv2 = None
     if show:
         import cv2

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from a2j.fileio import atomic_write
+
 __all__ = ["quantize_onnx"]
 
 
@@ -54,8 +56,6 @@ def quantize_onnx(fp32_path: str | Path, out: str | Path, calibration: np.ndarra
 def _copy_metadata(src: Path, dst: Path) -> None:
     """Carry the a2j metadata_props over (the quantiser writes a fresh model proto)."""
     import onnx
-
-    from a2j.fileio import atomic_write
 
     source = onnx.load(str(src), load_external_data=False)
     target = onnx.load(str(dst))

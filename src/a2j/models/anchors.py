@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["CELL", "ANCHOR_STRIDE", "ANCHORS_PER_CELL", "IN_CELL_OFFSETS", "anchor_grid", "check_input_size"]
+__all__ = ["CELL", "ANCHORS_PER_CELL", "IN_CELL_OFFSETS", "anchor_grid", "check_input_size"]
 
 CELL = 16  # input pixels per feature-map cell (backbone output stride)
-ANCHOR_STRIDE = 4
 IN_CELL_OFFSETS = (2, 6, 10, 14)
 ANCHORS_PER_CELL = len(IN_CELL_OFFSETS) ** 2
 

@@ -12,6 +12,8 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from a2j.models.backbone import BACKBONES
+
 __all__ = ["A2JConfig", "MAX_INPUT_SIZE"]
 
 # A 2048-px crop is already ~20x the paper's body crop; anything larger is a typo or a hostile
@@ -46,8 +48,6 @@ class A2JConfig:
 
     # ------------------------------------------------------------------ checks
     def _check(self, where: str = "A2JConfig") -> None:
-        from a2j.models.backbone import BACKBONES
-
         def bad(name: str, why: str) -> ValueError:
             return ValueError(f"{where}: field {name!r} {why}")
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from a2j.fileio import check_zip_crc
+from a2j.fileio import check_zip_crc, model_path
 from a2j.models.anchors import anchor_grid
 
 __all__ = ["read_state_dict", "load_state", "check_finite"]
@@ -23,9 +23,7 @@ def read_state_dict(path: str | Path) -> dict:
     Returns whatever the file holds (a dict for checkpoints). Raises FileNotFoundError, or
     ValueError naming the file for truncated/corrupt files and pickles holding Python objects.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
+    path = model_path(path)
     if path.stat().st_size == 0:
         raise ValueError(f"{path}: the file is empty")
     check_zip_crc(path)

@@ -6,12 +6,13 @@
 >>> result.exported["best"]                    # runs/nyu/best.safetensors
 
 Heavy modules (Lightning) are imported on first use of ``train`` / ``A2JModule`` /
-``A2JDataModule``, so ``a2j.training.config`` stays cheap to import.
+``A2JDataModule``, so ``a2j.training.config`` and ``a2j.training.loading`` stay cheap to import.
 """
 
 from __future__ import annotations
 
-from a2j.training.config import TrainConfig, apply_overrides, load_config
+from a2j.training.config import TrainConfig
+from a2j.training.loading import apply_overrides, load_config
 from a2j.training.presets import PRESETS, preset_names
 
 __all__ = [

@@ -18,6 +18,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from a2j.data.synth import write_dataset
+from a2j.training.loading import load_config, with_values
+from a2j.training.run import cpu_precision, train
+
 __all__ = ["measure", "main"]
 
 # name: (precision, frame cache, channels-last)
@@ -30,14 +34,14 @@ SETTINGS = {
 }
 
 
+WARM_STEPS = 4  # first steps (allocations, oneDNN kernel choice) are not timed
+
+
 def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: int, input_size: int,
             batch_size: int, threads: int, channels_last: bool = False) -> float:
     """Training samples/s of ``steps`` steps (the first 4 are warm-up)."""
     import torch
     from lightning.pytorch.callbacks import Callback
-
-    from a2j.training.config import as_overrides, load_config
-    from a2j.training.run import train
 
     class Clock(Callback):
         def __init__(self) -> None:
@@ -48,16 +52,16 @@ def measure(root: Path, run_dir: Path, *, precision: str, cache: bool, steps: in
 
     torch.set_num_threads(threads)
     clock = Clock()
-    config = load_config("synth-hand", as_overrides({
+    config = with_values(load_config("synth-hand"), {
         "data.root": root, "model.input_size": input_size, "data.batch_size": batch_size, "data.num_workers": 1,
         "data.cache_frames": cache, "data.val_fraction": 0, "model.pretrained": False,
         "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.precision": precision,
         "trainer.channels_last": channels_last, "trainer.max_steps": steps, "trainer.progress_bar": False,
         "trainer.tensorboard": False, "trainer.export": False, "trainer.checkpoint_every_n_steps": 0,
         "optim.epochs": 1000,
-    }))
+    })
     train(config, callbacks=(clock,), log=lambda *_: None)
-    warm = 4
+    warm = WARM_STEPS
     return (len(clock.times) - 1 - warm) * batch_size / (clock.times[-1] - clock.times[warm])
 
 
@@ -70,8 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    from a2j.data.synth import write_dataset
-    from a2j.training.run import cpu_precision
+    if args.steps < WARM_STEPS + 2:  # a rate needs two timed steps after the warm-up
+        parser.error(f"--steps must be at least {WARM_STEPS + 2} (the first {WARM_STEPS} are warm-up, not timed)")
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "data"

@@ -2,9 +2,10 @@
 type and range.
 
 A config is built from a preset (``a2j.training.presets``) or a YAML/JSON file, then
-``key=value`` overrides with dotted keys (``optim.lr=1e-3``). Every layer is validated by
-pydantic as it is applied, so an error names the layer it came from (the preset, the file, the
-override) and the field; an unknown key is an error that lists the known keys. The resolved config
+``key=value`` overrides with dotted keys (``optim.lr=1e-3``): :mod:`a2j.training.loading`. Every
+layer is validated by pydantic as it is applied, so an error names the layer it came from (the
+preset, the file, the override) and the field; an unknown key is an error that lists the known
+keys. The resolved config
 is a plain dict (``to_dict``): it is what ``config.json`` and every checkpoint hold, so it loads
 with ``torch.load(weights_only=True)``.
 
@@ -16,9 +17,6 @@ dataset". The ``augment`` section is ``a2j.data.augment.AugmentConfig``.
 from __future__ import annotations
 
 import copy
-import json
-import math
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError
@@ -27,8 +25,8 @@ from a2j.data.augment import AugmentConfig
 from a2j.models.config import A2JConfig
 
 __all__ = [
-    "DataConfig", "AugmentConfig", "LossConfig", "OptimConfig", "TrainerConfig", "TrainConfig",
-    "load_config", "apply_overrides", "parse_override", "as_overrides", "lr_factor",
+    "DataConfig", "AugmentConfig", "LossConfig", "OptimConfig", "TrainerConfig", "TrainConfig", "validate_config",
+    "rename_key", "known_keys", "migrate_keys",
 ]
 
 # allow_inf_nan=False: "inf" or "nan" for a number is refused by name (inf minutes, an inf loss weight ...)
@@ -186,31 +184,13 @@ class TrainConfig(BaseModel):
         """Build from a nested dict; unknown keys and bad values raise ValueError naming ``source``."""
         if not isinstance(values, dict):
             raise ValueError(f"{source}: expected a mapping of sections, got {type(values).__name__}")
-        return _validate(_migrate(copy.deepcopy(values), source), source)
-
-
-# --------------------------------------------------------------------------- schedule
-
-
-def lr_factor(epoch: int, every: int, factor: float, schedule: str = "step", epochs: int = 0) -> float:
-    """The learning-rate multiplier of epoch ``epoch`` (0-based) for ``optim.decay_schedule``
-    (``epochs``: the run's length, used by "cosine")."""
-    if schedule == "cosine":
-        if epochs < 1:
-            raise ValueError("the cosine schedule needs the number of epochs")
-        return 0.5 * (1.0 + math.cos(math.pi * min(epoch, epochs) / epochs))
-    if schedule == "nyu-code":
-        steps = (epoch - 1) // every if epoch >= 1 else 0
-    elif schedule == "step":
-        steps = epoch // every
-    else:
-        raise ValueError(f"unknown decay schedule {schedule!r}; expected 'step', 'nyu-code' or 'cosine'")
-    return float(factor) ** steps
+        return validate_config(migrate_keys(copy.deepcopy(values), source), source)
 
 
 # --------------------------------------------------------------------------- validation
 
-# Keys of earlier a2j versions: config files, saved config.json and scripts keep working.
+# Keys that moved: config.json and last.ckpt written before they moved (and users' YAML files and
+# scripts) name them so; they keep loading.
 _RENAMED = {
     "data.input_size": "model.input_size",
     "model.architecture": "model.backbone",
@@ -218,11 +198,11 @@ _RENAMED = {
 }
 
 
-def _rename_key(key: str) -> str:
+def rename_key(key: str) -> str:
     return _RENAMED.get(key, key)
 
 
-def _migrate(values: dict[str, Any], source: str) -> dict[str, Any]:
+def migrate_keys(values: dict[str, Any], source: str) -> dict[str, Any]:
     for old, new in _RENAMED.items():
         s_old, k_old = old.split(".")
         section = values.get(s_old)
@@ -235,7 +215,7 @@ def _migrate(values: dict[str, Any], source: str) -> dict[str, Any]:
     return values
 
 
-def _known(cls: type[BaseModel], loc: tuple) -> list[str]:
+def known_keys(cls: type[BaseModel], loc: tuple) -> list[str]:
     target: Any = cls
     for part in loc[:-1]:
         field = getattr(target, "model_fields", {}).get(part)
@@ -253,7 +233,7 @@ def _format_error(err: ValidationError, source: str) -> str:
     name = ".".join(loc) or "<top>"
     msg = str(first["msg"]).removeprefix("Value error, ").removeprefix("Assertion failed, ")
     if first["type"] == "extra_forbidden":
-        known = ", ".join(_known(TrainConfig, loc))
+        known = ", ".join(known_keys(TrainConfig, loc))
         return f"{source}: unknown key {name!r}; known keys here: {known}"
     if msg.startswith("unknown key "):  # from the model section's own check
         key = msg.split("'")[1]
@@ -264,152 +244,8 @@ def _format_error(err: ValidationError, source: str) -> str:
     return f"{source}: field {name!r}: {msg}" + (f" (and {more} more)" if more else "")
 
 
-def _validate(values: dict[str, Any], source: str) -> TrainConfig:
+def validate_config(values: dict[str, Any], source: str) -> TrainConfig:
     try:
-        return TrainConfig.model_validate(values)
+        return TrainConfig.modelvalidate_config(values)
     except ValidationError as err:
         raise ValueError(_format_error(err, source)) from None
-
-
-def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in extra.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-# --------------------------------------------------------------------------- loading
-
-
-def load_config(spec: str, overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
-    """A preset name or a YAML/JSON file, then ``key=value`` overrides.
-
-    A file may name a preset to start from with a top-level ``preset: nyu`` key.
-    """
-    from a2j.training.presets import PRESETS, preset_dict
-
-    key = spec.strip().lower().replace("_", "-")
-    if key in PRESETS:
-        config = TrainConfig.from_dict(preset_dict(key), source=f"preset {key!r}")
-    else:
-        path = Path(spec)
-        if not path.is_file():
-            raise FileNotFoundError(
-                f"--config {spec!r}: neither a preset ({', '.join(PRESETS)}) nor an existing YAML/JSON file"
-            )
-        values = _read_file(path)
-        base = values.pop("preset", None)
-        start: dict[str, Any] = {}
-        if base is not None:
-            base_key = str(base).strip().lower().replace("_", "-")
-            if base_key not in PRESETS:
-                raise ValueError(f"{path}: field 'preset': unknown preset {base!r}; known: {', '.join(PRESETS)}")
-            start = preset_dict(base_key)
-            TrainConfig.from_dict(start, source=f"preset {base_key!r}")
-        values.setdefault("name", path.stem)
-        merged = _merge(_migrate(start, "preset"), _migrate(values, str(path)))
-        config = TrainConfig.from_dict(merged, source=str(path))
-    return apply_overrides(config, overrides)
-
-
-def _read_file(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a text (YAML/JSON) file") from None
-    try:
-        if path.suffix.lower() == ".json":
-            values = json.loads(text)
-        else:
-            import yaml  # PyYAML ships with lightning
-
-            values = yaml.safe_load(text)
-    except Exception as err:  # parse errors carry line numbers; keep them
-        raise ValueError(f"{path}: cannot parse: {' '.join(str(err).split())}") from None
-    if values is None:
-        values = {}
-    if not isinstance(values, dict):
-        raise ValueError(f"{path}: expected a mapping of sections at the top level, got {type(values).__name__}")
-    return values
-
-
-def _field_annotation(parts: list[str]) -> Any:
-    """The declared type of a dotted key, or None for a key inside a free-form dict field."""
-    target: Any = TrainConfig
-    for i, part in enumerate(parts):
-        if target is A2JConfig:
-            field = A2JConfig.__dataclass_fields__.get(part)
-            return None if field is None else A2JConfig.__annotations__.get(part, Any)
-        fields = getattr(target, "model_fields", None)
-        if fields is None:
-            return None  # inside a dict
-        if part not in fields:
-            return None
-        target = fields[part].annotation
-        if i < len(parts) - 1 and getattr(target, "__origin__", None) is dict:
-            return "free"
-    return target
-
-
-def _text_value(text: str, annotation: Any) -> Any:
-    """An override's text as the value pydantic should validate for ``annotation``."""
-    import yaml
-
-    kind = str(annotation)
-    if annotation == "free" or kind.startswith("dict"):
-        try:
-            return yaml.safe_load(text)
-        except yaml.YAMLError:
-            return text
-    if "None" in kind and text.lower() in ("none", "null", ""):
-        return None
-    if kind.startswith("tuple") or "tuple[" in kind:
-        return [p.strip() for p in text.strip().strip("[]()").split(",") if p.strip()]
-    return text
-
-
-def apply_overrides(config: TrainConfig, overrides: list[str] | tuple[str, ...]) -> TrainConfig:
-    """Apply ``section.key=value`` strings in order; the result is validated after each one."""
-    values = config.to_dict()
-    for item in overrides:
-        key, text = parse_override(item)
-        key = _rename_key(key)
-        parts = key.split(".")
-        source = f"override {item!r}"
-        annotation = _field_annotation(parts)
-        if len(parts) == 1 and parts[0] in TrainConfig.model_fields and parts[0] not in ("name",):
-            raise ValueError(f"{source}: {key!r} is a section; set its fields, e.g. {key}.<field>=...")
-        target = values
-        for i, part in enumerate(parts[:-1]):
-            nxt = target.get(part) if isinstance(target, dict) else None
-            if not isinstance(nxt, dict):
-                if annotation == "free":
-                    nxt = target.setdefault(part, {})
-                else:
-                    known = ", ".join(_known(TrainConfig, tuple(parts[: i + 1])))
-                    raise ValueError(f"{source}: unknown key {'.'.join(parts[: i + 1])!r}; known keys here: {known}")
-            target = nxt
-        target[parts[-1]] = _text_value(text, annotation)
-        config = _validate(values, source)
-        values = config.to_dict()
-    return config
-
-
-def parse_override(item: str) -> tuple[str, str]:
-    """``"optim.lr=1e-3"`` -> ``("optim.lr", "1e-3")``."""
-    if "=" not in item:
-        raise ValueError(f"override {item!r}: expected key=value, e.g. optim.lr=1e-3")
-    key, value = item.split("=", 1)
-    key = key.strip()
-    if not key or any(not p for p in key.split(".")):
-        raise ValueError(f"override {item!r}: empty key")
-    return key, value.strip()
-
-
-def as_overrides(values: dict[str, Any]) -> list[str]:
-    """``{"optim.lr": 1e-3, "data.cache_frames": True}`` -> ``["optim.lr=0.001", "data.cache_frames=true"]``:
-    Python values as the ``key=value`` text ``load_config`` reads (booleans as YAML's true/false)."""
-    return [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in values.items()]

@@ -16,11 +16,15 @@ import numpy as np
 import torch
 from torch import nn
 
+from a2j.checkpoint import metadata_for, spec_from_metadata
+from a2j.data.crop import crop_to_image
 from a2j.data.specs import DatasetSpec
+from a2j.evaluation.protocol import evaluate
 from a2j.losses import A2JLoss
 from a2j.models.a2j import A2J
 from a2j.models.config import A2JConfig
 from a2j.training.config import TrainConfig
+from a2j.training.schedule import lr_factor
 
 __all__ = ["A2JModule", "NonFiniteLossError", "monitor_for", "resolve_spec", "build_model", "checkpoint_metadata"]
 
@@ -32,8 +36,6 @@ class NonFiniteLossError(RuntimeError):
 def resolve_spec(spec: DatasetSpec, config: TrainConfig) -> DatasetSpec:
     """The dataset spec with the config's overrides: ``model.input_size`` and the ``data`` section's
     normalisation and crop cube (0/None: the dataset's own)."""
-    from a2j.checkpoint import spec_from_metadata
-
     d = config.data
     # The config's crop facts are metadata-to-be: the one metadata -> spec function applies them.
     facts = {key: getattr(d, key) for key in ("mean", "std", "cube_xy", "cube_depth")}
@@ -71,8 +73,6 @@ def build_model(config: TrainConfig, spec: DatasetSpec) -> A2J:
 
 def checkpoint_metadata(model: A2J, spec: DatasetSpec, config: TrainConfig) -> dict[str, Any]:
     """The ``a2j_metadata`` record (docs/architecture.md) for this model, spec and config."""
-    from a2j.checkpoint import metadata_for
-
     return metadata_for(
         spec,
         model.architecture,
@@ -173,8 +173,6 @@ class A2JModule(L.LightningModule):
         Lightning steps it once per epoch end, so the rate in epoch e is lr * ``lr_factor(e, ...)``."""
         from functools import partial
 
-        from a2j.training.config import lr_factor
-
         o = self.cfg.optim
         opt = torch.optim.Adam(self.model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
         factor = partial(lr_factor, every=o.decay_every, factor=o.decay_factor, schedule=o.decay_schedule,
@@ -187,8 +185,6 @@ class A2JModule(L.LightningModule):
         self._val = []
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        from a2j.data.crop import crop_to_image
-
         out = self.model(batch["image"].contiguous(memory_format=self._layout))
         pred = crop_to_image(out.joints.float(), batch["crop"].float(), size=self.spec.input_size)
         valid = batch.get("valid", torch.ones(pred.shape[:2], dtype=torch.bool, device=pred.device))
@@ -215,8 +211,6 @@ class A2JModule(L.LightningModule):
                            mask: np.ndarray | None = None) -> dict[str, float]:
         """The protocol's scalar metrics as ``val/<name>`` (N, K, C image-space arrays in; ``mask``
         (N, K) bool: False joints are left out, frames without a valid joint are skipped)."""
-        from a2j.evaluation.protocol import evaluate
-
         try:
             # No unit checks: early in training predictions may lie off the image.
             result = evaluate(self.spec, pred_uvd.astype(np.float64), gt_uvd.astype(np.float64), check_units=False,

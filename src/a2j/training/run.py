@@ -34,7 +34,9 @@ from lightning.pytorch.callbacks import Checkpoint, LearningRateMonitor, ModelCh
 from lightning.pytorch.callbacks.callback import Callback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from a2j.checkpoint import save_checkpoint
 from a2j.fileio import atomic_write, check_zip_crc, write_json_atomic
+from a2j.models.a2j import load_state
 from a2j.training.config import TrainConfig
 from a2j.training.datamodule import A2JDataModule
 from a2j.training.module import A2JModule, checkpoint_metadata
@@ -341,9 +343,6 @@ def train(config: TrainConfig, *, resume: bool = False, callbacks: tuple[Callbac
 
 def export_run(run_dir: Path, module: A2JModule, best_path: Path | None) -> dict[str, Path]:
     """``last.safetensors`` (the final weights) and ``best.safetensors`` (best validation) in a2j's format."""
-    from a2j.checkpoint import save_checkpoint
-    from a2j.models.a2j import load_state
-
     meta = checkpoint_metadata(module.model, module.spec, module.cfg)
     out = {"last": save_checkpoint(run_dir / "last.safetensors", module.model, meta)}
     if best_path is not None and best_path.is_file():

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from a2j.data import priors
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
@@ -122,8 +123,6 @@ class Reader(Sequence[Sample]):
 
     # ------------------------------------------------------------------ priors
     def _attach_priors(self, centers: PathLike | None, boxes: PathLike | None, label_priors: bool) -> None:
-        from a2j.data import priors
-
         if centers is None and boxes is None:
             centers, boxes = self._find(self.center_files), self._find(self.box_files)
         sources = []

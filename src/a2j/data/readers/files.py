@@ -16,6 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from a2j.data.readers.mat5 import check_mat5, is_mat5
+
 __all__ = [
     "read_image",
     "read_depth_png",
@@ -160,8 +162,6 @@ def load_mat(path: Path) -> dict[str, np.ndarray]:
     import io
 
     import scipy.io
-
-    from a2j.data.readers.mat5 import check_mat5, is_mat5
 
     path = Path(path)
     if not path.is_file():

@@ -17,6 +17,9 @@ import time
 
 import numpy as np
 
+from a2j.data.synth import preset, render_frame, write_dataset
+from a2j.data.synth.frames import frame_rng
+from a2j.data.synth.writers import WRITERS
 from a2j.fileio import write_json_atomic
 
 __all__ = ["run_benchmark", "main"]
@@ -30,10 +33,6 @@ def _timed(fn) -> tuple[float, float]:
 
 def run_benchmark(dataset: str = "nyu", frames: int = 60, seed: int = 0) -> dict:
     """Frames/s (CPU and wall) of a2j's renderer, the unculled baseline and a full dataset write."""
-    from a2j.data.synth import preset, render_frame, write_dataset
-    from a2j.data.synth.frames import frame_rng
-    from a2j.data.synth.writers import WRITERS
-
     if dataset not in WRITERS:
         raise ValueError(f"unknown dataset {dataset!r}; known: {', '.join(WRITERS)}")
     p = preset(WRITERS[dataset][0] or "custom-hand")

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Capsules", "rot_x", "rot_y", "rot_z", "axis_angle", "random_rotation", "deg"]
+__all__ = ["Capsules", "rot_x", "rot_y", "rot_z", "random_rotation", "deg"]
 
 
 def deg(angle: float) -> float:
@@ -34,14 +34,6 @@ def rot_z(angle: float) -> np.ndarray:
     """(3, 3) rotation about z; turns +x towards +y."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """(3, 3) rotation about a unit-normalised ``axis`` (3,) by ``angle`` radians (Rodrigues)."""
-    k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:

@@ -11,6 +11,7 @@ from typing import Literal
 
 from a2j.camera import Intrinsics
 from a2j.data.specs import DatasetSpec, get_spec
+from a2j.data.synth.joints import CUSTOM_HAND_NAMES
 from a2j.data.synth.sensor import SensorModel
 
 __all__ = ["ScenePreset", "PRESET_NAMES", "preset", "preset_for_spec"]
@@ -93,8 +94,6 @@ def preset(name: str) -> ScenePreset:
 def preset_for_spec(spec: DatasetSpec) -> ScenePreset:
     """The preset of a dataset record: known datasets by name; any other spec (e.g. the custom
     reader's) whose joints are those of the custom hand or body, with the spec's camera."""
-    from a2j.data.synth.joints import CUSTOM_HAND_NAMES
-
     key = spec.name.strip().lower().replace("_", "-")
     if key in _PRESETS:
         return preset(key)
