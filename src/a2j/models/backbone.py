@@ -184,9 +184,8 @@ def build_trunk(name: str, weights: WeightsEnum | str | None = None) -> ResNetTr
         net = builder(weights=None, dilated=True)
         # torchvision builds these BatchNorms with momentum 0.01 (its long ImageNet recipe). A2J
         # trains for a few hundred to a few thousand steps, and the huge activation variances of
-        # the first steps from scratch then linger in the running statistics (0.99**400 = 2 %):
-        # a demo-sized run scored at the mean-pose baseline in eval mode (54 mm) while the same
-        # weights with recomputed statistics scored 34 mm. 0.1 is what the ResNet trunks use.
+        # the first steps from scratch would linger in the running statistics (0.99**400 = 2 %),
+        # so that eval mode scores far worse than train mode. 0.1 is what the ResNet trunks use.
         for module in net.modules():
             if isinstance(module, nn.BatchNorm2d):
                 module.momentum = 0.1
