@@ -25,7 +25,7 @@ import torch
 from torchvision.models import Weights, WeightsEnum
 
 from a2j.data.crop import compute_crop, crop_depth
-from a2j.data.specs import get_spec
+from a2j.data.specs import get_spec, spec_to_dict
 from a2j.models.official import official_to_a2j
 from a2j.models.state import read_state_dict
 
@@ -57,20 +57,15 @@ class AuthorsPreprocess:
 
 
 def _meta(dataset: str, file_name: str, published: dict[str, Any]) -> dict[str, Any]:
-    spec = get_spec(dataset)
+    spec = spec_to_dict(get_spec(dataset))
     return {
-        "dataset": spec.name,
-        "kind": spec.kind,
-        "num_joints": spec.num_joints,
-        "depth": not spec.is_2d,
-        "joint_names": list(spec.joint_names),
-        "input_size": spec.input_size,
-        "mean": spec.mean,
-        "std": spec.std,
-        "depth_unit": spec.depth_unit,
+        "dataset": spec["name"],
+        "num_joints": len(spec["joint_names"]),
+        "depth": not spec["is_2d"],
+        **{k: spec[k] for k in ("kind", "joint_names", "input_size", "mean", "std", "depth_unit")},
         "preprocessing": "authors",
         "published": published,
-        "_metrics": {spec.name: published},  # torchvision's key for the published figures
+        "_metrics": {spec["name"]: published},  # torchvision's key for the published figures
         "file_name": file_name,
         "published_at": dict(PUBLISHED_AT),
         "_docs": "The authors' released ResNet-50 A2J (ICCV 2019); figure from the paper (spec §8).",
