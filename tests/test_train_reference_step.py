@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 import torch
 
+from _init_stats import check_authors_init
 from a2j.data.augment import AugmentParams
 from a2j.data.dataset import A2JDataset
 from a2j.data.specs import get_spec
@@ -167,9 +168,11 @@ def _draws(rng, i, depth_scaling, erase):
 
 
 CASES = {
-    # preset: (dataset, hand, depth scaling, erase noise scale, alpha, lambda)
+    # preset: (dataset, hand, depth scaling, erase noise scale, alpha, lambda): spec §4.1 / §4.2 (λ = 3
+    # behind 88.0 mAP, not the released ITOP script's 5)
     "nyu": ("nyu", True, True, 1.0, 0.5, 3.0),
-    "itop-side": ("itop-side", False, False, 0.2, 1.0, 5.0),
+    "itop-side": ("itop-side", False, False, 0.2, 1.0, 3.0),
+    "itop-top": ("itop-top", False, False, 0.2, 1.0, 3.0),
 }
 
 
@@ -212,6 +215,10 @@ def test_one_authors_training_step_equals_the_reference(preset: str, channels_la
     image = torch.from_numpy(np.stack(ref_img)[:, None].astype(np.float64))
     target = torch.from_numpy(np.stack(ref_tgt))
     module = A2JModule(config, spec).double().train()
+    k = spec.num_joints
+    for head, c_in, out in ((module.model.offset_head, 512, 32 * k), (module.model.depth_head, 512, 16 * k),
+                            (module.model.proposal_head, 256, 16 * k)):
+        check_authors_init(head, c_in, out)  # spec §4.2: both recipes' heads start from Xavier-normal
     ref_model = copy.deepcopy(module.model)
     params = [p for p in ref_model.parameters()]
     out = ref_model(image)
@@ -231,9 +238,27 @@ def test_one_authors_training_step_equals_the_reference(preset: str, channels_la
     # trainer.channels_last: the same step (the reference is laid out plainly), NHWC weights
     assert module.model.backbone.conv1.weight.is_contiguous(memory_format=torch.channels_last) == channels_last
     assert math.isclose(float(terms["total"].detach()), float(ref_loss.detach()), rel_tol=1e-9)
+    # control: the loss tells λ apart (the released ITOP script's 5 gives another total)
+    other = _reference_loss(out, target, ref_model.anchors.double(), alpha, 5.0 if lam == 3.0 else 3.0)
+    assert not math.isclose(float(other.detach()), float(ref_loss.detach()), rel_tol=1e-3)
     got = list(module.model.parameters())
     worst = max(float((g.detach() - w).abs().max()) for g, w in zip(got, want, strict=True))
     assert worst < 1e-9, worst
     # The step did something: every weight moved by about lr (Adam's first step is ~lr * sign(g)).
     moved = max(float((g.detach() - p.detach()).abs().max()) for g, p in zip(got, params, strict=True))
     assert moved > 0.5 * config.optim.lr
+
+
+def test_training_loader_keeps_the_last_partial_batch(tmp_path) -> None:
+    # spec §4.2: both scripts' training loaders have drop_last False: 10 frames in batches of 4 are 4, 4, 2
+    from _train_data import tiny_overrides, write_hand_dataset
+    from a2j.training.datamodule import A2JDataModule
+
+    root = write_hand_dataset(tmp_path / "data", n=14)
+    config = load_config("nyu", tiny_overrides(root, tmp_path / "run", **{
+        "data.batch_size": 4, "data.val_fraction": 0.25, "model.input_size": S}))
+    data = A2JDataModule(config)
+    assert len(data.train_indices) == 10
+    sizes = [len(batch["image"]) for batch in data.train_dataloader()]
+    assert sizes == [4, 4, 2]  # dropping the remainder (the control) would give [4, 4]
+    assert sum(sizes) == len(data.train_indices)

@@ -11,6 +11,8 @@ Output channel layout: ``c = (a · K + j) · V + t`` (a in-cell anchor, j joint,
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -44,14 +46,19 @@ class A2JHead(nn.Module):
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
+        """The authors' initialisation (spec §4.2, their ``model.py``; the paper is silent): Xavier-normal
+        weights on every convolution, the output included, PyTorch's default uniform bias
+        U(±1/√fan_in), BatchNorm weight 1 and bias 0."""
         for i in range(1, 5):
-            conv = getattr(self, f"conv{i}")
-            nn.init.kaiming_normal_(conv.weight, mode="fan_out", nonlinearity="relu")
-            nn.init.zeros_(conv.bias)
-        # Small outputs at start: near-uniform anchor weights and near-zero offsets/depths, so the
-        # initial prediction is the mean anchor rather than a random point.
-        nn.init.normal_(self.output.weight, std=0.01)
-        nn.init.zeros_(self.output.bias)
+            self._xavier(getattr(self, f"conv{i}"))
+            getattr(self, f"bn{i}").reset_parameters()
+        self._xavier(self.output)
+
+    @staticmethod
+    def _xavier(conv: nn.Conv2d) -> None:
+        nn.init.xavier_normal_(conv.weight)
+        bound = 1.0 / math.sqrt(conv.in_channels * conv.kernel_size[0] * conv.kernel_size[1])
+        nn.init.uniform_(conv.bias, -bound, bound)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         for i in range(1, 5):

@@ -246,6 +246,6 @@ def _format_error(err: ValidationError, source: str) -> str:
 
 def validate_config(values: dict[str, Any], source: str) -> TrainConfig:
     try:
-        return TrainConfig.modelvalidate_config(values)
+        return TrainConfig.model_validate(values)
     except ValidationError as err:
         raise ValueError(_format_error(err, source)) from None

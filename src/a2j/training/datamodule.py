@@ -170,14 +170,15 @@ class PackedData:
         return PackedDataset(
             pack_url(self.url, half), spec=self.spec, frames_in_split=int(self.meta["frames_in_split"]), train=train,
             augment=self.augment if train else None, mode=d.preprocessing, seed=self.cfg.trainer.seed,
-            # Validation: None = all frames on one process, equal shares under DDP (all_gather needs them).
-            shuffle=train and d.shuffle, drop_last=True if train else None,
+            # None: every frame on one process; under DDP LitData gives each process an equal share (the
+            # collectives need equal batch counts), leaving out the few frames past the last full share.
+            shuffle=train and d.shuffle, drop_last=None,
         )
 
     def loader(self, half: str, train: bool) -> ResumableLoader:
         d = self.cfg.data
         return ResumableLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
-                                   drop_last=train, pin_memory=torch.cuda.is_available(),
+                                   drop_last=False, pin_memory=torch.cuda.is_available(),
                                    persistent_workers=d.num_workers > 0)
 
 
@@ -221,10 +222,10 @@ class A2JDataModule(L.LightningDataModule):
         trainer = self.trainer
         return (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
 
-    def _loader(self, dataset, sampler: EpochSampler, *, drop_last: bool) -> DataLoader:
+    def _loader(self, dataset, sampler: EpochSampler) -> DataLoader:
         d = self.cfg.data
         return DataLoader(
-            dataset, batch_size=d.batch_size, sampler=sampler, drop_last=drop_last, num_workers=d.num_workers,
+            dataset, batch_size=d.batch_size, sampler=sampler, drop_last=False, num_workers=d.num_workers,
             persistent_workers=d.num_workers > 0, pin_memory=torch.cuda.is_available(),
         )
 
@@ -232,9 +233,6 @@ class A2JDataModule(L.LightningDataModule):
         if self.packed is not None:
             return self.packed.loader("train", train=True)
         world, rank = self._world()
-        # A last batch of one frame breaks BatchNorm's batch statistics: drop the remainder
-        # whenever at least one full batch per process remains.
-        drop_last = len(self.train_indices) >= self.cfg.data.batch_size * world
         dataset = self._dataset(self.train_indices, True)
         sampler = EpochSampler(len(dataset), shuffle=self.cfg.data.shuffle, seed=self.cfg.trainer.seed,
                                num_replicas=world, rank=rank)
@@ -243,7 +241,10 @@ class A2JDataModule(L.LightningDataModule):
         if position is not None:  # killed mid-epoch: continue after the batches already trained on
             sampler.resume_at(position["epoch"], position["batches"] * self.cfg.data.batch_size)
         self.train_sampler = sampler
-        return self._loader(dataset, sampler, drop_last=drop_last)
+        # The last partial batch is trained on, as in both authors' scripts (spec §4.2). Under DDP the
+        # sampler pads every process to the same share, so each gets the same batches, the last one
+        # partial alike; BatchNorm takes its statistics over N x H x W, so even one frame has many.
+        return self._loader(dataset, sampler)
 
     def val_dataloader(self) -> DataLoader | list:
         if len(self.val_indices) == 0:
@@ -253,5 +254,5 @@ class A2JDataModule(L.LightningDataModule):
         world, rank = self._world()
         dataset = self._dataset(self.val_indices, False)
         sampler = EpochSampler(len(dataset), shuffle=False, seed=0, num_replicas=world, rank=rank)
-        return self._loader(dataset, sampler, drop_last=False)
+        return self._loader(dataset, sampler)
 

@@ -27,6 +27,7 @@ __all__ = [
 SOURCES = {
     "§4.1": "the authors' released NYU training code (spec §4.1)",
     "§4.2": "the authors' released ITOP training code (spec §4.2)",
+    "§4.2 log": "the authors' ITOP training log, where it and the released script differ (spec §4.2)",
     "paper": "the paper's text (spec §2-§4)",
     "spec": "the dataset's facts (a2j.data.specs, spec §5)",
     "a2j": "a2j's own choice (see the note)",
@@ -103,7 +104,8 @@ def _authors_itop(dataset: str, rotation: float, epochs: int, epochs_src: str, d
         S("model.input_size", 288, "§4.2", "288 for both views (the released test code and the paper)"),
         S("loss.variant", "authors", "§4.2"),
         S("loss.alpha", 1.0, "§4.2", "in-plane factor 1"),
-        S("loss.lam", 5.0, "§4.2"),
+        S("loss.lam", 3.0, "§4.2 log", "total = Cls + 3 x Reg in every epoch of the log behind 88.0 mAP, and "
+                                       "the tested checkpoint is named RegFact_3; the released script says 5"),
         S("loss.tau1", 1.0, "§4.2"),
         S("loss.surrounding", True, "§4.2"),
         S("optim.lr", 3.5e-4, "§4.2"),
@@ -188,13 +190,29 @@ def _synth(dataset: str, root: str, size: int, batch: int, rotation: float, jitt
 
 
 _HANDS_NOTE = "the paper's count for this dataset; recipe otherwise the NYU code's (nearest released)"
+_PLACEHOLDER = ("a placeholder of a2j.data.specs: MSRA's crop statistics are not published; run `a2j data stats "
+                "--dataset msra` and pass data.mean= data.std=")
+
+
+def _with(settings: list[Setting], *changed: Setting) -> list[Setting]:
+    """``settings`` with ``changed`` in place of the settings of the same keys (new keys appended)."""
+    by_key = {c.key: c for c in changed}
+    out = [by_key.pop(s.key, s) for s in settings]
+    return out + list(by_key.values())
+
+
+def _msra(settings: list[Setting]) -> list[Setting]:
+    # MSRA ships no centre file (docs/datasets.md): its centres come from the labels.
+    return _with(settings, S("data.label_priors", True, "spec", "MSRA ships no centre file: centres from the labels"),
+                 S("data.mean", None, "spec", _PLACEHOLDER), S("data.std", None, "spec", _PLACEHOLDER),
+                 S("data.cube_xy", None, "spec", "a placeholder of a2j.data.specs (100 mm, NYU's): not published"))
 
 PRESETS: dict[str, list[Setting]] = {
     "nyu": _authors_nyu("nyu", 35, 10, "§4.1", "epoch indices 0-34"),
     "icvl": _authors_nyu("icvl", 17, 7, "paper", _HANDS_NOTE),
     "hands2017": _authors_nyu("hands2017", 17, 7, "paper", _HANDS_NOTE),
     # MSRA is not in the paper; it has ICVL's sensor and about its frame count: ICVL's schedule.
-    "msra": _authors_nyu("msra", 17, 7, "a2j", "not in the paper; ICVL's schedule (same sensor, similar size)"),
+    "msra": _msra(_authors_nyu("msra", 17, 7, "a2j", "not in the paper; ICVL's schedule (same sensor, similar size)")),
     "itop-side": _authors_itop("itop-side", 45.0, 27, "§4.2"),
     "itop-top": _authors_itop("itop-top", 30.0, 27, "§4.2"),
     "k2hpd": _authors_itop("k2hpd", 45.0, 26, "paper", depth=False,
@@ -202,7 +220,7 @@ PRESETS: dict[str, list[Setting]] = {
     "nyu-paper": _paper("nyu", 34, 10),
     "icvl-paper": _paper("icvl", 17, 7),
     "hands2017-paper": _paper("hands2017", 17, 7),
-    "msra-paper": _paper("msra", 17, 7),
+    "msra-paper": _msra(_paper("msra", 17, 7)),
     "itop-side-paper": _paper("itop-side", 26, 10),
     "itop-top-paper": _paper("itop-top", 26, 10),
     "k2hpd-paper": _paper("k2hpd", 26, 10) + [S("model.depth", False, "paper", "2D labels only")],
