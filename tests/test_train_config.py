@@ -32,7 +32,8 @@ SPEC_41 = {
 }
 SPEC_42 = {
     "data.batch_size": 256, "data.preprocessing": "authors", "loss.variant": "authors", "loss.alpha": 1.0,
-    "loss.lam": 5.0, "optim.lr": 3.5e-4, "optim.weight_decay": 1e-4, "optim.epochs": 27, "optim.decay_every": 10,
+    # λ 3: the run behind 88.0 mAP (the authors' log; the released script says 5), spec §4.2
+    "loss.lam": 3.0, "optim.lr": 3.5e-4, "optim.weight_decay": 1e-4, "optim.epochs": 27, "optim.decay_every": 10,
     "optim.decay_factor": 0.2, "model.input_size": 288, "augment.jitter": 15.0, "augment.scale": (0.8, 1.2),
     "augment.scale_depth": False, "augment.integer_draws": True, "augment.noise": False, "augment.erase_prob": 0.5,
     "augment.erase_noise": 0.2, "data.label_priors": False,
@@ -61,7 +62,9 @@ def test_released_recipes_exactly(name, recipe, extra) -> None:
 def test_other_hands_use_the_nyu_code_with_the_paper_schedule(name, epochs, every) -> None:
     c = load_config(name)
     assert (c.optim.epochs, c.optim.decay_every) == (epochs, every)
-    for key, want in SPEC_41.items():
+    # MSRA ships no centre file (docs/datasets.md): its centres come from the labels
+    expected = {**SPEC_41, "data.label_priors": name == "msra"}
+    for key, want in expected.items():
         if key not in ("optim.epochs", "optim.decay_every"):
             assert _get(c, key) == want, key
 
@@ -69,7 +72,7 @@ def test_other_hands_use_the_nyu_code_with_the_paper_schedule(name, epochs, ever
 def test_k2hpd_is_the_itop_code_without_depth() -> None:
     c = load_config("k2hpd")
     assert (c.optim.epochs, c.optim.decay_every, c.model.depth) == (26, 10, False)
-    assert (c.loss.alpha, c.loss.lam, c.data.batch_size, c.augment.erase_noise) == (1.0, 5.0, 256, 0.2)
+    assert (c.loss.alpha, c.loss.lam, c.data.batch_size, c.augment.erase_noise) == (1.0, 3.0, 256, 0.2)
 
 
 # spec §4: the paper's text, as separate presets.

@@ -79,3 +79,46 @@ def test_sigkill_mid_epoch_then_resume_ends_on_identical_weights(tmp_path, worke
     different = [k for k in want if not torch.equal(got[k], want[k])]
     assert not different, f"killed at step {step0}: {len(different)} tensors differ, e.g. {different[:3]}"
     assert not list((run_dir / "checkpoints").glob(".*.tmp"))
+
+
+def _kill_after_step(cmd, last, step: int) -> int:
+    """Start (or resume) the run, SIGKILL it once last.ckpt holds ``step`` or a later one; the step it holds."""
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            if last.exists() and torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= step:
+                break
+        except (RuntimeError, OSError, EOFError):  # caught between the rename and the read: look again
+            pass
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    _, err = proc.communicate()
+    assert proc.returncode == -signal.SIGKILL, f"the run ended before it was killed: {err[-2000:]}"
+    return torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [0, 2])
+def test_any_number_of_kills_resumes_to_identical_weights(tmp_path, workers: int) -> None:
+    # Four kills: twice in the first epoch (the second run's checkpoints must count the first run's
+    # batches), at the first epoch's end and inside the second epoch.
+    root = write_hand_dataset(tmp_path / "data", n=16)
+    straight = tmp_path / "straight"
+    done = subprocess.run(_cmd(root, straight, workers), env=ENV, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    want = _weights(straight / "checkpoints" / "last.ckpt")
+
+    run_dir = tmp_path / "run"
+    last = run_dir / "checkpoints" / "last.ckpt"
+    cmd = _cmd(root, run_dir, workers)
+    steps = []
+    for i, step in enumerate((2, 4, STEPS_PER_EPOCH, STEPS_PER_EPOCH + 2)):
+        steps.append(_kill_after_step(cmd + (["--resume"] if i else []), last, step))
+    assert steps == sorted(steps) and steps[-1] < EPOCHS * STEPS_PER_EPOCH, steps
+    done = subprocess.run(cmd + ["--resume"], env=ENV, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "not resumable" not in done.stderr  # Lightning's warning is silenced: resume is exact
+    got = _weights(last)
+    different = [k for k in want if not torch.equal(got[k], want[k])]
+    assert not different, f"killed at steps {steps}: {len(different)} tensors differ, e.g. {different[:3]}"

@@ -238,8 +238,15 @@ class A2JDataModule(L.LightningDataModule):
                                num_replicas=world, rank=rank)
         module = self.trainer.lightning_module if self.trainer is not None else None
         position = getattr(module, "resume_position", None)
-        if position is not None:  # killed mid-epoch: continue after the batches already trained on
-            sampler.resume_at(position["epoch"], position["batches"] * self.cfg.data.batch_size)
+        if position is not None:
+            # The epoch is set here too: with worker processes Lightning starts the loader's iterator
+            # (which draws the order) before it calls set_epoch when it restarts.
+            if position["batches"] < -(-len(sampler) // self.cfg.data.batch_size):
+                # killed inside an epoch: continue after the batches already trained on
+                sampler.resume_at(position["epoch"], position["batches"] * self.cfg.data.batch_size)
+                sampler.set_epoch(position["epoch"])
+            else:  # saved after the epoch's last batch: Lightning goes on with the next epoch
+                sampler.set_epoch(position["epoch"] + 1)
         self.train_sampler = sampler
         # The last partial batch is trained on, as in both authors' scripts (spec §4.2). Under DDP the
         # sampler pads every process to the same share, so each gets the same batches, the last one

@@ -107,7 +107,6 @@ class A2JModule(L.LightningModule):
                                  tau1=lc.tau1, tau2=lc.tau2)
         self.monitor, self.monitor_mode = monitor_for(spec, self.cfg.trainer.monitor, self.cfg.trainer.monitor_mode)
         self._val: list[tuple[torch.Tensor, ...]] = []
-        self._epoch_batches = 0      # training batches of the current epoch done (for exact resume)
         self.resume_position: dict[str, int] | None = None  # from a checkpoint: {"epoch", "batches"}
 
     # ------------------------------------------------------------------ train
@@ -128,9 +127,6 @@ class A2JModule(L.LightningModule):
         # Lightning does not call train() at the start of fit (it restores per-module modes
         # after validation), so the frozen BatchNorm is (re)applied here.
         self._freeze_bn()
-        pos = self.resume_position
-        self._epoch_batches = pos["batches"] if pos is not None and pos["epoch"] == self.current_epoch else 0
-        self.resume_position = None
 
     def forward(self, x: torch.Tensor):  # noqa: D401 - the model's output record
         return self.model(x)
@@ -142,7 +138,6 @@ class A2JModule(L.LightningModule):
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         terms = self.compute_loss(batch)
-        self._epoch_batches += 1
         loss = terms["total"]
         self._check_finite(loss, terms)
         n = int(batch["image"].shape[0])
@@ -232,7 +227,10 @@ class A2JModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["a2j_config"] = self.cfg.to_dict()
         checkpoint["a2j_metadata"] = checkpoint_metadata(self.model, self.spec, self.cfg)
-        checkpoint["a2j_position"] = {"epoch": int(self.current_epoch), "batches": int(self._epoch_batches)}
+        # Lightning's count of this epoch's batches: restored when it restarts inside an epoch (so it
+        # includes the batches of every run before), reset at each epoch's start.
+        done = self.trainer.fit_loop.epoch_loop.batch_progress.current.ready
+        checkpoint["a2j_position"] = {"epoch": int(self.current_epoch), "batches": int(done)}
         checkpoint["a2j_random_state"] = random_states()
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:

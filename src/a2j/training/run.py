@@ -103,6 +103,12 @@ class LastCheckpoint(Checkpoint):
         self.a2j_last_written = self.path if self.path.is_file() else None
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args: Any) -> None:
+        # Not after an epoch's last batch: the epoch-end save follows, and Lightning restarts from a
+        # checkpoint of that moment into the next epoch without marking it started, so that a second
+        # kill in that epoch would resume with the wrong epoch count (a kill before the epoch-end
+        # save resumes from the step before, exactly).
+        if trainer.fit_loop.epoch_loop.batch_progress.is_last_batch:
+            return
         if self.every_n_steps > 0 and trainer.global_step % self.every_n_steps == 0:
             self._save(trainer)
 
@@ -182,6 +188,10 @@ def _quiet_lightning() -> None:
                 handler.addFilter(_NoAdverts())
     # raised inside Lightning by its own use of a torch API that torch deprecated; nothing a user can act on
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)` is deprecated")
+    # Lightning cannot see that a2j's loader resumes: the epoch sampler continues after the batches the
+    # checkpoint counts (a2j_position), and any number of kills resumes to the same weights
+    # (tests/test_train_resume.py), so its "not resumable ... unreliable results" warning is wrong here.
+    warnings.filterwarnings("ignore", message=r"You're resuming from a checkpoint that ended before the epoch ended")
 
 
 def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = True,
