@@ -35,32 +35,41 @@ def _weights(path) -> dict[str, torch.Tensor]:
     return torch.load(path, map_location="cpu", weights_only=True)["state_dict"]
 
 
-def _kill_mid_epoch(cmd, last) -> int:
-    """Start the run, SIGKILL it as soon as a checkpoint inside the first epoch exists; its step."""
+def _kill_after_step(cmd, last, step: int) -> int:
+    """Start (or resume) the run, SIGKILL it once last.ckpt holds ``step`` or a later one; the step it holds."""
     proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not last.exists() and proc.poll() is None and time.monotonic() < deadline:
+    deadline = time.monotonic() + 180
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            if last.exists() and torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= step:
+                break
+        except (RuntimeError, OSError, EOFError):  # caught between the rename and the read: look again
+            pass
         time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     _, err = proc.communicate()
     assert proc.returncode == -signal.SIGKILL, f"the run ended before it was killed: {err[-2000:]}"
-    return torch.load(last, map_location="cpu", weights_only=True)["global_step"]  # whole despite the kill
+    return torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+
+
+def _straight_weights(root, tmp_path, workers: int) -> dict[str, torch.Tensor]:
+    """The final weights of the run without interruption."""
+    straight = tmp_path / "straight"
+    done = subprocess.run(_cmd(root, straight, workers), env=ENV, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return _weights(straight / "checkpoints" / "last.ckpt")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("workers", [0, 2])
 def test_sigkill_mid_epoch_then_resume_ends_on_identical_weights(tmp_path, workers: int) -> None:
     root = write_hand_dataset(tmp_path / "data", n=16)
-
-    straight = tmp_path / "straight"
-    done = subprocess.run(_cmd(root, straight, workers), env=ENV, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
-    want = _weights(straight / "checkpoints" / "last.ckpt")
+    want = _straight_weights(root, tmp_path, workers)
 
     run_dir = tmp_path / "run"
     last = run_dir / "checkpoints" / "last.ckpt"
     cmd = _cmd(root, run_dir, workers)
-    step0 = _kill_mid_epoch(cmd, last)
+    step0 = _kill_after_step(cmd, last, 1)  # as soon as a checkpoint inside the first epoch exists
     assert 1 <= step0 < EPOCHS * STEPS_PER_EPOCH
 
     done = subprocess.run(cmd + ["--resume"], env=ENV, capture_output=True, text=True, timeout=300)
@@ -81,33 +90,13 @@ def test_sigkill_mid_epoch_then_resume_ends_on_identical_weights(tmp_path, worke
     assert not list((run_dir / "checkpoints").glob(".*.tmp"))
 
 
-def _kill_after_step(cmd, last, step: int) -> int:
-    """Start (or resume) the run, SIGKILL it once last.ckpt holds ``step`` or a later one; the step it holds."""
-    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 180
-    while proc.poll() is None and time.monotonic() < deadline:
-        try:
-            if last.exists() and torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= step:
-                break
-        except (RuntimeError, OSError, EOFError):  # caught between the rename and the read: look again
-            pass
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    _, err = proc.communicate()
-    assert proc.returncode == -signal.SIGKILL, f"the run ended before it was killed: {err[-2000:]}"
-    return torch.load(last, map_location="cpu", weights_only=True)["global_step"]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("workers", [0, 2])
 def test_any_number_of_kills_resumes_to_identical_weights(tmp_path, workers: int) -> None:
     # Four kills: twice in the first epoch (the second run's checkpoints must count the first run's
     # batches), at the first epoch's end and inside the second epoch.
     root = write_hand_dataset(tmp_path / "data", n=16)
-    straight = tmp_path / "straight"
-    done = subprocess.run(_cmd(root, straight, workers), env=ENV, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
-    want = _weights(straight / "checkpoints" / "last.ckpt")
+    want = _straight_weights(root, tmp_path, workers)
 
     run_dir = tmp_path / "run"
     last = run_dir / "checkpoints" / "last.ckpt"

@@ -6,9 +6,9 @@
     >>> result.joints_uvd, result.joints_xyz      # (K, 3) image px + mm, (K, 3) camera mm
 
 Per frame: check the depth unit → localisation prior (given, or ``a2j.data.priors``' automatic
-one: the nearest object for hands, the foreground box for bodies) → crop → network (PyTorch,
-a TorchScript file or an ONNX Runtime session of an exported ``.onnx``) → joints mapped back to
-image pixels and camera coordinates, and the informative anchors (weight > 0.02).
+one: the nearest object for hands, the foreground box for bodies) → crop → a runner of
+``a2j.inference.backends`` (network + in-graph decoding) → the codec maps the joints back to image
+pixels, then camera coordinates, and picks the informative anchors (weight > 0.02).
 """
 
 from __future__ import annotations
@@ -145,9 +145,10 @@ class Predictor:
     """Run a trained A2J on depth frames.
 
     ``checkpoint``: an a2j ``.safetensors``, a Lightning ``.ckpt`` or an authors' ``.pth`` (backend
-    "torch"), an exported ``.onnx`` (backend "onnxruntime") or TorchScript ``.pt`` ("torchscript");
-    the default "native" picks the backend from the file (:func:`backend_for`); "auto" probes the
-    runtimes for a PyTorch checkpoint and keeps the fastest within the accuracy budget.
+    "torch"), an exported ``.onnx`` ("onnxruntime"), TorchScript ``.pt`` ("torchscript") or OpenVINO
+    ``.xml`` ("openvino"); the default "native" picks the backend from the file (:func:`backend_for`);
+    "auto" probes the runtimes for a PyTorch checkpoint and keeps the fastest within the accuracy
+    budget; any other name of :mod:`a2j.inference.registry` runs a PyTorch checkpoint converted to it.
     ``dataset`` is needed only for the authors' files. ``threshold``: informative-anchor weight.
     ``data``: the spec of the frames to come (e.g. a reader's, at test time): joints and camera
     from it, crop and normalisation from the checkpoint; default: all from the checkpoint.
