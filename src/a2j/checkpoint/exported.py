@@ -113,7 +113,7 @@ def read_exported(file: str | Path | ModelFile, kind: str) -> tuple[Any, dict[st
     """An exported model of ``kind`` and its checked metadata: "onnx" -> (ModelProto, meta), "torchscript"
     -> (ScriptModule, meta), "openvino" -> ((openvino.Model, precision), meta). ValueError naming the
     file when it is another kind, has no a2j metadata, a bad or missing field, or NaN/infinite weights."""
-    file = file if isinstance(file, ModelFile) else open_model_file(file)
+    file = open_model_file(file)
     if file.kind != kind:
         raise ValueError(f"{file.path}: not {_WHAT[kind]} (the file holds: {file.kind}); pick the backend that "
                          "fits the file")

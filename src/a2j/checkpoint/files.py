@@ -75,7 +75,7 @@ def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> P
 
 def read_metadata(path: str | Path | ModelFile) -> dict[str, Any]:
     """The a2j metadata of a ``.safetensors`` checkpoint, checked, without loading its weights."""
-    file = path if isinstance(path, ModelFile) else open_model_file(path)
+    file = open_model_file(path)
     if file.kind != "safetensors":
         raise ValueError(f"{file.path}: not a readable safetensors file (the file holds: {file.kind})")
     header = file.parsed.get("__metadata__") or {}
@@ -98,7 +98,7 @@ def load_checkpoint(
     ``.pth`` files (then ``dataset`` names the dataset, e.g. "nyu", and ``preprocessing`` is
     "authors"). For the first two, ``dataset`` (when given) must match the metadata.
     """
-    file = path if isinstance(path, ModelFile) else open_model_file(path)
+    file = open_model_file(path)
     if file.kind in EXPORTED_KINDS:
         raise ValueError(
             f"{file.path}: an exported {EXPORTED_KINDS[file.kind]} model; it runs in a2j predict, test and live, but "

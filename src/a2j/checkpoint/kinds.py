@@ -15,10 +15,8 @@ from xml.etree.ElementTree import ParseError, XMLPullParser
 
 from a2j.fileio import model_path
 
-__all__ = ["KINDS", "EXPORTED_KINDS", "ModelFile", "open_model_file", "file_kind"]
+__all__ = ["EXPORTED_KINDS", "ModelFile", "open_model_file", "file_kind"]
 
-# "torch": a torch.save zip or legacy pickle (a2j train's .ckpt, the authors' .pth)
-KINDS = ("safetensors", "torch", "torchscript", "onnx", "openvino", "unknown")
 EXPORTED_KINDS = {"onnx": "ONNX", "torchscript": "TorchScript", "openvino": "OpenVINO"}
 
 
@@ -35,7 +33,7 @@ class ModelFile:
 def file_kind(path: str | Path | ModelFile) -> str:
     """The kind of a model file: "safetensors", "torch", "torchscript", "onnx", "openvino" (IR .xml)
     or "unknown"."""
-    return (path if isinstance(path, ModelFile) else open_model_file(path)).kind
+    return open_model_file(path).kind
 
 
 # torch.save's legacy (pre-1.6) format begins with a pickled magic number (torch.serialization).
@@ -43,14 +41,17 @@ _TORCH_LEGACY_MAGIC = (0x1950A86A20F9469CFC6C).to_bytes(10, "little")
 _MAX_SAFETENSORS_HEADER = 100_000_000  # the safetensors library's own limit
 
 
-def open_model_file(path: str | Path) -> ModelFile:
-    """``path`` parsed once as what it claims to be (FileNotFoundError when it is not a file).
+def open_model_file(path: str | Path | ModelFile) -> ModelFile:
+    """``path`` parsed once as what it claims to be (FileNotFoundError when it is not a file); a
+    ``ModelFile`` comes back as it is, so every reader takes either.
 
     safetensors: u64 header length + a JSON object of that length; zip: a readable archive
     (TorchScript when it holds compiled code, else ``torch.save``); legacy torch: a pickle whose
     first object is torch's magic number; OpenVINO: XML whose root is ``<net>``; ONNX: a protobuf
     ``ModelProto`` with a graph.
     """
+    if isinstance(path, ModelFile):
+        return path
     path = model_path(path)
     size = path.stat().st_size
     with open(path, "rb") as f:

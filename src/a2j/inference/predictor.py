@@ -105,7 +105,7 @@ def backend_for(path: str | Path | ModelFile, backend: str = "native") -> str:
     exported file runs only on its own backend (its precision is fixed)."""
     if backend not in CHOICES:
         raise ValueError(f"unknown backend {backend!r}; use {', '.join(CHOICES)}")
-    file = path if isinstance(path, ModelFile) else open_model_file(path)
+    file = open_model_file(path)
     native = NATIVE.get(file.kind)
     if native is None:  # a PyTorch checkpoint (or a file load_checkpoint will refuse, naming it)
         return "torch" if backend == "native" else backend
