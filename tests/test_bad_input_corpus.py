@@ -110,20 +110,20 @@ def _pred_with(t: Path, ws: WS, line: int, value: str) -> Path:
 
 def _enospc(path_hint: str):
     def patch(mp):
-        import a2j.fileio
+        import a2j.fileio.atomic
 
         def replace(src, dst):
             raise OSError(errno.ENOSPC, "No space left on device")
-        mp.setattr(a2j.fileio.os, "replace", replace)
+        mp.setattr(a2j.fileio.atomic.os, "replace", replace)
     return patch
 
 
 def _eacces(mp):
-    import a2j.fileio
+    import a2j.fileio.atomic
 
     def mkstemp(*args, dir=None, **kwargs):
         raise PermissionError(errno.EACCES, "Permission denied", str(dir))
-    mp.setattr(a2j.fileio.tempfile, "mkstemp", mkstemp)
+    mp.setattr(a2j.fileio.atomic.tempfile, "mkstemp", mkstemp)
 
 
 # ------------------------------------------------------------------------------------ the table

@@ -111,3 +111,57 @@ def test_any_number_of_kills_resumes_to_identical_weights(tmp_path, workers: int
     got = _weights(last)
     different = [k for k in want if not torch.equal(got[k], want[k])]
     assert not different, f"killed at steps {steps}: {len(different)} tensors differ, e.g. {different[:3]}"
+
+
+def _interrupt_after_step(cmd, last, step: int, presses: int = 1) -> subprocess.CompletedProcess:
+    """Start the run in its own session and send SIGINT to the whole group (what Ctrl-C in a terminal
+    does: the loader's workers get it too) once last.ckpt holds ``step``; ``presses`` times."""
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 180
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            if last.exists() and torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= step:
+                break
+        except (RuntimeError, OSError, EOFError):
+            pass
+        time.sleep(0.01)
+    for _ in range(presses):
+        os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(0.05)
+    out, err = proc.communicate(timeout=120)
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+@pytest.mark.slow
+def test_ctrl_c_saves_last_ckpt_exits_130_and_resumes_to_identical_weights(tmp_path) -> None:
+    root = write_hand_dataset(tmp_path / "data", n=16)
+    want = _straight_weights(root, tmp_path, 2)
+    run_dir = tmp_path / "run"
+    last = run_dir / "checkpoints" / "last.ckpt"
+    cmd = _cmd(root, run_dir, 2)
+    done = _interrupt_after_step(cmd, last, 2)
+    assert done.returncode == 130, done.stderr[-3000:]
+    assert "Traceback" not in done.stderr
+    step = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+    assert 2 <= step < EPOCHS * STEPS_PER_EPOCH
+    assert (f"a2j train: interrupted at step {step}, last.ckpt saved; continue with "
+            f"`a2j train --resume {run_dir}`") in done.stderr
+    assert not (run_dir / ".a2j.lock").exists()  # the run folder's lock went with the process
+    resumed = subprocess.run(cmd + ["--resume"], env=ENV, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    got = _weights(last)
+    different = [k for k in want if not torch.equal(got[k], want[k])]
+    assert not different, f"interrupted at step {step}: {len(different)} tensors differ, e.g. {different[:3]}"
+
+
+@pytest.mark.slow
+def test_ctrl_c_twice_stops_at_once_and_keeps_the_last_checkpoint(tmp_path) -> None:
+    root = write_hand_dataset(tmp_path / "data", n=16)
+    run_dir = tmp_path / "run"
+    last = run_dir / "checkpoints" / "last.ckpt"
+    done = _interrupt_after_step(_cmd(root, run_dir, 0), last, 1, presses=2)
+    assert done.returncode == 130, done.stderr[-3000:]
+    assert "Traceback" not in done.stderr
+    assert "interrupted at once; last.ckpt is the last scheduled one" in done.stderr
+    assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= 1  # still a checkpoint

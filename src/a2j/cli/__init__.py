@@ -57,6 +57,12 @@ _EXTRAS = {"onnx": "onnx", "onnxruntime": "onnx", "onnxscript": "onnx", "openvin
 _BAD_INPUT = (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, FileExistsError)
 
 
+def _name(args: argparse.Namespace) -> str:
+    """The command as typed: ``data check``, ``benchmark model``, ``train``."""
+    sub = next((getattr(args, k) for k in ("data_command", "benchmark") if getattr(args, k, None)), None)
+    return f"{args.command} {sub}" if sub else str(args.command)
+
+
 def error_line(err: BaseException) -> str:
     """One line for ``err``: the path and the reason for a system OSError, else its message."""
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
@@ -91,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         merge_either(args)
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print(f"\na2j {_name(args)}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         # Output piped into e.g. `head`, which closed early: stop quietly like other Unix tools.
@@ -105,18 +111,18 @@ def main(argv: list[str] | None = None) -> int:
         top = (err.name or "").split(".")[0]
         extra = _EXTRAS.get(top)
         hint = f"pip install 'a2j[{extra}]'" if extra else "see the optional extras in README"
-        print(f"a2j {args.command}: error: needs the Python package {err.name!r}, which is not installed ({hint})",
+        print(f"a2j {_name(args)}: error: needs the Python package {err.name!r}, which is not installed ({hint})",
               file=sys.stderr)
         return 1
     except _BAD_INPUT as err:
-        print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
+        print(f"a2j {_name(args)}: error: {error_line(err)}", file=sys.stderr)
         return 2
     except OSError as err:
-        print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
+        print(f"a2j {_name(args)}: error: {error_line(err)}", file=sys.stderr)
         return 1
     except RuntimeError as err:
         if isinstance(err.__cause__, OSError):  # e.g. ImageNet weights offline: the machine, said in one line
-            print(f"a2j {args.command}: error: {error_line(err)}", file=sys.stderr)
+            print(f"a2j {_name(args)}: error: {error_line(err)}", file=sys.stderr)
             return 1
         raise  # torch's own errors keep their traceback
 

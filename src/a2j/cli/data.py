@@ -81,7 +81,10 @@ def reader_options(args: argparse.Namespace) -> dict:
 
 
 def _check_paths(args: argparse.Namespace) -> None:
+    from a2j.data.synth.generate import check_synth_complete
+
     common.check_input_dir(args.data_root, "--data-root")
+    check_synth_complete(args.data_root)
     if args.json:
         common.check_out_file(args.json, "--json")
 

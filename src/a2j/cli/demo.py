@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 HELP = "the tour: synthetic NYU-layout hands, train a small A2J on the CPU for fixed epochs, evaluate, draw"
 
@@ -52,5 +53,12 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=not args.no_progress,
     )
-    run_demo(settings)
+    from a2j.training.callbacks import TrainingInterrupted
+
+    try:
+        run_demo(settings)
+    except TrainingInterrupted:
+        print(f"a2j demo: interrupted during training; the rendered frames in {settings.out / 'data'} are kept, "
+              "and the same command trains again from the start", file=sys.stderr)
+        return 130
     return 0

@@ -80,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if viewer is not None:
             viewer.close()
+    if stats["interrupted"]:
+        return 130
     if not stats["frames"]:
         where = args.path if args.source == "folder" else "the camera"
         raise ValueError(f"{where}: no frame could be predicted ({stats['skipped']} unusable)")

@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "or an exported .onnx / TorchScript file")
     parser.add_argument("inputs", nargs="+", metavar="INPUT", help="depth files or folders of them")
     parser.add_argument("--out", required=True, metavar="DIR",
-                        help="output folder (created when the first result is written)")
+                        help="output folder (removed again when no frame gets a result)")
     camera = parser.add_mutually_exclusive_group()
     camera.add_argument("--dataset", metavar="DATASET",
                         help="the dataset of an authors' .pth checkpoint (they record none); the frames then come "
@@ -63,6 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--table", choices=("csv", "npz"), default="csv", help="all-frames file format")
     parser.add_argument("--no-overlay", action="store_true", help="skip the overlay PNGs")
     parser.add_argument("--batch-size", type=int, default=8, help="frames per network call (default: 8)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the results of an earlier a2j predict in --out (its table and the JSON and "
+                             "PNG files it lists) instead of refusing the folder")
     parser.add_argument("--skip-bad", action="store_true",
                         help="report unusable frames (wrong units, no object) and go on instead of stopping")
 
@@ -71,8 +74,9 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from a2j.camera import Intrinsics
+    from a2j.fileio import lock_folder
     from a2j.inference.frames import list_frames
-    from a2j.inference.outputs import resolve_joint, result_names, write_table
+    from a2j.inference.outputs import earlier_results, resolve_joint, result_names, write_table
     from a2j.inference.predictor import Predictor
 
     if args.threads:
@@ -106,20 +110,27 @@ def run(args: argparse.Namespace) -> int:
     unit = spec.depth_unit if args.depth_scale == 1.0 else None
     names = result_names(refs)
     results, failures = [], []
-    bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
-    try:
-        _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
-                    viewer)
-    except BaseException:
-        bar.leave = False  # clear the bar, so that the error message stands on its own line
+    with lock_folder(out, "predict"):  # one writer; a folder that gets no result is removed again
+        earlier = earlier_results(out)
+        if earlier and not args.overwrite:
+            raise ValueError(f"--out {out}: holds the results of an earlier a2j predict ({earlier[0].name}); "
+                             "choose another folder, or pass --overwrite to replace them")
+        for path in earlier:
+            path.unlink()
+        bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
+        try:
+            _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results,
+                        failures, viewer)
+        except BaseException:
+            bar.leave = False  # clear the bar, so that the error message stands on its own line
+            bar.close()
+            raise
+        finally:
+            if viewer is not None:
+                viewer.close()
         bar.close()
-        raise
-    finally:
-        if viewer is not None:
-            viewer.close()
-    bar.close()
-    if results:
-        table = write_table(out / f"predictions.{args.table}", results, spec.joint_names)
+        table = write_table(out / f"predictions.{args.table}", results, spec.joint_names) if results else None
+    if table is not None:
         what = "JSON per frame" + ("" if args.no_overlay else ", overlay PNG")
         print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})"
               + (f"; Rerun recording {args.rerun}" if args.rerun else ""))

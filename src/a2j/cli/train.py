@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 HELP = "train A2J with a paper preset or a config file (one GPU, several, several nodes); resumable"
@@ -49,12 +50,18 @@ def _resolve(args: argparse.Namespace):
             config.trainer.run_dir = resume_dir
     elif resume_dir is not None:
         saved = Path(resume_dir) / "config.json"
-        if not saved.is_file():
-            raise FileNotFoundError(f"--resume {resume_dir}: {saved} not found; pass --config as well")
-        try:
-            values = json.loads(saved.read_text(encoding="utf-8"))
-        except (ValueError, UnicodeDecodeError) as err:
-            raise ValueError(f"--resume {resume_dir}: {saved} is not a JSON config ({err})") from None
+        if saved.is_file():
+            try:
+                values = json.loads(saved.read_text(encoding="utf-8"))
+            except (ValueError, UnicodeDecodeError) as err:
+                raise ValueError(f"--resume {resume_dir}: {saved} is not a JSON config ({err})") from None
+        else:  # every checkpoint carries the config too
+            from a2j.training.run import config_from_checkpoint, last_checkpoint_path
+
+            saved = last_checkpoint_path(resume_dir)
+            if not saved.is_file():
+                raise FileNotFoundError(f"--resume {resume_dir}: no run here (neither config.json nor {saved})")
+            values = config_from_checkpoint(saved)
         config = TrainConfig.from_dict(values, source=str(saved))
         config.trainer.run_dir = resume_dir
         config = apply_overrides(config, args.overrides)
@@ -74,9 +81,17 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(config.to_dict(), indent=2))
         return 0
 
+    from a2j.training.callbacks import TrainingInterrupted
     from a2j.training.run import train
 
-    result = train(config, resume=bool(args.resume))
+    try:
+        result = train(config, resume=bool(args.resume))
+    except TrainingInterrupted as stop:
+        run_dir = config.trainer.run_dir
+        where = (f"at step {stop.step}, last.ckpt saved" if stop.saved
+                 else "at once; last.ckpt is the last scheduled one")
+        print(f"a2j train: interrupted {where}; continue with `a2j train --resume {run_dir}`", file=sys.stderr)
+        return 130
     best = f"{result.monitor} = {result.best_score:.4g} ({result.best_checkpoint})" if result.best_score is not None \
         else "no validation metric recorded"
     print(f"a2j train: done at epoch {result.epoch}, step {result.global_step}; best {best}")

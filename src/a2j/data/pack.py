@@ -23,9 +23,11 @@ Unreadable frames are named and left out.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -40,7 +42,7 @@ from a2j.data.reach import Reach
 from a2j.data.readers import open_dataset
 from a2j.data.specs import DatasetSpec, spec_to_dict
 from a2j.data.views import split_indices
-from a2j.fileio import write_json_atomic
+from a2j.fileio import is_lock_file, lock_folder, write_json_atomic
 
 __all__ = ["PACK_FORMAT", "META_FILE", "PackSummary", "pack_dataset", "pack_item", "depth_dtype_for"]
 
@@ -174,92 +176,121 @@ def pack_dataset(
     if "://" in str(out):
         raise ValueError(f"--out {out}: pack to a local folder, then copy it to object storage "
                          "(aws s3 sync / gcloud storage rsync); training streams it from there")
-    options = dict(reader_options or {})
-    reader = open_dataset(dataset, root, split=split, **options)
-    if len(reader) == 0:
-        raise ValueError(f"{root}: the {split!r} split of {dataset} has no frames")
-    if check_reader is not None:
-        check_reader(reader)
-    spec = reader.spec
-    dtype = depth_dtype_for(spec) if depth_dtype == "auto" else depth_dtype
-    if dtype not in _DTYPES:
-        raise ValueError(f"--depth-dtype {depth_dtype!r}: expected auto or one of {', '.join(_DTYPES)}")
-    if shard_frames < 1:
-        raise ValueError(f"shard_frames must be >= 1, got {shard_frames}")
-    train_idx, val_idx = split_indices(len(reader), val_fraction, val_seed)
-    settings = {
-        "format": PACK_FORMAT, "dataset": spec.name, "split": split, "root": str(Path(root).resolve()),
-        "reader_options": {k: str(v) for k, v in options.items()}, "frames_in_split": len(reader),
-        "val_fraction": float(val_fraction), "val_seed": int(val_seed), "reach": reach.to_dict(),
-        "recipe": recipe, "depth_dtype": dtype, "shard_frames": int(shard_frames),
-        "compression": compression, "spec": spec_to_dict(spec),
-    }
-    meta_path = out / META_FILE
-    meta: dict[str, Any] = {"status": "packing", **settings, "shards_done": [], "skipped": []}
-    if meta_path.is_file():
-        old = json.loads(meta_path.read_text())
-        changed = [k for k in settings
-                   if json.dumps(old.get(k), sort_keys=True) != json.dumps(settings[k], sort_keys=True)]
-        if changed:
-            raise ValueError(f"{meta_path}: this folder holds a pack made with other settings ({', '.join(changed)}); "
-                             "choose another --out or delete it")
-        meta = old
-    elif out.exists() and any(out.iterdir()):
-        raise ValueError(f"--out {out}: folder exists and is not an a2j pack; choose a new or empty folder")
-    out.mkdir(parents=True, exist_ok=True)
-    work = out / ".a2j-pack"
-    work.mkdir(exist_ok=True)
-    write_json_atomic(meta_path, meta)
+    with lock_folder(out, "data pack"):
+        options = dict(reader_options or {})
+        reader = open_dataset(dataset, root, split=split, **options)
+        if len(reader) == 0:
+            raise ValueError(f"{root}: the {split!r} split of {dataset} has no frames")
+        if check_reader is not None:
+            check_reader(reader)
+        spec = reader.spec
+        dtype = depth_dtype_for(spec) if depth_dtype == "auto" else depth_dtype
+        if dtype not in _DTYPES:
+            raise ValueError(f"--depth-dtype {depth_dtype!r}: expected auto or one of {', '.join(_DTYPES)}")
+        if shard_frames < 1:
+            raise ValueError(f"shard_frames must be >= 1, got {shard_frames}")
+        train_idx, val_idx = split_indices(len(reader), val_fraction, val_seed)
+        settings = {
+            "format": PACK_FORMAT, "dataset": spec.name, "split": split, "root": str(Path(root).resolve()),
+            "reader_options": {k: str(v) for k, v in options.items()}, "frames_in_split": len(reader),
+            "val_fraction": float(val_fraction), "val_seed": int(val_seed), "reach": reach.to_dict(),
+            "recipe": recipe, "depth_dtype": dtype, "shard_frames": int(shard_frames),
+            "compression": compression, "spec": spec_to_dict(spec),
+        }
+        meta_path = out / META_FILE
+        meta: dict[str, Any] = {"status": "packing", **settings, "shards_done": [], "skipped": []}
+        if meta_path.is_file():
+            old = json.loads(meta_path.read_text())
+            changed = [k for k in settings
+                       if json.dumps(old.get(k), sort_keys=True) != json.dumps(settings[k], sort_keys=True)]
+            if changed:
+                raise ValueError(f"{meta_path}: this folder holds a pack made with other settings "
+                                 f"({', '.join(changed)}); choose another --out or delete it")
+            meta = old
+        elif out.exists() and any(not is_lock_file(p.name) for p in out.iterdir()):
+            raise ValueError(f"--out {out}: folder exists and is not an a2j pack; choose a new or empty folder")
+        out.mkdir(parents=True, exist_ok=True)
+        work = out / ".a2j-pack"
+        work.mkdir(exist_ok=True)
+        write_json_atomic(meta_path, meta)
 
-    halves = [("train", train_idx), ("val", val_idx)]
-    shards = [(h, k, idx[k * shard_frames:(k + 1) * shard_frames])
-              for h, idx in halves for k in range(math.ceil(len(idx) / shard_frames))]
-    done = set(meta["shards_done"])
-    summary = PackSummary(out=out, shards_skipped=sum(f"{h}/{k}" in done for h, k, _ in shards))
+        halves = [("train", train_idx), ("val", val_idx)]
+        shards = [(h, k, idx[k * shard_frames:(k + 1) * shard_frames])
+                  for h, idx in halves for k in range(math.ceil(len(idx) / shard_frames))]
+        done = set(meta["shards_done"])
+        summary = PackSummary(out=out, shards_skipped=sum(f"{h}/{k}" in done for h, k, _ in shards))
 
-    def open_reader():
-        return open_dataset(dataset, root, split=split, **options)
+        def open_reader():
+            return open_dataset(dataset, root, split=split, **options)
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
+        bar = None
+        rate: float | None = None  # bytes per frame of the shards written so far
+        if progress:
+            from tqdm import tqdm
 
-        bar = tqdm(total=len(reader), unit="frame", desc=f"pack {spec.name} {split}", dynamic_ncols=True)
-        bar.update(sum(len(i) for h, k, i in shards if f"{h}/{k}" in done))
-    try:
-        for half, k, indices in shards:
-            key = f"{half}/{k}"
-            if key in done:
-                continue
-            skipped_file = work / f"skipped-{half}-{k:05d}.jsonl"
-            skipped_file.write_text("")
-            writer = _ShardWriter(open_reader, reach, dtype, skipped_file)
-            _optimize_shard(litdata, writer, [int(i) for i in indices], out / half, chunk_bytes,
-                            compression, num_workers, skipped_file)
-            meta["skipped"] += [json.loads(x) for x in skipped_file.read_text().splitlines() if x.strip()]
-            meta["shards_done"].append(key)
-            done.add(key)
-            write_json_atomic(meta_path, meta)
+            bar = tqdm(total=len(reader), unit="frame", desc=f"pack {spec.name} {split}", dynamic_ncols=True)
+            bar.update(sum(len(i) for h, k, i in shards if f"{h}/{k}" in done))
+        try:
+            for half, k, indices in shards:
+                key = f"{half}/{k}"
+                if key in done:
+                    continue
+                skipped_file = work / f"skipped-{half}-{k:05d}.jsonl"
+                skipped_file.write_text("")
+                writer = _ShardWriter(open_reader, reach, dtype, skipped_file)
+                _check_space(out, writer, indices, rate, compression)
+                before = _folder_bytes(out)
+                _optimize_shard(litdata, writer, [int(i) for i in indices], out / half, chunk_bytes,
+                                compression, num_workers, skipped_file)
+                meta["skipped"] += [json.loads(x) for x in skipped_file.read_text().splitlines() if x.strip()]
+                meta["shards_done"].append(key)
+                done.add(key)
+                rate = max(rate or 0.0, (_folder_bytes(out) - before) / max(1, len(indices)))
+                write_json_atomic(meta_path, meta)
+                if bar is not None:
+                    bar.update(len(indices))
+        finally:
             if bar is not None:
-                bar.update(len(indices))
-    finally:
-        if bar is not None:
-            bar.close()
+                bar.close()
 
-    counts = {}
-    for half, _ in halves:
-        index_file = out / half / "index.json"
-        counts[half] = _count(index_file) if index_file.is_file() else 0
-    meta.update(status="complete", frames=counts)
-    write_json_atomic(meta_path, meta)
-    summary.frames = counts
-    summary.skipped = meta["skipped"]
-    summary.shards_done = len(shards)
-    summary.seconds = time.perf_counter() - t0
-    summary.bytes = _folder_bytes(out)
-    for s in summary.skipped:
-        log(f"skipped {s['name']}: {s['error']}")
-    return summary
+        counts = {}
+        for half, _ in halves:
+            index_file = out / half / "index.json"
+            counts[half] = _count(index_file) if index_file.is_file() else 0
+        meta.update(status="complete", frames=counts)
+        write_json_atomic(meta_path, meta)
+        summary.frames = counts
+        summary.skipped = meta["skipped"]
+        summary.shards_done = len(shards)
+        summary.seconds = time.perf_counter() - t0
+        summary.bytes = _folder_bytes(out)
+        for s in summary.skipped:
+            log(f"skipped {s['name']}: {s['error']}")
+        return summary
+
+
+def _check_space(out: Path, writer: _ShardWriter, indices: Any, rate: float | None, compression: str | None) -> None:
+    """OSError ENOSPC naming ``out`` when the next shard will not fit on its disk.
+
+    Checked before the shard, because LitData (0.2.76) does not stop on a full disk: its worker
+    reports the error and then waits for ever on a helper process, and so does the pack. The size
+    comes from the shards written so far, else from the largest of three of this shard's frames
+    (a third of that when compressed)."""
+    if rate is None:
+        sizes = []
+        reader = writer.open_reader()
+        for i in {int(indices[0]), int(indices[len(indices) // 2]), int(indices[-1])}:
+            try:
+                item = pack_item(reader, i, writer.reach, writer.dtype)
+            except (OSError, ValueError, KeyError):  # an unusable frame: the shard's writer names it
+                continue
+            sizes.append(sum(v.nbytes for v in item.values() if isinstance(v, np.ndarray)) + 512)
+        rate = max(sizes, default=0) / (3 if compression else 1)
+    need = int(rate * len(indices) * 1.25) + (1 << 20)  # a margin, and the index files
+    free = shutil.disk_usage(out).free
+    if free < need:
+        raise OSError(errno.ENOSPC, f"No space left on device: the next shard needs about {need / 1e6:.1f} MB, "
+                      f"{free / 1e6:.1f} MB are free (free space, then run the same command to continue)", str(out))
 
 
 def _count(index_file: Path) -> int:

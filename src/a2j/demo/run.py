@@ -23,7 +23,7 @@ from a2j.demo.cpuload import cores_in_use, load_average
 from a2j.demo.figures import write_figures
 from a2j.demo.settings import DemoSettings
 from a2j.evaluation.protocol import evaluate
-from a2j.fileio import atomic_write, write_json_atomic
+from a2j.fileio import atomic_write, lock_folder, write_json_atomic
 from a2j.inference.split import predict_split, write_predictions
 from a2j.models.backbone import fetch_imagenet
 from a2j.training.run import train
@@ -61,10 +61,13 @@ def run_demo(s: DemoSettings) -> dict[str, Any]:
     """Run every step; returns the metrics dict written to ``out/metrics.json``."""
     if s.frames < 10 or s.test_frames < 1 or s.epochs < 1 or s.threads < 1 or not s.lr > 0:
         raise ValueError("demo: frames must be >= 10, test frames, epochs and threads >= 1, lr > 0")
+    with lock_folder(s.out, "demo") as out:
+        return _run(s, out)
+
+
+def _run(s: DemoSettings, out: Path) -> dict[str, Any]:
     t_start = time.perf_counter()
     torch.set_num_threads(s.threads)
-    out = Path(s.out)
-    out.mkdir(parents=True, exist_ok=True)
     root, run_dir = out / "data", out / "run"
 
     in_use = cores_in_use()

@@ -141,8 +141,9 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
     """Predict frame by frame; overlays shown in a window and/or saved as PNG, frames logged to
     ``viewer`` (an ``a2j.inference.viewer.RerunViewer``); FPS printed.
 
-    Returns ``{"frames", "skipped", "fps", "read_ms", "crop_ms", "forward_decode_ms"}`` (per-frame means;
-    fps counts the whole loop: reading, prediction, drawing and saving).
+    Returns ``{"frames", "skipped", "fps", "read_ms", "crop_ms", "forward_decode_ms", "interrupted"}``
+    (per-frame means; fps counts the whole loop: reading, prediction, drawing and saving). Ctrl-C
+    ends the loop with the summary printed and ``interrupted`` True.
     """
     cv2 = None
     if show:
@@ -155,50 +156,54 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
     totals = {"read_ms": 0.0, "crop_ms": 0.0, "forward_decode_ms": 0.0}
     start = last = time.perf_counter()
     frames = iter(frames)
-    while max_frames is None or done < max_frames:
-        t0 = time.perf_counter()
-        item = next(frames, None)
-        if item is None:
-            break
-        name, depth, intrinsics = item
-        read_ms = 1000 * (time.perf_counter() - t0)
-        try:
-            if isinstance(depth, ValueError):
-                raise depth
-            result = predictor.predict(depth, intrinsics=intrinsics, name=name)
-            check_finite(result, name)  # a NaN pose is skipped like an unusable frame, never drawn
-        except ValueError as err:
-            if not skip_bad:
-                raise
-            skipped += 1
-            log(f"skipped: {err}" if str(err).startswith(name) else f"skipped {name}: {err}")
-            continue
-        done += 1
-        window += 1
-        totals["read_ms"] += read_ms
-        totals["crop_ms"] += predictor.last_timing["crop_ms"]
-        totals["forward_decode_ms"] += predictor.last_timing["forward_decode_ms"]
-        if viewer is not None:
-            viewer.log(depth, result, intrinsics, index=done - 1)
-        if out or show:
-            image = overlay_image(depth, result, predictor.spec, joint)
-            if out:
-                write_png(out / f"{safe_name(name)}.png", image)
-            if show:
-                cv2.imshow("a2j live", image)
-                if cv2.waitKey(1) & 0xFF in (27, ord("q")):
-                    break
-        now = time.perf_counter()
-        if now - last >= report_every:
-            log(f"{done} frames  {window / (now - last):.1f} FPS  " + _split(totals, done))
-            last, window = now, 0
+    interrupted = False
+    try:  # Ctrl-C ends the loop like the last frame: the summary is still printed
+        while max_frames is None or done < max_frames:
+            t0 = time.perf_counter()
+            item = next(frames, None)
+            if item is None:
+                break
+            name, depth, intrinsics = item
+            read_ms = 1000 * (time.perf_counter() - t0)
+            try:
+                if isinstance(depth, ValueError):
+                    raise depth
+                result = predictor.predict(depth, intrinsics=intrinsics, name=name)
+                check_finite(result, name)  # a NaN pose is skipped like an unusable frame, never drawn
+            except ValueError as err:
+                if not skip_bad:
+                    raise
+                skipped += 1
+                log(f"skipped: {err}" if str(err).startswith(name) else f"skipped {name}: {err}")
+                continue
+            done += 1
+            window += 1
+            totals["read_ms"] += read_ms
+            totals["crop_ms"] += predictor.last_timing["crop_ms"]
+            totals["forward_decode_ms"] += predictor.last_timing["forward_decode_ms"]
+            if viewer is not None:
+                viewer.log(depth, result, intrinsics, index=done - 1)
+            if out or show:
+                image = overlay_image(depth, result, predictor.spec, joint)
+                if out:
+                    write_png(out / f"{safe_name(name)}.png", image)
+                if show:
+                    cv2.imshow("a2j live", image)
+                    if cv2.waitKey(1) & 0xFF in (27, ord("q")):
+                        break
+            now = time.perf_counter()
+            if now - last >= report_every:
+                log(f"{done} frames  {window / (now - last):.1f} FPS  " + _split(totals, done))
+                last, window = now, 0
+    except KeyboardInterrupt:
+        interrupted = True
     elapsed = time.perf_counter() - start
     if cv2 is not None:
         cv2.destroyAllWindows()
     stats = {"frames": done, "skipped": skipped, "fps": done / elapsed if elapsed > 0 else 0.0,
-             **{k: v / max(done, 1) for k, v in totals.items()}}
-    log(f"{done} frames ({skipped} skipped) in {elapsed:.2f} s: {stats['fps']:.1f} FPS overall "
-        + _split(totals, done))
+             **{k: v / max(done, 1) for k, v in totals.items()}, "interrupted": interrupted}
+    log(("interrupted: " if interrupted else "") + f"{done} frames ({skipped} skipped) in {elapsed:.2f} s: "
+        f"{stats['fps']:.1f} FPS overall " + _split(totals, done))
     return stats
 
 

@@ -19,8 +19,8 @@ from a2j.inference.draw import draw_overlay
 from a2j.inference.predictor import Prediction
 from a2j.models.anchors import anchor_grid
 
-__all__ = ["write_atomic", "write_json", "write_table", "overlay_image", "resolve_joint", "safe_name",
-           "result_names", "check_finite"]
+__all__ = ["TABLES", "earlier_results", "write_atomic", "write_json", "write_table", "overlay_image",
+           "resolve_joint", "safe_name", "result_names", "check_finite"]
 
 
 def write_atomic(path: str | Path, data: bytes) -> Path:
@@ -124,6 +124,30 @@ def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Se
             row += [f"{v:.4f}" for v in r.joints_xyz.reshape(-1)]
         writer.writerow(row)
     return write_atomic(path, text.getvalue().encode())
+
+
+TABLES = ("predictions.csv", "predictions.npz")
+
+
+def earlier_results(out: str | Path) -> list[Path]:
+    """The files an earlier ``a2j predict`` wrote into ``out``: its tables and the ``<name>.json`` /
+    ``<name>.png`` of every frame they list (nothing else of the folder)."""
+    out = Path(out)
+    found: list[Path] = []
+    for table in (out / t for t in TABLES if (out / t).is_file()):
+        try:
+            if table.suffix == ".npz":
+                with np.load(table, allow_pickle=False) as z:
+                    names = [str(n) for n in z["names"]]
+            else:
+                with open(table, newline="", encoding="utf-8") as f:
+                    names = [row[0] for i, row in enumerate(csv.reader(f)) if i and row]
+        except (OSError, ValueError, KeyError, UnicodeDecodeError) as err:
+            raise ValueError(f"{table}: unreadable earlier results table ({err}); remove it by hand") from None
+        found.append(table)
+        found += [p for n in names for p in (out / f"{safe_name(n)}.json", out / f"{safe_name(n)}.png")
+                  if p.is_file()]
+    return found
 
 
 def resolve_joint(joint: str | int | None, joint_names: Sequence[str]) -> int:

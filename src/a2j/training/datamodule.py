@@ -21,6 +21,7 @@ from a2j.data.packed import PackedDataset, ResumableLoader, check_reach, pack_ur
 from a2j.data.reach import reach_for
 from a2j.data.readers import open_dataset
 from a2j.data.specs import get_spec, spec_from_dict
+from a2j.data.synth.generate import check_synth_complete
 from a2j.data.views import FrameView, split_indices
 from a2j.training.config import TrainConfig
 from a2j.training.module import resolve_spec
@@ -127,6 +128,7 @@ def open_training_reader(config: TrainConfig, split: str | None = None):
     root = Path(d.root).expanduser()
     if not root.exists():
         raise FileNotFoundError(f"data.root {str(root)!r}: folder not found")
+    check_synth_complete(root)
     reader = open_dataset(d.dataset, root, split=split, **training_reader_options(config))
     if len(reader) == 0:
         raise ValueError(f"{root}: the {split!r} split of {d.dataset} has no frames (empty dataset)")
@@ -178,8 +180,8 @@ class PackedData:
     def loader(self, half: str, train: bool) -> ResumableLoader:
         d = self.cfg.data
         return ResumableLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
-                                   drop_last=False, pin_memory=torch.cuda.is_available(),
-                                   persistent_workers=d.num_workers > 0)
+                               drop_last=False, pin_memory=torch.cuda.is_available(),
+                               persistent_workers=d.num_workers > 0)
 
 
 class A2JDataModule(L.LightningDataModule):

@@ -19,10 +19,11 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import os
 import pickle
-import time
 import warnings
 import zipfile
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
@@ -30,19 +31,19 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import Checkpoint, LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.callbacks.callback import Callback
-from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from a2j.checkpoint import save_checkpoint
-from a2j.fileio import atomic_write, check_zip_crc, write_json_atomic
+from a2j.fileio import check_zip_crc, lock_folder, write_json_atomic
 from a2j.models.a2j import load_state
+from a2j.training.callbacks import AtomicCheckpointIO, LastCheckpoint, Throughput, stop_on_sigint
 from a2j.training.config import TrainConfig
 from a2j.training.datamodule import A2JDataModule
 from a2j.training.module import A2JModule, checkpoint_metadata
 
 __all__ = [
-    "AtomicCheckpointIO", "LastCheckpoint", "Throughput", "TrainResult", "build_trainer", "train",
+    "TrainResult", "build_trainer", "train", "config_from_checkpoint",
     "last_checkpoint_path", "cpu_precision",
 ]
 
@@ -59,86 +60,6 @@ def cpu_precision(choice: str = "auto") -> str:
     except (AttributeError, RuntimeError):  # private helpers: absent in other torch versions
         native = False
     return "bf16-mixed" if native else "32-true"
-
-
-class AtomicCheckpointIO(TorchCheckpointIO):
-    """``torch.save`` through ``a2j.fileio.atomic_write`` (temporary file, fsync, rename).
-
-    Lightning's own save writes the target file in place (through fsspec), which a kill can
-    leave truncated; a rename within one folder is atomic on POSIX and Windows.
-    """
-
-    def save_checkpoint(self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None) -> None:
-        if storage_options is not None:
-            raise TypeError("AtomicCheckpointIO.save_checkpoint does not take storage_options")
-        with atomic_write(path, "wb", fsync=True) as f:
-            torch.save(checkpoint, f)
-
-
-class LastCheckpoint(Checkpoint):
-    """``last.ckpt`` every ``every_n_steps`` optimiser steps and at the end of every epoch.
-
-    A ``Checkpoint`` subclass so that Lightning runs it after the best-model ``ModelCheckpoint``
-    at epoch end: the saved file then already knows this epoch's best checkpoint. (Lightning's
-    ``ModelCheckpoint(save_last=True)`` writes ``last`` only when it also wrote a top-k file.)
-    """
-
-    def __init__(self, path: Path, every_n_steps: int = 0) -> None:
-        self.path = Path(path)
-        self.every_n_steps = int(every_n_steps)
-        self._saved_step = -1
-        self.a2j_last_written: Path | None = None
-
-    def _save(self, trainer: L.Trainer, *, epoch_end: bool = False) -> None:
-        # At an epoch end save even when this step was just saved: validation and the best
-        # checkpoint have moved on since, and the loop state then marks the epoch as done.
-        if trainer.sanity_checking or (trainer.global_step == self._saved_step and not epoch_end):
-            return
-        trainer.save_checkpoint(self.path, weights_only=False)  # via the strategy: rank 0 writes, all wait
-        self._saved_step = trainer.global_step
-        self.a2j_last_written = self.path
-
-    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
-        # Named by the non-finite-loss error; on resume the file from before counts.
-        self.a2j_last_written = self.path if self.path.is_file() else None
-
-    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args: Any) -> None:
-        # Not after an epoch's last batch: the epoch-end save follows, and Lightning restarts from a
-        # checkpoint of that moment into the next epoch without marking it started, so that a second
-        # kill in that epoch would resume with the wrong epoch count (a kill before the epoch-end
-        # save resumes from the step before, exactly).
-        if trainer.fit_loop.epoch_loop.batch_progress.is_last_batch:
-            return
-        if self.every_n_steps > 0 and trainer.global_step % self.every_n_steps == 0:
-            self._save(trainer)
-
-    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        self._save(trainer, epoch_end=True)
-
-
-class Throughput(Callback):
-    """Training samples per second (all processes together) in the progress bar and the logs.
-
-    Measured between consecutive batch ends, so data loading counts; smoothed over ~10 batches.
-    """
-
-    def __init__(self, smoothing: float = 0.1) -> None:
-        self.smoothing = smoothing
-        self._last: float | None = None
-        self._rate: float | None = None
-
-    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        self._last = None  # the gap across validation is not training time
-
-    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
-                           batch_idx: int) -> None:
-        now = time.perf_counter()
-        if self._last is not None and now > self._last:
-            n = int(batch["image"].shape[0]) * trainer.world_size
-            rate = n / (now - self._last)
-            self._rate = rate if self._rate is None else (1 - self.smoothing) * self._rate + self.smoothing * rate
-            pl_module.log("samples/s", self._rate, prog_bar=True, on_step=True, on_epoch=False, batch_size=1)
-        self._last = now
 
 
 def _loggers(run_dir: Path, tensorboard: bool) -> list:
@@ -273,6 +194,21 @@ def read_resume_checkpoint(path: Path) -> dict[str, Any]:
     return ckpt
 
 
+def config_from_checkpoint(path: Path) -> dict[str, Any]:
+    """The training config a checkpoint of ``a2j train`` carries (its ``a2j_config``); ValueError naming
+    the file when it has none. Memory-mapped: the weights are not read."""
+    try:
+        check_zip_crc(path)
+        ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, KeyError) as err:
+        raise ValueError(f"--resume: {path} is not a readable training checkpoint "
+                         f"({type(err).__name__}: {' '.join(str(err).split())[:200]})") from None
+    values = ckpt.get("a2j_config") if isinstance(ckpt, dict) else None
+    if not isinstance(values, dict):
+        raise ValueError(f"--resume: {path} carries no a2j training config (a2j_config); pass --config as well")
+    return values
+
+
 def _check_resumable(module: A2JModule, ckpt: dict[str, Any], path: Path) -> None:
     """The checkpoint's weights must fit the network of the (possibly overridden) config."""
     try:
@@ -295,6 +231,22 @@ def train(config: TrainConfig, *, resume: bool = False, callbacks: tuple[Callbac
     before the data, the config and (on resume) the checkpoint are known to load.
     """
     run_dir = Path(config.trainer.run_dir)
+    with _run_dir_lock(run_dir):
+        return _train(config, run_dir, resume, callbacks, log)
+
+
+def _launching_process() -> bool:
+    """Whether this is the process a user started, not a rank that a launcher (torchrun, Lightning's
+    DDP subprocesses, SLURM) started beside it: only that one locks the run folder."""
+    return all(os.environ.get(k, "0") == "0" for k in ("RANK", "LOCAL_RANK", "NODE_RANK", "SLURM_PROCID"))
+
+
+def _run_dir_lock(run_dir: Path) -> AbstractContextManager:
+    return lock_folder(run_dir, "train") if _launching_process() else nullcontext()
+
+
+def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Callback, ...],
+           log: Any) -> TrainResult:
     ckpt_dir = run_dir / "checkpoints"
     last = last_checkpoint_path(run_dir)
     resume_ckpt: dict[str, Any] | None = None
@@ -336,7 +288,8 @@ def train(config: TrainConfig, *, resume: bool = False, callbacks: tuple[Callbac
             f"{data.spec.input_size}x{data.spec.input_size}, run dir {run_dir}")
         log(f"a2j train: priors from {data.prior_source}")
     # weights_only: a2j checkpoints hold plain values only, so resuming never unpickles objects.
-    trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume else None, weights_only=True)
+    with stop_on_sigint():
+        trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume else None, weights_only=True)
 
     best_cb = next((cb for cb in trainer.callbacks if isinstance(cb, ModelCheckpoint)), None)
     best_path = Path(best_cb.best_model_path) if best_cb is not None and best_cb.best_model_path else None

@@ -9,10 +9,11 @@ Main entry points: :func:`write_dataset` (what ``a2j synth`` runs), :func:`rende
 from __future__ import annotations
 
 from a2j.data.synth.frames import SynthFrame, render_body_frame, render_frame, render_hand_frame, synth_frame
-from a2j.data.synth.generate import DATASET_NAMES, SynthSummary, write_dataset
+from a2j.data.synth.generate import DATASET_NAMES, SynthSummary, check_synth_complete, write_dataset
 from a2j.data.synth.scene import PRESET_NAMES, ScenePreset, preset
 
 __all__ = [
+    "check_synth_complete",
     "DATASET_NAMES", "PRESET_NAMES", "ScenePreset", "SynthFrame", "SynthSummary", "preset",
     "render_body_frame", "render_frame", "render_hand_frame", "synth_frame", "write_dataset",
 ]

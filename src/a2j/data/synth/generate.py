@@ -11,8 +11,9 @@ from pathlib import Path
 from a2j.data.synth.scene import preset
 from a2j.data.synth.writers import WRITERS
 from a2j.data.synth.writers.common import Rendering, write_bytes
+from a2j.fileio import is_lock_file, lock_folder
 
-__all__ = ["SynthSummary", "write_dataset", "default_workers", "DATASET_NAMES", "MARKER"]
+__all__ = ["SynthSummary", "write_dataset", "default_workers", "check_synth_complete", "DATASET_NAMES", "MARKER"]
 
 DATASET_NAMES: tuple[str, ...] = tuple(WRITERS)
 # Written last into every output folder: what was generated, and the files, so a rerun can replace them.
@@ -81,17 +82,34 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
         preset_name = f"custom-{kind}"
     splits = _splits(split, int(frames), test_frames)
     root = Path(out)
-    _prepare(root)
-    start = time.perf_counter()
-    before = _listing(root)
-    # A marker first: an interrupted run leaves a folder that the next run may still clean up.
-    _write_marker(root, {"complete": False, "preexisting": sorted(before)})
-    run = Rendering(progress=progress, workers=int(workers))
-    written = writer(root, preset(preset_name), int(seed), splits, run)
-    _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
-                         "kind": kind if preset_name.startswith("custom") else None,
-                         "files": sorted(_listing(root) - before)})
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"output {root} exists and is not a folder")
+    with lock_folder(root, "synth"):
+        _prepare(root)
+        start = time.perf_counter()
+        before = _listing(root)
+        # A marker first: an interrupted run leaves a folder that the next run may still clean up.
+        _write_marker(root, {"complete": False, "preexisting": sorted(before)})
+        run = Rendering(progress=progress, workers=int(workers))
+        written = writer(root, preset(preset_name), int(seed), splits, run)
+        _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
+                             "kind": kind if preset_name.startswith("custom") else None,
+                             "files": sorted(_listing(root) - before)})
     return SynthSummary(key, root, written, time.perf_counter() - start)
+
+
+def check_synth_complete(root: str | Path) -> None:
+    """ValueError naming ``root`` when it is a synthetic set whose ``a2j synth`` was interrupted (its
+    marker says ``complete: false``): its files are partial, so it is refused before it is read.
+    A folder without the marker (a real dataset) passes."""
+    marker = Path(root) / MARKER
+    try:
+        record = json.loads(marker.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    if isinstance(record, dict) and record.get("complete") is False:
+        raise ValueError(f"{root}: an interrupted a2j synth ({MARKER} says complete: false), so some of its files "
+                         "are missing; run the same a2j synth command again to finish it")
 
 
 def _write_marker(root: Path, record: dict) -> None:
@@ -99,19 +117,18 @@ def _write_marker(root: Path, record: dict) -> None:
 
 
 def _listing(root: Path) -> set[str]:
-    return {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file() and p.name != MARKER}
+    return {p.relative_to(root).as_posix() for p in root.rglob("*")
+            if p.is_file() and p.name != MARKER and not is_lock_file(p.name)}
 
 
 def _prepare(root: Path) -> None:
     """Make ``root`` ready: a new or empty folder, or one written by ``write_dataset`` before — then its
     earlier files are removed, so that no stale frame of a larger run survives. Any other non-empty
     folder is refused (it may be a real dataset)."""
-    if root.exists() and not root.is_dir():
-        raise ValueError(f"output {root} exists and is not a folder")
     root.mkdir(parents=True, exist_ok=True)
     marker = root / MARKER
     if not marker.is_file():
-        if any(root.iterdir()):
+        if any(not is_lock_file(p.name) for p in root.iterdir()):
             raise ValueError(f"output {root} is not empty and was not written by a2j synth (no {MARKER}); "
                              "choose a new or empty folder")
         return

@@ -1,9 +1,9 @@
-"""OpenVINO backend (named test_zz_ to run last: a Lightning fit with a forked DataLoader worker in the
-same process after OpenVINO has run segfaults — seen with torch 2.14.1 / OpenVINO 2026.5; the
-library trains before it converts, so only test order is affected). IR round trip (metadata back,
-joints equal to eager within each precision's tolerance) on a briefly trained tiny model, the
-Predictor and CLI on an ``.xml``, and the accuracy guard of the low-precision exports refusing a
-file over budget (nothing written)."""
+"""OpenVINO backend cases, run by tests/test_openvino_backend.py in a pytest process of their own:
+after OpenVINO and NNCF have run in a process, a later Lightning fit in it (the demo's) was seen to
+die of a SIGSEGV (torch 2.14.1 / OpenVINO 2026.5), and pytest-xdist's file scheduling gives no
+order to rely on. IR round trip (metadata back, joints equal to eager within each precision's
+tolerance) on a briefly trained tiny model, the Predictor and CLI on an ``.xml``, and the accuracy
+guard of the low-precision exports refusing a file over budget (nothing written)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,198 @@
+"""The trainer's own callbacks: atomic checkpoint writes, ``last.ckpt`` on a schedule and at a
+Ctrl-C, and the samples/s meter."""
+
+from __future__ import annotations
+
+import errno
+import shutil
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Checkpoint
+from lightning.pytorch.callbacks.callback import Callback
+from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from a2j.fileio import atomic_write
+
+__all__ = ["AtomicCheckpointIO", "LastCheckpoint", "Throughput", "TrainingInterrupted", "stop_on_sigint"]
+
+
+class TrainingInterrupted(Exception):
+    """Training stopped at a Ctrl-C. ``saved``: ``last.ckpt`` was written at ``step`` (the first
+    Ctrl-C: the step in flight finished first); False after a second Ctrl-C stopped it at once,
+    when ``last.ckpt`` is the latest scheduled one."""
+
+    def __init__(self, step: int, saved: bool) -> None:
+        super().__init__(f"interrupted at step {step}")
+        self.step, self.saved = step, saved
+
+
+class _Sigint:
+    """What Ctrl-C asked for while :func:`stop_on_sigint` is active (signals are per process, as is this)."""
+
+    def __init__(self) -> None:
+        self.requested = False  # the first Ctrl-C: save after the step in flight, then stop
+        self.writing = 0        # checkpoint writes in progress: a second Ctrl-C waits for them
+        self.abort = False      # a second Ctrl-C came during a write: stop as soon as it is done
+
+
+_SIGINT = _Sigint()
+
+
+def _write_error(path: Path) -> OSError:
+    free = shutil.disk_usage(path.parent).free
+    if free < (64 << 20):
+        return OSError(errno.ENOSPC, "No space left on device (the previous checkpoint is kept; free space, "
+                       "then continue with --resume)", str(path))
+    return OSError(errno.EIO, "the checkpoint could not be written (the previous one is kept)", str(path))
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """``torch.save`` through ``a2j.fileio.atomic_write`` (temporary file, fsync, rename).
+
+    Lightning's own save writes the target file in place (through fsspec), which a kill can
+    leave truncated; a rename within one folder is atomic on POSIX and Windows.
+    """
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None) -> None:
+        if storage_options is not None:
+            raise TypeError("AtomicCheckpointIO.save_checkpoint does not take storage_options")
+        _SIGINT.writing += 1
+        try:
+            with atomic_write(path, "wb", fsync=True) as f:
+                torch.save(checkpoint, f)
+        except RuntimeError as err:
+            # torch's zip writer reports a failed write as "[enforce fail ...] unexpected pos N vs M"
+            # (a full disk, most often), without the path or the system's reason
+            if "unexpected pos" not in str(err) and "failed writing" not in str(err):
+                raise
+            raise _write_error(Path(path)) from None
+        finally:
+            _SIGINT.writing -= 1
+        if _SIGINT.abort and not _SIGINT.writing:
+            raise KeyboardInterrupt  # the second Ctrl-C, held back until the file was whole
+
+
+class LastCheckpoint(Checkpoint):
+    """``last.ckpt`` every ``every_n_steps`` optimiser steps and at the end of every epoch.
+
+    A ``Checkpoint`` subclass so that Lightning runs it after the best-model ``ModelCheckpoint``
+    at epoch end: the saved file then already knows this epoch's best checkpoint. (Lightning's
+    ``ModelCheckpoint(save_last=True)`` writes ``last`` only when it also wrote a top-k file.)
+    """
+
+    def __init__(self, path: Path, every_n_steps: int = 0) -> None:
+        self.path = Path(path)
+        self.every_n_steps = int(every_n_steps)
+        self._saved_step = -1
+        self.a2j_last_written: Path | None = None
+
+    def _stopping(self, trainer: L.Trainer) -> bool:
+        # Every rank must stop at the same step (the save is collective): one rank's Ctrl-C stops all.
+        if trainer.world_size > 1:
+            return bool(trainer.strategy.reduce_boolean_decision(_SIGINT.requested, all=False))
+        return _SIGINT.requested
+
+    def _stop(self, trainer: L.Trainer) -> None:
+        raise TrainingInterrupted(trainer.global_step, saved=True)
+
+    def _save(self, trainer: L.Trainer, *, epoch_end: bool = False) -> None:
+        # At an epoch end save even when this step was just saved: validation and the best
+        # checkpoint have moved on since, and the loop state then marks the epoch as done.
+        if trainer.sanity_checking or (trainer.global_step == self._saved_step and not epoch_end):
+            return
+        trainer.save_checkpoint(self.path, weights_only=False)  # via the strategy: rank 0 writes, all wait
+        self._saved_step = trainer.global_step
+        self.a2j_last_written = self.path
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        # Named by the non-finite-loss error; on resume the file from before counts.
+        self.a2j_last_written = self.path if self.path.is_file() else None
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args: Any) -> None:
+        # Not after an epoch's last batch: the epoch-end save follows, and Lightning restarts from a
+        # checkpoint of that moment into the next epoch without marking it started, so that a second
+        # kill in that epoch would resume with the wrong epoch count (a kill before the epoch-end
+        # save resumes from the step before, exactly).
+        if trainer.fit_loop.epoch_loop.batch_progress.is_last_batch:
+            return  # a stop asked for now waits for the epoch-end save
+        stop = self._stopping(trainer)
+        if stop or (self.every_n_steps > 0 and trainer.global_step % self.every_n_steps == 0):
+            self._save(trainer)
+        if stop:
+            self._stop(trainer)
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._save(trainer, epoch_end=True)
+        if self._stopping(trainer) and trainer.current_epoch + 1 < (trainer.max_epochs or 0):
+            self._stop(trainer)
+
+
+@contextmanager
+def stop_on_sigint() -> Iterator[None]:
+    """While the block runs (``trainer.fit``), the first Ctrl-C (SIGINT) makes :class:`LastCheckpoint`
+    save ``last.ckpt`` after the step in flight and stop with :class:`TrainingInterrupted`; a second one
+    stops at once (KeyboardInterrupt), but never inside a checkpoint write: that finishes first.
+
+    Installed before the loader's workers start, which inherit the handler: a Ctrl-C that reaches the
+    whole terminal's process group then leaves them running until the main process is done with them.
+    Only in the main thread (where Python delivers signals); elsewhere the block runs unchanged."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    _SIGINT.__init__()
+
+    def handler(signum: int, frame: Any) -> None:
+        if not _SIGINT.requested:
+            _SIGINT.requested = True
+            print("\na2j train: stopping after this step, with last.ckpt saved (Ctrl-C again: stop at once)",
+                  file=sys.stderr, flush=True)
+        elif _SIGINT.writing:
+            _SIGINT.abort = True
+        else:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    except SystemExit:  # Lightning's answer to a KeyboardInterrupt inside fit: sys.exit(1)
+        if _SIGINT.requested:
+            raise TrainingInterrupted(-1, saved=False) from None
+        raise
+    finally:
+        signal.signal(signal.SIGINT, previous)  # Lightning leaves SIGINT ignored after its own handling
+        _SIGINT.__init__()
+
+
+class Throughput(Callback):
+    """Training samples per second (all processes together) in the progress bar and the logs.
+
+    Measured between consecutive batch ends, so data loading counts; smoothed over ~10 batches.
+    """
+
+    def __init__(self, smoothing: float = 0.1) -> None:
+        self.smoothing = smoothing
+        self._last: float | None = None
+        self._rate: float | None = None
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._last = None  # the gap across validation is not training time
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
+                           batch_idx: int) -> None:
+        now = time.perf_counter()
+        if self._last is not None and now > self._last:
+            n = int(batch["image"].shape[0]) * trainer.world_size
+            rate = n / (now - self._last)
+            self._rate = rate if self._rate is None else (1 - self.smoothing) * self._rate + self.smoothing * rate
+            pl_module.log("samples/s", self._rate, prog_bar=True, on_step=True, on_epoch=False, batch_size=1)
+        self._last = now

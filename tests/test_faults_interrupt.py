@@ -1,0 +1,92 @@
+"""Interrupted work: Ctrl-C in a command is exit 130 with one line (and `live` still prints its
+summary); an interrupted `a2j synth` is named as such by the commands that read it; `--resume`
+finds the config in last.ckpt when config.json is gone."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from _train_data import tiny_overrides, write_hand_dataset
+from a2j.checkpoint import metadata_for, save_checkpoint
+from a2j.cli import main
+from a2j.data.specs import get_spec
+from a2j.data.synth import preset, synth_frame, write_dataset
+from a2j.models import a2j_resnet18
+
+
+def _ctrl_c_after(args: list[str], wait_for: str, seconds: float = 0.5) -> subprocess.CompletedProcess:
+    """Run ``a2j ARGS`` in its own session; once ``wait_for`` shows on stdout/stderr, SIGINT the group."""
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "a2j", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    seen = []
+    deadline = time.monotonic() + 120
+    for line in proc.stdout:
+        seen.append(line)
+        if wait_for in line or time.monotonic() > deadline:
+            break
+    time.sleep(seconds)
+    os.killpg(proc.pid, signal.SIGINT)
+    rest, _ = proc.communicate(timeout=60)
+    return subprocess.CompletedProcess(args, proc.returncode, "".join(seen) + rest, "")
+
+
+def test_ctrl_c_in_live_loop_prints_the_summary_and_exits_130(tmp_path) -> None:
+    spec = get_spec("nyu")
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=spec.num_joints, depth=True, input_size=32)
+    ckpt = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for(spec, "resnet18", input_size=32))
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(2):
+        np.save(frames / f"f{i}.npy", synth_frame(preset("nyu"), 0, "test", i).depth)
+    done = _ctrl_c_after(["live", str(ckpt), "--source", "folder", "--path", str(frames), "--loop",
+                          "--threads", "1"], "FPS")
+    assert done.returncode == 130, done.stdout[-3000:]
+    assert "Traceback" not in done.stdout
+    assert "interrupted: " in done.stdout and "FPS overall" in done.stdout
+
+
+def test_ctrl_c_in_synth_is_130_with_one_line(tmp_path) -> None:
+    done = _ctrl_c_after(["synth", "--dataset", "nyu", "--frames", "400", "--workers", "1", str(tmp_path / "s")],
+                         "", seconds=3)
+    assert done.returncode == 130, done.stdout[-3000:]
+    assert "Traceback" not in done.stdout and "a2j synth: interrupted" in done.stdout
+    # and the folder it left is named as interrupted by what reads it next
+    assert main(["data", "check", "--dataset", "nyu", "--data-root", str(tmp_path / "s"), "--no-progress"]) == 2
+
+
+def test_data_check_and_train_name_an_interrupted_synth(tmp_path, capsys) -> None:
+    root = tmp_path / "s"
+    write_dataset("custom", root, 4, split="train", progress=False)
+    marker = root / "a2j-synth.json"
+    record = json.loads(marker.read_text())
+    marker.write_text(json.dumps({"complete": False, "preexisting": []}))  # what a kill mid-render leaves
+    (root / "train.txt").unlink()
+    for argv in (["data", "check", "--dataset", "custom", "--data-root", str(root), "--no-progress"],
+                 ["train", "--config", "synth-hand", *tiny_overrides(root, tmp_path / "run")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "an interrupted a2j synth" in err and "run the same a2j synth command again" in err, err
+    assert record["complete"] is True
+
+
+@pytest.mark.slow
+def test_resume_without_config_json_reads_the_config_from_last_ckpt(tmp_path, capsys) -> None:
+    root = write_hand_dataset(tmp_path / "hand", n=8)
+    run_dir = tmp_path / "run"
+    over = tiny_overrides(root, run_dir, **{"optim.epochs": 1, "model.input_size": 32, "trainer.export": "false"})
+    assert main(["train", "--config", "synth-hand", *over]) == 0
+    (run_dir / "config.json").unlink()
+    capsys.readouterr()
+    # one more epoch than the finished run: the stored config plus an override
+    assert main(["train", "--resume", str(run_dir), "optim.epochs=2"]) == 0, capsys.readouterr().err
+    assert torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 1
