@@ -46,6 +46,7 @@ def _temporaries(folder) -> list:
     return [p for p in folder.rglob("*.tmp")]
 
 
+@pytest.mark.slow
 def test_pack_on_a_full_disk_stops_in_one_line_then_continues(tmp_path, tiny_disk) -> None:
     disk, grow = tiny_disk
     root = write_hand_dataset(tmp_path / "hand", n=40)
@@ -65,6 +66,7 @@ def test_pack_on_a_full_disk_stops_in_one_line_then_continues(tmp_path, tiny_dis
     assert meta["status"] == "complete" and sum(meta["frames"].values()) == 40
 
 
+@pytest.mark.slow
 def test_train_on_a_full_disk_stops_in_one_line_then_runs(tmp_path, tiny_disk) -> None:
     disk, grow = tiny_disk
     root = write_hand_dataset(tmp_path / "hand", n=8)

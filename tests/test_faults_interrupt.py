@@ -90,3 +90,15 @@ def test_resume_without_config_json_reads_the_config_from_last_ckpt(tmp_path, ca
     # one more epoch than the finished run: the stored config plus an override
     assert main(["train", "--resume", str(run_dir), "optim.epochs=2"]) == 0, capsys.readouterr().err
     assert torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 1
+
+
+@pytest.mark.slow
+def test_resume_with_the_preset_finds_the_data_folder_the_run_used(tmp_path, capsys) -> None:
+    # README: `a2j train --config nyu --resume` continues runs/nyu without data.root given again
+    root = write_hand_dataset(tmp_path / "hand", n=8)
+    run_dir = tmp_path / "run"
+    over = tiny_overrides(root, run_dir, **{"optim.epochs": 1, "model.input_size": 32, "trainer.export": "false"})
+    assert main(["train", "--config", "synth-hand", *over]) == 0
+    without_root = [o for o in over if not o.startswith("data.root=")] + ["optim.epochs=2"]
+    assert main(["train", "--config", "synth-hand", *without_root, "--resume"]) == 0, capsys.readouterr().err
+    assert torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 1

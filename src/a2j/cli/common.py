@@ -26,7 +26,8 @@ from pathlib import Path
 from a2j.inference.registry import CHOICES
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
-           "progress", "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
+           "progress", "positive_int", "positive_float", "non_negative_float",
+           "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
            "flag_or_positional", "merge_either"]
 
 DATASETS_HELP = "nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom"
@@ -74,7 +75,7 @@ def backend() -> argparse.ArgumentParser:
 def threads() -> argparse.ArgumentParser:
     """``--threads N``."""
     p = _parent()
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--threads", type=positive_int, default=None,
                    help="CPU threads for torch / ONNX Runtime (default: the library's own choice)")
     return p
 
@@ -140,6 +141,39 @@ def merge_either(args: argparse.Namespace) -> None:
 
 
 # ---------------------------------------------------------------------------------------- values
+def positive_int(text: str) -> int:
+    """argparse ``type=``: an integer >= 1 (argparse names the option in its exit-2 line)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse ``type=``: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """argparse ``type=``: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value >= 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
 def resolve_device(name: str) -> str:
     """``auto`` -> ``cuda`` when a GPU is usable, else ``cpu``; anything else as given."""
     if name != "auto":

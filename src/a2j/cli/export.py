@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from a2j.cli import common
 
@@ -30,11 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     common.flag_or_positional(parser, "--out", metavar="FILE",
                               help="output file (.onnx, .pt, or .xml for OpenVINO: the weights go beside it as .bin)")
     parser.add_argument("--format", choices=("onnx", "torchscript", "openvino"), required=True)
-    parser.add_argument("--opset", type=int, default=None, help="ONNX opset (default: the exporter's)")
+    parser.add_argument("--opset", type=int, default=None,
+                        help="ONNX opset: 18 to 23, or 11 to 20 with --legacy-onnx (default: the exporter's)")
     parser.add_argument("--legacy-onnx", action="store_true",
                         help="use the TorchScript-based ONNX exporter (dynamo=False) instead of torch.export")
     parser.add_argument("--no-check", action="store_true", help="skip the comparison with PyTorch")
-    parser.add_argument("--tolerance", type=float, default=TOLERANCE,
+    parser.add_argument("--tolerance", type=common.non_negative_float, default=TOLERANCE,
                         help="ONNX / TorchScript: largest accepted |joints(export) - joints(PyTorch)|; above it the "
                              "file is removed and the exit status is 1 (default: %(default)g). OpenVINO files are "
                              "checked against --max-mean-change / --max-joint-change instead")
@@ -49,8 +51,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                          "frames; over it nothing is written, exit 2 (default 0.3 mm)")
     ov.add_argument("--max-joint-change", type=float, default=2.0, metavar="MM",
                     help="budget: largest single-joint change (default 2 mm)")
-    ov.add_argument("--calibration", type=int, default=64, metavar="N",
+    ov.add_argument("--calibration", type=common.positive_int, default=64, metavar="N",
                     help="rendered frames of the model's dataset calibrating int8 and checking the budget (default 64)")
+
+
+# Opsets each ONNX exporter writes A2J at (the dynamo exporter's first is 18; the TorchScript-based
+# one's last is torch's ONNX_TORCHSCRIPT_EXPORTER_MAX_OPSET, 20 in torch 2.14).
+OPSETS = {"dynamo": (18, 23), "legacy": (11, 20)}
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Every option checked before the checkpoint is loaded (exit 2, naming the option)."""
+    suffixes = {"onnx": (".onnx",), "openvino": (".xml",)}.get(args.format, ())
+    common.check_out_file(args.out, suffixes=suffixes)
+    if args.format == "torchscript" and Path(args.out).suffix.lower() in (".onnx", ".xml", ".bin", ".safetensors"):
+        raise ValueError(f"--out {args.out}: a {Path(args.out).suffix} name for a TorchScript file; use .pt")
+    if args.opset is not None or args.legacy_onnx:
+        if args.format != "onnx":
+            flag = "--opset" if args.opset is not None else "--legacy-onnx"
+            raise ValueError(f"{flag}: only for --format onnx")
+    if args.opset is not None:
+        exporter = "legacy" if args.legacy_onnx else "dynamo"
+        low, high = OPSETS[exporter]
+        if not low <= args.opset <= high:
+            which = "the legacy (--legacy-onnx) exporter" if args.legacy_onnx else "the default exporter"
+            raise ValueError(f"--opset {args.opset}: {which} writes opsets {low} to {high}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,8 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.checkpoint import load_checkpoint
     from a2j.inference.export import check_export, export_onnx, export_torchscript
 
-    suffixes = {"onnx": (".onnx",), "openvino": (".xml",)}.get(args.format, ())
-    common.check_out_file(args.out, suffixes=suffixes)
+    _check_options(args)
     torch.manual_seed(0)
     model, meta = load_checkpoint(args.checkpoint, dataset=args.dataset)
     if args.format == "onnx":
@@ -71,8 +95,6 @@ def run(args: argparse.Namespace) -> int:
         from a2j.inference.accuracy import AccuracyBudget
         from a2j.inference.openvino import export_checked
 
-        if args.calibration < 1:
-            raise ValueError("--calibration must be >= 1")
         out = export_checked(model, meta, args.out, precision=args.precision, accuracy_control=args.accuracy_control,
                              budget=AccuracyBudget(args.max_mean_change, args.max_joint_change),
                              calibration=args.calibration)[0]

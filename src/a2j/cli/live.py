@@ -28,13 +28,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loop", action="store_true", help="replay the folder forever")
     parser.add_argument("--show", action="store_true", help="show overlays in a window (q or Esc quits)")
     parser.add_argument("--save", metavar="DIR", help="save overlays as PNG here")
-    parser.add_argument("--max-frames", type=int, default=None, help="stop after this many predicted frames")
+    parser.add_argument("--max-frames", type=common.positive_int, default=None,
+                        help="stop after this many predicted frames")
     parser.add_argument("--anchor-joint", "--joint", dest="anchor_joint", default=None, metavar="NAME|INDEX",
                         help="joint whose informative anchors are drawn and shown in the viewer")
     parser.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd",
                         help="log every frame to the Rerun 3D viewer: to FILE.rrd, or without a file to a viewer "
                              "spawned now (pip install 'a2j[viewer]')")
-    parser.add_argument("--depth-scale", type=float, default=1.0, help="folder source: multiply frame values")
+    parser.add_argument("--depth-scale", type=common.positive_float, default=1.0,
+                        help="folder source: multiply frame values")
     parser.add_argument("--width", type=int, default=640, help="realsense stream width")
     parser.add_argument("--height", type=int, default=480, help="realsense stream height")
     parser.add_argument("--fps", type=int, default=30, help="camera stream rate (k4a: 5, 15 or 30)")
@@ -52,6 +54,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.source == "folder" and not args.path:
         raise ValueError("--source folder needs --path DIR")
+    if args.source in ("realsense", "k4a"):
+        # the camera's package first: before backends are probed and a viewer is spawned for nothing
+        import importlib
+
+        importlib.import_module({"realsense": "pyrealsense2", "k4a": "pyk4a"}[args.source])
     if args.save:
         common.check_out_dir(args.save, "--save")
     if args.threads:

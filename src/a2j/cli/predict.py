@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="body box for every frame (pixels)")
     prior.add_argument("--centers", metavar="FILE", help="one centre per frame (.mat centre_pixel, .npy, text)")
     prior.add_argument("--boxes", metavar="FILE", help="one box per frame (.mat FRbndbox_test/bndbox, .npy, text)")
-    parser.add_argument("--depth-scale", type=float, default=1.0,
+    parser.add_argument("--depth-scale", type=common.positive_float, default=1.0,
                         help="multiply the frames' values by this first (e.g. 1000 for metres -> mm)")
     parser.add_argument("--png-mode", choices=("auto", "raw", "packed", "gray"), default="auto",
                         help="PNG depth layout (auto: 16-bit raw, NYU's RGB packing, or 8-bit gray)")
@@ -62,7 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "depth, 2D and 3D skeleton, the crop's point cloud, the joint's anchors")
     parser.add_argument("--table", choices=("csv", "npz"), default="csv", help="all-frames file format")
     parser.add_argument("--no-overlay", action="store_true", help="skip the overlay PNGs")
-    parser.add_argument("--batch-size", type=int, default=8, help="frames per network call (default: 8)")
+    parser.add_argument("--batch-size", type=common.positive_int, default=8,
+                        help="frames per network call (default: 8)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the results of an earlier a2j predict in --out (its table and the JSON and "
                              "PNG files it lists) instead of refusing the folder")

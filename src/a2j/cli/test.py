@@ -23,8 +23,8 @@ Formats (--format, default from the suffix: .txt uvd-txt, .mat result-mat, .npz 
 """
 
 
-PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device, common.backend,
-           lambda: common.json_out("also write the metrics as JSON to FILE"))
+PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device, common.threads,
+           common.backend, lambda: common.json_out("also write the metrics as JSON to FILE"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                               "TorchScript file, or the authors' .pth")
     parser.add_argument("--out", required=True, help="prediction file to write (atomically)")
     parser.add_argument("--format", default="auto", help="uvd-txt, hands2017, result-mat, a2j-npz (see below)")
-    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--batch-size", type=common.positive_int, default=32)
     parser.add_argument("--workers", type=int, default=2, help="data loader worker processes")
 
 
@@ -52,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         common.check_out_file(args.json, "--json")
     common.check_input_dir(args.data_root)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     device = common.resolve_device(args.device)
     options = common.parse_options(args.option, args.centers, args.boxes)
     reader = open_dataset(args.dataset, args.data_root, split=args.split, **options)
@@ -60,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     # Any checkpoint kind (a2j, Lightning, authors' .pth, exported ONNX/TorchScript); the frames'
     # facts come from the reader, the crop and normalisation from the checkpoint.
     predictor = Predictor(args.checkpoint, device=device, backend=args.backend, dataset=args.dataset,
-                          batch_size=args.batch_size, data=reader.spec)
+                          batch_size=args.batch_size, data=reader.spec, threads=args.threads)
     meta = predictor.metadata
     prior = getattr(reader, "prior_source", "unknown")
     print(f"a2j test: {len(reader)} frames of {args.dataset}/{args.split}; {meta.get('architecture')} checkpoint, "

@@ -38,8 +38,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
 
 
-def _resolve(args: argparse.Namespace):
+def _stored_config(run_dir: str | Path):
+    """The config a run folder holds (``config.json``, else the copy inside ``checkpoints/last.ckpt``),
+    or None when the folder holds no run."""
     from a2j.training.config import TrainConfig
+    from a2j.training.run import config_from_checkpoint, last_checkpoint_path
+
+    saved = Path(run_dir) / "config.json"
+    if saved.is_file():
+        try:
+            values = json.loads(saved.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as err:
+            raise ValueError(f"--resume {run_dir}: {saved} is not a JSON config ({err})") from None
+    else:
+        saved = last_checkpoint_path(run_dir)
+        if not saved.is_file():
+            return None
+        values = config_from_checkpoint(saved)
+    return TrainConfig.from_dict(values, source=str(saved))
+
+
+def _resolve(args: argparse.Namespace):
     from a2j.training.loading import apply_overrides, load_config
 
     resume_dir = args.resume if isinstance(args.resume, str) else None
@@ -48,21 +67,16 @@ def _resolve(args: argparse.Namespace):
         if resume_dir is not None and Path(config.trainer.run_dir) != Path(resume_dir):
             # The folder named on the command line wins over the config's default.
             config.trainer.run_dir = resume_dir
+        if args.resume and not config.data.root:
+            # `--config nyu --resume`: the data folder the run was started with
+            stored = _stored_config(config.trainer.run_dir)
+            if stored is not None and stored.data.root:
+                config.data.root = stored.data.root
     elif resume_dir is not None:
-        saved = Path(resume_dir) / "config.json"
-        if saved.is_file():
-            try:
-                values = json.loads(saved.read_text(encoding="utf-8"))
-            except (ValueError, UnicodeDecodeError) as err:
-                raise ValueError(f"--resume {resume_dir}: {saved} is not a JSON config ({err})") from None
-        else:  # every checkpoint carries the config too
-            from a2j.training.run import config_from_checkpoint, last_checkpoint_path
-
-            saved = last_checkpoint_path(resume_dir)
-            if not saved.is_file():
-                raise FileNotFoundError(f"--resume {resume_dir}: no run here (neither config.json nor {saved})")
-            values = config_from_checkpoint(saved)
-        config = TrainConfig.from_dict(values, source=str(saved))
+        config = _stored_config(resume_dir)
+        if config is None:
+            raise FileNotFoundError(f"--resume {resume_dir}: no run here (neither config.json nor "
+                                    "checkpoints/last.ckpt)")
         config.trainer.run_dir = resume_dir
         config = apply_overrides(config, args.overrides)
     else:
@@ -92,9 +106,10 @@ def run(args: argparse.Namespace) -> int:
                  else "at once; last.ckpt is the last scheduled one")
         print(f"a2j train: interrupted {where}; continue with `a2j train --resume {run_dir}`", file=sys.stderr)
         return 130
-    best = f"{result.monitor} = {result.best_score:.4g} ({result.best_checkpoint})" if result.best_score is not None \
-        else "no validation metric recorded"
-    print(f"a2j train: done at epoch {result.epoch}, step {result.global_step}; best {best}")
+    best = (f"best {result.monitor} = {result.best_score:.4g} ({result.best_checkpoint})" if result.best_score
+            is not None else "no validation ran (no held-out frames, or the run ended inside its first epoch), so "
+            "there is no best checkpoint")
+    print(f"a2j train: done at epoch {result.epoch}, step {result.global_step}; {best}")
     for kind, path in result.exported.items():
         print(f"a2j train: {kind} weights: {path}")
     return 0

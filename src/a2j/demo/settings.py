@@ -11,11 +11,12 @@ __all__ = ["DemoSettings"]
 @dataclass
 class DemoSettings:
     out: Path = Path("a2j-demo")
-    # Enough frames that 20 epochs do not learn them by heart (docs/benchmarks.md: frames against epochs).
-    frames: int = 3000           # synthetic training frames (10 % become the validation split)
+    # About 10 minutes on 2 idle AVX2 cores (430 steps of about 1.05 s); the longer recipe
+    # (--frames 3000 --epochs 20: 1,680 steps, about 22 mm) takes 35-40 (docs/benchmarks.md).
+    frames: int = 1500           # synthetic training frames (10 % become the validation split)
     test_frames: int = 200       # held-out synthetic test frames
     input_size: int = 64         # crop side (multiple of 16); the paper uses 176
-    epochs: int = 20             # fixed: the figure must not depend on the machine's speed
+    epochs: int = 10             # fixed: the figure must not depend on the machine's speed
     batch_size: int = 32
     # "cosine": the rate falls smoothly to 0 over the run; "step": one x0.1 decay after decay_at
     schedule: str = "cosine"

@@ -156,7 +156,8 @@ def _load_imagenet(weights: WeightsEnum) -> dict[str, torch.Tensor]:
         raise RuntimeError(
             f"could not load the ImageNet weights {filename} ({err}). On an offline machine, download "
             f"{weights.url} elsewhere and put the file at {target} (set $TORCH_HOME to choose another "
-            f"cache directory), or build the model with backbone_weights=None."
+            f"cache directory), or start from random weights: model.pretrained=false for a2j train, no "
+            f"--pretrained for a2j demo, backbone_weights=None in Python."
         ) from err
 
 

@@ -173,7 +173,8 @@ def _synth(dataset: str, root: str, size: int, batch: int, rotation: float, jitt
     why = "a small model that trains on a CPU in minutes (not a paper recipe)"
     return [
         S("data.dataset", dataset, "a2j", "the layout `a2j synth` writes"),
-        S("data.root", root, "a2j", "the default output folder of `a2j synth`"),
+        S("data.root", root, "a2j", f"a folder of this name where you run it: `a2j synth --dataset {dataset} "
+          f"--out {root}` writes it (or pass data.root=DIR)"),
         S("data.batch_size", batch, "a2j", why),
         S("data.num_workers", 2, "a2j", why),
         S("model.backbone", "resnet18", "a2j", why),
