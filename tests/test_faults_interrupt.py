@@ -98,7 +98,7 @@ def test_resume_with_the_preset_finds_the_data_folder_the_run_used(tmp_path, cap
     root = write_hand_dataset(tmp_path / "hand", n=8)
     run_dir = tmp_path / "run"
     over = tiny_overrides(root, run_dir, **{"optim.epochs": 1, "model.input_size": 32, "trainer.export": "false"})
-    assert main(["train", "--config", "synth-hand", *over]) == 0
+    assert main(["train", "--config", "nyu", *over]) == 0  # the nyu preset names no data.root
     without_root = [o for o in over if not o.startswith("data.root=")] + ["optim.epochs=2"]
-    assert main(["train", "--config", "synth-hand", *without_root, "--resume"]) == 0, capsys.readouterr().err
+    assert main(["train", "--config", "nyu", *without_root, "--resume"]) == 0, capsys.readouterr().err
     assert torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 1

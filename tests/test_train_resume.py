@@ -143,6 +143,7 @@ def test_ctrl_c_saves_last_ckpt_exits_130_and_resumes_to_identical_weights(tmp_p
     done = _interrupt_after_step(cmd, last, 2)
     assert done.returncode == 130, done.stderr[-3000:]
     assert "Traceback" not in done.stderr
+    assert done.stderr.count("stopping after this step") == 1  # said by the main process, not each worker
     step = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
     assert 2 <= step < EPOCHS * STEPS_PER_EPOCH
     assert (f"a2j train: interrupted at step {step}, last.ckpt saved; continue with "

@@ -4,6 +4,7 @@ Ctrl-C, and the samples/s meter."""
 from __future__ import annotations
 
 import errno
+import os
 import shutil
 import signal
 import sys
@@ -150,8 +151,11 @@ def stop_on_sigint() -> Iterator[None]:
         return
     previous = signal.getsignal(signal.SIGINT)
     _SIGINT.__init__()
+    owner = os.getpid()
 
     def handler(signum: int, frame: Any) -> None:
+        if os.getpid() != owner:  # a loader worker: the main process decides, and stops it
+            return
         if not _SIGINT.requested:
             _SIGINT.requested = True
             print("\na2j train: stopping after this step, with last.ckpt saved (Ctrl-C again: stop at once)",
