@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--out {out}: holds the results of an earlier a2j predict ({earlier[0].name}); "
                              "choose another folder, or pass --overwrite to replace them")
         for path in earlier:
-            path.unlink()
+            path.unlink(missing_ok=True)  # both tables may list a frame
         bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
         try:
             _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results,
