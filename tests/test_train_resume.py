@@ -35,17 +35,22 @@ def _weights(path) -> dict[str, torch.Tensor]:
     return torch.load(path, map_location="cpu", weights_only=True)["state_dict"]
 
 
-def _kill_after_step(cmd, last, step: int) -> int:
-    """Start (or resume) the run, SIGKILL it once last.ckpt holds ``step`` or a later one; the step it holds."""
-    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+def _wait_for_step(proc, last, step: int) -> None:
+    """Until last.ckpt holds ``step`` or a later one (or the run ended, or 180 s passed)."""
     deadline = time.monotonic() + 180
     while proc.poll() is None and time.monotonic() < deadline:
         try:
             if last.exists() and torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= step:
-                break
+                return
         except (RuntimeError, OSError, EOFError):  # caught between the rename and the read: look again
             pass
         time.sleep(0.01)
+
+
+def _kill_after_step(cmd, last, step: int) -> int:
+    """Start (or resume) the run, SIGKILL it once last.ckpt holds ``step`` or a later one; the step it holds."""
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(proc, last, step)
     proc.send_signal(signal.SIGKILL)
     _, err = proc.communicate()
     assert proc.returncode == -signal.SIGKILL, f"the run ended before it was killed: {err[-2000:]}"
@@ -118,14 +123,7 @@ def _interrupt_after_step(cmd, last, step: int, presses: int = 1) -> subprocess.
     does: the loader's workers get it too) once last.ckpt holds ``step``; ``presses`` times."""
     proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    deadline = time.monotonic() + 180
-    while proc.poll() is None and time.monotonic() < deadline:
-        try:
-            if last.exists() and torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= step:
-                break
-        except (RuntimeError, OSError, EOFError):
-            pass
-        time.sleep(0.01)
+    _wait_for_step(proc, last, step)
     for _ in range(presses):
         os.killpg(proc.pid, signal.SIGINT)
         time.sleep(0.05)

@@ -178,14 +178,15 @@ def _config_changes(saved: dict[str, Any], current: dict[str, Any], prefix: str 
     return out
 
 
-def read_resume_checkpoint(path: Path) -> dict[str, Any]:
-    """``last.ckpt`` loaded (``weights_only``), or a ValueError naming the file when it is not one."""
+def read_resume_checkpoint(path: Path, *, mmap: bool = False) -> dict[str, Any]:
+    """``last.ckpt`` loaded (``weights_only``; ``mmap``: tensors mapped, not read), or a ValueError
+    naming the file when it is not one."""
     try:
         check_zip_crc(path)
     except ValueError as err:
         raise ValueError(f"--resume: {err}") from None
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, KeyError) as err:
         raise ValueError(f"--resume: {path} is not a readable training checkpoint "
                          f"({type(err).__name__}: {' '.join(str(err).split())[:200]})") from None
@@ -197,13 +198,7 @@ def read_resume_checkpoint(path: Path) -> dict[str, Any]:
 def config_from_checkpoint(path: Path) -> dict[str, Any]:
     """The training config a checkpoint of ``a2j train`` carries (its ``a2j_config``); ValueError naming
     the file when it has none. Memory-mapped: the weights are not read."""
-    try:
-        check_zip_crc(path)
-        ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
-    except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, KeyError) as err:
-        raise ValueError(f"--resume: {path} is not a readable training checkpoint "
-                         f"({type(err).__name__}: {' '.join(str(err).split())[:200]})") from None
-    values = ckpt.get("a2j_config") if isinstance(ckpt, dict) else None
+    values = read_resume_checkpoint(path, mmap=True).get("a2j_config")
     if not isinstance(values, dict):
         raise ValueError(f"--resume: {path} carries no a2j training config (a2j_config); pass --config as well")
     return values
