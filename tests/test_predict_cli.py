@@ -61,7 +61,7 @@ def test_hand_folder_of_mixed_formats(tmp_path):
     with open(out / "predictions.csv") as f:
         rows = list(csv.reader(f))
     assert [r[0] for r in rows[1:]] == names
-    assert rows[0][1:4] == ["pinky tip_u", "pinky tip_v", "pinky tip_d"] and len(rows[0]) == 1 + 14 * 6
+    assert rows[0][1:4] == ["pinky tip_u", "pinky tip_v", "pinky tip_d"] and len(rows[0]) == 1 + 14 * 6 + 1
     # the packed PNG decoded to mm: its crop is centred at the hand's depth
     packed = json.loads((out / "b_packed.json").read_text())
     assert abs(packed["crop"]["center_depth"] - f1.center[2]) < 30

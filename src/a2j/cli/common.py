@@ -26,7 +26,7 @@ from pathlib import Path
 from a2j.inference.registry import CHOICES
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
-           "progress", "positive_int", "positive_float", "non_negative_float",
+           "progress", "strict", "positive_int", "positive_float", "non_negative_float",
            "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
            "flag_or_positional", "merge_either"]
 
@@ -112,6 +112,16 @@ def progress() -> argparse.ArgumentParser:
     """``--no-progress``."""
     p = _parent()
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def strict() -> argparse.ArgumentParser:
+    """``--strict``: an implausible pose (:mod:`a2j.inference.plausible`) is an error, not a warning."""
+    p = _parent()
+    p.add_argument("--strict", action="store_true",
+                   help="an implausible pose (joints far outside their crop or its depth range) stops the run "
+                        "with exit 2 (with --skip-bad: skips the frame) instead of a warning and \"plausible\": "
+                        "false in its JSON")
     return p
 
 

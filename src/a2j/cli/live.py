@@ -16,7 +16,7 @@ HELP = ("live prediction from a RealSense or Azure Kinect / Orbbec Femto camera 
 
 
 PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint"),
-           common.device, common.threads, common.backend)
+           common.device, common.threads, common.backend, common.strict)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         viewer = RerunViewer(predictor.spec, path=args.rerun or None, joint=joint)
     try:
         stats = run_live(predictor, frames, show=args.show, save=args.save, joint=joint, max_frames=args.max_frames,
-                         skip_bad=not args.stop_on_bad, viewer=viewer)
+                         skip_bad=not args.stop_on_bad, viewer=viewer, strict=args.strict)
     finally:
         if viewer is not None:
             viewer.close()

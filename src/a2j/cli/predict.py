@@ -30,7 +30,7 @@ def _numbers(text: str, n: int, what: str):
     return values
 
 
-PARENTS = (common.device, common.threads, common.backend)
+PARENTS = (common.device, common.threads, common.backend, common.strict)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -149,8 +149,7 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
     """Predict ``refs`` chunk by chunk; write each frame's JSON and overlay; collect results / failures."""
     import numpy as np
 
-    from a2j.inference.draw import write_png
-    from a2j.inference.outputs import check_finite, overlay_image, write_json
+    from a2j.inference.outputs import check_finite, check_plausible, overlay_image, write_frame
 
     spec = predictor.spec
     for start in range(0, len(refs), predictor.batch_size):
@@ -176,19 +175,21 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
                 continue
             try:
                 check_finite(result, _frame_name(refs[i]))  # a NaN/inf pose is never written
+                warning = check_plausible(result, _frame_name(refs[i]), args.strict)
             except ValueError as err:
                 if not args.skip_bad:
                     raise
                 failures.append((_frame_name(refs[i]), str(err)))
                 continue
+            if warning:
+                bar.write(f"warning: {warning}", file=sys.stderr)
             stem = names[i]  # unique over all inputs (a.npy, a.png -> a.npy, a.png)
             result.name = stem
             result.extra["source"] = {"path": str(refs[i].path), "index": refs[i].index}
             result.extra["dataset"] = spec.name
             result.extra["depth_unit"] = spec.depth_unit
-            write_json(out / f"{stem}.json", result.to_dict(spec.joint_names))
-            if not args.no_overlay:
-                write_png(out / f"{stem}.png", overlay_image(depth, result, spec, joint))
+            image = None if args.no_overlay else overlay_image(depth, result, spec, joint)
+            write_frame(out, stem, result.to_dict(spec.joint_names), image)
             if viewer is not None:
                 viewer.log(depth, result, intrinsics, index=len(results))
             results.append(result)

@@ -15,6 +15,8 @@ from a2j.fileio import atomic_write
 
 __all__ = ["colorize_depth", "draw_overlay", "write_png"]
 
+_FAR = 1 << 20  # output pixels; far beyond any image, well inside int32 after OpenCV's sub-pixel shift
+
 
 def colorize_depth(depth: np.ndarray, depth_range: tuple[float, float] | None = None) -> np.ndarray:
     """(H, W) depth -> (H, W, 3) uint8 BGR; near is bright, missing (0) is black.
@@ -74,7 +76,9 @@ def draw_overlay(
     unit = max(1, int(round(max(out_w, out_h) / 400)))  # line widths and dot sizes follow the image size
 
     def pt(uv) -> tuple[int, int]:
-        return int(round((uv[0] + 0.5 - rx0) * s - 0.5)), int(round((uv[1] + 0.5 - ry0) * s - 0.5))
+        # finite but huge joints (an implausible pose) are clipped: OpenCV needs int32 points
+        x, y = (float(np.clip((c + 0.5 - r0) * s - 0.5, -_FAR, _FAR)) for c, r0 in zip(uv[:2], (rx0, ry0)))
+        return int(round(x)), int(round(y))
 
     if crop_box is not None:
         x0, y0, x1, y1 = crop_box

@@ -21,7 +21,7 @@ import numpy as np
 from a2j.camera import Intrinsics
 from a2j.inference.draw import write_png
 from a2j.inference.frames import list_frames
-from a2j.inference.outputs import check_finite, overlay_image, result_names, safe_name
+from a2j.inference.outputs import check_finite, check_plausible, overlay_image, result_names, safe_name
 
 if TYPE_CHECKING:
     from a2j.inference.predictor import Predictor
@@ -137,7 +137,8 @@ def k4a_source(depth_unit: str, *, depth_mode: str = "NFOV_UNBINNED", fps: int =
 
 def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = False, save: str | Path | None = None,
              joint: int = 0, max_frames: int | None = None, skip_bad: bool = True,
-             report_every: float = 1.0, log: Callable[[str], None] = print, viewer: Any = None) -> dict:
+             report_every: float = 1.0, log: Callable[[str], None] = print, viewer: Any = None,
+             strict: bool = False) -> dict:
     """Predict frame by frame; overlays shown in a window and/or saved as PNG, frames logged to
     ``viewer`` (an ``a2j.inference.viewer.RerunViewer``); FPS printed.
 
@@ -170,12 +171,15 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
                     raise depth
                 result = predictor.predict(depth, intrinsics=intrinsics, name=name)
                 check_finite(result, name)  # a NaN pose is skipped like an unusable frame, never drawn
+                warning = check_plausible(result, name, strict)  # strict: skipped (or stops) like a NaN pose
             except ValueError as err:
                 if not skip_bad:
                     raise
                 skipped += 1
                 log(f"skipped: {err}" if str(err).startswith(name) else f"skipped {name}: {err}")
                 continue
+            if warning:
+                log(f"warning: {warning}")
             done += 1
             window += 1
             totals["read_ms"] += read_ms

@@ -20,7 +20,7 @@ from a2j.inference.predictor import Prediction
 from a2j.models.anchors import anchor_grid
 
 __all__ = ["TABLES", "earlier_results", "write_atomic", "write_json", "write_table", "overlay_image",
-           "resolve_joint", "safe_name", "result_names", "check_finite"]
+           "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame"]
 
 
 def write_atomic(path: str | Path, data: bytes) -> Path:
@@ -89,12 +89,38 @@ def check_finite(result: Prediction, where: str) -> None:
                          "gives no usable pose")
 
 
+def check_plausible(result: Prediction, where: str, strict: bool) -> str | None:
+    """The warning for an implausible pose (``where`` names the frame), None for a plausible one;
+    under ``strict`` it is a ValueError instead (``--strict``)."""
+    if result.plausible:
+        return None
+    message = f"{where}: implausible pose: {result.implausible} (damaged weights, or a model for other data?)"
+    if strict:
+        raise ValueError(message + "; refused under --strict")
+    return message
+
+
+def write_frame(out: Path, stem: str, record: dict, image: np.ndarray | None) -> None:
+    """``out/stem.json`` and (``image`` given) ``out/stem.png``: both or neither."""
+    from a2j.inference.draw import write_png
+
+    target = write_json(out / f"{stem}.json", record)
+    if image is None:
+        return
+    try:
+        write_png(out / f"{stem}.png", image)
+    except BaseException:
+        target.unlink(missing_ok=True)
+        raise
+
+
 def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Sequence[str]) -> Path:
     """All frames' joints in one file: ``.csv`` (one row per frame) or ``.npz`` (arrays).
 
     CSV columns: name, then per joint ``<joint>_u, _v, _d`` (image px, depth unit) and, when
-    known, ``<joint>_x, _y, _z`` (camera coordinates). NPZ keys: names (N,), joints_uvd (N, K, 3|2),
-    joints_xyz (N, K, 3) when known, crops (N, 6) ``[x0, y0, x1, y1, center_depth, depth_scale]``.
+    known, ``<joint>_x, _y, _z`` (camera coordinates), then ``plausible`` (1 or 0). NPZ keys: names
+    (N,), joints_uvd (N, K, 3|2), joints_xyz (N, K, 3) when known, crops (N, 6) ``[x0, y0, x1, y1,
+    center_depth, depth_scale]``, plausible (N,) bool.
     """
     path = Path(path)
     uvd = np.stack([r.joints_uvd for r in results])
@@ -104,7 +130,8 @@ def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Se
     if path.suffix.lower() == ".npz":
         buffer = io.BytesIO()
         arrays = {"names": np.array([r.name for r in results]), "joints_uvd": uvd,
-                  "crops": np.stack([r.crop.to_array() for r in results]), "joint_names": np.array(joint_names)}
+                  "crops": np.stack([r.crop.to_array() for r in results]), "joint_names": np.array(joint_names),
+                  "plausible": np.array([r.plausible for r in results])}
         if has_xyz:
             arrays["joints_xyz"] = np.stack([r.joints_xyz for r in results])
         np.savez(buffer, **arrays)
@@ -115,6 +142,7 @@ def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Se
     header = ["name"] + [f"{j}_{c}" for j in joint_names for c in coords]
     if has_xyz:
         header += [f"{j}_{c}" for j in joint_names for c in "xyz"]
+    header.append("plausible")
     text = io.StringIO()
     writer = csv.writer(text)
     writer.writerow(header)
@@ -122,7 +150,7 @@ def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Se
         row = [r.name] + [f"{v:.4f}" for v in r.joints_uvd.reshape(-1)]
         if has_xyz:
             row += [f"{v:.4f}" for v in r.joints_xyz.reshape(-1)]
-        writer.writerow(row)
+        writer.writerow(row + [int(r.plausible)])
     return write_atomic(path, text.getvalue().encode())
 
 

@@ -32,6 +32,7 @@ from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.autoselect import fastest_runner
 from a2j.inference.backends import Runner, build_runner, file_runner
+from a2j.inference.plausible import implausibility
 from a2j.inference.registry import CHOICES, NATIVE
 from a2j.models.codec import A2JCodec
 
@@ -54,7 +55,8 @@ class Prediction:
     joints_crop (K, 3|2): the network's output in crop pixels + depth target;
     crop: the image box fed to the network; prior: the centre (3,) or box (4,) it came from;
     anchor_joint (M,), anchor_uv (M, 2) image px, anchor_weight (M,): the informative anchors of
-    all joints (weight > threshold), M <= K / threshold.
+    all joints (weight > threshold), M <= K / threshold; implausible: why the pose cannot be a
+    hand/body in its crop (:mod:`a2j.inference.plausible`), None when it is plausible.
     """
 
     name: str
@@ -67,7 +69,12 @@ class Prediction:
     anchor_uv: np.ndarray
     anchor_weight: np.ndarray
     threshold: float = 0.02
+    implausible: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def plausible(self) -> bool:
+        return self.implausible is None
 
     def anchors_of(self, joint: int) -> tuple[np.ndarray, np.ndarray]:
         """Informative anchors of ``joint``: positions (M, 2) image px and weights (M,)."""
@@ -92,6 +99,8 @@ class Prediction:
                      "center_depth": self.crop.center_depth, "depth_scale": self.crop.depth_scale},
             "prior": {prior_key: self.prior.tolist()},
             "informative_anchors": {"threshold": self.threshold, "joints": anchors},
+            "plausible": self.plausible,
+            **({} if self.plausible else {"implausible": self.implausible}),
             **self.extra,
         }
 
@@ -319,4 +328,5 @@ class Predictor:
             name=name, joints_uvd=joints_uvd[b], joints_xyz=None if xyz is None else xyz[b],
             joints_crop=joints_crop[b], crop=prepared[b][1], prior=prepared[b][2], anchor_joint=anchors[b].joint,
             anchor_uv=anchors[b].uv, anchor_weight=anchors[b].weight, threshold=self.threshold,
+            implausible=implausibility(joints_crop[b], joints_uvd[b], prepared[b][1], self.spec),
         ) for b, name in enumerate(names)]
