@@ -50,6 +50,7 @@ class CheckReport:
     depth_unit: str = ""
     valid_fraction: float | None = None  # mean share of valid pixels per frame
     problems: list[Problem] = field(default_factory=list)
+    warnings: list[Problem] = field(default_factory=list)  # readable, but implausible: the numbers say why
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -59,6 +60,7 @@ class CheckReport:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["problems"] = [str(p) for p in self.problems]
+        d["warnings"] = [str(p) for p in self.warnings]
         d["ok"] = self.ok
         return d
 
@@ -70,6 +72,7 @@ class CheckReport:
             lines.append(f"  depth range: {self.depth_min:g} .. {self.depth_max:g} {self.depth_unit}; "
                          f"valid pixels per frame: {100 * self.valid_fraction:.1f}% on average")
         lines += [f"  note: {n}" for n in self.notes]
+        lines += [f"  warning: {w}" for w in self.warnings]
         by_field: dict[str, list[Problem]] = {}
         for p in self.problems:
             by_field.setdefault(p.field, []).append(p)
@@ -149,6 +152,8 @@ def check_reader(reader: Reader, *, limit: int | None = None, progress: bool = T
     report.problems += _prior_problems(reader, where)
     if reader.prior_source == "none":
         report.notes.append("no prior file and no labels: priors will be found in each frame (auto)")
+    report.warnings += _listing_warnings(reader, where) + _camera_warnings(reader)
+    pairs: list[np.ndarray] = []  # (label d, frame d) at labelled joints of the checked frames
     lo, hi, valid_sum = np.inf, -np.inf, 0.0
     for i in tqdm(frame_selection(len(reader), limit), desc=f"check {spec.name}", disable=not progress):
         i = int(i)
@@ -167,7 +172,104 @@ def check_reader(reader: Reader, *, limit: int | None = None, progress: bool = T
         values = depth[valid]
         lo, hi = min(lo, float(values.min())), max(hi, float(values.max()))
         valid_sum += valid.mean()
+        if reader.joints_uvd is not None and reader.joints_uvd.shape[-1] == 3:
+            pairs.append(_depth_at_joints(reader.joints_uvd[i], depth))
     if np.isfinite(lo):
         report.depth_min, report.depth_max = lo, hi
         report.valid_fraction = valid_sum / max(report.checked, 1)
+    report.warnings += _depth_warnings(reader, report, np.concatenate(pairs) if pairs else np.zeros((0, 2)))
     return report
+
+
+# Plausible ranges behind the warnings (mm). A hand is held 0.1-2.5 m from a depth camera; a body
+# stands 0.3-10 m away; a crop narrower than 32 px is upscaled several times to the network's size.
+_HAND_MM = (100.0, 2500.0)
+_BODY_MM = (300.0, 10000.0)
+_MIN_CROP_PX = 32.0
+_RATIO = (0.5, 2.0)  # label depth / frame depth at the joint's pixel
+_MM = {"mm": 1.0, "m": 1000.0}
+
+
+def _listing_warnings(reader: Reader, where: list[str]) -> list[Problem]:
+    """Frames listed twice in this split, and (custom layout) frames of this split also in another."""
+    out: list[Problem] = []
+    names, counts = np.unique(np.asarray(reader.names), return_counts=True)
+    for name, n in zip(names[counts > 1], counts[counts > 1], strict=True):
+        out.append(Problem(str(name), "listing", f"frame {name} is listed {n} times in split '{reader.split}'"))
+    from a2j.data.readers.custom import CustomReader
+    from a2j.data.readers.files import read_label_lines
+
+    if isinstance(reader, CustomReader):
+        for other in sorted(p.stem for p in Path(reader.root).glob("*.txt")):
+            if other == reader.split or other.startswith(("centers_", "boxes_")):
+                continue
+            try:
+                others = set(read_label_lines(Path(reader.root) / f"{other}.txt", 3 * reader.spec.num_joints,
+                                              allow_unlabelled=True)[0])
+            except (ValueError, OSError):
+                continue  # a broken other split is its own check's finding
+            shared = sorted(set(reader.names) & others)
+            if shared:
+                out.append(Problem(f"{reader.root}/{other}.txt", "listing",
+                                   f"{len(shared)} frame(s) of split '{reader.split}' are also listed in split "
+                                   f"'{other}' (first: {shared[0]}): a test frame seen in training scores too well"))
+    return out
+
+
+def _camera_warnings(reader: Reader) -> list[Problem]:
+    """A principal point outside the image; hand crops of a few pixels (fx in another unit)."""
+    spec, out = reader.spec, []
+    if spec.intrinsics is None:
+        return out
+    W, H = spec.image_size
+    fx, cx, cy = spec.intrinsics.fx, spec.intrinsics.cx, spec.intrinsics.cy
+    if not (0 <= cx <= W and 0 <= cy <= H):
+        out.append(Problem(str(reader.root), "intrinsics", f"principal point (cx, cy) = ({cx:g}, {cy:g}) lies "
+                           f"outside the {W}x{H} image: intrinsics of another resolution, or in another order?"))
+    if spec.kind == "hand" and spec.cube_xy and reader.centers is not None:
+        d = reader.centers[:, 2]
+        d = d[np.isfinite(d) & (d > 0)]
+        if len(d):
+            side = 2 * spec.cube_xy * abs(fx) / float(np.median(d))
+            if side < _MIN_CROP_PX:
+                out.append(Problem(str(reader.root), "intrinsics", f"hand crops are about {side:.0f} px wide "
+                                   f"(cube ±{spec.cube_xy:g} mm at the median centre depth {np.median(d):g} mm with "
+                                   f"fx = {fx:g}), upscaled to {spec.input_size} px: fx in another unit?"))
+    return out
+
+
+def _depth_at_joints(joints: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """(M, 2) pairs (label d, frame d at the joint's pixel) of one frame's labelled joints, (K, 3)."""
+    H, W = depth.shape
+    j = joints[np.isfinite(joints).all(axis=1)]
+    u, v = np.round(j[:, 0]).astype(np.int64), np.round(j[:, 1]).astype(np.int64)
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    frame_d = depth[v[inside], u[inside]]
+    keep = np.isfinite(frame_d) & (frame_d > 0)
+    return np.column_stack([j[inside, 2][keep], frame_d[keep]])
+
+
+def _depth_warnings(reader: Reader, report: CheckReport, pairs: np.ndarray) -> list[Problem]:
+    """Label depths against the frames' depth at the joints, and the depth range against the object kind."""
+    spec, out = reader.spec, []
+    unit = spec.depth_unit
+    if len(pairs) and (pairs[:, 0] > 0).all():
+        ratio = float(np.median(pairs[:, 0] / pairs[:, 1]))
+        if not _RATIO[0] <= ratio <= _RATIO[1]:
+            out.append(Problem(str(reader.root), "joints_uvd", f"label depths are {ratio:.2g}x the frames' depth "
+                               f"at the joints' pixels (median label d {np.median(pairs[:, 0]):g}, frame "
+                               f"{np.median(pairs[:, 1]):g} {unit}, {len(pairs)} joints): labels or frames in "
+                               f"another unit than depth_unit '{unit}'?"))
+    if unit not in _MM or report.depth_min is None:
+        return out
+    lo_mm, hi_mm = _HAND_MM if spec.kind == "hand" else _BODY_MM
+    nearest = report.depth_min * _MM[unit]
+    if nearest > hi_mm:
+        what = "hand" if spec.kind == "hand" else "body"
+        out.append(Problem(str(reader.root), "depth", f"the nearest valid pixel of the checked frames is at "
+                           f"{nearest:g} mm: no {what} within {hi_mm / 1000:g} m; depth in another unit (0.1 mm?) "
+                           f"than depth_unit '{unit}'?"))
+    elif report.depth_max * _MM[unit] < lo_mm:
+        out.append(Problem(str(reader.root), "depth", f"the farthest valid pixel of the checked frames is at "
+                           f"{report.depth_max * _MM[unit]:g} mm: depth in another unit than depth_unit '{unit}'?"))
+    return out

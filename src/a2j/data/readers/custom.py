@@ -27,7 +27,7 @@ from a2j.data.readers.base import PathLike, Reader
 from a2j.data.readers.files import check_image_size, finite_depth, read_depth_png, read_label_lines
 from a2j.data.specs import DatasetSpec
 
-__all__ = ["CustomReader", "load_meta", "read_meta", "spec_from_meta", "read_custom_depth"]
+__all__ = ["CustomReader", "META_KEYS", "load_meta", "read_meta", "spec_from_meta", "read_custom_depth"]
 
 # Defaults when meta.json leaves them out (the hand values are those of HANDS2017's cube).
 _DEFAULTS = {
@@ -35,6 +35,8 @@ _DEFAULTS = {
     "body": {"input_size": 288, "mean": 0.0, "std": 1.0, "box_margin": 15.0},
 }
 _DEPTH_SCALE_BODY = {"m": 50.0, "mm": 0.05}  # paper: 50 per metre
+META_KEYS = ("name", "kind", "depth_unit", "intrinsics", "joint_names", "skeleton", "image_size", "input_size",
+             "cube_xy", "cube_depth", "mean", "std", "box_margin")
 
 
 def _fail(path: Path, field: str, message: str) -> ValueError:
@@ -80,6 +82,9 @@ def load_meta(root: PathLike, image_size: tuple[int, int] | None = None) -> Data
 
 def spec_from_meta(path: Path, meta: dict, image_size: tuple[int, int] | None = None) -> DatasetSpec:
     """Validate the meta.json fields (each wrong one is named) and build the ``DatasetSpec``."""
+    unknown = sorted(set(meta) - set(META_KEYS))
+    if unknown:  # a typo ("cube_xyz", "mean ") would otherwise leave its default silently in place
+        raise ValueError(f"{path}: unknown field(s) {', '.join(map(repr, unknown))}; known: {', '.join(META_KEYS)}")
     kind = meta.get("kind")
     if kind not in ("hand", "body"):
         raise _fail(path, "kind", f"must be 'hand' or 'body', got {kind!r}")
