@@ -10,7 +10,7 @@ import pytest
 
 from a2j.camera import xyz_to_uvd
 from a2j.data.specs import get_spec
-from a2j.demo.baseline import mean_pose_baseline
+from a2j.evaluation.baseline import mean_pose_baseline
 from a2j.evaluation.protocol import evaluate
 
 SPEC = get_spec("nyu")
@@ -88,3 +88,21 @@ def test_demo_alpha_keeps_the_papers_weight_per_millimetre() -> None:
 
     overrides = demo_values(DemoSettings(input_size=64), Path("data"), Path("run"), "32-true")
     assert overrides["loss.alpha"] == pytest.approx(1.375)
+
+
+def test_bodies_use_their_boxes() -> None:
+    spec = get_spec("itop-side")
+    pattern = rng.uniform(10, 90, (spec.num_joints, 2))  # pixels inside a 100 x 160 box
+
+    def frames(n: int, depth: float) -> SimpleNamespace:
+        origin = np.stack([rng.uniform(0, 200, n), rng.uniform(0, 60, n)], axis=1)
+        boxes = np.concatenate([origin, origin + [100.0, 160.0]], axis=1)
+        uv = origin[:, None, :] + pattern[None]
+        joints = np.concatenate([uv, np.full((n, spec.num_joints, 1), depth)], axis=2)
+        return SimpleNamespace(boxes=boxes, centers=None, joints_uvd=joints)
+
+    train = frames(10, 3.0)
+    train.joints_uvd[0, 2] = np.nan  # an unlabelled joint is left out of the mean
+    test = frames(4, 3.0)
+    pred = mean_pose_baseline(train, test, spec)
+    np.testing.assert_allclose(pred, test.joints_uvd, atol=1e-6)

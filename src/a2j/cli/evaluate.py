@@ -11,7 +11,7 @@ HELP = "evaluate a prediction file against ground truth (mean error, success rat
 _COORDS = ("auto", "uvd", "xyz", "uv")
 
 
-PARENTS = (common.dataset, lambda: common.json_out("also write the metrics as JSON to FILE (atomically)"))
+PARENTS = (common.dataset, common.meta, lambda: common.json_out("also write the metrics as JSON to FILE (atomically)"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,8 +30,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.json:
         common.check_out_file(args.json, "--json")
-    result = evaluate_files(args.dataset, args.predictions, args.ground_truth,
-                            pred_coords=args.pred_coords, gt_coords=args.gt_coords)
+    dataset, gt_coords = common.protocol_dataset(args.dataset, args.meta, args.ground_truth, args.gt_coords)
+    result = evaluate_files(dataset, args.predictions, args.ground_truth,
+                            pred_coords=args.pred_coords, gt_coords=gt_coords)
     print(f"predictions:  {args.predictions}\nground truth: {args.ground_truth}")
     print(format_summary(result))
     if args.json:

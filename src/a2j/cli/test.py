@@ -85,10 +85,48 @@ def run(args: argparse.Namespace) -> int:
     gt = np.asarray(gt, dtype=np.float64)[..., : preds.uvd.shape[-1]]
     # Unlabelled joints (nan in a custom label file) are left out of every average (mask=).
     mask = np.isfinite(gt).all(axis=-1)
+    # a2j's own predictions: an implausible array is the model's failure, shown by the baseline, not a unit error
     result = evaluate(preds.spec, preds.uvd, np.where(mask[..., None], gt, 0.0),
-                      mask=None if mask.all() else mask)
+                      mask=None if mask.all() else mask, check_units=False)
     print(format_summary(result))
+    _baseline(args, options, reader, preds.spec, result, np.where(mask[..., None], gt, 0.0), mask)
     if args.json:
         write_json_atomic(args.json, result, undefined_as_null=True)  # unlabelled joint: null
         print(f"a2j test: metrics written to {args.json}")
     return 0
+
+
+def _baseline(args, options, reader, spec, result: dict, gt, mask) -> None:
+    """Score the mean-pose baseline beside the model (into ``result``): the mean pose of the
+    data root's training split, else of the test frames themselves (then said)."""
+    from a2j.data.readers import open_dataset
+    from a2j.evaluation.baseline import BASELINE_TEXT, mean_pose_baseline
+    from a2j.evaluation.protocol import evaluate
+
+    source = "train"
+    try:
+        train = open_dataset(args.dataset, args.data_root, split="train",
+                             **{k: v for k, v in options.items() if k not in ("centers", "boxes")})
+        if getattr(train, "joints_uvd", None) is None or args.split == "train":
+            raise ValueError("no training labels")
+    except (ValueError, OSError):
+        train, source = reader, args.split  # e.g. a test-only folder: the test frames' own mean pose
+    try:
+        base = evaluate(spec, mean_pose_baseline(train, reader, spec)[..., : gt.shape[-1]], gt,
+                        mask=None if mask.all() else mask, check_units=False)
+    except ValueError as err:  # e.g. no priors to place crops: no baseline, the metrics stand
+        print(f"a2j test: no mean-pose baseline ({err})")
+        return
+    key = "mean_error_mm" if "mean_error_mm" in base else "mean_error_px"
+    unit = key.rsplit("_", 1)[1]
+    result["baseline_" + key] = base[key]
+    result["baseline"] = BASELINE_TEXT + ("" if source == "train" else f" (of the '{source}' frames themselves: no "
+                                          "training labels found)")
+    verdict = (f"{base[key] / result[key]:.1f}x better" if 0 < result[key] <= base[key]
+               else "no better than the baseline: it does not fit these frames" if result[key] > base[key]
+               else "exact")
+    if "map" in base:  # ITOP's own figure
+        result["baseline_map"] = base["map"]
+        verdict += f"; mAP {100 * result['map']:.2f} % against the baseline's {100 * base['map']:.2f} %"
+    print(f"a2j test: mean-pose baseline {base[key]:.2f} {unit} ({result['baseline']}); "
+          f"the model {result[key]:.2f} {unit}, {verdict}")

@@ -16,12 +16,12 @@ from a2j.checkpoint import load_checkpoint
 from a2j.data.readers import open_dataset
 from a2j.data.synth import write_dataset
 from a2j.data.synth.generate import default_workers
-from a2j.demo.baseline import mean_pose_baseline
 from a2j.demo.callbacks import progress_callback, slowdown_callback
 from a2j.demo.config import demo_config
 from a2j.demo.cpuload import cores_in_use, load_average
 from a2j.demo.figures import write_figures
 from a2j.demo.settings import DemoSettings
+from a2j.evaluation.baseline import mean_pose_baseline
 from a2j.evaluation.protocol import evaluate
 from a2j.fileio import atomic_write, lock_folder, write_json_atomic
 from a2j.inference.split import predict_split, write_predictions

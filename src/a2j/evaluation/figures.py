@@ -152,7 +152,7 @@ def plot_per_joint(
     for ax in axes[:, 0]:
         _bold_ticks(ax, highlight)
     axes[0, 0].invert_yaxis()
-    axes[0, 0].set_xlim(0, float(values.max()) * 1.05)
+    axes[0, 0].set_xlim(0, max(float(values.max()), 1.0) * 1.05)  # all-zero errors still get an axis
     for ax in axes[-1]:
         ax.set_xlabel(f"mean distance error ({unit})")
     if k % ncols:
@@ -180,7 +180,7 @@ def plot_mean_error(
     ax.set_yticks(y, [r.name for r in results])
     _bold_ticks(ax, highlight)
     ax.invert_yaxis()
-    ax.set_xlim(0, max(values) * 1.15)
+    ax.set_xlim(0, max(max(values), 1.0) * 1.15)
     ax.set_xlabel(f"mean distance error ({unit})")
     ax.set_title(f"{spec.name}: mean error per method")
     ax.grid(True, axis="x", alpha=0.35)

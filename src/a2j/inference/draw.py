@@ -77,8 +77,9 @@ def draw_overlay(
 
     def pt(uv) -> tuple[int, int]:
         # finite but huge joints (an implausible pose) are clipped: OpenCV needs int32 points
-        x, y = (float(np.clip((c + 0.5 - r0) * s - 0.5, -_FAR, _FAR)) for c, r0 in zip(uv[:2], (rx0, ry0)))
-        return int(round(x)), int(round(y))
+        x = np.clip((uv[0] + 0.5 - rx0) * s - 0.5, -_FAR, _FAR)
+        y = np.clip((uv[1] + 0.5 - ry0) * s - 0.5, -_FAR, _FAR)
+        return int(round(float(x))), int(round(float(y)))
 
     if crop_box is not None:
         x0, y0, x1, y1 = crop_box
