@@ -121,8 +121,8 @@ def _enospc(path_hint: str):
 def _eacces(mp):
     import a2j.fileio.atomic
 
-    def mkstemp(*args, dir=None, **kwargs):
-        raise PermissionError(errno.EACCES, "Permission denied", str(dir))
+    def mkstemp(*args, dir=None, prefix="", suffix="", **kwargs):  # as the kernel names it: the temporary
+        raise PermissionError(errno.EACCES, "Permission denied", str(Path(dir) / f"{prefix}x1y2{suffix}"))
     mp.setattr(a2j.fileio.atomic.tempfile, "mkstemp", mkstemp)
 
 
@@ -199,7 +199,8 @@ CASES: dict[str, tuple[int, Callable[[Path, WS], Case]]] = {
                                                   "--json", str(t / "m.json")], "m.json: No space left on device",
                                                  [t / "m.json"], _enospc("m.json"))),
     "evaluate/permission": (1, lambda t, ws: Case(["evaluate", "--dataset", "icvl", str(ws.pred), str(ws.gt),
-                                                   "--json", str(t / "m.json")], "Permission denied",
+                                                   "--json", str(t / "m.json")],
+                                                  "m.json: Permission denied (no file can be created in",
                                                   [t / "m.json"], _eacces)),
     # ---- compare
     "compare/overflow": (2, lambda t, ws: Case(["compare", "--dataset", "icvl", "--ground-truth", str(ws.gt),
@@ -260,7 +261,22 @@ CASES: dict[str, tuple[int, Callable[[Path, WS], Case]]] = {
     "predict/disk-full": (1, lambda t, ws: Case(["predict", str(ws.nyu_ckpt), str(ws.frame), "--no-overlay",
                                                  "--out", str(t / "r")], "No space left on device",
                                                 [t / "r" / "frame.json", t / "r" / "predictions.csv"], _enospc("r"))),
+    "predict/png-mode-gray-on-16-bit": (2, lambda t, ws: Case(
+        ["predict", str(ws.nyu_ckpt), str(_png(t / "d.png")), "--png-mode", "gray", "--out", str(t / "r")],
+        "d.png: --png-mode gray needs an 8-bit gray PNG, but this is a 16-bit PNG", [t / "r"])),
+    "predict/npy-colour-image": (2, lambda t, ws: Case(
+        ["predict", str(ws.nyu_ckpt), str(_npy(t / "rgb.npy", "hw3")), "--out", str(t / "r")],
+        "rgb.npy: shape (48, 64, 3) looks like an (H, W, 3) colour image", [t / "r"])),
+    "predict/text-named-npy": (2, lambda t, ws: Case(
+        ["predict", str(ws.nyu_ckpt), str(_write(t / "notes.npy", "1 2 3\n")), "--out", str(t / "r")],
+        "notes.npy: not a .npy file (no NumPy header", [t / "r"])),
+    "predict/object-npy": (2, lambda t, ws: Case(
+        ["predict", str(ws.nyu_ckpt), str(_npy(t / "obj.npy", "object")), "--out", str(t / "r")],
+        "obj.npy: holds Python objects, not a numeric depth array", [t / "r"])),
     # ---- export
+    "export/read-only-folder": (1, lambda t, ws: Case(
+        ["export", str(ws.nyu_ckpt), "--out", str(t / "m.pt"), "--format", "torchscript"],
+        "m.pt: Permission denied (no file can be created in", [t / "m.pt"], _eacces)),
     "export/out-is-folder": (2, lambda t, ws: Case(["export", str(ws.nyu_ckpt), str(t), "--format", "torchscript"],
                                                    str(t))),
     "export/onnx-wrong-suffix": (2, lambda t, ws: Case(["export", str(ws.nyu_ckpt), str(t / "m.pt"), "--format",
@@ -324,6 +340,9 @@ CASES: dict[str, tuple[int, Callable[[Path, WS], Case]]] = {
     "train/unknown-override": (2, lambda t, ws: Case(["train", "--config", "nyu", "bogus.key=1", "--print-config"],
                                                      "bogus.key=1")),
     "train/resume-missing": (2, lambda t, ws: Case(["train", "--resume", str(t / "run")], "config.json", [t / "run"])),
+    "train/run-dir-is-file": (2, lambda t, ws: Case(
+        ["train", "--config", "nyu", "data.dataset=icvl", f"data.root={ws.icvl}", "model.pretrained=false",
+         f"trainer.run_dir={_write(t / 'afile', 'x')}"], f"trainer.run_dir {t / 'afile'}: exists and is not a folder")),
 }
 
 
@@ -359,8 +378,10 @@ def _npy(path: Path, kind: str) -> Path:
         "strip": np.full((1, 5000), 600, np.float32),
         "flat": np.full((480, 640), 600, np.float32),
         "nan": np.full((480, 640), np.nan, np.float32),
+        "hw3": np.full((48, 64, 3), 600, np.float32),
+        "object": np.array([{"depth": 1}], dtype=object),
     }
-    np.save(path, arrays[kind])
+    np.save(path, arrays[kind], allow_pickle=kind == "object")
     return path
 
 

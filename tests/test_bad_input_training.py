@@ -122,7 +122,8 @@ def test_missing_data_and_prior_files(tmp_path, capsys) -> None:
     (b"PK\x03\x04 truncated zip", "is not a readable training checkpoint"),
     ("torch-dict", "is not an a2j training checkpoint"),
     ("flipped", "fails its CRC-32 check"),
-], ids=["empty", "garbage", "truncated-zip", "not-lightning", "changed-byte"])
+    ("cut", "its zip directory is missing: the file is truncated, e.g. an interrupted copy)"),
+], ids=["empty", "garbage", "truncated-zip", "not-lightning", "changed-byte", "cut-in-half"])
 def test_resume_from_a_broken_last_ckpt(tiny, tmp_path, capsys, content, must) -> None:
     root, done = tiny
     run = tmp_path / "run"
@@ -132,6 +133,8 @@ def test_resume_from_a_broken_last_ckpt(tiny, tmp_path, capsys, content, must) -
         torch.save({"weights": torch.zeros(2)}, last)
     elif content == "flipped":  # one byte of a stored tensor: torch.load alone would resume from it
         flip_tensor_byte(last, last)
+    elif content == "cut":  # the real checkpoint, its second half lost
+        last.write_bytes(last.read_bytes()[: last.stat().st_size // 2])
     else:
         last.write_bytes(content)
     before = _snapshot(run)

@@ -138,3 +138,18 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tiny_root, tmp
     assert all(torch.isfinite(v).all() for v in ckpt["state_dict"].values() if v.is_floating_point())
     assert not (run_dir / "last.safetensors").exists()  # nothing exported from a failed run
     assert math.isfinite(float(np.mean([v.float().mean() for v in ckpt["state_dict"].values()])))
+
+
+def test_max_steps_inside_the_first_epoch_still_gives_a_best_checkpoint(tiny_root, tmp_path) -> None:
+    torch.set_num_threads(1)
+    config = load_config("synth-hand", tiny_overrides(tiny_root, tmp_path / "run", **{
+        "optim.epochs": 1, "data.input_size": 64, "trainer.max_steps": 2}))  # 3 steps make an epoch
+    result = train(config, log=lambda *_: None)
+    assert result.global_step == 2 and set(result.exported) == {"best", "last"}
+    # validated once at the end: the best weights are the final ones, scored on the held-out frames
+    model, meta = load_checkpoint(result.exported["best"])
+    reader = open_dataset("custom", tiny_root, split="train")
+    _, val = split_indices(len(reader), config.data.val_fraction, config.data.val_seed)
+    preds = predict_split(model, meta, FrameView(reader, val, reader.spec), progress=False)
+    expected = evaluate(preds.spec, preds.uvd, reader.joints_uvd[val])["mean_error_mm"]
+    assert result.best_score == pytest.approx(expected, rel=1e-4)

@@ -247,23 +247,11 @@ def parse_options(items: list[str], centers: str | None = None, boxes: str | Non
 
 
 # ---------------------------------------------------------------------------------------- paths
-def _file_above(path: Path) -> Path | None:
-    """The first existing non-folder among ``path``'s parents (``--out a.txt/b`` under a file)."""
-    for parent in path.parents:
-        if parent.exists():
-            return None if parent.is_dir() else parent
-    return None
-
-
 def check_out_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
     """A folder the command will create or fill: refuse an existing file or a path under one."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"{flag} {path}: exists and is not a folder")
-    above = _file_above(path)
-    if above is not None:
-        raise ValueError(f"{flag} {path}: {above} is a file, not a folder")
-    return path
+    from a2j.fileio import check_folder
+
+    return check_folder(path, flag)
 
 
 def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tuple[str, ...] = ()) -> Path:
@@ -271,7 +259,9 @@ def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tu
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{flag} {path}: is a folder; name the file to write")
-    above = _file_above(path)
+    from a2j.fileio import file_above
+
+    above = file_above(path)
     if above is not None:
         raise ValueError(f"{flag} {path}: {above} is a file, not a folder")
     if suffixes and path.suffix.lower() not in suffixes:

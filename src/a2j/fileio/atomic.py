@@ -105,9 +105,12 @@ def atomic_write(path: str | Path, mode: str = "wb", *, fsync: bool = False) -> 
         except OSError as err:
             raise _named(err, path) from err
         return
-    target.parent.mkdir(parents=True, exist_ok=True)
-    _clean_stale(target)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.{os.getpid()}.", suffix=_TMP_SUFFIX)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _clean_stale(target)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.{os.getpid()}.", suffix=_TMP_SUFFIX)
+    except OSError as err:  # name the file asked for, not the temporary beside it (a read-only folder)
+        raise type(err)(err.errno, f"{err.strerror} (no file can be created in {target.parent})", str(path)) from err
     try:
         with os.fdopen(fd, mode, **kwargs) as handle:
             yield handle

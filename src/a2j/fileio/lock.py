@@ -66,24 +66,36 @@ def _acquire(path: Path) -> int | None:
         os.close(fd)
 
 
-def _check_folder(folder: Path) -> None:
+def file_above(path: str | Path) -> Path | None:
+    """The nearest existing parent of ``path`` when it is not a folder (``out.txt/b`` under a file)."""
+    above = next((p for p in Path(path).parents if p.exists()), None)
+    return None if above is None or above.is_dir() else above
+
+
+def check_folder(folder: str | Path, option: str = "") -> Path:
+    """A folder a command will create or fill: a ValueError for an existing non-folder or a path
+    under a file, naming ``option`` (``--out``, ``trainer.run_dir``) when given."""
+    folder = Path(folder)
+    where = f"{option} {folder}" if option else str(folder)
     if folder.exists() and not folder.is_dir():
-        raise ValueError(f"{folder}: exists and is not a folder")
-    above = next((p for p in folder.parents if p.exists()), None)
-    if above is not None and not above.is_dir():
-        raise ValueError(f"{folder}: {above} is a file, not a folder")
+        raise ValueError(f"{where}: exists and is not a folder")
+    above = file_above(folder)
+    if above is not None:
+        raise ValueError(f"{where}: {above} is a file, not a folder")
+    return folder
 
 
 @contextmanager
-def lock_folder(folder: str | Path, command: str) -> Iterator[Path]:
+def lock_folder(folder: str | Path, command: str, option: str = "") -> Iterator[Path]:
     """Hold ``folder``'s lock (creating the folder) while the block runs; :class:`FolderLocked` naming
     the folder and its holder when another process holds it. ``command``: what this process is, for
-    the message a second writer prints (``"train"``, ``"data pack"``).
+    the message a second writer prints (``"train"``, ``"data pack"``); ``option``: the flag or key
+    that named the folder, for the messages.
 
     A folder this call creates and the block leaves empty is removed again, so that a command that
     fails before writing anything leaves nothing."""
     folder = Path(folder)
-    _check_folder(folder)
+    check_folder(folder, option)
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_FILE

@@ -55,11 +55,23 @@ class FrameRef:
         return read_depth(self.path, self.index, png_mode=self.png_mode, unit=unit)
 
 
+_PNG_MODES = {"raw": "a 16-bit single-channel PNG", "packed": "an 8-bit RGB PNG (NYU's packing)",
+              "gray": "an 8-bit gray PNG"}
+
+
 def png_layout(image: np.ndarray, path: str | Path, mode: PngMode = "auto") -> str:
     """The depth layout of a decoded PNG (H, W[, C]): "raw" 16-bit, NYU's "packed" RGB or 8-bit "gray"."""
     if mode != "auto":
         if mode not in ("raw", "packed", "gray"):
             raise ValueError(f"unknown PNG mode {mode!r}; use auto, raw, packed or gray")
+        fits = {"raw": image.dtype == np.uint16 and image.ndim == 2,
+                "packed": image.dtype == np.uint8 and image.ndim == 3,
+                "gray": image.dtype == np.uint8 and (image.ndim == 2 or _equal_channels(image))}[mode]
+        if not fits:
+            bits = 8 * image.dtype.itemsize
+            channels = 1 if image.ndim == 2 else image.shape[2]
+            raise ValueError(f"{path}: --png-mode {mode} needs {_PNG_MODES[mode]}, but this is a {bits}-bit PNG "
+                             f"with {channels} channel(s); leave --png-mode at auto")
         return mode
     if image.dtype == np.uint16 and image.ndim == 2:
         return "raw"
@@ -127,11 +139,28 @@ def _frame(path: Path, array: np.ndarray) -> np.ndarray:
 
 
 def _load_npy(path: Path) -> np.ndarray:
-    """The array of a ``.npy`` (memory-mapped); a broken or pickled file is a ValueError naming it."""
+    """The array of a ``.npy`` (memory-mapped); a broken, pickled or misnamed file, or an (H, W, C)
+    image, is a ValueError naming it."""
     try:
-        return np.load(path, mmap_mode="r", allow_pickle=False)
-    except (ValueError, OSError, EOFError) as err:
+        with open(path, "rb") as f:
+            magic = f.read(6)
+    except OSError as err:
+        raise ValueError(f"{path}: not readable ({err.strerror})") from None
+    if magic != b"\x93NUMPY":
+        raise ValueError(f"{path}: not a .npy file (no NumPy header: a text file or another format named .npy?)")
+    try:
+        array = np.load(path, mmap_mode="r", allow_pickle=False)
+    except ValueError as err:
+        if "pickled" in str(err) or "Python objects" in str(err):  # an object array: a2j never unpickles a file
+            raise ValueError(f"{path}: holds Python objects, not a numeric depth array; save a float or "
+                             "integer (H, W) or (N, H, W) array") from None
         raise ValueError(f"{path}: not a readable .npy depth array ({err})") from err
+    except (OSError, EOFError) as err:
+        raise ValueError(f"{path}: not a readable .npy depth array ({err})") from err
+    if array.ndim == 3 and array.shape[2] in (3, 4) and array.shape[0] > 4:
+        raise ValueError(f"{path}: shape {array.shape} looks like an (H, W, {array.shape[2]}) colour image, not a "
+                         f"stack of (N, H, W) depth frames; save the depth channel alone")
+    return array
 
 
 def read_itop_h5(path: str | Path, index: int) -> np.ndarray:

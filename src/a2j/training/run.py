@@ -113,6 +113,9 @@ def _quiet_lightning() -> None:
     # checkpoint counts (a2j_position), and any number of kills resumes to the same weights
     # (tests/test_train_resume.py), so its "not resumable ... unreliable results" warning is wrong here.
     warnings.filterwarnings("ignore", message=r"You're resuming from a checkpoint that ended before the epoch ended")
+    # the validation metric is missing only when a run ends before its first validation; _train then
+    # validates the final weights itself, so the "could not find the monitored key" warning misleads
+    warnings.filterwarnings("ignore", message=r"`ModelCheckpoint\(monitor='val/.*could not find the monitored key")
 
 
 def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = True,
@@ -188,8 +191,10 @@ def read_resume_checkpoint(path: Path, *, mmap: bool = False) -> dict[str, Any]:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, KeyError) as err:
-        raise ValueError(f"--resume: {path} is not a readable training checkpoint "
-                         f"({type(err).__name__}: {' '.join(str(err).split())[:200]})") from None
+        text = " ".join(str(err).split())
+        reason = ("its zip directory is missing: the file is truncated, e.g. an interrupted copy"
+                  if "central directory" in text else f"{type(err).__name__}: {text.split('. ')[0].rstrip('.')}")
+        raise ValueError(f"--resume: {path} is not a readable training checkpoint ({reason})") from None
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "loops" not in ckpt:
         raise ValueError(f"--resume: {path} is not an a2j training checkpoint (no Lightning state_dict/loops)")
     return ckpt
@@ -237,7 +242,7 @@ def _launching_process() -> bool:
 
 
 def _run_dir_lock(run_dir: Path) -> AbstractContextManager:
-    return lock_folder(run_dir, "train") if _launching_process() else nullcontext()
+    return lock_folder(run_dir, "train", "trainer.run_dir") if _launching_process() else nullcontext()
 
 
 def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Callback, ...],
@@ -289,6 +294,15 @@ def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Ca
     best_cb = next((cb for cb in trainer.callbacks if isinstance(cb, ModelCheckpoint)), None)
     best_path = Path(best_cb.best_model_path) if best_cb is not None and best_cb.best_model_path else None
     score = best_cb.best_model_score if best_cb is not None else None
+    if best_cb is not None and best_path is None and not trainer.interrupted and trainer.global_step > 0:
+        # the run ended (trainer.max_steps) before its first validation: validate the final weights once,
+        # so that a best checkpoint and its score exist
+        trainer.validate(module, datamodule=data, verbose=False)
+        value = trainer.callback_metrics.get(module.monitor)
+        if value is not None:
+            best_path = ckpt_dir / f"best-final-step{trainer.global_step}.ckpt"
+            trainer.save_checkpoint(best_path, weights_only=True)
+            score = value
     exported: dict[str, Path] = {}
     if trainer.is_global_zero and config.trainer.export and not trainer.interrupted:
         exported = export_run(run_dir, module, best_path)
