@@ -30,6 +30,8 @@ COMMANDS: dict[str, str] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from a2j.cli.common import usage_formatter
+
     parser = argparse.ArgumentParser(
         prog="a2j",
         description="A2J: anchor-to-joint regression for 3D hand and body pose from one depth image.",
@@ -43,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=module.HELP, description=module.HELP,
                            parents=[make() for make in getattr(module, "PARENTS", ())])
         module.add_arguments(p)
+        p.formatter_class = usage_formatter(p.formatter_class)
         p.set_defaults(_run=module.run)
     return parser
 

@@ -28,7 +28,7 @@ from a2j.inference.registry import CHOICES
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
            "progress", "strict", "meta", "protocol_dataset", "positive_int", "positive_float", "non_negative_float",
            "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
-           "flag_or_positional", "merge_either"]
+           "flag_or_positional", "merge_either", "usage_formatter"]
 
 DATASETS_HELP = "nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom"
 
@@ -162,8 +162,27 @@ def flag_or_positional(parser: argparse.ArgumentParser, flag: str, *, metavar: s
     :func:`a2j.cli.main` merges the two and enforces ``required``."""
     dest = flag.lstrip("-").replace("-", "_")
     parser.add_argument(f"_positional_{dest}", nargs="?", metavar=metavar, help=argparse.SUPPRESS)
-    parser.add_argument(flag, dest=dest, metavar=metavar, help=help + (" (required)" if required else ""))
+    action = parser.add_argument(flag, dest=dest, metavar=metavar, help=help + (" (required)" if required else ""))
+    action.shown_required = required  # the usage line shows it without brackets (usage_formatter)
     parser.set_defaults(_either=[*(parser.get_default("_either") or []), (dest, flag, required)])
+
+
+def usage_formatter(base: type[argparse.HelpFormatter]) -> type[argparse.HelpFormatter]:
+    """``base`` whose usage line shows :func:`flag_or_positional`'s required flags as required
+    (argparse itself must treat them as optional: the positional may give the value instead)."""
+
+    class Formatter(base):
+        def _format_usage(self, usage, actions, groups, prefix):
+            shown = [a for a in actions if getattr(a, "shown_required", False)]
+            for a in shown:
+                a.required = True
+            try:
+                return super()._format_usage(usage, actions, groups, prefix)
+            finally:
+                for a in shown:
+                    a.required = False
+
+    return Formatter
 
 
 def merge_either(args: argparse.Namespace) -> None:
