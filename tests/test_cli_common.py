@@ -18,8 +18,9 @@ def test_backend_flag_takes_every_registered_runtime():
     assert args.backend == "native"
 
 
-@pytest.mark.parametrize(("command", "shown"), [("synth", "--out DIR"), ("export", "--out FILE"),
-                                                ("convert-official", "--out FILE"), ("test", "--checkpoint CHECKPOINT")])
+@pytest.mark.parametrize(("command", "shown"), [
+    ("synth", "--out DIR"), ("export", "--out FILE"), ("convert-official", "--out FILE"),
+    ("test", "--checkpoint CHECKPOINT")])
 def test_usage_shows_required_flags_as_required(command, shown, capsys):
     from a2j.cli import main
 

@@ -273,3 +273,15 @@ def test_python_values_set_like_overrides() -> None:
         with_values(base, {"optim.lr": -1.0})
     with pytest.raises(ValueError, match="unknown key 'optimiser'"):
         with_values(base, {"optimiser.lr": 1e-3})
+
+
+def test_resume_followed_by_an_override_is_not_a_run_folder(tmp_path, monkeypatch, capsys):
+    """`a2j train --config nyu --resume optim.epochs=40`: the override is an override, not RUN_DIR."""
+    from a2j.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--config", "nyu", "--resume", "optim.epochs=40", "data.root=/x", "--print-config"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["optim"]["epochs"] == 40 and printed["trainer"]["run_dir"] == "runs/nyu"
+    assert printed["data"]["root"] == "/x"
+    assert main(["train", "--config", "nyu", "--resume", "optim.epochs=40", "--bogus"]) == 2  # still refused

@@ -61,6 +61,9 @@ def _stored_config(run_dir: str | Path):
 def _resolve(args: argparse.Namespace):
     from a2j.training.loading import apply_overrides, load_config
 
+    if isinstance(args.resume, str) and "=" in args.resume and not Path(args.resume).exists():
+        # `--resume optim.epochs=40`: argparse gave the override to --resume's optional RUN_DIR
+        args.overrides, args.resume = [args.resume, *args.overrides], True
     resume_dir = args.resume if isinstance(args.resume, str) else None
     if args.config:
         config = load_config(args.config, args.overrides)
