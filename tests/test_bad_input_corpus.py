@@ -590,7 +590,7 @@ def test_offline_imagenet_weights_is_a_machine_failure(tmp_path, monkeypatch, ca
             raise RuntimeError("could not load the ImageNet weights resnet18-f37072fd.pth (offline)") from err
     args = cli.build_parser().parse_args(["predict", "x.safetensors", "y.png", "--out", str(tmp_path / "r")])
     args._run = offline  # the command's body fails as the backbone loader does offline
-    monkeypatch.setattr(cli.argparse.ArgumentParser, "parse_args", lambda self, argv=None: args)
+    monkeypatch.setattr(cli.argparse.ArgumentParser, "parse_known_args", lambda self, argv=None: (args, []))
     assert cli.main([]) == 1
     err = capsys.readouterr().err
     assert "resnet18-f37072fd.pth" in err and "Traceback" not in err

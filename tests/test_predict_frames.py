@@ -116,7 +116,7 @@ def test_broken_npy_and_h5_files_name_the_file(tmp_path):
     with pytest.raises(ValueError, match=r"cut\.npy: not a readable \.npy depth array"):
         list_frames([tmp_path / "cut.npy"])
     np.save(tmp_path / "objects.npy", np.array([{"a": 1}], dtype=object))
-    with pytest.raises(ValueError, match=r"objects\.npy: not a readable \.npy"):
+    with pytest.raises(ValueError, match=r"objects\.npy: holds Python objects, not a numeric depth array"):
         read_depth(tmp_path / "objects.npy")
     with h5py.File(tmp_path / "full.h5", "w") as f:
         f.create_dataset("data", data=np.ones((2, 4, 5), np.float16))
