@@ -201,7 +201,8 @@ def _reference() -> Path | None:
 
 
 # ---------------------------------------------------------------------------------------- commands
-RUN_FILES = [f for f in DOC_FILES if f not in PARSE_ONLY and any(not c.synopsis for c in commands(f))]
+RUN_FILES = [f for f in DOC_FILES
+             if f not in PARSE_ONLY and any(not c.synopsis and plan(c).run is not None for c in commands(f))]
 
 
 @pytest.mark.slow

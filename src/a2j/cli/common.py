@@ -22,8 +22,12 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from a2j.inference.registry import CHOICES
+
+if TYPE_CHECKING:
+    from a2j.data.specs import DatasetSpec
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
            "progress", "strict", "meta", "protocol_dataset", "positive_int", "positive_float", "non_negative_float",
@@ -123,7 +127,8 @@ def meta() -> argparse.ArgumentParser:
     return p
 
 
-def protocol_dataset(name: str, meta_file: str | None, ground_truth: str | os.PathLike, gt_coords: str):
+def protocol_dataset(name: str, meta_file: str | None, ground_truth: str | os.PathLike,
+                     gt_coords: str) -> tuple[str | DatasetSpec, str]:
     """``--dataset`` and ``--gt-coords`` for scoring: a dataset name, or for ``custom`` the spec from
     ``--meta`` or from the meta.json beside ``ground_truth`` (a custom split file
     ``ROOT/<split>.txt``: its frames also give the image size that meta.json may leave out), whose
