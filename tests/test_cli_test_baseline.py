@@ -55,3 +55,17 @@ def test_untrained_body_model_is_scored_against_the_baseline(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "camera coordinates" not in captured.err and "mean-pose baseline" in captured.out
     assert np.isfinite([float(w) for w in captured.out.split("mean-pose baseline ")[1].split()[:1]]).all()
+
+
+def test_a_folder_without_training_labels_says_where_its_baseline_comes_from(tmp_path, capsys):
+    root = tmp_path / "nyu"
+    write_dataset("nyu", root, frames=3, split="test", seed=3, progress=False)
+    metrics = tmp_path / "m.json"
+    assert main(["test", "--dataset", "nyu", "--data-root", str(root), "--checkpoint",
+                 _ckpt(tmp_path / "m.safetensors", "nyu"), "--out", str(tmp_path / "p.txt"), "--json", str(metrics),
+                 "--workers", "0"]) == 0
+    assert "of the 'test' frames themselves: no training labels found" in capsys.readouterr().out
+    test = open_dataset("nyu", root, split="test")
+    spec = get_spec("nyu")
+    own = evaluate(spec, mean_pose_baseline(test, test, spec), test.joints_uvd)["mean_error_mm"]
+    assert json.loads(metrics.read_text())["baseline_mean_error_mm"] == pytest.approx(own, abs=1e-6)

@@ -103,14 +103,15 @@ def _baseline(args, options, reader, spec, result: dict, gt, mask) -> None:
     from a2j.evaluation.baseline import BASELINE_TEXT, mean_pose_baseline
     from a2j.evaluation.protocol import evaluate
 
-    source = "train"
-    try:
-        train = open_dataset(args.dataset, args.data_root, split="train",
-                             **{k: v for k, v in options.items() if k not in ("centers", "boxes")})
-        if getattr(train, "joints_uvd", None) is None or args.split == "train":
-            raise ValueError("no training labels")
-    except (ValueError, OSError):
-        train, source = reader, args.split  # e.g. a test-only folder: the test frames' own mean pose
+    source, train = "train", reader
+    if args.split != "train":
+        try:
+            train = open_dataset(args.dataset, args.data_root, split="train",
+                                 **{k: v for k, v in options.items() if k not in ("centers", "boxes")})
+            if getattr(train, "joints_uvd", None) is None:
+                raise ValueError("no training labels")
+        except (ValueError, OSError):
+            train, source = reader, args.split  # e.g. a test-only folder: the test frames' own mean pose
     try:
         base = evaluate(spec, mean_pose_baseline(train, reader, spec)[..., : gt.shape[-1]], gt,
                         mask=None if mask.all() else mask, check_units=False)
