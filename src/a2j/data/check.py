@@ -15,7 +15,8 @@ from tqdm import tqdm
 
 from a2j.data.readers import open_dataset, reader_options
 from a2j.data.readers.base import Reader
-from a2j.data.readers.files import UnknownSplitError
+from a2j.data.readers.custom import CustomReader
+from a2j.data.readers.files import UnknownSplitError, read_label_lines
 from a2j.data.stats import frame_selection
 
 __all__ = ["Problem", "CheckReport", "check_dataset", "check_reader"]
@@ -196,9 +197,6 @@ def _listing_warnings(reader: Reader, where: list[str]) -> list[Problem]:
     names, counts = np.unique(np.asarray(reader.names), return_counts=True)
     for name, n in zip(names[counts > 1], counts[counts > 1], strict=True):
         out.append(Problem(str(name), "listing", f"frame {name} is listed {n} times in split '{reader.split}'"))
-    from a2j.data.readers.custom import CustomReader
-    from a2j.data.readers.files import read_label_lines
-
     if isinstance(reader, CustomReader):
         for other in sorted(p.stem for p in Path(reader.root).glob("*.txt")):
             if other == reader.split or other.startswith(("centers_", "boxes_")):
