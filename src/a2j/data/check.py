@@ -17,6 +17,7 @@ from a2j.data.readers import open_dataset, reader_options
 from a2j.data.readers.base import Reader
 from a2j.data.readers.custom import CustomReader
 from a2j.data.readers.files import UnknownSplitError, read_label_lines
+from a2j.data.specs import MM_PER_UNIT
 from a2j.data.stats import frame_selection
 
 __all__ = ["Problem", "CheckReport", "check_dataset", "check_reader"]
@@ -188,7 +189,6 @@ _HAND_MM = (100.0, 2500.0)
 _BODY_MM = (300.0, 10000.0)
 _MIN_CROP_PX = 32.0
 _RATIO = (0.5, 2.0)  # label depth / frame depth at the joint's pixel
-_MM = {"mm": 1.0, "m": 1000.0}
 
 
 def _listing_warnings(reader: Reader, where: list[str]) -> list[Problem]:
@@ -258,16 +258,16 @@ def _depth_warnings(reader: Reader, report: CheckReport, pairs: np.ndarray) -> l
                                f"at the joints' pixels (median label d {np.median(pairs[:, 0]):g}, frame "
                                f"{np.median(pairs[:, 1]):g} {unit}, {len(pairs)} joints): labels or frames in "
                                f"another unit than depth_unit '{unit}'?"))
-    if unit not in _MM or report.depth_min is None:
+    if unit not in MM_PER_UNIT or report.depth_min is None:
         return out
     lo_mm, hi_mm = _HAND_MM if spec.kind == "hand" else _BODY_MM
-    nearest = report.depth_min * _MM[unit]
+    nearest, farthest = (report.depth_min * MM_PER_UNIT[unit], report.depth_max * MM_PER_UNIT[unit])
     if nearest > hi_mm:
         what = "hand" if spec.kind == "hand" else "body"
         out.append(Problem(str(reader.root), "depth", f"the nearest valid pixel of the checked frames is at "
                            f"{nearest:g} mm: no {what} within {hi_mm / 1000:g} m; depth in another unit (0.1 mm?) "
                            f"than depth_unit '{unit}'?"))
-    elif report.depth_max * _MM[unit] < lo_mm:
+    elif farthest < lo_mm:
         out.append(Problem(str(reader.root), "depth", f"the farthest valid pixel of the checked frames is at "
-                           f"{report.depth_max * _MM[unit]:g} mm: depth in another unit than depth_unit '{unit}'?"))
+                           f"{farthest:g} mm: depth in another unit than depth_unit '{unit}'?"))
     return out

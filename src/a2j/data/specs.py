@@ -12,7 +12,10 @@ from typing import Any, Literal
 
 from a2j.camera import Intrinsics
 
-__all__ = ["DatasetSpec", "DATASETS", "get_spec", "dataset_names", "spec_to_dict", "spec_from_dict"]
+__all__ = ["DatasetSpec", "DATASETS", "MM_PER_UNIT", "get_spec", "dataset_names", "spec_to_dict", "spec_from_dict"]
+
+# Millimetres per unit of the metric depth units (``DatasetSpec.depth_unit``; "uint8" levels have none).
+MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
 
 
 @dataclass(frozen=True)

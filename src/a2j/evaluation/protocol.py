@@ -17,13 +17,12 @@ from typing import Any
 import numpy as np
 
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
-from a2j.data.specs import DatasetSpec, get_spec
+from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.evaluation import metrics
 from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints
 
 __all__ = ["evaluate", "evaluate_files", "load_uvd", "align", "check_plausible"]
 
-_MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
 # A whole file whose median depth lies outside these bounds is in the wrong unit.
 _PLAUSIBLE_DEPTH = {"mm": (50.0, 10000.0), "m": (0.05, 10.0)}
 # Pixel coordinates are almost never negative; camera x, y of a moving subject often are.
@@ -93,7 +92,7 @@ def evaluate(
             result["pdj_average"] = float(np.mean(overall))
         return result
 
-    scale = _MM_PER_UNIT[spec.depth_unit]
+    scale = MM_PER_UNIT[spec.depth_unit]
     errors = scale * metrics.joint_errors(uvd_to_xyz(pred, spec.intrinsics), uvd_to_xyz(gt, spec.intrinsics))
     result["mean_error_mm"] = metrics.mean_error(errors, mask)
     result["per_joint_error_mm"] = dict(zip(names, map(float, metrics.per_joint_error(errors, mask)), strict=True))

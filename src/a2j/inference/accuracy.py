@@ -17,12 +17,11 @@ import numpy as np
 
 from a2j.camera import uvd_to_xyz
 from a2j.data.crop import crop_to_image
-from a2j.data.specs import DatasetSpec
+from a2j.data.specs import MM_PER_UNIT, DatasetSpec
 from a2j.inference.evalset import EvalSet, mean_error_mm
 
 __all__ = ["AccuracyBudget", "JointChange", "AccuracyBudgetError", "joint_change", "camera_mm"]
 
-_MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
 
 
 class AccuracyBudgetError(ValueError):
@@ -69,11 +68,11 @@ def camera_mm(joints: np.ndarray, evalset: EvalSet, spec: DatasetSpec,
               rows: np.ndarray | None = None) -> np.ndarray | None:
     """(N, K, 3) camera coordinates in mm of crop-coordinate ``joints`` (N, K, 3) of ``evalset``'s
     crops ``rows`` (default all); None for 2D models or data without metric depth."""
-    if joints.shape[-1] != 3 or evalset.intrinsics is None or spec.depth_unit not in _MM_PER_UNIT:
+    if joints.shape[-1] != 3 or evalset.intrinsics is None or spec.depth_unit not in MM_PER_UNIT:
         return None
     boxes = evalset.rows if rows is None else evalset.rows[np.asarray(rows)]
     uvd = crop_to_image(np.asarray(joints, dtype=np.float64), boxes, spec.input_size)
-    return uvd_to_xyz(uvd, evalset.intrinsics) * _MM_PER_UNIT[spec.depth_unit]
+    return uvd_to_xyz(uvd, evalset.intrinsics) * MM_PER_UNIT[spec.depth_unit]
 
 
 def joint_change(joints: np.ndarray, reference: np.ndarray, evalset: EvalSet, spec: DatasetSpec) -> JointChange:

@@ -16,14 +16,13 @@ import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.crop import compute_crop, crop_depth, crop_to_image
-from a2j.data.specs import DatasetSpec, get_spec
+from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.data.synth.frames import render_frame
 from a2j.data.synth.scene import preset_for_spec
 
 __all__ = ["EvalSet", "synthetic_eval_set", "synthetic_crops", "mean_error_mm"]
 
 # millimetres per depth unit (uint8 depth has no metric scale)
-_MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
 
 
 @dataclass
@@ -68,8 +67,8 @@ def synthetic_crops(n: int, size: int, *, seed: int = 0, dataset: str = "icvl") 
 
 def mean_error_mm(evalset: EvalSet, joints_crop: np.ndarray, spec: DatasetSpec) -> float | None:
     """Mean 3D joint error (mm) of network outputs ``joints_crop`` (N, K, 3) on ``evalset``; None for 2D data."""
-    if evalset.joints_xyz is None or spec.depth_unit not in _MM_PER_UNIT or joints_crop.shape[-1] != 3:
+    if evalset.joints_xyz is None or spec.depth_unit not in MM_PER_UNIT or joints_crop.shape[-1] != 3:
         return None
     uvd = crop_to_image(joints_crop.astype(np.float64), evalset.rows, spec.input_size)
     xyz = uvd_to_xyz(uvd, evalset.intrinsics)
-    return float(np.linalg.norm(xyz - evalset.joints_xyz, axis=-1).mean() * _MM_PER_UNIT[spec.depth_unit])
+    return float(np.linalg.norm(xyz - evalset.joints_xyz, axis=-1).mean() * MM_PER_UNIT[spec.depth_unit])

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from a2j.data.crop import CropInfo
-from a2j.data.specs import DatasetSpec
+from a2j.data.specs import MM_PER_UNIT, DatasetSpec
 
 __all__ = ["CROP_MARGIN", "implausibility"]
 
@@ -21,7 +21,6 @@ CROP_MARGIN = 0.5
 CUBE_DEPTHS = 2.0
 # Bodies: a depth sensor's range; no joint is at or behind the camera or beyond this (mm).
 BODY_MAX_MM = 20000.0
-_MM = {"mm": 1.0, "m": 1000.0}
 
 
 def implausibility(joints_crop: np.ndarray, joints_uvd: np.ndarray, crop: CropInfo, spec: DatasetSpec) -> str | None:
@@ -50,9 +49,9 @@ def implausibility(joints_crop: np.ndarray, joints_uvd: np.ndarray, crop: CropIn
             return (f"joint {spec.joint_names[j]!r} at depth {d[j]:.4g} {spec.depth_unit} is {off[j]:.4g} from the "
                     f"crop's centre depth {crop.center_depth:.4g} (the cube reaches ±{spec.cube_depth:g})")
         return None
-    if spec.depth_unit not in _MM:
+    if spec.depth_unit not in MM_PER_UNIT:
         return None
-    d_mm = d * _MM[spec.depth_unit]
+    d_mm = d * MM_PER_UNIT[spec.depth_unit]
     bad = (d_mm <= 0) | (d_mm > BODY_MAX_MM)
     if bad.any():
         j = int(np.argmax(bad))

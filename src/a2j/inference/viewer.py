@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
+from a2j.data.specs import MM_PER_UNIT
 
 if TYPE_CHECKING:
     from a2j.data.specs import DatasetSpec
@@ -31,7 +32,6 @@ if TYPE_CHECKING:
 __all__ = ["RerunViewer", "MAX_POINTS"]
 
 MAX_POINTS = 20_000  # point cloud subsampled to at most this many points per frame
-_TO_MM = {"mm": 1.0, "m": 1000.0}
 
 
 def _import_rerun():
@@ -103,7 +103,7 @@ class RerunViewer:
         uv, weight = result.anchors_of(self.joint)
         rec.log("world/camera/anchors", rr.Points2D(uv, radii=1.0 + 6.0 * np.sqrt(weight / max(weight.max(), 1e-9))
                                                     if len(weight) else 1.0, colors=[255, 200, 0]))
-        scale = _TO_MM.get(spec.depth_unit)
+        scale = MM_PER_UNIT.get(spec.depth_unit)
         if result.joints_xyz is None or intr is None or scale is None:
             return
         rec.log("world/skeleton", rr.Points3D(result.joints_xyz * scale, class_ids=0, keypoint_ids=range(k),
