@@ -123,12 +123,12 @@ def test_huge_batchnorm_weight_never_crashes_the_drawing(tmp_path, capsys):
 
 
 def test_a_frame_gets_both_files_or_neither(tmp_path, monkeypatch, capsys):
-    import a2j.inference.draw as draw
+    import a2j.inference.outputs as outputs
 
     def full_disk(path, image):
         raise OSError(28, "No space left on device", str(path))
 
-    monkeypatch.setattr(draw, "write_png", full_disk)
+    monkeypatch.setattr(outputs, "write_png", full_disk)
     out = tmp_path / "o"
     assert main(["predict", _ckpt(tmp_path / "m.safetensors"), str(_frames(tmp_path)), "--out", str(out)]) == 1
     assert "No space left" in capsys.readouterr().err

@@ -85,11 +85,11 @@ def run(args: argparse.Namespace) -> int:
     gt = np.asarray(gt, dtype=np.float64)[..., : preds.uvd.shape[-1]]
     # Unlabelled joints (nan in a custom label file) are left out of every average (mask=).
     mask = np.isfinite(gt).all(axis=-1)
+    gt = np.where(mask[..., None], gt, 0.0)
     # a2j's own predictions: an implausible array is the model's failure, shown by the baseline, not a unit error
-    result = evaluate(preds.spec, preds.uvd, np.where(mask[..., None], gt, 0.0),
-                      mask=None if mask.all() else mask, check_units=False)
+    result = evaluate(preds.spec, preds.uvd, gt, mask=None if mask.all() else mask, check_units=False)
     print(format_summary(result))
-    _baseline(args, options, reader, preds.spec, result, np.where(mask[..., None], gt, 0.0), mask)
+    _baseline(args, options, reader, preds.spec, result, gt, mask)
     if args.json:
         write_json_atomic(args.json, result, undefined_as_null=True)  # unlabelled joint: null
         print(f"a2j test: metrics written to {args.json}")

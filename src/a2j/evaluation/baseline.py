@@ -26,7 +26,7 @@ def _crops(reader: Any, spec: DatasetSpec) -> np.ndarray:
     """(N, 6) crop rows of a reader's frames, from its centre (hands) or box (bodies) priors."""
     priors = reader.centers if spec.kind == "hand" else reader.boxes
     if priors is None:
-        raise ValueError(f"{reader.root if hasattr(reader, 'root') else 'reader'}: no {spec.kind} priors "
+        raise ValueError(f"{getattr(reader, 'root', 'reader')}: no {spec.kind} priors "
                          "to place the baseline's crops")
     key = "center" if spec.kind == "hand" else "box"
     return np.stack([compute_crop(spec, **{key: p}, intrinsics=spec.intrinsics).to_array() for p in priors])

@@ -55,30 +55,33 @@ class FrameRef:
         return read_depth(self.path, self.index, png_mode=self.png_mode, unit=unit)
 
 
-_PNG_MODES = {"raw": "a 16-bit single-channel PNG", "packed": "an 8-bit RGB PNG (NYU's packing)",
-              "gray": "an 8-bit gray PNG"}
+# Each layout and what it needs; "auto" takes the first that fits, in this order.
+_PNG_MODES = {"raw": "a 16-bit single-channel PNG", "gray": "an 8-bit gray PNG",
+              "packed": "an 8-bit RGB PNG (NYU's packing)"}
+
+
+def _fits(image: np.ndarray, mode: str) -> bool:
+    if mode == "raw":
+        return image.dtype == np.uint16 and image.ndim == 2
+    if mode == "gray":
+        return image.dtype == np.uint8 and (image.ndim == 2 or _equal_channels(image))
+    return image.dtype == np.uint8 and image.ndim == 3
 
 
 def png_layout(image: np.ndarray, path: str | Path, mode: PngMode = "auto") -> str:
     """The depth layout of a decoded PNG (H, W[, C]): "raw" 16-bit, NYU's "packed" RGB or 8-bit "gray"."""
     if mode != "auto":
-        if mode not in ("raw", "packed", "gray"):
+        if mode not in _PNG_MODES:
             raise ValueError(f"unknown PNG mode {mode!r}; use auto, raw, packed or gray")
-        fits = {"raw": image.dtype == np.uint16 and image.ndim == 2,
-                "packed": image.dtype == np.uint8 and image.ndim == 3,
-                "gray": image.dtype == np.uint8 and (image.ndim == 2 or _equal_channels(image))}[mode]
-        if not fits:
+        if not _fits(image, mode):
             bits = 8 * image.dtype.itemsize
             channels = 1 if image.ndim == 2 else image.shape[2]
             raise ValueError(f"{path}: --png-mode {mode} needs {_PNG_MODES[mode]}, but this is a {bits}-bit PNG "
                              f"with {channels} channel(s); leave --png-mode at auto")
         return mode
-    if image.dtype == np.uint16 and image.ndim == 2:
-        return "raw"
-    if image.dtype == np.uint8 and (image.ndim == 2 or _equal_channels(image)):
-        return "gray"
-    if image.dtype == np.uint8 and image.ndim == 3:
-        return "packed"
+    found = next((m for m in _PNG_MODES if _fits(image, m)), None)
+    if found is not None:
+        return found
     raise ValueError(f"{path}: unsupported PNG layout dtype={image.dtype} shape={image.shape}; "
                      "expected 16-bit gray, NYU's packed RGB or 8-bit gray")
 

@@ -15,7 +15,7 @@ import numpy as np
 from a2j.data.crop import crop_to_image
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import atomic_write
-from a2j.inference.draw import draw_overlay
+from a2j.inference.draw import draw_overlay, write_png
 from a2j.inference.predictor import Prediction
 from a2j.models.anchors import anchor_grid
 
@@ -102,8 +102,6 @@ def check_plausible(result: Prediction, where: str, strict: bool) -> str | None:
 
 def write_frame(out: Path, stem: str, record: dict, image: np.ndarray | None) -> None:
     """``out/stem.json`` and (``image`` given) ``out/stem.png``: both or neither."""
-    from a2j.inference.draw import write_png
-
     target = write_json(out / f"{stem}.json", record)
     if image is None:
         return
