@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
-import re
 import sys
 
 from a2j import __version__
@@ -82,9 +81,6 @@ def error_line(err: BaseException) -> str:
     return " ".join(text.split("\n")).strip()
 
 
-_OVERRIDE = re.compile(r"^[a-z_]+(\.[a-z_0-9]+)+=")  # a config override: section.key=value
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run ``a2j`` with ``argv``; returns the exit status: 0 done, 1 a failure of the machine
     (disk full, permission, read-only file system, missing device or package), 2 bad input
@@ -92,8 +88,10 @@ def main(argv: list[str] | None = None) -> int:
     traceback."""
     parser = build_parser()
     try:
+        from a2j.cli.common import is_override
+
         args, extra = parser.parse_known_args(argv)
-        if extra and not (hasattr(args, "overrides") and all(_OVERRIDE.match(e) for e in extra)):
+        if extra and not (hasattr(args, "overrides") and all(map(is_override, extra))):
             parser.parse_args(argv)  # argparse's own message for what it does not know
         # key=value after an option with an optional value (`--resume optim.epochs=40 data.root=...`):
         # argparse hands them back as unknown; they are overrides like the ones before the option

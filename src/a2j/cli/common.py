@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,7 +33,7 @@ if TYPE_CHECKING:
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
            "progress", "strict", "meta", "protocol_dataset", "positive_int", "positive_float", "non_negative_float",
            "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
-           "flag_or_positional", "merge_either", "usage_formatter"]
+           "flag_or_positional", "merge_either", "usage_formatter", "is_override"]
 
 DATASETS_HELP = "nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom"
 
@@ -188,6 +189,14 @@ def usage_formatter(base: type[argparse.HelpFormatter]) -> type[argparse.HelpFor
                     a.required = False
 
     return Formatter
+
+
+_OVERRIDE = re.compile(r"^[a-z_]+(\.[a-z_0-9]+)+=")
+
+
+def is_override(text: str) -> bool:
+    """Whether a command-line word is a config override ``section.key=value``."""
+    return bool(_OVERRIDE.match(text))
 
 
 def merge_either(args: argparse.Namespace) -> None:

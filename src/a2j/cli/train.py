@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from a2j.cli import common
+
 HELP = "train A2J with a paper preset or a config file (one GPU, several, several nodes); resumable"
 
 _EPILOG = """\
@@ -61,7 +63,7 @@ def _stored_config(run_dir: str | Path):
 def _resolve(args: argparse.Namespace):
     from a2j.training.loading import apply_overrides, load_config
 
-    if isinstance(args.resume, str) and "=" in args.resume and not Path(args.resume).exists():
+    if isinstance(args.resume, str) and common.is_override(args.resume) and not Path(args.resume).exists():
         # `--resume optim.epochs=40`: argparse gave the override to --resume's optional RUN_DIR
         args.overrides, args.resume = [args.resume, *args.overrides], True
     resume_dir = args.resume if isinstance(args.resume, str) else None
