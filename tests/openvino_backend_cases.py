@@ -3,7 +3,8 @@ after OpenVINO and NNCF have run in a process, a later Lightning fit in it (the 
 die of a SIGSEGV (torch 2.14.1 / OpenVINO 2026.5), and pytest-xdist's file scheduling gives no
 order to rely on. IR round trip (metadata back, joints equal to eager within each precision's
 tolerance) on a briefly trained tiny model, the Predictor and CLI on an ``.xml``, and the accuracy
-guard of the low-precision exports refusing a file over budget (nothing written)."""
+rule of the low-precision exports refusing a file outside it (nothing written), and the mixed int8
+recipe keeping in float the layers it reports."""
 
 from __future__ import annotations
 
@@ -24,14 +25,11 @@ from a2j.cli import main  # noqa: E402
 from a2j.data.crop import joints_to_crop  # noqa: E402
 from a2j.data.specs import get_spec  # noqa: E402
 from a2j.data.synth import preset, synth_frame  # noqa: E402
-from a2j.inference.accuracy import AccuracyBudget, AccuracyBudgetError, joint_change  # noqa: E402
+from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, joint_change  # noqa: E402
 from a2j.inference.evalset import synthetic_eval_set  # noqa: E402
 from a2j.inference.export import DeployedA2J  # noqa: E402
-from a2j.inference.openvino import (  # noqa: E402
-    OpenVINORunner,
-    cpu_has_bf16,
-    export_checked,
-)
+from a2j.inference.lowprec import export_checked  # noqa: E402
+from a2j.inference.openvino import OpenVINORunner, cpu_has_bf16  # noqa: E402
 from a2j.losses import A2JLoss  # noqa: E402
 from a2j.models import a2j_resnet18  # noqa: E402
 
@@ -80,7 +78,7 @@ def test_trained_model_has_peaked_anchors(trained):
 
 def test_ir_round_trip_f32_matches_eager(trained, tmp_path):
     _, model, ckpt = trained
-    assert main(["export", str(ckpt), str(tmp_path / "tiny.xml"), "--format", "openvino", "--calibration", "4"]) == 0
+    assert main(["export", str(ckpt), str(tmp_path / "tiny.xml"), "--format", "openvino", "--frames", "4"]) == 0
     assert (tmp_path / "tiny.bin").is_file()
     ov_model, meta, precision = read_openvino(tmp_path / "tiny.xml")
     assert precision == "f32" and meta["dataset"] == "nyu" and meta["input_size"] == S and meta["cube_xy"] == 110.0
@@ -93,7 +91,8 @@ def test_ir_round_trip_f32_matches_eager(trained, tmp_path):
 
 def test_predictor_and_cli_run_the_xml(trained, tmp_path):
     _, model, ckpt = trained
-    export_checked(model, Predictor(ckpt).metadata, tmp_path / "p.xml", calibration=2, log=lambda _: None)
+    export_checked(model, Predictor(ckpt).metadata, tmp_path / "p.xml", precision="f32", frames=_frames(2, 2),
+                   calibration=_frames(2, 1), log=lambda _: None)
     p = Predictor(tmp_path / "p.xml")
     assert p.backend == "openvino"
     f = synth_frame(preset("nyu"), 0, "test", 4)
@@ -131,43 +130,86 @@ def _ov_model(model):
         return ov.convert_model(str(export_onnx(model, meta, Path(tmp) / "m.onnx", dynamo=False)))
 
 
+def _frames(n: int, seed: int, labelled: bool = True):
+    data = synthetic_eval_set(SPEC, n, seed=seed)
+    return data if labelled else dataclasses.replace(data, joints_xyz=None)
+
+
 @pytest.mark.slow
-def test_int8_export_refuses_a_file_over_budget(trained, tmp_path):
+def test_int8_export_refuses_a_file_outside_the_rule(trained, tmp_path):
     _, model, ckpt = trained
     meta = Predictor(ckpt).metadata
     out = tmp_path / "q.xml"
-    messages: list[str] = []
-    with pytest.raises(AccuracyBudgetError, match=r"q\.xml: not written: int8 exceeds the accuracy budget"):
-        # a budget of 0 mm: no quantised convolution can keep it, accuracy control included
-        export_checked(model, meta, out, precision="int8", budget=AccuracyBudget(0.0, 0.0), calibration=4,
-                       max_iterations=1, log=messages.append)
-    assert any("falling back to NNCF accuracy control" in m for m in messages)
-    assert not out.exists() and not out.with_suffix(".bin").exists()
+    # unlabelled frames: the rule judges the change itself, and no quantised convolution keeps 0 mm
+    with pytest.raises(AccuracyRuleError, match=r"q\.xml: not written: int8 breaks the accuracy rule .*: mean joint "
+                                                r"change [0-9.]+ mm > 0 mm"):
+        export_checked(model, meta, out, scheme="every-conv", rule=AccuracyRule(mean_change=0.0),
+                       frames=_frames(8, 2, labelled=False), calibration=_frames(4, 1), log=lambda _: None)
     assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.slow
-def test_int8_within_a_generous_budget_is_written(trained, tmp_path):
+def test_mixed_recipe_keeps_the_groups_it_reports_in_float(trained, tmp_path):
+    from a2j.inference.mixed import layer_groups
+
     _, model, ckpt = trained
-    # The write path, not int8's accuracy: a budget no int8 file exceeds (on this 40-step model and
-    # 8 calibration frames int8 can move a joint by 25 cm; the accuracy tests are the ones above).
-    out, change = export_checked(model, Predictor(ckpt).metadata, tmp_path / "q.xml", precision="int8",
-                                 budget=AccuracyBudget(1e4, 1e5), calibration=8, log=lambda _: None)
-    ov_model, _, precision = read_openvino(out)
-    assert precision == "f32"  # the layers left in float run in float32
-    types = {op.get_type_name() for op in ov_model.get_ops()}
-    assert "FakeQuantize" in types  # int8 layers really are in the file
-    assert change.mean_mm > 0
+    meta = Predictor(ckpt).metadata
+    frames, calibration = _frames(16, 2, labelled=False), _frames(8, 1)
+    _, every = export_checked(model, meta, tmp_path / "all.xml", scheme="every-conv", rule=AccuracyRule(1e9, 1e9,
+                              1e9, 1e9), frames=frames, calibration=calibration, log=lambda _: None)
+    # just under every-conv int8's own change: the recipe must keep at least one group in float
+    rule = AccuracyRule(mean_change=every.mean_mm * 0.97, p95_change=1e9)
+    out, change = export_checked(model, meta, tmp_path / "mixed.xml", rule=rule, frames=frames,
+                                 calibration=calibration, log=lambda _: None)
+    assert change.mean_mm <= rule.mean_change
+    ov_model, meta2, _ = read_openvino(out)
+    report = meta2["quantization"]
+    kept = report["float_groups"]
+    assert kept and report["scheme"] == "mixed" and report["frames"].startswith("16 frames rendered like nyu")
+    assert meta2["dataset"] == "nyu" and meta2["input_size"] == S  # the a2j metadata survives
+    onnx_groups = layer_groups(_onnx_proto(model))
+    weight_quantised = {}
+    for op in ov_model.get_ordered_ops():
+        if op.get_type_name() == "Convolution":
+            weight_quantised[op.get_friendly_name().split("/")[0]] = _quantised(op.input_value(1).get_node())
+    for group, nodes in onnx_groups.items():
+        convs = [weight_quantised[n] for n in nodes if n in weight_quantised]
+        if convs:
+            assert not any(convs) if group in kept else all(convs), group
 
 
-def test_cli_budget_refusal_exits_2(trained, tmp_path, capsys):
+def _quantised(node) -> bool:
+    """Whether a weight input path holds a FakeQuantize or low-precision constant (int8 weights)."""
+    todo = [node]
+    while todo:
+        n = todo.pop()
+        if n.get_type_name() == "FakeQuantize" or (n.get_type_name() == "Constant"
+                                                   and n.get_output_element_type(0).get_type_name() in ("i8", "u8")):
+            return True
+        todo.extend(v.get_node() for v in n.input_values())
+    return False
+
+
+def _onnx_proto(model):
+    import tempfile
+    from pathlib import Path
+
+    import onnx
+
+    from a2j.inference.export import export_onnx
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return onnx.load(str(export_onnx(model, {"input_size": S, "dataset": "nyu"}, Path(tmp) / "m.onnx")))
+
+
+def test_cli_rule_refusal_exits_2(trained, tmp_path, capsys):
     _, _, ckpt = trained
     code = main(["export", str(ckpt), str(tmp_path / "b.xml"), "--format", "openvino", "--precision", "bf16",
-                 "--max-mean-change", "0", "--max-joint-change", "0", "--calibration", "2"])
-    if cpu_has_bf16():  # bf16 moves the joints: a 0 mm budget must refuse
-        assert code == 2
-        assert "not written" in capsys.readouterr().err
-        assert not (tmp_path / "b.xml").exists()
+                 "--max-mean-increase", "0", "--max-p95-increase", "0", "--frames", "4"])
+    if cpu_has_bf16():  # bf16 moves the joints; a 0 mm rule refuses unless the error happens to fall
+        assert code in (0, 2)
+        if code == 2:
+            assert "not written" in capsys.readouterr().err and not (tmp_path / "b.xml").exists()
 
 
 @pytest.mark.slow
@@ -178,7 +220,7 @@ def test_auto_backend_probe_says_what_it_picked(trained, tmp_path, capsys):
     assert f"picked {p.backend}" in printed and "torch" in printed
     f = synth_frame(preset("nyu"), 0, "test", 4)
     a, b = Predictor(ckpt).predict(f.depth, center=f.center), p.predict(f.depth, center=f.center)
-    # whichever runtime won, it kept the default budget (0.3 mm mean, 2 mm per joint) on rendered frames
+    # whichever runtime won, it is a float one: rounding-sized changes only
     assert np.abs(b.joints_xyz - a.joints_xyz).max() < 2.0
     # an exported file has its precision fixed: "auto" runs it on the runtime it needs, without a probe
     assert main(["export", str(ckpt), str(tmp_path / "m.onnx"), "--format", "onnx"]) == 0
@@ -215,10 +257,11 @@ def test_accuracy_report_rows(trained, tmp_path, capsys):
                  "--test-frames", "4", "--calibration", "4", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["rows"]
     assert [r["backend"] for r in rows] == ["onnxruntime", "openvino"]
-    for row in rows:  # float32 runtimes: rounding only, far inside the 0.3 mm / 2 mm budget
-        assert row["mean_mm"] < 0.01 and row["max_joint_mm"] < 0.05 and row["within_budget"] is True
-        assert row["max_joint_px"] >= row["mean_px"] >= 0
-    assert "budget" in capsys.readouterr().out
+    for row in rows:  # float32 runtimes: rounding only, far inside the rule
+        assert row["mean_mm"] < 0.01 and row["max_joint_mm"] < 0.05 and row["rule"] == "ok"
+        assert abs(row["mean_error_delta_mm"]) < 0.01 and abs(row["p95_error_delta_mm"]) < 0.05
+        assert row["max_joint_px"] >= row["p95_px"] >= 0 and row["ms_batch1"] > 0
+    assert "d p95 err" in capsys.readouterr().out
 
 
 @pytest.mark.slow

@@ -38,6 +38,8 @@ def test_json_rows_have_required_keys(tmp_path, capsys):
                                                           for n in (1, 2)}
     assert all(r["max_abs_diff_px"] < 1e-3 for r in fp32)
     assert all(r["max_abs_diff_px"] == 0.0 for r in rows if r["backend"] == "torch")
+    # eager against itself: no error growth, within the accuracy rule
+    assert all(r["p95_error_delta_mm"] == 0.0 and r["rule"] == "ok" for r in rows if r["backend"] == "torch")
     printed = capsys.readouterr().out
     assert "matmul" in printed and "torchscript" in printed
     if not torch.cuda.is_available():

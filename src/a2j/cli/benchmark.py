@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from a2j.inference.registry import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS
+from a2j.cli import common
+from a2j.inference.registry import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS, RULE_FRAMES
 
 HELP = "speed benchmarks: the data pipeline (data) and the model (model)"
 
@@ -78,10 +79,11 @@ def _add_model(sub) -> None:
 
 def _add_accuracy(sub) -> None:
     a = sub.add_parser(
-        "accuracy", help="joint change of every low-precision backend on trained models (mm and crop px)",
+        "accuracy", help="every low-precision backend of trained models, judged by the accuracy rule",
         description="Trains small A2J models on synthetic hands (or takes --checkpoint) and reports, per backend "
-                    "and precision, the mean joint change and the largest single-joint change against eager "
-                    "float32 (mm and crop px) on rendered test frames, and whether each keeps the budget.")
+                    "and precision, on rendered labelled test frames against eager float32: the growth of the "
+                    "mean and 95th-percentile error against the labels (the accuracy rule), the joint change, "
+                    "the batch-1 speed, and the rule's verdict.", parents=[common.accuracy_rule()])
     a.add_argument("--checkpoint", action="append", default=[], metavar="FILE",
                    help="a trained checkpoint (repeatable); without one, --train models are trained first")
     a.add_argument("--train", type=_csv(), default=("resnet50:176", "resnet18:64"), metavar="BACKBONE:SIZE,...",
@@ -93,18 +95,16 @@ def _add_accuracy(sub) -> None:
     a.add_argument("--backends", type=_csv(), default=None,
                    help=f"comma-separated from {_CPU}, {_OPENVINO} (default: every low-precision CPU backend "
                         "installed)")
-    a.add_argument("--test-frames", type=int, default=64, help="rendered frames compared (default: %(default)s)")
+    a.add_argument("--test-frames", type=int, default=RULE_FRAMES,
+                   help="rendered, labelled frames the rule is judged on (default: %(default)s)")
     a.add_argument("--calibration", type=int, default=64,
                    help="rendered frames calibrating int8 (default: %(default)s)")
-    a.add_argument("--max-mean-change", type=float, default=0.3, metavar="MM", help="budget (default 0.3 mm)")
-    a.add_argument("--max-joint-change", type=float, default=2.0, metavar="MM", help="budget (default 2 mm)")
     a.add_argument("--threads", type=int, default=1, help="CPU threads (default: 1)")
     a.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
     a.set_defaults(_bench=_run_accuracy)
 
 
 def _run_data(args: argparse.Namespace) -> int:
-    from a2j.cli import common
     from a2j.data.benchmark import format_report, run_benchmark
     from a2j.data.specs import get_spec
     from a2j.fileio import write_json_atomic
@@ -157,13 +157,12 @@ def _demo_trainer(backbone: str, input_size: int, frames: int, epochs: int, thre
 
 def _run_accuracy(args: argparse.Namespace) -> int:
     from a2j.fileio import write_json_atomic
-    from a2j.inference.accuracy import AccuracyBudget
     from a2j.inference.accuracy_report import AccuracySettings, accuracy_report, format_accuracy
 
     settings = AccuracySettings(
         checkpoints=tuple(args.checkpoint), train=args.train, frames=args.frames, epochs=args.epochs,
         workdir=args.workdir, backends=args.backends, test_frames=args.test_frames, calibration=args.calibration,
-        budget=AccuracyBudget(args.max_mean_change, args.max_joint_change), threads=args.threads)
+        rule=common.rule_of(args), threads=args.threads)
     rows = accuracy_report(settings, train=_demo_trainer)
     print(format_accuracy(rows))
     if args.json_out:

@@ -72,7 +72,7 @@ def backend() -> argparse.ArgumentParser:
                    help="native: the file's runtime (openvino for an IR .xml, onnxruntime for .onnx, torchscript "
                         "for an exported .pt, else torch); auto: for a PyTorch checkpoint, a short timed probe "
                         "of torch, ONNX Runtime and OpenVINO (fp32, and bf16 where native) that keeps the "
-                        "fastest within the accuracy budget and says what it picked; any other runtime of "
+                        "fastest within the accuracy rule and says what it picked; any other runtime of "
                         "`a2j benchmark model` runs a PyTorch checkpoint converted to it (default: native)")
     return p
 
@@ -111,6 +111,29 @@ def priors(*, exclusive: bool = True) -> argparse.ArgumentParser:
     group.add_argument("--boxes", metavar="FILE",
                        help="body box file (.mat FRbndbox_test/bndbox, .txt 'x0 y0 x1 y1' lines, .npy)")
     return p
+
+
+def accuracy_rule() -> argparse.ArgumentParser:
+    """The accuracy rule of low-precision files (``a2j.inference.accuracy.AccuracyRule``)."""
+    p = _parent()
+    g = p.add_argument_group("accuracy rule (a low-precision file against the float32 model it came from)")
+    g.add_argument("--max-mean-increase", type=non_negative_float, default=0.3, metavar="MM",
+                   help="labelled frames: largest growth of the mean 3D error against the labels (default 0.3 mm)")
+    g.add_argument("--max-p95-increase", type=non_negative_float, default=1.0, metavar="MM",
+                   help="labelled frames: largest growth of the 95th-percentile per-joint error (default 1 mm)")
+    g.add_argument("--max-mean-change", type=non_negative_float, default=3.0, metavar="MM",
+                   help="unlabelled frames or 2D models: largest mean joint change against float32 (mm; crop px "
+                        "in 2D; default 3)")
+    g.add_argument("--max-p95-change", type=non_negative_float, default=10.0, metavar="MM",
+                   help="unlabelled frames or 2D models: largest 95th-percentile joint change (default 10)")
+    return p
+
+
+def rule_of(args: argparse.Namespace):
+    """The ``AccuracyRule`` of the :func:`accuracy_rule` options."""
+    from a2j.inference.accuracy import AccuracyRule
+
+    return AccuracyRule(args.max_mean_increase, args.max_p95_increase, args.max_mean_change, args.max_p95_change)
 
 
 def progress() -> argparse.ArgumentParser:

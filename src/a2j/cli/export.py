@@ -2,6 +2,7 @@
 
     a2j export nyu.safetensors --format onnx --out nyu.onnx
     a2j export nyu.safetensors --format openvino --precision int8 --out nyu-int8.xml
+    a2j export nyu.safetensors --format onnx --precision int8 --data-root /data/nyu --out nyu-int8.onnx
 
 The exported graph maps crops (B, 1, S, S) with a dynamic batch B to ``joints`` (B, K, 3) and
 ``anchor_weights`` (B, A, K); the checkpoint metadata rides along, so ``a2j predict nyu.onnx ...``
@@ -15,11 +16,16 @@ import sys
 from pathlib import Path
 
 from a2j.cli import common
+from a2j.inference.registry import INT8_SCHEMES as SCHEMES
+from a2j.inference.registry import RULE_FRAMES as MIN_FRAMES
 
 HELP = "export a checkpoint to ONNX, TorchScript or OpenVINO (dynamic batch, decoding included) and check it"
 
 
-PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint (e.g. nyu)"),)
+PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint (e.g. nyu); with "
+                                                      "--data-root, the layout to read (default: the checkpoint's)"),
+           lambda: common.data_root(required=False), common.reader, common.priors, common.threads,
+           common.accuracy_rule)
 
 #: Largest |joints(exported) - joints(PyTorch)| accepted (crop pixels / depth units): float32
 #: reordering gives ~1e-4; anything near a pixel means the exported graph computes something else.
@@ -40,19 +46,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ONNX / TorchScript: largest accepted |joints(export) - joints(PyTorch)|; above it the "
                              "file is removed and the exit status is 1 (default: %(default)g). OpenVINO files are "
                              "checked against --max-mean-change / --max-joint-change instead")
-    ov = parser.add_argument_group("OpenVINO (--format openvino; needs a2j[openvino])")
-    ov.add_argument("--precision", choices=("f32", "bf16", "int8"), default="f32",
-                    help="f32; bf16 (AMX / AVX-512 BF16 CPUs); int8 (NNCF post-training quantisation, falling "
-                         "back to a mixed-precision file through NNCF accuracy control when over budget)")
-    ov.add_argument("--accuracy-control", action="store_true",
-                    help="int8: go straight to NNCF accuracy control (keeps layers that move joints in float)")
-    ov.add_argument("--max-mean-change", type=float, default=0.3, metavar="MM",
-                    help="budget of every OpenVINO precision: mean joint change vs PyTorch float32 on the calibration "
-                         "frames; over it nothing is written, exit 2 (default 0.3 mm)")
-    ov.add_argument("--max-joint-change", type=float, default=2.0, metavar="MM",
-                    help="budget: largest single-joint change (default 2 mm)")
-    ov.add_argument("--calibration", type=common.positive_int, default=64, metavar="N",
-                    help="rendered frames of the model's dataset calibrating int8 and checking the budget (default 64)")
+    low = parser.add_argument_group(
+        "low precision (checked: written only within the accuracy rule; OpenVINO needs a2j[openvino])")
+    low.add_argument("--precision", choices=("f32", "bf16", "int8"), default="f32",
+                     help="f32; bf16 (OpenVINO, AMX / AVX-512 BF16 CPUs); int8 (OpenVINO through NNCF, or ONNX "
+                          "Runtime QDQ with --format onnx), by the --int8 scheme")
+    low.add_argument("--int8", choices=SCHEMES, default="mixed",
+                     help="mixed: every convolution int8 if that keeps the rule, else the layer groups that move "
+                          "the joints most kept in float, the fewest that keep it (default); every-conv; "
+                          "accuracy-control: NNCF's own (OpenVINO)")
+    low.add_argument("--frames", type=common.positive_int, default=MIN_FRAMES, metavar="N",
+                     help="held-out frames the rule is judged on: the --data-root --split frames (evenly spaced), "
+                          "else frames rendered like the model's dataset (default %(default)s)")
+    low.add_argument("--calibration", type=common.positive_int, default=64, metavar="N",
+                     help="frames calibrating int8: from --calibration-split of --data-root, else rendered "
+                          "(default 64)")
+    low.add_argument("--calibration-split", default="train", metavar="SPLIT",
+                     help="--data-root split whose crops calibrate int8 (default: train)")
 
 
 # Opsets each ONNX exporter writes A2J at (the dynamo exporter's first is 18; the TorchScript-based
@@ -66,6 +76,14 @@ def _check_options(args: argparse.Namespace) -> None:
     common.check_out_file(args.out, suffixes=suffixes)
     if args.format == "torchscript" and Path(args.out).suffix.lower() in (".onnx", ".xml", ".bin", ".safetensors"):
         raise ValueError(f"--out {args.out}: a {Path(args.out).suffix} name for a TorchScript file; use .pt")
+    if args.precision != "f32" and args.format not in ("openvino", "onnx"):
+        raise ValueError(f"--precision {args.precision}: only for --format openvino or onnx")
+    if args.precision == "bf16" and args.format != "openvino":
+        raise ValueError("--precision bf16: only for --format openvino (ONNX Runtime's CPU kernels have no bf16)")
+    if args.int8 == "accuracy-control" and args.format != "openvino":
+        raise ValueError("--int8 accuracy-control: only for --format openvino (it is NNCF's)")
+    if args.data_root is not None:
+        common.check_input_dir(args.data_root)
     if args.opset is not None or args.legacy_onnx:
         if args.format != "onnx":
             flag = "--opset" if args.opset is not None else "--legacy-onnx"
@@ -81,25 +99,33 @@ def _check_options(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    if args.threads:
+        torch.set_num_threads(args.threads)
     from a2j.checkpoint import load_checkpoint
     from a2j.inference.export import check_export, export_onnx, export_torchscript
 
     _check_options(args)
     torch.manual_seed(0)
     model, meta = load_checkpoint(args.checkpoint, dataset=args.dataset)
-    if args.format == "onnx":
-        out = export_onnx(model, meta, args.out, opset=args.opset, dynamo=not args.legacy_onnx)
-    elif args.format == "torchscript":
-        out = export_torchscript(model, meta, args.out)
-    else:
-        from a2j.inference.accuracy import AccuracyBudget
-        from a2j.inference.openvino import export_checked
+    if args.precision != "f32" or args.format == "openvino":
+        from a2j.inference.lowprec import export_checked
 
-        out = export_checked(model, meta, args.out, precision=args.precision, accuracy_control=args.accuracy_control,
-                             budget=AccuracyBudget(args.max_mean_change, args.max_joint_change),
-                             calibration=args.calibration)[0]
+        if args.format == "openvino":
+            from a2j.checkpoint.exported import openvino_module
+
+            openvino_module()  # a missing extra is said before any frame is rendered
+
+        frames, calibration = _frames(args, meta)
+        out = export_checked(model, meta, args.out, fmt=args.format, precision=args.precision, scheme=args.int8,
+                             rule=common.rule_of(args), frames=frames, calibration=calibration,
+                             threads=args.threads)[0]
+    elif args.format == "onnx":
+        out = export_onnx(model, meta, args.out, opset=args.opset, dynamo=not args.legacy_onnx)
+    else:
+        out = export_torchscript(model, meta, args.out)
     print(f"wrote {out} ({args.format}, input crop (B, 1, {meta['input_size']}, {meta['input_size']}), dynamic B)")
-    if not args.no_check and args.format != "openvino":  # the OpenVINO export checks itself (printed above)
+    checked = args.format == "openvino" or args.precision != "f32"  # judged by the rule (printed above)
+    if not args.no_check and not checked:
         runtime = "ONNX Runtime" if args.format == "onnx" else "reloaded TorchScript"
         diff = check_export(out, model, args.format, int(meta["input_size"]), batches=(1, 3))
         print(f"max |joints({runtime}) - joints(PyTorch)| = {diff:.3g} (crop px / depth units, batches 1 and 3)")
@@ -109,3 +135,34 @@ def run(args: argparse.Namespace) -> int:
                   f"--tolerance {args.tolerance:g}; file removed", file=sys.stderr)
             return 1
     return 0
+
+
+def _frames(args: argparse.Namespace, meta: dict):
+    """(rule frames, calibration frames): from --data-root when given, else rendered like the model's data."""
+    from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+    from a2j.inference.evalset import reader_eval_set, synthetic_eval_set
+
+    spec = spec_from_metadata(meta, source=args.checkpoint)
+    mode = preprocessing_of(meta)
+    if args.data_root is None:
+        try:
+            return (synthetic_eval_set(spec, args.frames, seed=2, mode=mode),
+                    synthetic_eval_set(spec, args.calibration, seed=1, mode=mode))
+        except ValueError as err:  # a dataset a2j.data.synth cannot render
+            raise ValueError(f"{args.checkpoint}: cannot render frames to judge the {args.precision} file on ({err});"
+                             " pass --data-root with the model's data") from None
+    from a2j.data.readers import open_dataset
+
+    name = args.dataset or meta.get("dataset")
+    test = open_dataset(name, args.data_root, split=args.split,
+                        **common.parse_options(args.option, args.centers, args.boxes))
+    if len(test) == 0:
+        raise ValueError(f"{args.data_root}: the {args.split!r} split of {name} has no frames")
+    frames = reader_eval_set(test, meta, args.frames, source=f"{args.data_root} {args.split}")
+    if len(frames.crops) < MIN_FRAMES:
+        print(f"a2j export: note: only {len(frames.crops)} frames to judge on (the rule's p95 wants {MIN_FRAMES})")
+    train = open_dataset(name, args.data_root, split=args.calibration_split, **common.parse_options(args.option))
+    if len(train) == 0:
+        raise ValueError(f"{args.data_root}: the --calibration-split {args.calibration_split!r} of {name} has no "
+                         "frames")
+    return frames, reader_eval_set(train, meta, args.calibration, source=f"{args.data_root} {args.calibration_split}")

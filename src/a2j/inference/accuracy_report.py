@@ -1,12 +1,13 @@
-"""``a2j benchmark accuracy``: how far every low-precision backend moves the joints of trained models.
+"""``a2j benchmark accuracy``: every low-precision backend of trained models, judged by the accuracy rule.
 
 Models are trained by the caller's ``train`` function (``a2j benchmark accuracy`` hands over the
 demo's pipeline: ``a2j synth`` frames, ``a2j train``, a fixed number of epochs) unless checkpoints
-are given. Each
-backend runs on rendered test frames of the model's dataset (seed 2) and is compared with eager
-float32 on the same crops (:func:`a2j.inference.accuracy.joint_change`); int8 calibrates on other
-rendered frames (seed 1). A row keeps the budget when its mean and largest single-joint change
-are within it.
+are given. Each backend runs on rendered, labelled test frames of the model's dataset (seed 2; 400
+by default, as the rule wants) and is compared with eager float32 on the same crops
+(:func:`a2j.inference.accuracy.joint_change`): the growth of the mean and p95 error against the
+labels, which the rule (:class:`a2j.inference.accuracy.AccuracyRule`) judges, and the joint change
+itself. int8 calibrates on other rendered frames (seed 1). A mixed-recipe backend whose export
+refuses the model gets a row saying so.
 """
 
 from __future__ import annotations
@@ -21,14 +22,16 @@ import torch
 
 from a2j.checkpoint import load_checkpoint
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-from a2j.inference.accuracy import AccuracyBudget, joint_change
+from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, joint_change
 from a2j.inference.backends import available_cpu_backends, build_runner
+from a2j.inference.benchmark import time_call
 from a2j.inference.evalset import mean_error_mm, synthetic_eval_set
+from a2j.inference.registry import RULE_FRAMES
 
 __all__ = ["AccuracySettings", "accuracy_report", "format_accuracy", "LOW_PRECISION_BACKENDS"]
 
-LOW_PRECISION_BACKENDS = ("onnxruntime", "onnxruntime-int8", "openvino", "openvino-bf16", "openvino-int8",
-                          "openvino-int8-ac")
+LOW_PRECISION_BACKENDS = ("onnxruntime", "onnxruntime-int8", "onnxruntime-int8-all", "openvino", "openvino-bf16",
+                          "openvino-int8", "openvino-int8-all", "openvino-int8-ac")
 
 
 @dataclass(frozen=True)
@@ -39,9 +42,9 @@ class AccuracySettings:
     epochs: int = 3
     workdir: str = "a2j-accuracy"
     backends: tuple[str, ...] | None = None    # None: every low-precision CPU backend installed
-    test_frames: int = 64
+    test_frames: int = RULE_FRAMES
     calibration: int = 64
-    budget: AccuracyBudget = field(default_factory=AccuracyBudget)
+    rule: AccuracyRule = field(default_factory=AccuracyRule)
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -79,7 +82,7 @@ def _backends(settings: AccuracySettings) -> list[str]:
 
 def accuracy_report(settings: AccuracySettings, log: Callable[[str], None] = print, *,
                     train: Trainer | None = None) -> list[dict]:
-    """One row per (checkpoint, backend): joint change against eager float32, and the budget verdict.
+    """One row per (checkpoint, backend): its figures against eager float32, and the rule's verdict.
     Without ``settings.checkpoints``, ``train`` makes one per ``settings.train`` entry."""
     torch.set_num_threads(settings.threads)
     checkpoints = [Path(c) for c in settings.checkpoints] or _train(settings, train, log)
@@ -96,19 +99,32 @@ def accuracy_report(settings: AccuracySettings, log: Callable[[str], None] = pri
             eager = build_runner("torch", model, meta, workdir=Path(tmp), threads=settings.threads)
             reference = _batched(eager, test.crops)
             eager_error = mean_error_mm(test, reference, spec)
+            eager_ms = _batch1_ms(eager, test.crops)
             log(f"{ckpt}: {meta['architecture']} at {meta['input_size']}, eager float32 error on "
                 f"{len(test.crops)} rendered test frames: {_fmt(eager_error)} mm")
             for backend in backends:
-                runner = build_runner(backend, model, meta, workdir=Path(tmp), threads=settings.threads,
-                                      calibration=calib, spec=spec)
-                change = joint_change(_batched(runner, test.crops), reference, test, spec)
-                rows.append({"checkpoint": str(ckpt), "backbone": meta["architecture"],
-                             "input_size": int(meta["input_size"]), "backend": backend,
-                             "eager_error_mm": None if eager_error is None else round(eager_error, 3),
-                             **change.to_dict(), "within_budget": change.within(settings.budget),
-                             "budget_mm": [settings.budget.mean_mm, settings.budget.joint_mm]})
+                row = {"checkpoint": str(ckpt), "backbone": meta["architecture"],
+                       "input_size": int(meta["input_size"]), "backend": backend,
+                       "eager_error_mm": None if eager_error is None else round(eager_error, 3)}
+                try:
+                    runner = build_runner(backend, model, meta, workdir=Path(tmp), threads=settings.threads,
+                                          calibration=calib, spec=spec, log=lambda _: None)
+                except AccuracyRuleError as err:  # the mixed recipe found no int8 file within the rule
+                    rows.append({**row, "rule": f"refused: {str(err).split(': ', 2)[-1]}"})
+                else:
+                    change = joint_change(_batched(runner, test.crops), reference, test, spec)
+                    refusal = settings.rule.refusal(change)
+                    ms = _batch1_ms(runner, test.crops)
+                    rows.append({**row, **change.to_dict(), "ms_batch1": round(ms, 3),
+                                 "x_eager": round(eager_ms / ms, 2), "rule": "ok" if refusal is None else refusal})
                 log(format_accuracy([rows[-1]], header=len(rows) == 1))
     return rows
+
+
+def _batch1_ms(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray) -> float:
+    """Median ms of one batch-1 call (forward pass + decoding)."""
+    one = np.ascontiguousarray(crops[:1])
+    return 1000.0 * time_call(lambda: run(one), warmup=3, iters=30)
 
 
 def _batched(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int = 8) -> np.ndarray:
@@ -119,21 +135,21 @@ def _fmt(value: float | None, spec: str = "{:.2f}") -> str:
     return "-" if value is None else spec.format(value)
 
 
-_COLUMNS = (("backbone", "backbone", "{}", 18), ("input_size", "S", "{}", 4), ("backend", "backend", "{}", 17),
-            ("eager_error_mm", "fp32 err mm", "{:.2f}", 11), ("mean_mm", "mean d mm", "{:.3f}", 9),
-            ("max_joint_mm", "max d mm", "{:.3f}", 8), ("mean_px", "mean d px", "{:.3f}", 9),
-            ("max_joint_px", "max d px", "{:.3f}", 8), ("mean_error_delta_mm", "d err mm", "{:+.3f}", 9),
-            ("within_budget", "budget", "{}", 6))
+_COLUMNS = (("backbone", "backbone", "{}", 18), ("input_size", "S", "{}", 4), ("backend", "backend", "{}", 20),
+            ("eager_error_mm", "fp32 err mm", "{:.2f}", 11), ("mean_error_delta_mm", "d mean err", "{:+.3f}", 10),
+            ("p95_error_delta_mm", "d p95 err", "{:+.3f}", 9), ("mean_mm", "mean d mm", "{:.3f}", 9),
+            ("p95_mm", "p95 d mm", "{:.3f}", 8), ("max_joint_mm", "max d mm", "{:.1f}", 8),
+            ("ms_batch1", "ms B=1", "{:.2f}", 7), ("x_eager", "x eager", "{:.2f}", 7), ("rule", "rule", "{}", 0))
 
 
 def format_accuracy(rows: Sequence[dict], header: bool = True) -> str:
     """Fixed-width table of accuracy rows."""
-    lines = [" ".join(f"{t:>{w}}" for _, t, _, w in _COLUMNS)] if header else []
+    lines = [" ".join(f"{t:>{w}}" if w else f" {t}" for _, t, _, w in _COLUMNS)] if header else []
     for row in rows:
         cells = []
         for key, _, fmt, w in _COLUMNS:
             value = row.get(key)
-            text = ("ok" if value else "OVER") if key == "within_budget" else _fmt(value, fmt)
-            cells.append(f"{text:>{w}}")
+            text = _fmt(value, fmt)
+            cells.append(f"{text:>{w}}" if w else f" {text}")
         lines.append(" ".join(cells))
     return "\n".join(lines)

@@ -1,13 +1,14 @@
-"""``--backend auto``: the fastest runtime for a checkpoint on this CPU within its accuracy budget.
+"""``--backend auto``: the fastest runtime for a checkpoint on this CPU within the accuracy rule.
 
 A short probe, run every time (nothing is cached): each candidate — torch eager float32, ONNX
 Runtime float32, OpenVINO float32 and, where the CPU computes it natively, OpenVINO bfloat16 — is
 built for the checkpoint, run on ``frames`` rendered frames of its dataset, compared with eager
 float32 (:func:`a2j.inference.accuracy.joint_change`) and timed at batch 1 (median of a few runs,
-the candidates taking turns). The fastest candidate whose change keeps the budget wins; the
-choice and the reasons are printed. int8 is not probed (calibration takes tens of seconds):
-export an int8 IR with ``a2j export --format openvino --precision int8``, which checks the same
-budget, and run that file.
+the candidates taking turns). The fastest candidate that keeps the accuracy rule
+(:class:`a2j.inference.accuracy.AccuracyRule`, the one ``a2j export`` applies, on the same
+labelled rendered frames) wins; the choice and the reasons (the figure that refused a candidate)
+are printed. int8 is not probed (the mixed recipe takes a minute or more): export an int8 file
+with ``a2j export --precision int8``, which applies the same rule, and run that file.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 import torch
 
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-from a2j.inference.accuracy import AccuracyBudget, joint_change
+from a2j.inference.accuracy import AccuracyRule, joint_change
 from a2j.inference.backends import build_runner
 from a2j.inference.evalset import synthetic_eval_set
 from a2j.inference.openvino import cpu_has_bf16
@@ -45,16 +46,18 @@ def _candidates(model: torch.nn.Module, metadata: dict, threads: int | None, wor
     return out
 
 
-def fastest_runner(model: torch.nn.Module, metadata: dict, *, budget: AccuracyBudget | None = None,
-                   threads: int | None = None, frames: int = 16, iters: int = 7,
+def fastest_runner(model: torch.nn.Module, metadata: dict, *, rule: AccuracyRule | None = None,
+                   threads: int | None = None, frames: int = 100, iters: int = 7,
                    log: Callable[[str], None] = print) -> tuple[Run, str]:
-    """``(run, name)``: ``run(crops) -> (joints, anchor_weights)`` of the fastest backend within ``budget``."""
-    budget = budget or AccuracyBudget()
+    """``(run, name)``: ``run(crops) -> (joints, anchor_weights)`` of the fastest backend within ``rule``,
+    judged on ``frames`` rendered frames of the model's dataset (100, not the export's 400: the probe
+    runs before every ``--backend auto`` session, and float runtimes move joints by micrometres)."""
+    rule = rule or AccuracyRule()
     spec = spec_from_metadata(metadata)
     data = synthetic_eval_set(spec, frames, seed=1, mode=preprocessing_of(metadata))
     with tempfile.TemporaryDirectory(prefix="a2j-fastest-") as tmp:
         runs = _candidates(model.eval(), metadata, threads, Path(tmp))
-    reference = runs["torch"](data.crops)[0]
+    reference = np.concatenate([runs["torch"](data.crops[i : i + 16])[0] for i in range(0, len(data.crops), 16)])
     one = np.ascontiguousarray(data.crops[:1])
     times: dict[str, list[float]] = {name: [] for name in runs}
     for run in runs.values():
@@ -67,13 +70,13 @@ def fastest_runner(model: torch.nn.Module, metadata: dict, *, budget: AccuracyBu
     report, allowed = [], {}
     for name, run in runs.items():
         ms = float(np.median(times[name]))
-        change = joint_change(run(data.crops)[0], reference, data, spec)
-        ok = change.within(budget)
-        report.append(f"{name} {ms:.1f} ms/frame, {change.describe()}{'' if ok else ' — over budget'}")
-        if ok:
+        joints = np.concatenate([run(data.crops[i : i + 16])[0] for i in range(0, len(data.crops), 16)])
+        refusal = rule.refusal(joint_change(joints, reference, data, spec))
+        report.append(f"{name} {ms:.1f} ms/frame" + ("" if refusal is None else f" (refused: {refusal})"))
+        if refusal is None:
             allowed[name] = ms
     best = min(allowed, key=allowed.get)
-    log(f"--backend auto: probed on {frames} rendered {spec.name} frames at batch 1 (budget {budget.mean_mm:g} mm "
-        f"mean, {budget.joint_mm:g} mm largest joint): " + "; ".join(report))
-    log(f"--backend auto: picked {best} ({allowed[best]:.1f} ms/frame, the fastest within the budget)")
+    log(f"--backend auto: probed at batch 1, judged on {frames} rendered {spec.name} frames (rule: "
+        f"{rule.describe(data.joints_xyz is not None)}): " + "; ".join(report))
+    log(f"--backend auto: picked {best} ({allowed[best]:.1f} ms/frame, the fastest within the rule)")
     return runs[best], best

@@ -26,13 +26,13 @@ import torch
 from torch import nn
 
 from a2j.checkpoint.exported import read_exported
-from a2j.checkpoint.kinds import ModelFile
+from a2j.checkpoint.kinds import ModelFile, open_model_file
 from a2j.data.specs import DATASETS, DatasetSpec
-from a2j.inference.evalset import EvalSet, synthetic_crops
+from a2j.inference.evalset import EvalSet, synthetic_crops, synthetic_eval_set
 from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
 from a2j.inference.openvino import OpenVINORunner, cpu_has_bf16, nncf_module, quantize_int8
 from a2j.inference.quantize import quantize_onnx
-from a2j.inference.registry import CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, backend_info
+from a2j.inference.registry import CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, RULE_FRAMES, backend_info
 
 __all__ = ["Runner", "build_runner", "file_runner", "available_cpu_backends"]
 
@@ -180,7 +180,7 @@ def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None,
     if backend in ("openvino", "openvino-bf16"):
         return OpenVINORunner(ir, precision="bf16" if backend == "openvino-bf16" else "f32", threads=threads)
     frames = calibration()  # rendered only for the int8 backends
-    if backend == "openvino-int8":
+    if backend == "openvino-int8-all":
         return OpenVINORunner(quantize_int8(ir, _crops_of(frames)), threads=threads)
     if not isinstance(frames, EvalSet) or spec is None:
         raise ValueError("openvino-int8-ac needs labelled calibration frames (an EvalSet) and the dataset spec")
@@ -190,15 +190,37 @@ def _openvino(backend: str, model: nn.Module, fp32: Path, threads: int | None,
                           threads=threads)
 
 
+def _checked_int8(backend: str, model: nn.Module, metadata: dict, workdir: Path, threads: int | None,
+                  calibration: EvalSet | np.ndarray | int, spec: DatasetSpec | None,
+                  log: Callable[[str], None]) -> Callable[[np.ndarray], Outputs]:
+    """The file ``a2j export --precision int8`` writes (the mixed recipe, judged by the default rule on
+    rendered frames), run as written; AccuracyRuleError when the recipe cannot keep the rule.
+    ``calibration``: rendered frames (an EvalSet), or how many to render."""
+    from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+    from a2j.inference.lowprec import export_checked
+
+    spec = spec or spec_from_metadata(metadata)
+    if not isinstance(calibration, EvalSet):
+        count = calibration if isinstance(calibration, int) else len(calibration)
+        calibration = synthetic_eval_set(spec, count, seed=1, mode=preprocessing_of(metadata))
+    fmt, suffix = ("openvino", ".xml") if backend.startswith("openvino") else ("onnx", ".onnx")
+    frames = synthetic_eval_set(spec, RULE_FRAMES, seed=2, mode=preprocessing_of(metadata))
+    out = export_checked(model, metadata, workdir / f"mixed-int8{suffix}", fmt=fmt, frames=frames,
+                         calibration=calibration, threads=threads, log=log)[0]
+    return file_runner(open_model_file(out), threads=threads)[0].outputs
+
+
 def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Path | None = None,
                  threads: int | None = None, calibration: np.ndarray | EvalSet | int = 32,
-                 spec: DatasetSpec | None = None, device: torch.device | str = "cpu") -> Runner:
+                 spec: DatasetSpec | None = None, device: torch.device | str = "cpu",
+                 log: Callable[[str], None] = print) -> Runner:
     """Build backend ``backend`` (a name of :mod:`a2j.inference.registry`) for ``model``.
 
     ONNX files go to ``workdir`` (exported once per model; needed by the ONNX Runtime and OpenVINO
     backends). ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, labelled rendered
     frames (an ``EvalSet``: needed by ``openvino-int8-ac`` with ``spec``), or a number of rendered
-    crops. ``device``: where "torch" runs (CPU or a CUDA device).
+    crops. ``device``: where "torch" runs (CPU or a CUDA device). The mixed-recipe int8 backends
+    (``openvino-int8``, ``onnxruntime-int8``) run the checked export's file, reporting through ``log``.
     """
     info = backend_info(backend)
     size = int(metadata["input_size"])
@@ -222,6 +244,8 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
         fp32 = workdir / "model.onnx"
         if not fp32.exists():
             export_onnx(model, metadata, fp32)
+        if backend in ("openvino-int8", "onnxruntime-int8"):
+            return Runner(backend, _checked_int8(backend, model, metadata, workdir, threads, calibration, spec, log))
         if backend in OPENVINO_BACKENDS:
             return Runner(backend, _openvino(backend, model, fp32, threads, calibration_set, spec))
         if backend == "onnxruntime":

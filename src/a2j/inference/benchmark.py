@@ -29,15 +29,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from a2j.camera import uvd_to_xyz
 from a2j.checkpoint.metadata import preprocessing_of
-from a2j.data.crop import compute_crop, crop_depth, crop_to_image
+from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.specs import DATASETS, DatasetSpec
 from a2j.data.synth import synth_frame
 from a2j.data.synth.scene import preset_for_spec
 from a2j.fileio import write_json_atomic
+from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, joint_change
 from a2j.inference.backends import available_cpu_backends, build_runner
-from a2j.inference.evalset import EvalSet, mean_error_mm, synthetic_eval_set
+from a2j.inference.evalset import EvalSet, synthetic_eval_set
 from a2j.inference.frames import read_depth
 from a2j.inference.registry import BACKENDS, CUDA_BACKENDS
 from a2j.models import build_a2j
@@ -228,8 +228,12 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
             runners, setup_s = {}, {}
             for backend in ["torch"] + [b for b in backends if b != "torch"]:  # torch eager: always, the reference
                 t0 = time.perf_counter()
-                runners[backend] = build_runner(backend, model, meta, workdir=workdir, threads=settings.threads,
-                                                calibration=calibration, spec=spec)
+                try:
+                    runners[backend] = build_runner(backend, model, meta, workdir=workdir, threads=settings.threads,
+                                                    calibration=calibration, spec=spec, log=lambda _: None)
+                except AccuracyRuleError as err:  # the mixed int8 recipe found no file within the rule
+                    log(f"{backbone} {size}: {backend}: no row: {err}")
+                    continue
                 setup_s[backend] = time.perf_counter() - t0
             for batch in batches:
                 joints = {name: _batched(run, crops, batch) for name, run in runners.items()}
@@ -278,19 +282,16 @@ def _row(spec: DatasetSpec, meta: dict, backend: str, batch: int, prep: float, f
         "eager_fp64_diff_px": float(np.abs(ref.astype(np.float64) - exact)[..., :2].max()),
         "setup_s": round(setup_s, 2),
     }
-    error, eager_error = mean_error_mm(evalset, joints, spec), mean_error_mm(evalset, ref, spec)
-    if error is not None:
-        row["mean_error_mm"] = round(error, 4)
-        row["mean_error_delta_mm"] = round(error - eager_error, 4)
-        # mean 3D distance between this backend's joints and eager's: bounds |delta| from above
-        row["mean_diff_mm"] = round(mean_error_mm(_as_truth(evalset, ref, spec), joints, spec), 4)
+    change = joint_change(joints, ref, evalset, spec)
+    if change.mean_error_mm is not None:
+        row["mean_error_mm"] = round(change.mean_error_mm, 4)
+        row["mean_error_delta_mm"] = round(change.mean_error_delta_mm, 4)
+        row["p95_error_delta_mm"] = round(change.p95_error_delta_mm, 4)
+    if change.mean_mm is not None:  # mean 3D distance between this backend's joints and eager's
+        row["mean_diff_mm"] = round(change.mean_mm, 4)
+    refusal = AccuracyRule().refusal(change)
+    row["rule"] = "ok" if refusal is None else refusal
     return row
-
-
-def _as_truth(evalset: EvalSet, joints: np.ndarray, spec: DatasetSpec) -> EvalSet:
-    """``evalset`` with ``joints`` (crop coordinates) as the ground truth."""
-    xyz = uvd_to_xyz(crop_to_image(joints.astype(np.float64), evalset.rows, spec.input_size), evalset.intrinsics)
-    return dataclasses.replace(evalset, joints_xyz=xyz)
 
 
 _COLUMNS = (("backbone", "backbone", "{}"), ("input_size", "S", "{}"), ("batch", "B", "{}"),
@@ -300,20 +301,23 @@ _COLUMNS = (("backbone", "backbone", "{}"), ("input_size", "S", "{}"), ("batch",
             ("gflop_per_frame", "GFLOP/frame", "{:.2f}"), ("achieved_gflops", "GFLOP/s", "{:.1f}"),
             ("ceiling_gflops", "matmul GFLOP/s", "{:.1f}"), ("max_abs_diff_px", "max|d| px", "{:.2e}"),
             ("max_abs_diff_fp64_px", "vs fp64 px", "{:.2e}"),
-            ("mean_error_mm", "err mm", "{:.2f}"), ("mean_error_delta_mm", "d err mm", "{:+.4f}"))
-_WIDTHS = (18, 4, 3, 17, 12, 10, 7, 9, 7, 11, 8, 14, 9, 10, 8, 9)
+            ("mean_error_mm", "err mm", "{:.2f}"), ("mean_error_delta_mm", "d err mm", "{:+.4f}"),
+            ("p95_error_delta_mm", "d p95 mm", "{:+.3f}"), ("rule", "rule", "{}"))
+_WIDTHS = (18, 4, 3, 20, 12, 10, 7, 9, 7, 11, 8, 14, 9, 10, 8, 9, 8, 0)
 
 
 def format_table(rows: Sequence[dict], header: bool = True) -> str:
     """Fixed-width text table of benchmark rows."""
     lines = []
     if header:
-        lines.append(" ".join(f"{title:>{w}}" for (_, title, _), w in zip(_COLUMNS, _WIDTHS, strict=True)))
+        lines.append(" ".join(f"{title:>{w}}" if w else f" {title}"
+                              for (_, title, _), w in zip(_COLUMNS, _WIDTHS, strict=True)))
     for row in rows:
         cells = []
         for (key, _, fmt), w in zip(_COLUMNS, _WIDTHS, strict=True):
             value = row.get(key)
-            cells.append(f"{'-' if value is None else fmt.format(value):>{w}}")
+            text = "-" if value is None else fmt.format(value)
+            cells.append(f"{text:>{w}}" if w else f" {text}")
         lines.append(" ".join(cells))
     return "\n".join(lines)
 

@@ -5,12 +5,15 @@ the ones a model trained on the synthetic layouts saw.
 
 - :func:`synthetic_eval_set`: a labelled test set (crops, crop boxes, ground-truth camera
   coordinates) for comparing backends, and :func:`mean_error_mm` of a backend's joints on it;
+- :func:`reader_eval_set`: the same from a dataset split a reader opened (a user's labelled frames);
 - :func:`synthetic_crops`: just the normalised crops at any size (int8 calibration, tests)."""
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -20,9 +23,7 @@ from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.data.synth.frames import render_frame
 from a2j.data.synth.scene import preset_for_spec
 
-__all__ = ["EvalSet", "synthetic_eval_set", "synthetic_crops", "mean_error_mm"]
-
-# millimetres per depth unit (uint8 depth has no metric scale)
+__all__ = ["EvalSet", "synthetic_eval_set", "reader_eval_set", "synthetic_crops", "mean_error_mm"]
 
 
 @dataclass
@@ -34,6 +35,7 @@ class EvalSet:
     rows: np.ndarray
     joints_xyz: np.ndarray | None
     intrinsics: Intrinsics | None
+    source: str = "rendered"   # where the frames came from, as the rule's report names them
 
 
 def synthetic_eval_set(spec: DatasetSpec, n: int, *, seed: int, mode: str = "a2j") -> EvalSet:
@@ -53,7 +55,32 @@ def synthetic_eval_set(spec: DatasetSpec, n: int, *, seed: int, mode: str = "a2j
         xyz.append(f.joints_xyz)
     has_3d = not spec.is_2d and spec.intrinsics is not None
     return EvalSet(np.stack(crops)[:, None].astype(np.float32), np.stack(rows),
-                   np.stack(xyz) if has_3d else None, spec.intrinsics)
+                   np.stack(xyz) if has_3d else None, spec.intrinsics,
+                   source=f"{n} frames rendered like {spec.name} (a2j.data.synth, seed {seed})")
+
+
+def reader_eval_set(reader: Sequence[Any], metadata: dict, n: int, *, source: str) -> EvalSet:
+    """Up to ``n`` frames of an opened split (evenly spaced over it), cropped as the checkpoint
+    ``metadata`` crops them around the reader's priors; labels (if the split has them) as ground truth.
+    ``source`` names the split in the report (e.g. ``"/data/nyu test"``)."""
+    from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+    from a2j.data.dataset import A2JDataset
+    from a2j.data.views import FrameView
+
+    spec = spec_from_metadata(metadata, data=reader.spec, source=source)
+    pick = np.unique(np.linspace(0, len(reader) - 1, min(int(n), len(reader))).round().astype(int))
+    items = A2JDataset(FrameView(reader, pick, spec), train=False, mode=preprocessing_of(metadata), prior="sample")
+    crops, rows, uvd = [], [], []
+    for i in range(len(items)):
+        item = items[i]
+        crops.append(item["image"].numpy())
+        rows.append(item["crop"].numpy().astype(np.float64))
+        sample = reader[int(pick[i])]
+        uvd.append(None if sample.joints_uvd is None else np.asarray(sample.joints_uvd, np.float64))
+    labelled = all(u is not None for u in uvd) and not spec.is_2d and spec.intrinsics is not None
+    xyz = uvd_to_xyz(np.stack(uvd)[..., :3], spec.intrinsics) if labelled else None
+    return EvalSet(np.stack(crops).astype(np.float32), np.stack(rows), xyz, spec.intrinsics,
+                   source=f"{len(pick)} frames of {source}" + ("" if labelled else " (unlabelled)"))
 
 
 def synthetic_crops(n: int, size: int, *, seed: int = 0, dataset: str = "icvl") -> np.ndarray:
@@ -71,4 +98,4 @@ def mean_error_mm(evalset: EvalSet, joints_crop: np.ndarray, spec: DatasetSpec) 
         return None
     uvd = crop_to_image(joints_crop.astype(np.float64), evalset.rows, spec.input_size)
     xyz = uvd_to_xyz(uvd, evalset.intrinsics)
-    return float(np.linalg.norm(xyz - evalset.joints_xyz, axis=-1).mean() * MM_PER_UNIT[spec.depth_unit])
+    return float(np.nanmean(np.linalg.norm(xyz - evalset.joints_xyz, axis=-1)) * MM_PER_UNIT[spec.depth_unit])

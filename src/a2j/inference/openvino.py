@@ -1,7 +1,7 @@
 """OpenVINO backend (optional extra ``a2j[openvino]``): IR files from a2j's ONNX graph, compiled
 CPU sessions in float32 or bfloat16, and int8 through NNCF post-training quantisation.
 
-- :func:`export_checked` converts a2j's ONNX graph (decoding included, dynamic batch) with
+- :mod:`a2j.inference.lowprec` converts a2j's ONNX graph (decoding included, dynamic batch) with
   ``openvino.convert_model``, checks it, and :func:`save_ir` saves ``.xml`` + ``.bin`` with float32
   weights. The a2j metadata (the same dict the ONNX file carries) is stored in the IR's ``rt_info``
   (:mod:`a2j.checkpoint.exported`, which reads it back), so :class:`a2j.Predictor` runs the ``.xml``
@@ -10,7 +10,8 @@ CPU sessions in float32 or bfloat16, and int8 through NNCF post-training quantis
 - :func:`openvino_session` compiles for the CPU with one stream and a latency hint. The inference
   precision is always set explicitly: OpenVINO's own default on a CPU with AMX / AVX-512 BF16 is
   bfloat16, which would change results silently.
-- :func:`quantize_int8` runs ``nncf.quantize`` on calibration crops; with ``accuracy_control`` it runs
+- :func:`quantize_int8` runs ``nncf.quantize`` on calibration crops, leaving named layers in float
+  (the mixed recipe of :mod:`a2j.inference.mixed`); with ``accuracy_control`` it runs
   ``nncf.quantize_with_accuracy_control`` whose validation function is minus the mean 3D distance
   (mm) between the quantised and the float32 joints, so NNCF returns layers to float until that
   mean change is within the budget (a mixed-precision model). The decoding (softmax over anchors,
@@ -22,22 +23,19 @@ from __future__ import annotations
 import json
 import logging
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from a2j.checkpoint.exported import OPENVINO_METADATA_PATH, OPENVINO_PRECISION_PATH, openvino_module, read_openvino
-from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import atomic_write
-from a2j.inference.accuracy import AccuracyBudget, AccuracyBudgetError, camera_mm, joint_change
-from a2j.inference.evalset import EvalSet, synthetic_eval_set
-from a2j.inference.export import DeployedA2J, export_onnx
+from a2j.inference.accuracy import camera_mm
+from a2j.inference.evalset import EvalSet
 
-__all__ = ["export_checked", "save_ir", "openvino_session", "OpenVINORunner", "quantize_int8", "cpu_has_bf16",
+__all__ = ["save_ir", "openvino_session", "OpenVINORunner", "quantize_int8", "cpu_has_bf16",
            "nncf_module", "PRECISIONS"]
 
 PRECISIONS = ("f32", "bf16")
@@ -117,10 +115,12 @@ class OpenVINORunner:
         return self(crops)[0]
 
 
-def _decoding_scope(model: Any):
+def _ignored_scope(model: Any, float_nodes: Collection[str] = ()):
     """NNCF ignored scope: the decoding (softmax over anchors, weighted sums, anchor offsets), found
-    as every node that is not a convolution and feeds no convolution. Residual additions of the
-    trunk feed later convolutions and stay quantisable; the heads' output convolutions too."""
+    as every node that is not a convolution and feeds no convolution, plus the nodes converted from
+    the ONNX nodes ``float_nodes`` (an OpenVINO node keeps its ONNX name, ``/suffix`` added when one
+    ONNX node became several). Residual additions of the trunk feed later convolutions and stay
+    quantisable unless named; the heads' output convolutions too."""
     nncf = nncf_module()
 
     ops = list(model.get_ordered_ops())  # topological order
@@ -129,22 +129,26 @@ def _decoding_scope(model: Any):
         consumers = [t.get_node() for out in node.outputs() for t in out.get_target_inputs()]
         feeds_conv[node.get_friendly_name()] = any(
             c.get_type_name() == "Convolution" or feeds_conv.get(c.get_friendly_name(), False) for c in consumers)
+    wanted = set(float_nodes)
     names = [n.get_friendly_name() for n in ops
-             if n.get_type_name() != "Convolution" and not feeds_conv[n.get_friendly_name()]
-             and n.get_type_name() not in ("Parameter", "Result", "Constant")]
+             if n.get_type_name() not in ("Parameter", "Result", "Constant")
+             and ((n.get_type_name() != "Convolution" and not feeds_conv[n.get_friendly_name()])
+                  or n.get_friendly_name().split("/")[0] in wanted)]
     return nncf.IgnoredScope(names=names, validate=False)
 
 
-def quantize_int8(model: Any, calibration: np.ndarray | EvalSet, *, accuracy_control: bool = False,
-                  reference: np.ndarray | None = None, spec: DatasetSpec | None = None, max_drop_mm: float = 0.3,
-                  max_iterations: int = 30, log: Callable[[str], None] = print) -> Any:
+def quantize_int8(model: Any, calibration: np.ndarray | EvalSet, *, float_nodes: Collection[str] = (),
+                  accuracy_control: bool = False, reference: np.ndarray | None = None,
+                  spec: DatasetSpec | None = None, max_drop_mm: float = 0.3, max_iterations: int = 30,
+                  log: Callable[[str], None] = print) -> Any:
     """An int8 copy of ``model`` (``openvino.Model``, float32) calibrated on ``calibration``: crops
-    (N, 1, S, S), or labelled frames (an ``EvalSet``).
+    (N, 1, S, S), or labelled frames (an ``EvalSet``). ``float_nodes``: ONNX node names whose
+    OpenVINO nodes stay in float (the mixed recipe's float groups).
 
-    ``accuracy_control`` validates on the calibration frames, an ``EvalSet`` of ``spec``'s model, against
-    their float32 joints ``reference`` (N, K, C): layers go back to float until the mean 3D distance (mm;
-    crop coordinates for 2D models) to ``reference`` is within ``max_drop_mm`` or ``max_iterations``
-    groups were tried.
+    ``accuracy_control`` (NNCF's own mixed precision) validates on the calibration frames, an
+    ``EvalSet`` of ``spec``'s model, against their float32 joints ``reference`` (N, K, C): layers go
+    back to float until the mean 3D distance (mm; crop coordinates for 2D models) to ``reference``
+    is within ``max_drop_mm`` or ``max_iterations`` groups were tried.
     """
     nncf = nncf_module()
     from nncf.quantization.advanced_parameters import AdvancedAccuracyRestorerParameters
@@ -154,9 +158,9 @@ def quantize_int8(model: Any, calibration: np.ndarray | EvalSet, *, accuracy_con
     preset = nncf.QuantizationPreset.MIXED  # asymmetric activations: depth crops are not centred on 0
     first = lambda item: item[0]  # noqa: E731 - NNCF feeds the crop, the index stays for validation
     calib = nncf.Dataset([(calibration[i : i + 1].astype(np.float32), i) for i in range(len(calibration))], first)
+    scope = _ignored_scope(model, float_nodes)
     if not accuracy_control:
-        return nncf.quantize(model, calib, preset=preset, subset_size=len(calibration),
-                             ignored_scope=_decoding_scope(model))
+        return nncf.quantize(model, calib, preset=preset, subset_size=len(calibration), ignored_scope=scope)
     val = calibration
     if frames is None or spec is None:
         raise ValueError("accuracy control needs labelled calibration frames (an EvalSet) and the model's spec")
@@ -182,66 +186,6 @@ def quantize_int8(model: Any, calibration: np.ndarray | EvalSet, *, accuracy_con
     log(f"NNCF accuracy control: budget {max_drop_mm:g} mm mean joint change on {len(val)} validation crops")
     return nncf.quantize_with_accuracy_control(
         model, calib, val_items, validate, max_drop=max_drop_mm, drop_type=nncf.DropType.ABSOLUTE,
-        preset=preset, subset_size=len(calibration), ignored_scope=_decoding_scope(model),
+        preset=preset, subset_size=len(calibration), ignored_scope=scope,
         advanced_accuracy_restorer_parameters=AdvancedAccuracyRestorerParameters(max_num_iterations=max_iterations),
     )
-
-
-def export_checked(model: Any, metadata: dict, out: str | Path, *, precision: str = "f32",
-                   accuracy_control: bool = False, budget: Any = None, calibration: int = 64,
-                   threads: int | None = None, max_iterations: int = 30,
-                   log: Callable[[str], None] = print) -> tuple[Path, Any]:
-    """Export the torch A2J ``model`` as an OpenVINO IR ``out`` in ``precision`` ("f32", "bf16", "int8"),
-    checked on ``calibration`` rendered frames of the model's dataset against eager float32.
-
-    bf16 and int8 files must keep ``budget`` (:class:`a2j.inference.accuracy.AccuracyBudget`, default
-    0.3 mm mean, 2 mm largest joint change). int8 first quantises every convolution; over budget it
-    falls back to NNCF accuracy control (a mixed-precision file, said in the log), or goes there
-    directly with ``accuracy_control``; still over budget, it refuses (``AccuracyBudgetError``) and
-    writes nothing. Returns the file and the measured :class:`JointChange`.
-    """
-    ov = openvino_module()
-    if precision not in (*PRECISIONS, "int8"):
-        raise ValueError(f"OpenVINO export precision {precision!r}: use f32, bf16 or int8")
-    budget = budget or AccuracyBudget()
-    out = Path(out)
-    if out.suffix.lower() != ".xml":
-        raise ValueError(f"{out}: an OpenVINO IR file name ends in .xml (the weights go beside it as .bin)")
-    spec = spec_from_metadata(metadata)
-    frames = synthetic_eval_set(spec, max(1, int(calibration)), seed=1, mode=preprocessing_of(metadata))
-    with torch.no_grad():
-        reference = DeployedA2J(model).eval()(torch.from_numpy(frames.crops))[0].float().numpy()
-    with tempfile.TemporaryDirectory() as tmp:
-        onnx_path = export_onnx(model, metadata, Path(tmp) / "model.onnx")
-        fp32 = ov.convert_model(str(onnx_path))
-
-    def check(candidate: Any, run_precision: str, what: str):
-        joints = OpenVINORunner(candidate, precision=run_precision, threads=threads).joints(frames.crops)
-        change = joint_change(joints, reference, frames, spec)
-        log(f"{what} on {len(frames.crops)} calibration frames vs eager float32: {change.describe()}")
-        return change
-
-    if precision in PRECISIONS:
-        change = check(fp32, precision, f"OpenVINO {precision}")
-        if not change.within(budget):  # f32 too: a float IR off by that much is a broken conversion
-            what = "bfloat16" if precision == "bf16" else "the float32 IR"
-            raise AccuracyBudgetError(f"{out}: not written: {what} exceeds the accuracy budget ({budget.mean_mm:g} "
-                                      f"mm mean, {budget.joint_mm:g} mm largest joint): {change.describe()}")
-        return save_ir(fp32, out, metadata, precision), change
-    change = None
-    if not accuracy_control:
-        int8 = quantize_int8(fp32, frames.crops)
-        change = check(int8, "f32", "int8 (every convolution)")
-        if not change.within(budget):
-            log("int8 exceeds the accuracy budget: falling back to NNCF accuracy control, which keeps the "
-                "layers that move the joints most in float (a mixed-precision file)")
-    if change is None or not change.within(budget):
-        int8 = quantize_int8(fp32, frames, accuracy_control=True, reference=reference, spec=spec,
-                             max_drop_mm=budget.mean_mm, max_iterations=max_iterations, log=log)
-        change = check(int8, "f32", "mixed int8/float (NNCF accuracy control)")
-        if not change.within(budget):
-            raise AccuracyBudgetError(
-                f"{out}: not written: int8 exceeds the accuracy budget ({budget.mean_mm:g} mm mean, "
-                f"{budget.joint_mm:g} mm largest joint) even with accuracy control: {change.describe()}; "
-                "export f32 or bf16 instead, or raise the budget")
-    return save_ir(int8, out, metadata, "f32"), change

@@ -157,7 +157,7 @@ class Predictor:
     "torch"), an exported ``.onnx`` ("onnxruntime"), TorchScript ``.pt`` ("torchscript") or OpenVINO
     ``.xml`` ("openvino"); the default "native" picks the backend from the file (:func:`backend_for`);
     "auto" probes the runtimes for a PyTorch checkpoint and keeps the fastest within the accuracy
-    budget; any other name of :mod:`a2j.inference.registry` runs a PyTorch checkpoint converted to it.
+    rule; any other name of :mod:`a2j.inference.registry` runs a PyTorch checkpoint converted to it.
     ``dataset`` is needed only for the authors' files. ``threshold``: informative-anchor weight.
     ``data``: the spec of the frames to come (e.g. a reader's, at test time): joints and camera
     from it, crop and normalisation from the checkpoint; default: all from the checkpoint.

@@ -9,7 +9,7 @@ anchor weights would move every joint.
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +30,9 @@ class _Reader:
 
 
 def quantize_onnx(fp32_path: str | Path, out: str | Path, calibration: np.ndarray, *,
-                  per_channel: bool = True) -> Path:
-    """Write a static-QDQ int8 copy of an exported A2J ``.onnx`` calibrated on ``calibration`` (N, 1, S, S)."""
+                  per_channel: bool = True, float_nodes: Collection[str] = ()) -> Path:
+    """Write a static-QDQ int8 copy of an exported A2J ``.onnx`` calibrated on ``calibration`` (N, 1, S, S);
+    the nodes named in ``float_nodes`` stay in float (the mixed recipe of :mod:`a2j.inference.mixed`)."""
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
@@ -42,11 +43,12 @@ def quantize_onnx(fp32_path: str | Path, out: str | Path, calibration: np.ndarra
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
         prepared = Path(tmp) / "prepared.onnx"
         # Shape inference + graph cleanup first, as ONNX Runtime's quantisation guide recommends.
-        quant_pre_process(str(fp32_path), str(prepared), skip_symbolic_shape=True)
+        # (without ONNX Runtime's graph rewrite, which renames nodes: ``float_nodes`` name the export's)
+        quant_pre_process(str(fp32_path), str(prepared), skip_symbolic_shape=True, skip_optimization=True)
         quantize_static(
             str(prepared), str(out), Reader(calibration.astype(np.float32), "crop"),
             quant_format=QuantFormat.QDQ, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-            per_channel=per_channel, op_types_to_quantize=["Conv"],
+            per_channel=per_channel, op_types_to_quantize=["Conv"], nodes_to_exclude=sorted(float_nodes),
             extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
         )
     _copy_metadata(Path(fp32_path), out)
