@@ -144,6 +144,7 @@ def _conv_weight_is_quantised(proto) -> dict[str, bool]:
             for n in proto.graph.node if n.op_type == "Conv"}
 
 
+@pytest.mark.slow
 def test_onnx_mixed_file_keeps_its_float_groups_and_runs(tiny, tmp_path):
     import onnx
 

@@ -39,7 +39,7 @@ from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, joint_change
 from a2j.inference.backends import available_cpu_backends, build_runner
 from a2j.inference.evalset import EvalSet, synthetic_eval_set
 from a2j.inference.frames import read_depth
-from a2j.inference.registry import BACKENDS, CUDA_BACKENDS
+from a2j.inference.registry import BACKENDS, CUDA_BACKENDS, RULE_FRAMES
 from a2j.models import build_a2j
 
 __all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops", "time_call",
@@ -212,6 +212,9 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
     gpu_ceiling = matmul_gflops(device="cuda") if any(b in CUDA_BACKENDS for b in backends) else None
     log(f"threads={settings.threads}  float32 matmul 2048^3 ceiling: {ceiling:.1f} GFLOP/s (CPU)"
         + (f", {gpu_ceiling:.1f} GFLOP/s (CUDA)" if gpu_ceiling else ""))
+    if settings.eval_crops < RULE_FRAMES:
+        log(f"note: the rule column is judged on --eval-crops {settings.eval_crops} frames; the rule's p95 wants "
+            f"{RULE_FRAMES} (a2j export and a2j benchmark accuracy judge on {RULE_FRAMES})")
     rows: list[dict] = []
     for backbone, size in grid:
         model, meta, spec = _load_model(settings, backbone, size)

@@ -191,8 +191,9 @@ def export_checked(model: torch.nn.Module, metadata: dict, out: str | Path, *, f
             raise AccuracyRuleError(f"{out}: not written: {what} breaks the accuracy rule ({rule.describe(labelled)})"
                                     f": {refusal}")
         if precision == "int8":
-            report.setdefault("float_groups", [])
-            report["speed_ms_batch1"] = _speeds(runtime, chosen, frames.crops[:1], scheme, log)
+            every_conv = scheme == "every-conv" or (scheme == "mixed" and not report["float_groups"])
+            report.setdefault("float_groups", None if scheme == "accuracy-control" else [])  # NNCF's own choice
+            report["speed_ms_batch1"] = _speeds(runtime, chosen, frames.crops[:1], every_conv, log)
         meta = {**metadata, "quantization": {
             "format": fmt, "precision": precision, "scheme": scheme if precision == "int8" else None,
             "float_precision": saved_precision, "rule": dataclasses.asdict(rule), "frames": frames.source,
@@ -210,9 +211,9 @@ def _groups(onnx_path: Path, *, with_adds: bool) -> dict[str, tuple[str, ...]]:
     return groups
 
 
-def _speeds(runtime: Any, chosen: Candidate, crop: np.ndarray, scheme: str, log: Callable[[str], None]) -> dict:
-    """Batch-1 ms of float32, every-conv int8 and the chosen file, side by side on this CPU."""
-    every = chosen if scheme == "every-conv" else runtime.quantize(frozenset())
+def _speeds(runtime: Any, chosen: Candidate, crop: np.ndarray, every_conv: bool, log: Callable[[str], None]) -> dict:
+    """Batch-1 ms of float32, every-conv int8 and the chosen file (which ``every_conv`` may be), side by side."""
+    every = chosen if every_conv else runtime.quantize(frozenset())
     ms = {"float32": _batch1_ms(runtime.floating("f32").run, crop), "every_conv_int8": _batch1_ms(every.run, crop),
           "this_file": _batch1_ms(chosen.run, crop)}
     log(f"speed at batch 1: float32 {ms['float32']:.2f} ms, every-conv int8 {ms['every_conv_int8']:.2f} ms, this "
