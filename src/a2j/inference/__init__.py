@@ -2,7 +2,8 @@
 
 Modules: ``predictor`` (``Predictor``, ``Prediction``), ``frames`` (depth file readers),
 ``draw`` (overlays), ``outputs`` (result files), ``export`` (ONNX / TorchScript),
-``quantize`` (int8 ONNX), ``backends`` and ``benchmark`` (``a2j benchmark model``),
+``quantize`` (int8 ONNX), ``accuracy`` (the accuracy rule), ``mixed`` (the mixed int8 recipe),
+``lowprec`` (checked bf16 / int8 export), ``backends`` and ``benchmark`` (``a2j benchmark model``),
 ``evalset`` (synthetic inputs rendered by ``a2j.data.synth``), ``live`` (``a2j live``).
 Submodules are imported on use, so ``import a2j.inference`` stays light.
 """
