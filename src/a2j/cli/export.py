@@ -44,8 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-check", action="store_true", help="skip the comparison with PyTorch")
     parser.add_argument("--tolerance", type=common.non_negative_float, default=TOLERANCE,
                         help="ONNX / TorchScript: largest accepted |joints(export) - joints(PyTorch)|; above it the "
-                             "file is removed and the exit status is 1 (default: %(default)g). OpenVINO files are "
-                             "checked against --max-mean-change / --max-joint-change instead")
+                             "file is removed and the exit status is 1 (default: %(default)g). OpenVINO and int8 "
+                             "files are judged by the accuracy rule instead")
     low = parser.add_argument_group(
         "low precision (checked: written only within the accuracy rule; OpenVINO needs a2j[openvino])")
     low.add_argument("--precision", choices=("f32", "bf16", "int8"), default="f32",
