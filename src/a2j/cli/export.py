@@ -108,12 +108,17 @@ def run(args: argparse.Namespace) -> int:
     torch.manual_seed(0)
     model, meta = load_checkpoint(args.checkpoint, dataset=args.dataset)
     if args.precision != "f32" or args.format == "openvino":
+        # a missing extra is said before any frame is rendered
+        import onnx  # noqa: F401 - every checked export goes through a2j's ONNX graph
+
         from a2j.inference.lowprec import export_checked
 
         if args.format == "openvino":
             from a2j.checkpoint.exported import openvino_module
 
-            openvino_module()  # a missing extra is said before any frame is rendered
+            openvino_module()
+        else:
+            import onnxruntime  # noqa: F401 - judges and quantises the ONNX file
 
         frames, calibration = _frames(args, meta)
         out = export_checked(model, meta, args.out, fmt=args.format, precision=args.precision, scheme=args.int8,
