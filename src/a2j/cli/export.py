@@ -16,8 +16,7 @@ import sys
 from pathlib import Path
 
 from a2j.cli import common
-from a2j.inference.registry import INT8_SCHEMES as SCHEMES
-from a2j.inference.registry import RULE_FRAMES as MIN_FRAMES
+from a2j.inference.registry import INT8_SCHEMES, RULE_FRAMES
 
 HELP = "export a checkpoint to ONNX, TorchScript or OpenVINO (dynamic batch, decoding included) and check it"
 
@@ -51,11 +50,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     low.add_argument("--precision", choices=("f32", "bf16", "int8"), default="f32",
                      help="f32; bf16 (OpenVINO, AMX / AVX-512 BF16 CPUs); int8 (OpenVINO through NNCF, or ONNX "
                           "Runtime QDQ with --format onnx), by the --int8 scheme")
-    low.add_argument("--int8", choices=SCHEMES, default="mixed",
+    low.add_argument("--int8", choices=INT8_SCHEMES, default="mixed",
                      help="mixed: every convolution int8 if that keeps the rule, else the layer groups that move "
                           "the joints most kept in float, the fewest that keep it (default); every-conv; "
                           "accuracy-control: NNCF's own (OpenVINO)")
-    low.add_argument("--frames", type=common.positive_int, default=MIN_FRAMES, metavar="N",
+    low.add_argument("--frames", type=common.positive_int, default=RULE_FRAMES, metavar="N",
                      help="held-out frames the rule is judged on: the --data-root --split frames (evenly spaced), "
                           "else frames rendered like the model's dataset (default %(default)s)")
     low.add_argument("--calibration", type=common.positive_int, default=64, metavar="N",
@@ -164,8 +163,8 @@ def _frames(args: argparse.Namespace, meta: dict):
     if len(test) == 0:
         raise ValueError(f"{args.data_root}: the {args.split!r} split of {name} has no frames")
     frames = reader_eval_set(test, meta, args.frames, source=f"{args.data_root} {args.split}")
-    if len(frames.crops) < MIN_FRAMES:
-        print(f"a2j export: note: only {len(frames.crops)} frames to judge on (the rule's p95 wants {MIN_FRAMES})")
+    if len(frames.crops) < RULE_FRAMES:
+        print(f"a2j export: note: only {len(frames.crops)} frames to judge on (the rule's p95 wants {RULE_FRAMES})")
     train = open_dataset(name, args.data_root, split=args.calibration_split, **common.parse_options(args.option))
     if len(train) == 0:
         raise ValueError(f"{args.data_root}: the --calibration-split {args.calibration_split!r} of {name} has no "

@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -34,10 +33,12 @@ from a2j.checkpoint.exported import ONNX_METADATA_KEY
 from a2j.checkpoint.metadata import spec_from_metadata
 from a2j.fileio import atomic_write
 from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
+from a2j.inference.benchmark import time_call
 from a2j.inference.evalset import EvalSet
 from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
-from a2j.inference.mixed import RESIDUAL_ADDS, SCHEMES, Candidate, layer_groups, mixed_precision
+from a2j.inference.mixed import RESIDUAL_ADDS, Candidate, batched, layer_groups, mixed_precision
 from a2j.inference.quantize import quantize_onnx
+from a2j.inference.registry import INT8_SCHEMES
 
 __all__ = ["export_checked", "float_joints", "FORMATS"]
 
@@ -54,13 +55,7 @@ def float_joints(model: torch.nn.Module, crops: np.ndarray, batch: int = 16) -> 
 
 
 def _batch1_ms(run: Callable[[np.ndarray], Any], crop: np.ndarray, iters: int = 20) -> float:
-    run(crop)
-    times = []
-    for _ in range(iters):
-        t0 = time.perf_counter()
-        run(crop)
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
+    return 1000.0 * time_call(lambda: run(crop), warmup=1, iters=iters)
 
 
 class _OpenVINO:
@@ -144,8 +139,8 @@ def export_checked(model: torch.nn.Module, metadata: dict, out: str | Path, *, f
     docstring); returns the file and its :class:`JointChange`. ``AccuracyRuleError``: nothing written."""
     if fmt not in FORMATS or precision not in FORMATS[fmt]:
         raise ValueError(f"--precision {precision}: --format {fmt} takes {', '.join(FORMATS.get(fmt, ())) or 'none'}")
-    if scheme not in SCHEMES or (scheme == "accuracy-control" and fmt != "openvino"):
-        raise ValueError(f"--int8 {scheme}: use {', '.join(SCHEMES if fmt == 'openvino' else SCHEMES[:2])}")
+    if scheme not in INT8_SCHEMES or (scheme == "accuracy-control" and fmt != "openvino"):
+        raise ValueError(f"--int8 {scheme}: use {', '.join(INT8_SCHEMES if fmt == 'openvino' else INT8_SCHEMES[:2])}")
     rule = rule or AccuracyRule()
     out = Path(out)
     spec = spec_from_metadata(metadata)
@@ -163,8 +158,7 @@ def export_checked(model: torch.nn.Module, metadata: dict, out: str | Path, *, f
             + ("" if precision != "int8" else f"; calibrated on {calibration.source}"))
 
         def judged(candidate: Candidate) -> JointChange:
-            runs = np.concatenate([candidate.run(frames.crops[i : i + 16]) for i in range(0, len(frames.crops), 16)])
-            return joint_change(runs, reference, frames, spec)
+            return joint_change(batched(candidate.run, frames.crops), reference, frames, spec)
 
         report: dict[str, Any] = {}
         if precision != "int8":

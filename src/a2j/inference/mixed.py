@@ -30,13 +30,11 @@ import numpy as np
 from a2j.data.specs import DatasetSpec
 from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
 from a2j.inference.evalset import EvalSet
-from a2j.inference.registry import INT8_SCHEMES
 
-__all__ = ["layer_groups", "RESIDUAL_ADDS", "Candidate", "MixedResult", "mixed_precision", "SCHEMES"]
+__all__ = ["layer_groups", "RESIDUAL_ADDS", "Candidate", "MixedResult", "mixed_precision", "batched"]
 
 #: The group of the trunk's residual additions (their own group: NNCF quantises both inputs of each add).
 RESIDUAL_ADDS = "residual adds"
-SCHEMES = INT8_SCHEMES
 _STEM = ("conv1", "bn1", "relu", "maxpool")
 _SCOPES = "pkg.torch.onnx.name_scopes"
 
@@ -115,7 +113,8 @@ class MixedResult:
                 "change": self.change.to_dict(), "every_conv": self.every_conv.to_dict()}
 
 
-def _batched(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int = 16) -> np.ndarray:
+def batched(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int = 16) -> np.ndarray:
+    """``run`` over ``crops`` (N, 1, S, S) in batches of ``batch``; the outputs concatenated."""
     return np.concatenate([run(crops[i : i + batch]) for i in range(0, len(crops), batch)])
 
 
@@ -130,7 +129,7 @@ def mixed_precision(quantize: Callable[[frozenset[str]], Candidate], groups: Seq
     """Run the recipe (module docstring). ``quantize(float_groups)`` returns the int8 model with those
     groups in float; ``*reference``: float32 joints (N, K, C) of the calibration and rule ``frames``."""
     def judge(candidate: Candidate, what: str) -> JointChange:
-        change = joint_change(_batched(candidate.run, frames.crops), reference, frames, spec)
+        change = joint_change(batched(candidate.run, frames.crops), reference, frames, spec)
         verdict = rule.refusal(change)
         log(f"int8 {what}: {change.describe()} — {'within the rule' if verdict is None else verdict}")
         return change
@@ -142,7 +141,7 @@ def mixed_precision(quantize: Callable[[frozenset[str]], Candidate], groups: Seq
     sensitivity: dict[str, float] = {}
     for group in groups:
         alone = quantize(frozenset(groups) - {group})
-        moved = joint_change(_batched(alone.run, calibration.crops), calibration_reference, calibration, spec)
+        moved = joint_change(batched(alone.run, calibration.crops), calibration_reference, calibration, spec)
         sensitivity[group] = _change_figure(moved)
     ranked = sorted(groups, key=lambda g: -sensitivity[g])
     unit = "mm" if every_change.mean_mm is not None else "crop px"
