@@ -85,3 +85,13 @@ def test_frame_count_mismatch(msra_root):
     path.write_text("2\n" + path.read_text().split("\n", 1)[1])
     with pytest.raises(ValueError, match=r"TIP/joint\.txt: line 1 says 2 frames, but 1 joint lines follow"):
         open_dataset("msra", root, "test", test_subject=1)
+
+
+def test_bin_header_with_an_absurd_image_size_is_refused_before_allocating(tmp_path):
+    from a2j.data.readers.msra import read_msra_bin
+
+    # the fuzzer's case: a 1,593,835,522 x 4 image around a 1-pixel box would need 23.8 GiB
+    path = tmp_path / "000000_depth.bin"
+    path.write_bytes(np.array([1593835522, 4, 0, 0, 1, 1], "<i4").tobytes() + np.ones(1, "<f4").tobytes())
+    with pytest.raises(ValueError, match=r"000000_depth\.bin: field 'header' gives a 1593835522x4 image"):
+        read_msra_bin(path)

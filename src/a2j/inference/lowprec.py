@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,6 @@ from a2j.checkpoint.exported import ONNX_METADATA_KEY
 from a2j.checkpoint.metadata import spec_from_metadata
 from a2j.fileio import atomic_write
 from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
-from a2j.inference.benchmark import time_call
 from a2j.inference.evalset import EvalSet
 from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
 from a2j.inference.mixed import RESIDUAL_ADDS, Candidate, batched, layer_groups, mixed_precision
@@ -55,7 +55,14 @@ def float_joints(model: torch.nn.Module, crops: np.ndarray, batch: int = 16) -> 
 
 
 def _batch1_ms(run: Callable[[np.ndarray], Any], crop: np.ndarray, iters: int = 20) -> float:
-    return 1000.0 * time_call(lambda: run(crop), warmup=1, iters=iters)
+    # not a2j.inference.benchmark.time_call: benchmark imports backends, which imports this module
+    run(crop)
+    times = []
+    for _ in range(iters):
+        t0 = time.perf_counter()
+        run(crop)
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times))
 
 
 class _OpenVINO:

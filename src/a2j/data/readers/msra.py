@@ -32,6 +32,10 @@ GESTURES = ("1", "2", "3", "4", "5", "6", "7", "8", "9", "I", "IP", "L", "MP", "
 _HEADER = 6
 
 
+#: Largest frame side a .bin header may give (depth sensors are far below it).
+_MAX_SIDE = 16384
+
+
 def read_msra_bin(path: Path, image_size: tuple[int, int] | None = None) -> np.ndarray:
     """One MSRA ``.bin`` -> the full (H, W) float32 frame in mm, zero outside the stored box."""
     path = Path(path)
@@ -42,6 +46,8 @@ def read_msra_bin(path: Path, image_size: tuple[int, int] | None = None) -> np.n
     if len(raw) < 4 * _HEADER:
         raise ValueError(f"{path}: field 'header' truncated: {len(raw)} bytes, expected at least {4 * _HEADER}")
     W, H, left, top, right, bottom = (int(x) for x in np.frombuffer(raw, dtype="<i4", count=_HEADER))
+    if not (0 < W <= _MAX_SIDE and 0 < H <= _MAX_SIDE):  # a damaged header would allocate gigabytes below
+        raise ValueError(f"{path}: field 'header' gives a {W}x{H} image; a depth frame is 1 to {_MAX_SIDE} px a side")
     if image_size is not None and (W, H) != tuple(image_size):
         raise ValueError(f"{path}: field 'header' gives a {W}x{H} image, expected {image_size[0]}x{image_size[1]}")
     if not (0 <= left < right <= W and 0 <= top < bottom <= H):
