@@ -18,7 +18,8 @@ from a2j.evaluation.predictions import read_uvd_txt
 def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames", "12", "--test-frames", "3", "--epochs", "1",
-                 "--input-size", "64", "--batch-size", "4", "--lr", "5e-4", "--no-progress"]) == 0
+                 "--input-size", "64", "--head-channels", "24", "--batch-size", "4", "--lr", "5e-4",
+                 "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "[a2j demo] 1/5" in printed and "[a2j demo] 5/5" in printed
 
@@ -33,6 +34,7 @@ def test_tiny_demo_writes_everything(tmp_path, capsys) -> None:
 
     model, meta = load_checkpoint(out / "a2j_demo.safetensors")
     assert (meta["architecture"], meta["input_size"], meta["dataset"]) == ("resnet18", 64, "nyu")
+    assert meta["model"]["head_channels"] == 24 and model.offset_head.conv2.weight.shape == (24, 24, 3, 3)
 
     pred = out / "again.txt"
     assert main(["test", "--dataset", "nyu", "--data-root", str(out / "data"), "--checkpoint",
@@ -99,3 +101,40 @@ def test_demo_pretrained_builds_its_trunk_from_the_imagenet_file(tmp_path, offli
         assert config.model.pretrained is pretrained
         model = build_model(config, get_spec("nyu"))
         assert torch.equal(model.backbone.layer4[1].conv2.weight, state["layer4.1.conv2.weight"]) is pretrained
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    ([], {"frames": 3000, "epochs": 11, "input_size": 48, "head_channels": 128, "lr": 1e-3}),
+    (["--long"], {"frames": 3000, "epochs": 20, "input_size": 64, "head_channels": 256, "lr": 1e-3}),
+    (["--long", "--epochs", "30", "--lr", "5e-4"],
+     {"frames": 3000, "epochs": 30, "input_size": 64, "head_channels": 256, "lr": 5e-4}),
+    (["--head-channels", "256", "--input-size", "64", "--frames", "900"],
+     {"frames": 900, "epochs": 11, "input_size": 64, "head_channels": 256}),
+])
+def test_demo_recipe_and_flags_beside_it(argv, expected, tmp_path, monkeypatch) -> None:
+    import a2j.demo.run
+
+    seen = []
+    monkeypatch.setattr(a2j.demo.run, "run_demo", seen.append)
+    assert main(["demo", "--out", str(tmp_path / "d"), *argv]) == 0
+    (settings,) = seen
+    assert {k: getattr(settings, k) for k in expected} == expected
+    assert settings.out == tmp_path / "d"
+
+
+def test_demo_trains_narrow_heads_channels_last_without_mid_epoch_checkpoints(tmp_path) -> None:
+    import torch
+
+    from a2j.data.specs import get_spec
+    from a2j.demo import DemoSettings
+    from a2j.demo.config import demo_config
+    from a2j.training.module import A2JModule
+
+    config = demo_config(DemoSettings(), tmp_path / "data", tmp_path / "run")
+    assert (config.model.head_channels, config.model.input_size) == (128, 48)
+    assert config.trainer.channels_last and config.trainer.checkpoint_every_n_steps == 0
+    model = A2JModule(config, get_spec("nyu")).model
+    # R-18's layer4 gives 512 channels; NYU 14 joints x 16 anchors x 2 offsets
+    assert model.offset_head.conv1.weight.shape == (128, 512, 3, 3)
+    assert model.offset_head.output.weight.shape == (14 * 16 * 2, 128, 3, 3)
+    assert model.offset_head.conv1.weight.is_contiguous(memory_format=torch.channels_last)

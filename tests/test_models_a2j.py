@@ -308,7 +308,8 @@ def test_builders_are_keyword_only_and_return_a2j() -> None:
     model = a2j_resnet18(num_joints=3, input_size=32)
     assert isinstance(model, A2J)
     assert model.config.to_dict() == {"backbone": "resnet18", "num_joints": 3, "depth": True, "input_size": 32,
-                                      "anchor_proposal": True, "shared_regression": False, "pretrained": False}
+                                      "anchor_proposal": True, "shared_regression": False, "head_channels": 256,
+                                      "pretrained": False}
     # The config rebuilds the same network: same tensors, same shapes.
     rebuilt = A2J(model.config)
     assert {k: v.shape for k, v in rebuilt.state_dict().items()} == {k: v.shape for k, v in model.state_dict().items()}
@@ -318,8 +319,30 @@ def test_config_refuses_bad_fields_by_name() -> None:
     from a2j.models import A2JConfig
 
     for field, value in [("input_size", 100000), ("input_size", 100), ("num_joints", -1), ("backbone", "vgg"),
-                         ("depth", "yes")]:
+                         ("depth", "yes"), ("head_channels", 0), ("head_channels", True)]:
         with pytest.raises(ValueError, match=field):
             A2JConfig(**{field: value})
     with pytest.raises(ValueError, match="unknown model field"):
         A2JConfig.from_dict({"backbone": "resnet18", "heads": 3})
+
+
+def test_head_channels_sets_the_width_of_every_head_and_survives_a_checkpoint(tmp_path) -> None:
+    from a2j.checkpoint import load_checkpoint, metadata_for, save_checkpoint
+
+    model = a2j_resnet18(num_joints=14, input_size=32, head_channels=48)
+    # layer3 has 256 channels (proposal head), layer4 512 (offset and depth heads); 16 anchors per cell.
+    for head, c_in, values in [(model.offset_head, 512, 2), (model.depth_head, 512, 1), (model.proposal_head, 256, 1)]:
+        assert head.conv1.weight.shape == (48, c_in, 3, 3)
+        for i in (2, 3, 4):
+            assert getattr(head, f"conv{i}").weight.shape == (48, 48, 3, 3)
+            assert getattr(head, f"bn{i}").weight.shape == (48,)
+        assert head.output.weight.shape == (16 * 14 * values, 48, 3, 3)
+    path = tmp_path / "narrow.safetensors"
+    save_checkpoint(path, model, metadata_for("nyu", "resnet18", input_size=32))
+    loaded, meta = load_checkpoint(path)
+    assert meta["model"]["head_channels"] == 48
+    assert loaded.offset_head.conv2.weight.shape == (48, 48, 3, 3)
+    x = torch.randn(1, 1, 32, 32)
+    model.eval()
+    with torch.no_grad():
+        assert torch.equal(loaded(x).joints, model(x).joints)

@@ -146,12 +146,12 @@ def _run_model(args: argparse.Namespace) -> int:
 
 def _demo_trainer(backbone: str, input_size: int, frames: int, epochs: int, threads: int, folder: Path) -> Path:
     """The models `a2j benchmark accuracy` measures: the demo's pipeline (synthetic hands, a fixed
-    number of epochs) at ``backbone`` and ``input_size``."""
+    number of epochs) at ``backbone`` and ``input_size``, with the paper's 256-channel heads."""
     from a2j.demo import DemoSettings
     from a2j.demo.run import run_demo
 
     run_demo(DemoSettings(out=folder, frames=frames, test_frames=32, input_size=input_size, epochs=epochs,
-                          backbone=backbone, threads=threads, progress=False))
+                          backbone=backbone, head_channels=256, threads=threads, progress=False))
     return folder / "a2j_demo.safetensors"
 
 

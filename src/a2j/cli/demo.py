@@ -11,33 +11,48 @@ HELP = "the tour: synthetic NYU-layout hands, train a small A2J on the CPU for f
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from a2j.demo import DemoSettings
 
-    d = DemoSettings()
+    d, long = DemoSettings(), DemoSettings.long()
+
+    def default(name: str, unit: str = "") -> str:
+        a, b = getattr(d, name), getattr(long, name)
+        return f"default {a}{unit}" + (f"; --long: {b}{unit}" if a != b else "")
+
+    # Defaults are None: a flag left out takes the recipe's value (the ten-minute one, or --long's).
     parser.add_argument("--out", default=str(d.out), help=f"output folder (default: {d.out})")
-    parser.add_argument("--frames", type=int, default=d.frames, help=f"synthetic training frames (default {d.frames})")
-    parser.add_argument("--test-frames", type=int, default=d.test_frames,
-                        help=f"held-out synthetic test frames (default {d.test_frames})")
-    parser.add_argument("--epochs", type=int, default=d.epochs,
+    parser.add_argument("--long", action="store_true",
+                        help="the longer recipe: 3,000 frames, 20 epochs (1,680 steps) at 64x64 with the paper's "
+                             "256-channel heads, about 22 mm in 35-40 minutes on 2 cores; flags beside it override it")
+    parser.add_argument("--frames", type=int, help=f"synthetic training frames ({default('frames')})")
+    parser.add_argument("--test-frames", type=int, help=f"held-out synthetic test frames ({default('test_frames')})")
+    parser.add_argument("--epochs", type=int,
                         help=f"training epochs, always all of them: the figure does not depend on the "
-                             f"machine's speed (default {d.epochs})")
-    parser.add_argument("--input-size", type=int, default=d.input_size,
-                        help=f"crop side in pixels, a multiple of 16 (default {d.input_size}; the paper: 176)")
-    parser.add_argument("--backbone", default=d.backbone, help=f"trunk (default {d.backbone})")
-    parser.add_argument("--pretrained", action="store_true",
+                             f"machine's speed ({default('epochs')})")
+    parser.add_argument("--input-size", type=int,
+                        help=f"crop side in pixels, a multiple of 16 ({default('input_size')}; the paper: 176)")
+    parser.add_argument("--head-channels", type=int,
+                        help=f"width of each head's 3x3 convolutions ({default('head_channels')}; the paper: 256)")
+    parser.add_argument("--backbone", help=f"trunk ({default('backbone')})")
+    parser.add_argument("--pretrained", action="store_true", default=None,
                         help="start the trunk from torchvision's ImageNet weights, as the paper does "
                              "(downloaded once; default: from scratch, nothing to download)")
-    parser.add_argument("--batch-size", type=int, default=d.batch_size)
-    parser.add_argument("--schedule", choices=("cosine", "step"), default=d.schedule,
+    parser.add_argument("--batch-size", type=int, help=f"({default('batch_size')})")
+    parser.add_argument("--schedule", choices=("cosine", "step"),
                         help=f"learning rate: cosine to 0 over the run, or one x0.1 step at 80%% of it "
-                             f"(default {d.schedule})")
-    parser.add_argument("--lr", type=float, default=d.lr,
-                        help=f"Adam's learning rate at the start (default {d.lr:g}); it falls on the schedule")
-    parser.add_argument("--threads", type=int, default=d.threads,
-                        help=f"CPU threads (default {d.threads}; 1 is faster on a machine busy with other "
+                             f"({default('schedule')})")
+    parser.add_argument("--lr", type=float,
+                        help=f"Adam's learning rate at the start ({default('lr')}); it falls on the schedule")
+    parser.add_argument("--threads", type=int,
+                        help=f"CPU threads ({default('threads')}; 1 is faster on a machine busy with other "
                              "work); the same seed and threads give the same figure")
-    parser.add_argument("--precision", default=d.precision,
-                        help="auto (bf16-mixed where the CPU has native bfloat16, else 32-true), 32-true, bf16-mixed")
-    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--precision",
+                        help="auto (bf16-mixed where the CPU has native bfloat16, else 32-true; the default), "
+                             "32-true, bf16-mixed")
+    parser.add_argument("--seed", type=int, help=f"({default('seed')})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (logs only)")
+
+
+_FIELDS = ("frames", "test_frames", "epochs", "input_size", "head_channels", "backbone", "pretrained", "batch_size",
+           "schedule", "lr", "threads", "precision", "seed")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,13 +61,9 @@ def run(args: argparse.Namespace) -> int:
     from a2j.demo import DemoSettings
     from a2j.demo.run import run_demo
 
-    settings = DemoSettings(
-        out=Path(args.out), frames=args.frames, test_frames=args.test_frames, epochs=args.epochs,
-        input_size=args.input_size, batch_size=args.batch_size, schedule=args.schedule, lr=args.lr,
-        threads=args.threads, backbone=args.backbone, pretrained=args.pretrained, precision=args.precision,
-        seed=args.seed,
-        progress=not args.no_progress,
-    )
+    given = {name: getattr(args, name) for name in _FIELDS if getattr(args, name) is not None}
+    recipe = DemoSettings.long if args.long else DemoSettings
+    settings = recipe(out=Path(args.out), progress=not args.no_progress, **given)
     from a2j.training.callbacks import TrainingInterrupted
 
     try:

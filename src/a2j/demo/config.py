@@ -36,12 +36,15 @@ def demo_values(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> d
         "data.root": root, "model.input_size": s.input_size, "data.batch_size": s.batch_size,
         # one loader worker: its seeded draws make the augmentation, hence the figure, reproducible
         "data.num_workers": 1, "data.cache_frames": True, "data.val_fraction": 0.1, "data.val_seed": s.seed,
-        "model.backbone": s.backbone, "model.pretrained": s.pretrained,
+        "model.backbone": s.backbone, "model.pretrained": s.pretrained, "model.head_channels": s.head_channels,
         "optim.lr": s.lr, "optim.epochs": s.epochs, "optim.decay_schedule": s.schedule,
         "optim.decay_every": decay, "optim.decay_factor": 0.1,
         "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.seed": s.seed,
         "trainer.progress_bar": False, "trainer.log_every_n_steps": 10, "trainer.precision": precision,
         "trainer.tensorboard": False,
+        # channels-last convolutions are 5-10 % faster on these small maps (docs/benchmarks.md); no
+        # checkpoint inside an epoch: the demo always trains afresh, so it would never be resumed from
+        "trainer.channels_last": True, "trainer.checkpoint_every_n_steps": 0,
     }
 
 

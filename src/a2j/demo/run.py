@@ -86,7 +86,8 @@ def _run(s: DemoSettings, out: Path) -> dict[str, Any]:
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a fresh run each time; the data are reused
     trunk = f"{s.backbone} (ImageNet-initialised)" if s.pretrained else s.backbone
-    _say(f"2/5 training: A2J {trunk} at {s.input_size}x{s.input_size}, {s.epochs} epochs, batch "
+    _say(f"2/5 training: A2J {trunk} at {s.input_size}x{s.input_size} with {s.head_channels}-channel heads, "
+         f"{s.epochs} epochs, batch "
          f"{s.batch_size}, Adam lr {s.lr:g} ({s.schedule} schedule), in-plane loss factor {config.loss.alpha:.4g}, "
          f"{config.trainer.precision}, {s.threads} CPU threads (logs and checkpoints in {run_dir})")
     t_train = time.perf_counter()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 __all__ = ["DemoSettings"]
 
@@ -11,12 +12,16 @@ __all__ = ["DemoSettings"]
 @dataclass
 class DemoSettings:
     out: Path = Path("a2j-demo")
-    # About 10 minutes on 2 idle AVX2 cores (430 steps of about 1.05 s); the longer recipe
-    # (--frames 3000 --epochs 20: 1,680 steps, about 22 mm) takes 35-40 (docs/benchmarks.md).
-    frames: int = 1500           # synthetic training frames (10 % become the validation split)
+    # About 9 minutes on 2 idle AVX2 cores (render 1.6 min, 935 steps of about 0.45 s); the longer
+    # recipe (``DemoSettings.long()``, ``--long``: 1,680 steps at 64² with the paper's heads, about
+    # 22 mm) takes 35-40 (docs/benchmarks.md).
+    frames: int = 3000           # synthetic training frames (10 % become the validation split)
     test_frames: int = 200       # held-out synthetic test frames
-    input_size: int = 64         # crop side (multiple of 16); the paper uses 176
-    epochs: int = 10             # fixed: the figure must not depend on the machine's speed
+    input_size: int = 48         # crop side (multiple of 16); the paper uses 176
+    # Width of each head's four 3x3 convolutions (the paper: 256). 128 makes the step 1.4x cheaper
+    # at 64² and learns as much per step: more steps fit the same minutes.
+    head_channels: int = 128
+    epochs: int = 11             # fixed: the figure must not depend on the machine's speed
     batch_size: int = 32
     # "cosine": the rate falls smoothly to 0 over the run; "step": one x0.1 decay after decay_at
     schedule: str = "cosine"
@@ -34,3 +39,9 @@ class DemoSettings:
     precision: str = "auto"
     seed: int = 0
     progress: bool = True
+
+    @classmethod
+    def long(cls, **changes: Any) -> DemoSettings:
+        """The longer recipe (``a2j demo --long``): 3,000 frames, 20 epochs (1,680 steps) at 64² with
+        the paper's 256-channel heads; ``changes`` override its fields."""
+        return cls(**{"frames": 3000, "epochs": 20, "input_size": 64, "head_channels": 256, **changes})

@@ -87,9 +87,11 @@ class A2J(nn.Module):
         self.backbone = build_trunk(config.backbone, backbone_weights)
         c3, c4 = self.backbone.out_channels
         # Offsets (and depth) on layer4, proposal on layer3.
-        self.offset_head = A2JHead(c4, num_joints, 3 if config.shared_regression else 2)
-        self.depth_head = A2JHead(c4, num_joints, 1) if config.depth and not config.shared_regression else None
-        self.proposal_head = A2JHead(c3, num_joints, 1) if config.anchor_proposal else None
+        mid = config.head_channels
+        self.offset_head = A2JHead(c4, num_joints, 3 if config.shared_regression else 2, mid_channels=mid)
+        self.depth_head = (A2JHead(c4, num_joints, 1, mid_channels=mid)
+                           if config.depth and not config.shared_regression else None)
+        self.proposal_head = A2JHead(c3, num_joints, 1, mid_channels=mid) if config.anchor_proposal else None
         self.register_buffer("anchors", anchor_grid(config.input_size, config.input_size), persistent=False)
 
     @property

@@ -39,6 +39,9 @@ class A2JConfig:
     # with shared_regression one head predicts offsets and depth together.
     anchor_proposal: bool = True
     shared_regression: bool = False
+    # Channels of the four 3×3 convolutions of each head: the paper's 256. Narrower heads are
+    # a2j's CPU option (128: 1.4x cheaper training step for R-18 at 64², `a2j demo`).
+    head_channels: int = 256
     # Start the trunk from torchvision's ImageNet weights when built fresh (the paper does;
     # Table 8 compares without). Irrelevant when weights are loaded from a checkpoint.
     pretrained: bool = False
@@ -64,6 +67,9 @@ class A2JConfig:
         ):
             raise bad("input_size", f"must be a multiple of 16 in 16..{MAX_INPUT_SIZE} (0: from the dataset), "
                       f"got {size!r}")
+        hc = self.head_channels
+        if isinstance(hc, bool) or not isinstance(hc, int) or not 1 <= hc <= 4096:
+            raise bad("head_channels", f"must be an integer in 1..4096, got {hc!r}")
         for name in ("anchor_proposal", "shared_regression", "pretrained"):
             if not isinstance(getattr(self, name), bool):
                 raise bad(name, f"must be true or false, got {getattr(self, name)!r}")
@@ -101,7 +107,7 @@ class A2JConfig:
             )
         v = dict(values)
         # JSON has no int/float distinction for whole numbers written by other tools ("176.0").
-        for name in ("num_joints", "input_size"):
+        for name in ("num_joints", "input_size", "head_channels"):
             x = v.get(name)
             if isinstance(x, float) and math.isfinite(x) and x.is_integer():
                 v[name] = int(x)

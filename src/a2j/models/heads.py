@@ -1,10 +1,10 @@
 """The one head class used for A2J's three branches (paper §3.1, spec §2).
 
-4 × [3×3 conv 256 (with bias), BatchNorm, ReLU] keeping the spatial size, then a 3×3 output conv
-with ``16 · K · V`` channels (16 anchors per cell, K joints, V values per anchor and joint):
-V = 2 in-plane offsets, V = 1 depth or anchor-proposal logit, V = 3 for the shared
-offset+depth ablation. Layer names (conv1..conv4, bn1..bn4, output) follow the authors' so
-their checkpoints map by a prefix rename.
+4 × [3×3 conv of ``A2JConfig.head_channels`` channels (the paper: 256) with bias, BatchNorm, ReLU]
+keeping the spatial size, then a 3×3 output conv with ``16 · K · V`` channels (16 anchors per
+cell, K joints, V values per anchor and joint): V = 2 in-plane offsets, V = 1 depth or
+anchor-proposal logit, V = 3 for the shared offset+depth ablation. Layer names (conv1..conv4,
+bn1..bn4, output) follow the authors' so their checkpoints map by a prefix rename.
 
 Output channel layout: ``c = (a · K + j) · V + t`` (a in-cell anchor, j joint, t value).
 """
