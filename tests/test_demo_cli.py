@@ -104,12 +104,12 @@ def test_demo_pretrained_builds_its_trunk_from_the_imagenet_file(tmp_path, offli
 
 
 @pytest.mark.parametrize(("argv", "expected"), [
-    ([], {"frames": 3000, "epochs": 11, "input_size": 48, "head_channels": 128, "lr": 1e-3}),
+    ([], {"frames": 3000, "epochs": 13, "input_size": 48, "head_channels": 128, "lr": 1e-3}),
     (["--long"], {"frames": 3000, "epochs": 20, "input_size": 64, "head_channels": 256, "lr": 1e-3}),
     (["--long", "--epochs", "30", "--lr", "5e-4"],
      {"frames": 3000, "epochs": 30, "input_size": 64, "head_channels": 256, "lr": 5e-4}),
     (["--head-channels", "256", "--input-size", "64", "--frames", "900"],
-     {"frames": 900, "epochs": 11, "input_size": 64, "head_channels": 256}),
+     {"frames": 900, "epochs": 13, "input_size": 64, "head_channels": 256}),
 ])
 def test_demo_recipe_and_flags_beside_it(argv, expected, tmp_path, monkeypatch) -> None:
     import a2j.demo.run
@@ -138,3 +138,11 @@ def test_demo_trains_narrow_heads_channels_last_without_mid_epoch_checkpoints(tm
     assert model.offset_head.conv1.weight.shape == (128, 512, 3, 3)
     assert model.offset_head.output.weight.shape == (14 * 16 * 2, 128, 3, 3)
     assert model.offset_head.conv1.weight.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_training_benchmark_refuses_a_head_width_that_is_not_a_number(capsys) -> None:
+    from a2j.training.benchmark import main as benchmark_main
+
+    with pytest.raises(SystemExit) as stop:
+        benchmark_main(["--head-channels", "256,wide"])
+    assert stop.value.code == 2 and "--head-channels" in capsys.readouterr().err

@@ -12,7 +12,7 @@ __all__ = ["DemoSettings"]
 @dataclass
 class DemoSettings:
     out: Path = Path("a2j-demo")
-    # About 9 minutes on 2 idle AVX2 cores (render 1.6 min, 935 steps of about 0.45 s); the longer
+    # About 9 minutes on 2 idle AVX2 cores (render 1.4 min, 1,105 steps of about 0.41 s); the longer
     # recipe (``DemoSettings.long()``, ``--long``: 1,680 steps at 64² with the paper's heads, about
     # 22 mm) takes 35-40 (docs/benchmarks.md).
     frames: int = 3000           # synthetic training frames (10 % become the validation split)
@@ -21,7 +21,7 @@ class DemoSettings:
     # Width of each head's four 3x3 convolutions (the paper: 256). 128 makes the step 1.4x cheaper
     # at 64² and learns as much per step: more steps fit the same minutes.
     head_channels: int = 128
-    epochs: int = 11             # fixed: the figure must not depend on the machine's speed
+    epochs: int = 13             # fixed: the figure must not depend on the machine's speed
     batch_size: int = 32
     # "cosine": the rate falls smoothly to 0 over the run; "step": one x0.1 decay after decay_at
     schedule: str = "cosine"
