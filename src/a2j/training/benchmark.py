@@ -94,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
             for i, (name, (precision, cache, channels_last)) in enumerate(SETTINGS.items()):
                 if precision.startswith("bf16") and not native_bf16:
                     continue
-                rates[f"heads {width}, {name}"] = measure(
+                label = name if width == widths[0] else name.replace(" (baseline)", "")
+                rates[f"heads {width}, {label}"] = measure(
                     root, Path(tmp) / f"run{width}-{i}", precision=precision, cache=cache, steps=args.steps,
                     input_size=args.input_size, batch_size=args.batch_size, threads=args.threads,
                     channels_last=channels_last, head_channels=width)
