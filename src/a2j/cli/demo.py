@@ -51,17 +51,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (logs only)")
 
 
-_FIELDS = ("frames", "test_frames", "epochs", "input_size", "head_channels", "backbone", "pretrained", "batch_size",
-           "schedule", "lr", "threads", "precision", "seed")
-
-
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import fields
     from pathlib import Path
 
     from a2j.demo import DemoSettings
     from a2j.demo.run import run_demo
 
-    given = {name: getattr(args, name) for name in _FIELDS if getattr(args, name) is not None}
+    # the settings this command has a flag for and was given (out and progress are set below)
+    given = {f.name: getattr(args, f.name) for f in fields(DemoSettings)
+             if f.name not in ("out", "progress") and getattr(args, f.name, None) is not None}
     recipe = DemoSettings.long if args.long else DemoSettings
     settings = recipe(out=Path(args.out), progress=not args.no_progress, **given)
     from a2j.training.callbacks import TrainingInterrupted
