@@ -104,12 +104,12 @@ def test_demo_pretrained_builds_its_trunk_from_the_imagenet_file(tmp_path, offli
 
 
 @pytest.mark.parametrize(("argv", "expected"), [
-    ([], {"frames": 3000, "epochs": 13, "input_size": 48, "head_channels": 128, "lr": 1e-3}),
+    ([], {"frames": 3000, "epochs": 16, "input_size": 48, "head_channels": 64, "lr": 1e-3}),
     (["--long"], {"frames": 3000, "epochs": 20, "input_size": 64, "head_channels": 256, "lr": 1e-3}),
     (["--long", "--epochs", "30", "--lr", "5e-4"],
      {"frames": 3000, "epochs": 30, "input_size": 64, "head_channels": 256, "lr": 5e-4}),
     (["--head-channels", "256", "--input-size", "64", "--frames", "900"],
-     {"frames": 900, "epochs": 13, "input_size": 64, "head_channels": 256}),
+     {"frames": 900, "epochs": 16, "input_size": 64, "head_channels": 256}),
 ])
 def test_demo_recipe_and_flags_beside_it(argv, expected, tmp_path, monkeypatch) -> None:
     import a2j.demo.run
@@ -131,12 +131,12 @@ def test_demo_trains_narrow_heads_channels_last_without_mid_epoch_checkpoints(tm
     from a2j.training.module import A2JModule
 
     config = demo_config(DemoSettings(), tmp_path / "data", tmp_path / "run")
-    assert (config.model.head_channels, config.model.input_size) == (128, 48)
+    assert (config.model.head_channels, config.model.input_size) == (64, 48)
     assert config.trainer.channels_last and config.trainer.checkpoint_every_n_steps == 0
     model = A2JModule(config, get_spec("nyu")).model
     # R-18's layer4 gives 512 channels; NYU 14 joints x 16 anchors x 2 offsets
-    assert model.offset_head.conv1.weight.shape == (128, 512, 3, 3)
-    assert model.offset_head.output.weight.shape == (14 * 16 * 2, 128, 3, 3)
+    assert model.offset_head.conv1.weight.shape == (64, 512, 3, 3)
+    assert model.offset_head.output.weight.shape == (14 * 16 * 2, 64, 3, 3)
     assert model.offset_head.conv1.weight.is_contiguous(memory_format=torch.channels_last)
 
 

@@ -228,6 +228,7 @@ def test_one_authors_training_step_equals_the_reference(preset: str, channels_la
         want = _adam_first_step(params, grads, config.optim.lr, config.optim.weight_decay)
 
     opt = module.configure_optimizers()["optimizer"]
+    assert opt.defaults["fused"] is True  # the one-kernel Adam (3x cheaper on CPU), checked against the reference
     batch = {"image": image, "target": target, "valid": torch.ones(target.shape[:2], dtype=torch.bool)}
     terms = module.compute_loss(batch)
     opt.zero_grad()

@@ -20,8 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # Defaults are None: a flag left out takes the recipe's value (the ten-minute one, or --long's).
     parser.add_argument("--out", default=str(d.out), help=f"output folder (default: {d.out})")
     parser.add_argument("--long", action="store_true",
-                        help="the longer recipe: 3,000 frames, 20 epochs (1,680 steps) at 64x64 with the paper's "
-                             "256-channel heads, about 22 mm in 35-40 minutes on 2 cores; flags beside it override it")
+                        help="the longer recipe: 3,000 frames, 20 epochs (1,700 steps) at 64x64 with the paper's "
+                             "256-channel heads, about 22 mm in 20 minutes on 2 cores; flags beside it override it")
     parser.add_argument("--frames", type=int, help=f"synthetic training frames ({default('frames')})")
     parser.add_argument("--test-frames", type=int, help=f"held-out synthetic test frames ({default('test_frames')})")
     parser.add_argument("--epochs", type=int,
@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pretrained", action="store_true", default=None,
                         help="start the trunk from torchvision's ImageNet weights, as the paper does "
                              "(downloaded once; default: from scratch, nothing to download)")
-    parser.add_argument("--batch-size", type=int, help=f"({default('batch_size')})")
+    parser.add_argument("--batch-size", type=int, help=f"training frames per step ({default('batch_size')})")
     parser.add_argument("--schedule", choices=("cosine", "step"),
                         help=f"learning rate: cosine to 0 over the run, or one x0.1 step at 80%% of it "
                              f"({default('schedule')})")
@@ -47,7 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--precision",
                         help="auto (bf16-mixed where the CPU has native bfloat16, else 32-true; the default), "
                              "32-true, bf16-mixed")
-    parser.add_argument("--seed", type=int, help=f"({default('seed')})")
+    parser.add_argument("--seed", type=int,
+                        help=f"seed of the rendering, the split, the initialisation and the augmentation "
+                             f"({default('seed')})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (logs only)")
 
 

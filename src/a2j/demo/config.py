@@ -34,7 +34,8 @@ def demo_values(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> d
     return {
         "loss.alpha": demo_alpha(s.input_size),
         "data.root": root, "model.input_size": s.input_size, "data.batch_size": s.batch_size,
-        # one loader worker: its seeded draws make the augmentation, hence the figure, reproducible
+        # one loader process (it measured as fast as none); the draws are a function of (seed, epoch,
+        # frame) whatever the workers, so the figure is reproducible
         "data.num_workers": 1, "data.cache_frames": True, "data.val_fraction": 0.1, "data.val_seed": s.seed,
         "model.backbone": s.backbone, "model.pretrained": s.pretrained, "model.head_channels": s.head_channels,
         "optim.lr": s.lr, "optim.epochs": s.epochs, "optim.decay_schedule": s.schedule,

@@ -12,16 +12,16 @@ __all__ = ["DemoSettings"]
 @dataclass
 class DemoSettings:
     out: Path = Path("a2j-demo")
-    # About 9 minutes on 2 idle AVX2 cores (render 1.4 min, 1,105 steps of about 0.41 s); the longer
-    # recipe (``DemoSettings.long()``, ``--long``: 1,680 steps at 64² with the paper's heads, about
-    # 22 mm) takes 35-40 (docs/benchmarks.md).
+    # About 9 minutes on 2 idle AVX2 cores (render 1.2-1.5 min, 1,360 steps of about 0.32 s); the
+    # longer recipe (``DemoSettings.long()``, ``--long``: 1,700 steps at 64² with the paper's heads,
+    # 22 mm) takes about 20 (docs/benchmarks.md).
     frames: int = 3000           # synthetic training frames (10 % become the validation split)
     test_frames: int = 200       # held-out synthetic test frames
     input_size: int = 48         # crop side (multiple of 16); the paper uses 176
-    # Width of each head's four 3x3 convolutions (the paper: 256). 128 makes the step 1.4x cheaper
-    # at 64² and learns as much per step: more steps fit the same minutes.
-    head_channels: int = 128
-    epochs: int = 13             # fixed: the figure must not depend on the machine's speed
+    # Width of each head's four 3x3 convolutions (the paper: 256). At 48² the step with 64 is 1.2x
+    # cheaper than with 128 (1.5x than with 256) and learns as much per step: more steps fit the minutes.
+    head_channels: int = 64
+    epochs: int = 16             # fixed: the figure must not depend on the machine's speed
     batch_size: int = 32
     # "cosine": the rate falls smoothly to 0 over the run; "step": one x0.1 decay after decay_at
     schedule: str = "cosine"
@@ -42,6 +42,6 @@ class DemoSettings:
 
     @classmethod
     def long(cls, **changes: Any) -> DemoSettings:
-        """The longer recipe (``a2j demo --long``): 3,000 frames, 20 epochs (1,680 steps) at 64² with
+        """The longer recipe (``a2j demo --long``): 3,000 frames, 20 epochs (1,700 steps) at 64² with
         the paper's 256-channel heads; ``changes`` override its fields."""
         return cls(**{"frames": 3000, "epochs": 20, "input_size": 64, "head_channels": 256, **changes})

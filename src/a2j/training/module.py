@@ -169,7 +169,11 @@ class A2JModule(L.LightningModule):
         from functools import partial
 
         o = self.cfg.optim
-        opt = torch.optim.Adam(self.model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+        params = list(self.model.parameters())
+        # torch's fused Adam: the same update in one kernel per step; on CPU it takes a third of the
+        # time of the per-tensor loop (12 against 36 ms for R-18, docs/benchmarks.md)
+        fused = all(p.device.type in ("cpu", "cuda") for p in params)
+        opt = torch.optim.Adam(params, lr=o.lr, weight_decay=o.weight_decay, fused=fused or None)
         factor = partial(lr_factor, every=o.decay_every, factor=o.decay_factor, schedule=o.decay_schedule,
                          epochs=o.epochs)
         sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
