@@ -171,7 +171,7 @@ class A2JModule(L.LightningModule):
         o = self.cfg.optim
         params = list(self.model.parameters())
         # torch's fused Adam: the same update in one kernel per step; on CPU it takes a third of the
-        # time of the per-tensor loop (12 against 36 ms for R-18, docs/benchmarks.md)
+        # time of torch's default multi-tensor Adam (12 against 29-36 ms for R-18, docs/benchmarks.md)
         fused = all(p.device.type in ("cpu", "cuda") for p in params)
         opt = torch.optim.Adam(params, lr=o.lr, weight_decay=o.weight_decay, fused=fused or None)
         factor = partial(lr_factor, every=o.decay_every, factor=o.decay_factor, schedule=o.decay_schedule,
