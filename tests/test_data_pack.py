@@ -267,3 +267,20 @@ def test_frame_buffer_holds_only_the_current_region(synth_roots, tmp_path) -> No
         full = reader[record["index"]].load_depth()
         x0, y0, x1, y1 = record["region"]
         assert np.array_equal(frame[y0:y1, x0:x1], full[y0:y1, x0:x1]) and (frame != 0).sum() < (full != 0).sum()
+
+
+def test_pack_leaves_nothing_in_the_system_temp_folder(synth_roots, tmp_path, monkeypatch) -> None:
+    import tempfile
+
+    # LitData's optimize keeps its chunk and data caches under the temp folder unless told otherwise
+    system_tmp = tmp_path / "system-tmp"
+    system_tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(system_tmp))
+    for var in ("DATA_OPTIMIZER_CACHE_FOLDER", "DATA_OPTIMIZER_DATA_CACHE_FOLDER"):
+        monkeypatch.delenv(var, raising=False)
+    pack_dataset("nyu", synth_roots["nyu"], "train", tmp_path / "pack", reach=reach_for(RECIPES[0][1], "a2j"),
+                 shard_frames=4, progress=False)
+    assert read_pack_meta(str(tmp_path / "pack"))["status"] == "complete"
+    assert sorted(p.name for p in system_tmp.iterdir()) == []
+    assert not (tmp_path / "pack" / ".a2j-pack" / "litdata-cache").exists()  # its own cache is removed too
+    assert all(os.environ.get(v) is None for v in ("DATA_OPTIMIZER_CACHE_FOLDER", "DATA_OPTIMIZER_DATA_CACHE_FOLDER"))

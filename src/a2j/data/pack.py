@@ -29,7 +29,8 @@ import math
 import os
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -240,8 +241,9 @@ def pack_dataset(
                 writer = _ShardWriter(open_reader, reach, dtype, skipped_file)
                 _check_space(out, writer, indices, rate, compression)
                 before = _folder_bytes(out)
-                _optimize_shard(litdata, writer, [int(i) for i in indices], out / half, chunk_bytes,
-                                compression, num_workers, skipped_file)
+                with _litdata_caches(work / "litdata-cache"):
+                    _optimize_shard(litdata, writer, [int(i) for i in indices], out / half, chunk_bytes,
+                                    compression, num_workers, skipped_file)
                 meta["skipped"] += [json.loads(x) for x in skipped_file.read_text().splitlines() if x.strip()]
                 meta["shards_done"].append(key)
                 done.add(key)
@@ -291,6 +293,27 @@ def _check_space(out: Path, writer: _ShardWriter, indices: Any, rate: float | No
     if free < need:
         raise OSError(errno.ENOSPC, f"No space left on device: the next shard needs about {need / 1e6:.1f} MB, "
                       f"{free / 1e6:.1f} MB are free (free space, then run the same command to continue)", str(out))
+
+
+_CACHE_VARS = {"DATA_OPTIMIZER_CACHE_FOLDER": "chunks", "DATA_OPTIMIZER_DATA_CACHE_FOLDER": "data"}
+
+
+@contextmanager
+def _litdata_caches(folder: Path) -> Iterator[None]:
+    """LitData's optimize caches chunks and data under the system temp folder (``/tmp/chunks``,
+    ``/tmp/data``) unless these variables name others: here a folder inside the pack's work folder,
+    removed afterwards; a folder the user named in them is kept as it is."""
+    saved = {k: os.environ.get(k) for k in _CACHE_VARS}
+    for key, sub in _CACHE_VARS.items():
+        if saved[key] is None:
+            os.environ[key] = str(folder / sub)  # inherited by LitData's forked workers
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _count(index_file: Path) -> int:
