@@ -56,7 +56,7 @@ def test_two_gloo_ranks_equal_one_process_on_the_combined_batch(tmp_path) -> Non
     common = {"data.val_fraction": 0, "data.shuffle": "false", "augment.enabled": "false",
               "model.freeze_bn": "true", "optim.epochs": 1, "data.input_size": 64, "trainer.export": "false",
               "trainer.checkpoint_every_n_steps": 0}
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "TMPDIR": str(tmp_path)}  # torchrun leaves its log folders there
 
     ddp_out, one_out = tmp_path / "ddp", tmp_path / "one"
     ddp_out.mkdir()

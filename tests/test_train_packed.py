@@ -135,7 +135,8 @@ def test_two_gloo_ranks_stream_disjoint_shares_of_the_pack(tmp_path) -> None:
               "data.batch_size": 2, "trainer.export": "false"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(script), str(out),
            *(f"{k}={v}" for k, v in values.items())]
-    r = subprocess.run(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True, timeout=300)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "TMPDIR": str(tmp_path)}  # torchrun leaves its log folders there
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-4000:]
     seen = {rank: [json.loads(x) for x in (out / f"seen_rank{rank}.jsonl").read_text().splitlines()]
             for rank in (0, 1)}
