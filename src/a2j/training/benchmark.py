@@ -28,7 +28,7 @@ __all__ = ["measure", "main"]
 
 # name: (precision, frame cache, channels-last)
 SETTINGS = {
-    "float32, no cache (baseline)": ("32-true", False, False),
+    "float32, no cache": ("32-true", False, False),
     "float32 + frame cache": ("32-true", True, False),
     "float32 + cache + channels-last": ("32-true", True, True),
     "bf16-mixed + frame cache": ("bf16-mixed", True, False),
@@ -94,18 +94,19 @@ def main(argv: list[str] | None = None) -> int:
             for i, (name, (precision, cache, channels_last)) in enumerate(SETTINGS.items()):
                 if precision.startswith("bf16") and not native_bf16:
                     continue
-                label = name if width == widths[0] else name.replace(" (baseline)", "")
-                rates[f"heads {width}, {label}"] = measure(
+                rates[f"heads {width}, {name}"] = measure(
                     root, Path(tmp) / f"run{width}-{i}", precision=precision, cache=cache, steps=args.steps,
                     input_size=args.input_size, batch_size=args.batch_size, threads=args.threads,
                     channels_last=channels_last, head_channels=width)
-        base = next(iter(rates.values()))
+        first = next(iter(rates))  # the baseline: the first setting measured, at the first width
+        base = rates[first]
         print(f"A2J ResNet-18 training at {args.input_size}x{args.input_size}, batch {args.batch_size}, "
               f"{args.threads} threads + 1 loader worker, synthetic NYU frames (640x480 PNG)")
         for name, rate in rates.items():
-            print(f"  {name:<48} {rate:7.1f} samples/s   {rate / base:4.2f}x")
+            shown = f"{name} (baseline)" if name == first else name
+            print(f"  {shown:<48} {rate:7.1f} samples/s   {rate / base:4.2f}x")
             if args.json:
-                print(json.dumps({"setting": name, "samples_per_s": rate, "speedup": rate / base}))
+                print(json.dumps({"setting": shown, "samples_per_s": rate, "speedup": rate / base}))
         if not native_bf16:
             print("  (no bf16 rows: this CPU has no native bfloat16, AVX-512 BF16 or AMX)")
     return 0
