@@ -25,13 +25,13 @@ from a2j.cli import main  # noqa: E402
 from a2j.data.crop import joints_to_crop  # noqa: E402
 from a2j.data.specs import get_spec  # noqa: E402
 from a2j.data.synth import preset, synth_frame  # noqa: E402
-from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, joint_change  # noqa: E402
-from a2j.inference.evalset import synthetic_eval_set  # noqa: E402
-from a2j.inference.export import DeployedA2J  # noqa: E402
-from a2j.inference.lowprec import export_checked  # noqa: E402
-from a2j.inference.openvino import OpenVINORunner, cpu_has_bf16  # noqa: E402
 from a2j.losses import A2JLoss  # noqa: E402
 from a2j.models import a2j_resnet18  # noqa: E402
+from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, joint_change  # noqa: E402
+from a2j.runtime.evalset import synthetic_eval_set  # noqa: E402
+from a2j.runtime.export import DeployedA2J  # noqa: E402
+from a2j.runtime.lowprec import export_checked  # noqa: E402
+from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16  # noqa: E402
 
 S = 32
 SPEC = dataclasses.replace(get_spec("nyu"), input_size=S)
@@ -123,7 +123,7 @@ def _ov_model(model):
 
     import openvino as ov
 
-    from a2j.inference.export import export_onnx
+    from a2j.runtime.export import export_onnx
 
     with tempfile.TemporaryDirectory() as tmp:
         meta = {"input_size": S, "dataset": "nyu"}
@@ -150,7 +150,7 @@ def test_int8_export_refuses_a_file_outside_the_rule(trained, tmp_path):
 
 @pytest.mark.slow
 def test_mixed_recipe_keeps_the_groups_it_reports_in_float(trained, tmp_path):
-    from a2j.inference.mixed import layer_groups
+    from a2j.runtime.mixed import layer_groups
 
     _, model, ckpt = trained
     meta = Predictor(ckpt).metadata
@@ -196,7 +196,7 @@ def _onnx_proto(model):
 
     import onnx
 
-    from a2j.inference.export import export_onnx
+    from a2j.runtime.export import export_onnx
 
     with tempfile.TemporaryDirectory() as tmp:
         return onnx.load(str(export_onnx(model, {"input_size": S, "dataset": "nyu"}, Path(tmp) / "m.onnx")))
@@ -232,7 +232,7 @@ def test_auto_backend_probe_says_what_it_picked(trained, tmp_path, capsys):
 def test_every_float32_runner_gives_eager_joints_and_weights(trained, tmp_path):
     # build_runner is the one builder of the benchmark, the accuracy report and --backend auto's probe:
     # each float32 runtime must give the network's two outputs, not only its joints
-    from a2j.inference.backends import build_runner
+    from a2j.runtime.runners import build_runner
 
     _, model, ckpt = trained
     meta = metadata_for(get_spec("nyu"), "resnet18", input_size=S)

@@ -94,8 +94,8 @@ def test_a2j_on_mobilenet_config_and_checkpoint(tmp_path):
 
 def test_mobilenet_exports_to_onnx(tmp_path):
     pytest.importorskip("onnxruntime")
-    from a2j.inference.evalset import synthetic_crops
-    from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
+    from a2j.runtime.evalset import synthetic_crops
+    from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session
 
     torch.manual_seed(0)
     model = a2j_mobilenet_v3_large(num_joints=14, input_size=32).eval()

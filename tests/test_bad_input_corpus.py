@@ -524,7 +524,7 @@ def test_result_names_never_collide(ws, tmp_path, capsys):
 
 def test_result_names_scheme():
     """The naming levels: plain stem, then the extension, then the folder, then a number."""
-    from a2j.inference.frames import FrameRef
+    from a2j.data.frames import FrameRef
     from a2j.inference.outputs import result_names
 
     refs = [FrameRef(Path("x/a.png"), None, "a"), FrameRef(Path("y/a.png"), None, "a"),
@@ -549,7 +549,7 @@ def test_text_files_with_commas_bom_and_comments_read_right(ws, tmp_path, capsys
 
 def test_export_check_failure_removes_the_file(ws, tmp_path, monkeypatch, capsys):
     """An export that differs from PyTorch beyond --tolerance exits 1 and leaves no file."""
-    import a2j.inference.export as export
+    import a2j.runtime.export as export
 
     monkeypatch.setattr(export, "check_export", lambda *a, **k: 3.5)
     out = tmp_path / "m.pt"

@@ -63,7 +63,7 @@ def test_cli_writes_json(tmp_path, capsys):
 def test_cli_bad_arguments_and_missing_model_module(monkeypatch, capsys):
     assert main(["benchmark", "data", "--frames", "0"]) == 2
     assert "--frames" in capsys.readouterr().err
-    monkeypatch.setitem(sys.modules, "a2j.inference.benchmark", None)  # import now fails
+    monkeypatch.setitem(sys.modules, "a2j.runtime.benchmark", None)  # import now fails
     # options parse in the CLI; running needs the module, and a missing module of a2j itself is a
     # broken installation (a bug): it keeps its traceback rather than passing for bad input
     with pytest.raises(ModuleNotFoundError):
@@ -71,6 +71,6 @@ def test_cli_bad_arguments_and_missing_model_module(monkeypatch, capsys):
 
 
 def test_model_subcommand_reaches_the_inference_module(capsys):
-    pytest.importorskip("a2j.inference.benchmark")
+    pytest.importorskip("a2j.runtime.benchmark")
     assert main(["benchmark", "model", "--help"]) == 0  # main() returns argparse's exit status
     assert "a2j benchmark model" in capsys.readouterr().out

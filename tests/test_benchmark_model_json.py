@@ -9,8 +9,8 @@ import torch
 from torch import nn
 
 from a2j.cli import main
-from a2j.inference.benchmark import ModelBenchmarkSettings, count_gflop
 from a2j.models import a2j_resnet18
+from a2j.runtime.benchmark import ModelBenchmarkSettings, count_gflop
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -65,8 +65,8 @@ def test_flop_count_matches_conv_hook_count():
 
 
 def test_float64_reference_agrees_with_float32_model():
-    from a2j.inference.benchmark import float64_joints
-    from a2j.inference.evalset import synthetic_crops
+    from a2j.runtime.benchmark import float64_joints
+    from a2j.runtime.evalset import synthetic_crops
 
     torch.manual_seed(1)
     model = a2j_resnet18(num_joints=5, input_size=32).eval()

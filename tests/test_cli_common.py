@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from a2j.cli import common
-from a2j.inference.registry import BACKENDS
+from a2j.runtime.registry import BACKENDS
 
 
 def test_backend_flag_takes_every_registered_runtime():

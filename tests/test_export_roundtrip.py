@@ -13,9 +13,9 @@ from a2j.checkpoint.exported import read_torchscript
 from a2j.cli import main
 from a2j.data.specs import get_spec
 from a2j.data.synth import preset, synth_frame
-from a2j.inference.evalset import synthetic_crops
-from a2j.inference.export import DeployedA2J
 from a2j.models import a2j_resnet18
+from a2j.runtime.evalset import synthetic_crops
+from a2j.runtime.export import DeployedA2J
 
 S = 64
 
@@ -128,7 +128,7 @@ def test_exported_and_predicted_files_have_normal_permissions(exported, tmp_path
 def test_int8_copy_keeps_metadata_and_stays_close(exported, tmp_path):
     import onnxruntime as ort
 
-    from a2j.inference.quantize import quantize_onnx
+    from a2j.runtime.quantize import quantize_onnx
 
     root, model = exported
     int8 = quantize_onnx(root / "tiny.onnx", tmp_path / "tiny.int8.onnx", synthetic_crops(32, S, seed=1))

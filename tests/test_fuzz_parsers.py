@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from a2j.data.frames import read_depth
 from a2j.data.readers import open_dataset
 from a2j.data.readers.msra import read_msra_bin
 from a2j.data.synth import write_dataset
@@ -34,7 +35,6 @@ from a2j.evaluation.predictions import (
     write_hands2017,
     write_uvd_txt,
 )
-from a2j.inference.frames import read_depth
 
 FAST = settings(max_examples=40, deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -305,7 +305,7 @@ def test_mutated_frame_file(which, mutation):
     path = root / which
     path.write_bytes(mutate(files[which], mutation))
     try:
-        from a2j.inference.frames import list_frames
+        from a2j.data.frames import list_frames
 
         for ref in list_frames([path]):
             _finite(ref.load(), 2)
@@ -322,7 +322,7 @@ def test_truncated_h5_frame_file(fraction):
     path = root / "d.h5"
     path.write_bytes(files["d.h5"][: int(len(files["d.h5"]) * fraction)])
     try:
-        from a2j.inference.frames import list_frames
+        from a2j.data.frames import list_frames
 
         for ref in list_frames([path]):
             _finite(ref.load(), 2)

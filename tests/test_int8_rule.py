@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from a2j.data.specs import get_spec
-from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
-from a2j.inference.evalset import EvalSet
-from a2j.inference.mixed import Candidate, mixed_precision
+from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
+from a2j.runtime.evalset import EvalSet
+from a2j.runtime.mixed import mixed_precision
+from a2j.runtime.runner import Runner
 
 
 def _change(**kw) -> JointChange:
@@ -83,15 +84,15 @@ def test_error_growth_against_the_labels():
 
 def _fake_quantizer(damage: dict[str, float]):
     """int8 of group g moves every joint by damage[g] crop px along u; float groups move nothing."""
-    def quantize(float_groups: frozenset[str]) -> Candidate:
+    def quantize(float_groups: frozenset[str]) -> Runner:
         shift = sum(v for g, v in damage.items() if g not in float_groups)
 
-        def run(crops: np.ndarray) -> np.ndarray:
+        def run(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             out = np.zeros((len(crops), 4, 3))
             out[..., 0] += shift
-            return out
+            return out, np.zeros((len(crops), 1, 4))
 
-        return Candidate(model=float_groups, run=run)
+        return Runner("fake-int8", run, artifact=float_groups)
 
     return quantize
 
@@ -150,9 +151,9 @@ def test_onnx_mixed_file_keeps_its_float_groups_and_runs(tiny, tmp_path):
 
     from a2j import Predictor
     from a2j.data.specs import get_spec as spec_of
-    from a2j.inference.evalset import synthetic_eval_set
-    from a2j.inference.lowprec import export_checked
-    from a2j.inference.mixed import layer_groups
+    from a2j.runtime.evalset import synthetic_eval_set
+    from a2j.runtime.lowprec import export_checked
+    from a2j.runtime.mixed import layer_groups
 
     model, meta, ckpt = tiny
     spec = dataclasses.replace(spec_of("nyu"), input_size=32)

@@ -98,7 +98,7 @@ def test_circle_finder_finds_a_planted_circle() -> None:
 def test_no_import_circle_between_files() -> None:
     modules = _modules()
     graph = import_graph(modules)
-    assert graph["a2j.inference.predictor"] >= {"a2j.checkpoint", "a2j.inference.backends"}  # the graph is read
+    assert graph["a2j.inference.predictor"] >= {"a2j.checkpoint", "a2j.runtime.runners"}  # the graph is read
     assert circles(graph) == []
 
 

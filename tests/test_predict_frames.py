@@ -7,7 +7,7 @@ import h5py
 import numpy as np
 import pytest
 
-from a2j.inference.frames import list_frames, read_depth, read_msra_bin, read_png
+from a2j.data.frames import list_frames, read_depth, read_msra_bin, read_png
 
 
 def test_16bit_png_reads_raw_values(tmp_path):

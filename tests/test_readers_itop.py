@@ -135,8 +135,8 @@ def _damage_object_header(path, name: str) -> None:
 def test_damaged_object_header_is_named(itop_root, file, field):
     # h5py raises KeyError("Unable to synchronously open object (bad object header version number)"),
     # naming no file; every ITOP path of a2j must turn it into a ValueError naming the file.
+    from a2j.data.frames import list_frames
     from a2j.evaluation.predictions import read_itop_labels_h5
-    from a2j.inference.frames import list_frames
 
     root, _ = itop_root
     path = root / f"ITOP_side_test_{file}.h5"
@@ -175,8 +175,8 @@ def test_seeded_byte_flips_are_read_or_refused_by_name(itop_root, tmp_path):
     # heaps) favoured: each damaged copy reads, or fails with a ValueError naming the damaged file.
     # Seeded, so CI always runs the same bytes: libhdf5 is not built for hostile input, and a random
     # corpus could one day hit a crash no Python code can catch (none in ~2,000 fork-isolated trials).
+    from a2j.data.frames import list_frames
     from a2j.evaluation.predictions import read_itop_labels_h5
-    from a2j.inference.frames import list_frames
 
     root, _ = itop_root
     files = {name: (root / name).read_bytes() for name in ("ITOP_side_test_labels.h5", "ITOP_side_test_depth_map.h5")}

@@ -5,7 +5,7 @@
 - OpenVINO IR: ``rt_info`` :data:`OPENVINO_METADATA_PATH` (a2j/metadata), JSON, and
   :data:`OPENVINO_PRECISION_PATH` (a2j/precision), the inference precision the export checked.
 
-The writers (``a2j.inference.export``, ``a2j.inference.openvino``) store the metadata under these
+The writers (``a2j.runtime.export``, ``a2j.runtime.openvino``) store the metadata under these
 names. :func:`read_exported` reads any of the three and checks the metadata as every other kind's.
 """
 

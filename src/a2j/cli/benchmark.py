@@ -1,8 +1,8 @@
 """`a2j benchmark data|model|accuracy`: speed of the data pipeline and of the model, next to
 baselines, and the accuracy of every low-precision backend on trained models.
 
-``data`` lives in ``a2j.data.benchmark``; ``model`` in ``a2j.inference.benchmark`` and ``accuracy``
-in ``a2j.inference.accuracy_report``, imported only when they run (they pull in torch and the
+``data`` lives in ``a2j.data.benchmark``; ``model`` in ``a2j.runtime.benchmark`` and ``accuracy``
+in ``a2j.runtime.accuracy_report``, imported only when they run (they pull in torch and the
 model zoo). Options are parsed here; the libraries take typed settings.
 """
 
@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 
 from a2j.cli import common
-from a2j.inference.registry import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS, RULE_FRAMES
+from a2j.runtime.registry import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS, RULE_FRAMES
 
 HELP = "speed benchmarks: the data pipeline (data) and the model (model)"
 
@@ -131,7 +131,7 @@ def _run_data(args: argparse.Namespace) -> int:
 
 
 def _run_model(args: argparse.Namespace) -> int:
-    from a2j.inference.benchmark import ModelBenchmarkSettings, benchmark_rows, write_json
+    from a2j.runtime.benchmark import ModelBenchmarkSettings, benchmark_rows, write_json
 
     settings = ModelBenchmarkSettings(
         backbones=args.backbones, sizes=args.sizes, batches=args.batches, backends=args.backends,
@@ -157,7 +157,7 @@ def _demo_trainer(backbone: str, input_size: int, frames: int, epochs: int, thre
 
 def _run_accuracy(args: argparse.Namespace) -> int:
     from a2j.fileio import write_json_atomic
-    from a2j.inference.accuracy_report import AccuracySettings, accuracy_report, format_accuracy
+    from a2j.runtime.accuracy_report import AccuracySettings, accuracy_report, format_accuracy
 
     settings = AccuracySettings(
         checkpoints=tuple(args.checkpoint), train=args.train, frames=args.frames, epochs=args.epochs,

@@ -25,7 +25,7 @@ import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from a2j.inference.registry import CHOICES
+from a2j.runtime.registry import CHOICES
 
 if TYPE_CHECKING:
     from a2j.data.specs import DatasetSpec
@@ -114,7 +114,7 @@ def priors(*, exclusive: bool = True) -> argparse.ArgumentParser:
 
 
 def accuracy_rule() -> argparse.ArgumentParser:
-    """The accuracy rule of low-precision files (``a2j.inference.accuracy.AccuracyRule``)."""
+    """The accuracy rule of low-precision files (``a2j.runtime.accuracy.AccuracyRule``)."""
     p = _parent()
     g = p.add_argument_group("accuracy rule (a low-precision file against the float32 model it came from)")
     g.add_argument("--max-mean-increase", type=non_negative_float, default=0.3, metavar="MM",
@@ -131,7 +131,7 @@ def accuracy_rule() -> argparse.ArgumentParser:
 
 def rule_of(args: argparse.Namespace):
     """The ``AccuracyRule`` of the :func:`accuracy_rule` options."""
-    from a2j.inference.accuracy import AccuracyRule
+    from a2j.runtime.accuracy import AccuracyRule
 
     return AccuracyRule(args.max_mean_increase, args.max_p95_increase, args.max_mean_change, args.max_p95_change)
 

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from a2j.cli import common
-from a2j.inference.registry import INT8_SCHEMES, RULE_FRAMES
+from a2j.runtime.registry import INT8_SCHEMES, RULE_FRAMES
 
 HELP = "export a checkpoint to ONNX, TorchScript or OpenVINO (dynamic batch, decoding included) and check it"
 
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     from a2j.checkpoint import load_checkpoint
-    from a2j.inference.export import check_export, export_onnx, export_torchscript
+    from a2j.runtime.export import check_export, export_onnx, export_torchscript
 
     _check_options(args)
     torch.manual_seed(0)
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         # a missing extra is said before any frame is rendered
         import onnx  # noqa: F401 - every checked export goes through a2j's ONNX graph
 
-        from a2j.inference.lowprec import export_checked
+        from a2j.runtime.lowprec import export_checked
 
         if args.format == "openvino":
             from a2j.checkpoint.exported import openvino_module
@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
 def _frames(args: argparse.Namespace, meta: dict):
     """(rule frames, calibration frames): from --data-root when given, else rendered like the model's data."""
     from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-    from a2j.inference.evalset import reader_eval_set, synthetic_eval_set
+    from a2j.runtime.evalset import reader_eval_set, synthetic_eval_set
 
     spec = spec_from_metadata(meta, source=args.checkpoint)
     mode = preprocessing_of(meta)

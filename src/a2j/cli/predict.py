@@ -75,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from a2j.camera import Intrinsics
+    from a2j.data.frames import list_frames
     from a2j.fileio import lock_folder
-    from a2j.inference.frames import list_frames
     from a2j.inference.outputs import earlier_results, resolve_joint, result_names, write_table
     from a2j.inference.predictor import Predictor
 

@@ -1,10 +1,10 @@
-"""Using a trained A2J: ``Predictor`` on your own frames, overlays, export, benchmark, live loop.
+"""A runner applied to frames: ``Predictor`` on your own frames, the tracker, overlays, result files,
+the viewer, the live loop and prediction over a split.
 
-Modules: ``predictor`` (``Predictor``, ``Prediction``), ``frames`` (depth file readers),
-``draw`` (overlays), ``outputs`` (result files), ``export`` (ONNX / TorchScript),
-``quantize`` (int8 ONNX), ``accuracy`` (the accuracy rule), ``mixed`` (the mixed int8 recipe),
-``lowprec`` (checked bf16 / int8 export), ``backends`` and ``benchmark`` (``a2j benchmark model``),
-``evalset`` (synthetic inputs rendered by ``a2j.data.synth``), ``live`` (``a2j live``).
+Modules: ``predictor`` (``Predictor``, ``Prediction``), ``plausible`` (is it a hand or body),
+``draw`` (overlays), ``outputs`` (result files), ``viewer`` (Rerun), ``live`` (``a2j live``),
+``split`` (``a2j test``). Making a model runnable (backends, export, precision, benchmarks) is
+:mod:`a2j.runtime`'s job; reading a user's depth files is :mod:`a2j.data.frames`'.
 Submodules are imported on use, so ``import a2j.inference`` stays light.
 """
 

@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from a2j.camera import Intrinsics
+from a2j.data.frames import list_frames
 from a2j.inference.draw import write_png
-from a2j.inference.frames import list_frames
 from a2j.inference.outputs import check_finite, check_plausible, overlay_image, result_names, safe_name
 
 if TYPE_CHECKING:

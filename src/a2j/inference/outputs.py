@@ -63,7 +63,7 @@ def result_names(refs: Sequence) -> list[str]:
     another input has the same one; the frames that clash then keep their file's extension
     (``a.npy``, ``a.png``), then also their folder's name (``x_a.png``, ``y_a.png``), and a last clash
     gets ``-1``, ``-2``... in input order. Computed over the whole input list, so a name depends only
-    on the inputs, never on which frames failed. ``refs``: :class:`a2j.inference.frames.FrameRef`.
+    on the inputs, never on which frames failed. ``refs``: :class:`a2j.data.frames.FrameRef`.
     """
     names = [safe_name(r.name) for r in refs]
     for level in (_qualified, lambda r: f"{Path(r.path).parent.name}_{_qualified(r)}"):

@@ -7,7 +7,7 @@
 
 Per frame: check the depth unit → localisation prior (given, or ``a2j.data.priors``' automatic
 one: the nearest object for hands, the foreground box for bodies) → crop → a runner of
-``a2j.inference.backends`` (network + in-graph decoding) → the codec maps the joints back to image
+``a2j.runtime.runners`` (network + in-graph decoding) → the codec maps the joints back to image
 pixels, then camera coordinates, and picks the informative anchors (weight > 0.02).
 """
 
@@ -30,11 +30,12 @@ from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, warp_
 from a2j.data.priors import auto_box, auto_center
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
-from a2j.inference.autoselect import fastest_runner
-from a2j.inference.backends import Runner, build_runner, file_runner
 from a2j.inference.plausible import implausibility
-from a2j.inference.registry import CHOICES, NATIVE
 from a2j.models.codec import A2JCodec
+from a2j.runtime.autoselect import fastest_runner
+from a2j.runtime.registry import CHOICES, NATIVE
+from a2j.runtime.runner import Runner, run_batched
+from a2j.runtime.runners import build_runner, file_runner
 
 __all__ = ["Predictor", "Prediction", "backend_for", "check_depth_units"]
 
@@ -109,8 +110,8 @@ def backend_for(path: str | Path | ModelFile, backend: str = "native") -> str:
     """The backend that runs ``path``: for "native" (and "auto", whose probe needs a PyTorch model) the
     file's own, by its content — an ONNX model -> "onnxruntime", an OpenVINO IR -> "openvino", a
     TorchScript archive -> "torchscript", else "torch" (a2j .safetensors, Lightning .ckpt, authors'
-    .pth); "auto" stays "auto" for a PyTorch checkpoint (:mod:`a2j.inference.autoselect`). Any other
-    name of :mod:`a2j.inference.registry` runs a PyTorch checkpoint converted to that runtime; an
+    .pth); "auto" stays "auto" for a PyTorch checkpoint (:mod:`a2j.runtime.autoselect`). Any other
+    name of :mod:`a2j.runtime.registry` runs a PyTorch checkpoint converted to that runtime; an
     exported file runs only on its own backend (its precision is fixed)."""
     if backend not in CHOICES:
         raise ValueError(f"unknown backend {backend!r}; use {', '.join(CHOICES)}")
@@ -157,7 +158,7 @@ class Predictor:
     "torch"), an exported ``.onnx`` ("onnxruntime"), TorchScript ``.pt`` ("torchscript") or OpenVINO
     ``.xml`` ("openvino"); the default "native" picks the backend from the file (:func:`backend_for`);
     "auto" probes the runtimes for a PyTorch checkpoint and keeps the fastest within the accuracy
-    rule; any other name of :mod:`a2j.inference.registry` runs a PyTorch checkpoint converted to it.
+    rule; any other name of :mod:`a2j.runtime.registry` runs a PyTorch checkpoint converted to it.
     ``dataset`` is needed only for the authors' files. ``threshold``: informative-anchor weight.
     ``data``: the spec of the frames to come (e.g. a reader's, at test time): joints and camera
     from it, crop and normalisation from the checkpoint; default: all from the checkpoint.
@@ -214,8 +215,7 @@ class Predictor:
             print(f"--backend auto: on {self.device}, torch (the probe compares CPU runtimes only)")
             backend = "torch"
         if backend == "auto":
-            run, name = fastest_runner(model, meta, threads=threads)
-            return Runner(name, run), meta
+            return fastest_runner(model, meta, threads=threads), meta
         if backend == "torch":
             return build_runner("torch", model, meta, device=self.device), meta
         with tempfile.TemporaryDirectory(prefix="a2j-backend-") as tmp:  # the ONNX graph a runtime reads
@@ -224,9 +224,7 @@ class Predictor:
     # ------------------------------------------------------------------ network
     def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Network + decoding on normalised crops (B, 1, S, S) -> joints (B, K, 3|2) crop coords, weights (B, A, K)."""
-        crops = np.ascontiguousarray(crops, dtype=np.float32)
-        parts = [self._run(crops[i : i + self.batch_size]) for i in range(0, len(crops), self.batch_size)]
-        joints, weights = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        joints, weights = run_batched(self._run, crops, self.batch_size)
         self._check_outputs(joints, weights)
         return joints, weights
 

@@ -25,9 +25,9 @@ from a2j.data.dataset import A2JDataset
 from a2j.data.specs import DatasetSpec
 from a2j.data.views import FrameView
 from a2j.evaluation import predictions as P
-from a2j.inference.backends import build_runner
 from a2j.models.a2j import A2J
 from a2j.models.codec import A2JCodec
+from a2j.runtime.runners import build_runner
 
 __all__ = ["SplitPredictions", "predict_split", "write_predictions", "resolve_format", "FORMATS"]
 

@@ -68,7 +68,7 @@ def main(out: Path) -> None:
         files[name] = out / name
     # `a2j export --format openvino` checks on rendered frames, which a 5-joint custom hand has not:
     # the same writer (save_ir) from the ONNX file, f32 as that export writes it.
-    from a2j.inference.openvino import export_openvino
+    from a2j.runtime.openvino import export_openvino
 
     files["model.xml"] = export_openvino(files["model.onnx"], out / "model.xml")
     pack_overrides = [o for o in tiny_overrides(data, run, **{"model.input_size": 32})

@@ -1,7 +1,7 @@
 """The one registry of runtimes that run A2J (forward pass + decoding): names and facts, no heavy imports.
 
 ``a2j predict``, ``test``, ``live`` (``--backend``), ``a2j benchmark model`` / ``accuracy``
-(``--backends``) and ``--backend auto``'s probe all read it; :func:`a2j.inference.backends.build_runner`
+(``--backends``) and ``--backend auto``'s probe all read it; :func:`a2j.runtime.runners.build_runner`
 builds each. It imports nothing but the standard library, so that the command line builds its
 choices without torch.
 """
@@ -60,7 +60,7 @@ CUDA_BACKENDS = tuple(n for n, b in BACKENDS.items() if b.device == "cuda")
 PROBED = tuple(n for n, b in BACKENDS.items() if b.probed)
 
 
-#: ``--int8`` schemes of a checked export (a2j.inference.lowprec): the measured mixed recipe, every
+#: ``--int8`` schemes of a checked export (a2j.runtime.lowprec): the measured mixed recipe, every
 #: convolution int8, NNCF accuracy control (OpenVINO only).
 INT8_SCHEMES = ("mixed", "every-conv", "accuracy-control")
 #: Frames the accuracy rule is judged on by default (fewer: the p95 is too noisy to hold a 1 mm line).

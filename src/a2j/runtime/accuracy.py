@@ -12,7 +12,7 @@ from, on the same crops:
   mean within ``mean_change`` and its 95th percentile within ``p95_change`` (mm, or crop pixels
   for 2D models). Never the single largest joint.
 
-Judge on at least ``a2j.inference.registry.RULE_FRAMES`` (400) frames: on 200 the p95 moves by about ±0.5 mm from small
+Judge on at least ``a2j.runtime.registry.RULE_FRAMES`` (400) frames: on 200 the p95 moves by about ±0.5 mm from small
 changes. ``AccuracyRuleError`` (a ValueError: this file cannot meet the rule) is raised by exports
 that refuse a file; its message names the figure that refused it.
 """
@@ -27,7 +27,7 @@ import numpy as np
 from a2j.camera import uvd_to_xyz
 from a2j.data.crop import crop_to_image
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec
-from a2j.inference.evalset import EvalSet
+from a2j.runtime.evalset import EvalSet
 
 __all__ = ["AccuracyRule", "JointChange", "AccuracyRuleError", "joint_change", "camera_mm"]
 

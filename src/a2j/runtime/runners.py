@@ -1,12 +1,6 @@
 """The runners of A2J (forward pass + decoding on a batch of crops), one for every backend of
-:mod:`a2j.inference.registry`: what ``a2j.Predictor`` (predict, test, live), ``a2j benchmark model``,
-``a2j benchmark accuracy`` and ``--backend auto``'s probe run.
-
-A :class:`Runner`'s ``outputs(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights
-(B, A, K))`` gives NumPy arrays in crop coordinates (``runner(crops)``: the joints alone), with the
-work finished when it returns (CUDA synchronised), so wall-clock timing of the call is the latency.
-The decoding runs inside every graph (``a2j.inference.export.DeployedA2J``); mapping to the image
-is the codec's (``a2j.models.codec.A2JCodec``).
+:mod:`a2j.runtime.registry`: what ``a2j.Predictor`` (predict, test, live), ``a2j benchmark model``,
+``a2j benchmark accuracy`` and ``--backend auto``'s probe run (:class:`a2j.runtime.runner.Runner`).
 
 :func:`build_runner` builds a backend for a PyTorch model; :func:`file_runner` runs an exported
 file (ONNX, TorchScript, OpenVINO IR) as written.
@@ -17,7 +11,6 @@ from __future__ import annotations
 import copy
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +20,15 @@ from torch import nn
 
 from a2j.checkpoint.exported import read_exported
 from a2j.checkpoint.kinds import ModelFile, open_model_file
+from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
 from a2j.data.specs import DATASETS, DatasetSpec
-from a2j.inference.evalset import EvalSet, synthetic_crops, synthetic_eval_set
-from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
-from a2j.inference.openvino import OpenVINORunner, cpu_has_bf16, nncf_module, quantize_int8
-from a2j.inference.quantize import quantize_onnx
-from a2j.inference.registry import CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, RULE_FRAMES, backend_info
+from a2j.runtime.evalset import EvalSet, synthetic_crops, synthetic_eval_set
+from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session
+from a2j.runtime.lowprec import export_checked
+from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16, nncf_module, quantize_int8
+from a2j.runtime.quantize import quantize_onnx
+from a2j.runtime.registry import CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, RULE_FRAMES, backend_info
+from a2j.runtime.runner import Outputs, Runner
 
 __all__ = ["Runner", "build_runner", "file_runner", "available_cpu_backends"]
 
@@ -46,27 +42,6 @@ def available_cpu_backends() -> tuple[str, ...]:
     except ImportError:
         return CPU_BACKENDS
     return CPU_BACKENDS + tuple(b for b in OPENVINO_BACKENDS if b != "openvino-bf16" or cpu_has_bf16())
-
-
-Outputs = tuple[np.ndarray, np.ndarray]  # joints (B, K, 3|2), anchor weights (B, A, K)
-
-
-@dataclass
-class Runner:
-    """A backend ready to run. ``from_file``: its graph was read from a file (a failure is the file's)."""
-
-    name: str
-    fn: Callable[[np.ndarray], Outputs]
-    device: str = "cpu"
-    from_file: bool = False
-
-    def __call__(self, crops: np.ndarray) -> np.ndarray:
-        """Joints (B, K, 3|2) of crops (B, 1, S, S)."""
-        return self.fn(crops)[0]
-
-    def outputs(self, crops: np.ndarray) -> Outputs:
-        """(joints (B, K, 3|2), anchor weights (B, A, K)) of crops (B, 1, S, S)."""
-        return self.fn(crops)
 
 
 def _eager(model: nn.Module, channels_last: bool = False, threads: int | None = None,
@@ -196,9 +171,6 @@ def _checked_int8(backend: str, model: nn.Module, metadata: dict, workdir: Path,
     """The file ``a2j export --precision int8`` writes (the mixed recipe, judged by the default rule on
     rendered frames), run as written; AccuracyRuleError when the recipe cannot keep the rule.
     ``calibration``: rendered frames (an EvalSet), or how many to render."""
-    from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-    from a2j.inference.lowprec import export_checked
-
     spec = spec or spec_from_metadata(metadata)
     if not isinstance(calibration, EvalSet):
         count = calibration if isinstance(calibration, int) else len(calibration)
@@ -214,7 +186,7 @@ def build_runner(backend: str, model: nn.Module, metadata: dict, *, workdir: Pat
                  threads: int | None = None, calibration: np.ndarray | EvalSet | int = 32,
                  spec: DatasetSpec | None = None, device: torch.device | str = "cpu",
                  log: Callable[[str], None] = print) -> Runner:
-    """Build backend ``backend`` (a name of :mod:`a2j.inference.registry`) for ``model``.
+    """Build backend ``backend`` (a name of :mod:`a2j.runtime.registry`) for ``model``.
 
     ONNX files go to ``workdir`` (exported once per model; needed by the ONNX Runtime and OpenVINO
     backends). ``calibration``: crops (N, 1, S, S) calibrating the int8 ranges, labelled rendered

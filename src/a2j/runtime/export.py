@@ -8,7 +8,7 @@ The exported graph maps a normalised crop ``crop`` (B, 1, S, S) to
 with a dynamic batch dimension B. The a2j checkpoint metadata (dataset, input size,
 normalisation, preprocessing mode) travels with the file under the names of
 :mod:`a2j.checkpoint.exported`, which reads it back, so that :class:`a2j.Predictor` can run it alone.
-OpenVINO IR files are written by :mod:`a2j.inference.openvino` from this module's ONNX graph.
+OpenVINO IR files are written by :mod:`a2j.runtime.openvino` from this module's ONNX graph.
 
 ONNX path: ``torch.onnx.export(..., dynamo=True)`` (the default exporter of torch 2.x; it
 traces with ``torch.export`` and handles the dynamic batch through ``dynamic_shapes``). The

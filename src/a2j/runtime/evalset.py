@@ -18,10 +18,13 @@ from typing import Any
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
+from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
 from a2j.data.crop import compute_crop, crop_depth, crop_to_image
+from a2j.data.dataset import A2JDataset
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.data.synth.frames import render_frame
 from a2j.data.synth.scene import preset_for_spec
+from a2j.data.views import FrameView
 
 __all__ = ["EvalSet", "synthetic_eval_set", "reader_eval_set", "synthetic_crops", "mean_error_mm"]
 
@@ -63,10 +66,6 @@ def reader_eval_set(reader: Sequence[Any], metadata: dict, n: int, *, source: st
     """Up to ``n`` frames of an opened split (evenly spaced over it), cropped as the checkpoint
     ``metadata`` crops them around the reader's priors; labels (if the split has them) as ground truth.
     ``source`` names the split in the report (e.g. ``"/data/nyu test"``)."""
-    from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-    from a2j.data.dataset import A2JDataset
-    from a2j.data.views import FrameView
-
     spec = spec_from_metadata(metadata, data=reader.spec, source=source)
     pick = np.unique(np.linspace(0, len(reader) - 1, min(int(n), len(reader))).round().astype(int))
     items = A2JDataset(FrameView(reader, pick, spec), train=False, mode=preprocessing_of(metadata), prior="sample")

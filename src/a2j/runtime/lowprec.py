@@ -4,7 +4,7 @@
 (``--format openvino``) and ONNX Runtime QDQ (``--format onnx``, int8 only):
 
 - f32 / bf16 (OpenVINO): the converted IR, run in that precision, judged by the rule;
-- int8, scheme ``mixed`` (the default): :func:`a2j.inference.mixed.mixed_precision` — every
+- int8, scheme ``mixed`` (the default): :func:`a2j.runtime.mixed.mixed_precision` — every
   convolution int8 when that keeps the rule, else the most sensitive layer groups in float; the
   float layers run in bf16 where the CPU computes it natively (AMX / AVX-512 BF16), f32 elsewhere;
 - int8, ``every-conv``: every convolution int8, judged as it is;
@@ -12,7 +12,7 @@
 
 Judged against eager float32 on ``frames`` (labelled held-out frames: the rule on the error against
 the truth; else on the joint change), calibrated on ``calibration`` (training-like crops). Over the
-rule: :class:`a2j.inference.accuracy.AccuracyRuleError` naming the figure, and nothing is written.
+rule: :class:`a2j.runtime.accuracy.AccuracyRuleError` naming the figure, and nothing is written.
 The file's a2j metadata gains ``quantization``: the scheme, the layers kept in float, the rule, the
 frames it was judged on, its figures and its batch-1 speed beside every-conv int8's.
 """
@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,12 +32,14 @@ import torch
 from a2j.checkpoint.exported import ONNX_METADATA_KEY
 from a2j.checkpoint.metadata import spec_from_metadata
 from a2j.fileio import atomic_write
-from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
-from a2j.inference.evalset import EvalSet
-from a2j.inference.export import DeployedA2J, export_onnx, onnx_session
-from a2j.inference.mixed import RESIDUAL_ADDS, Candidate, batched, layer_groups, mixed_precision
-from a2j.inference.quantize import quantize_onnx
-from a2j.inference.registry import INT8_SCHEMES
+from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
+from a2j.runtime.evalset import EvalSet
+from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session
+from a2j.runtime.mixed import RESIDUAL_ADDS, layer_groups, mixed_precision
+from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16, openvino_module, quantize_int8, save_ir
+from a2j.runtime.quantize import quantize_onnx
+from a2j.runtime.registry import INT8_SCHEMES
+from a2j.runtime.runner import Runner, batch1_ms, run_batched
 
 __all__ = ["export_checked", "float_joints", "FORMATS"]
 
@@ -49,20 +50,12 @@ FORMATS = {"openvino": ("f32", "bf16", "int8"), "onnx": ("int8",)}
 def float_joints(model: torch.nn.Module, crops: np.ndarray, batch: int = 16) -> np.ndarray:
     """(N, K, C) joints of eager float32 ``model`` on ``crops`` (N, 1, S, S): the reference."""
     wrapper = DeployedA2J(model).eval()
-    with torch.inference_mode():
-        return np.concatenate([wrapper(torch.from_numpy(np.ascontiguousarray(crops[i : i + batch])))[0].float()
-                               .numpy() for i in range(0, len(crops), batch)])
 
+    def run(part: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            return wrapper(torch.from_numpy(part))[0].float().numpy()
 
-def _batch1_ms(run: Callable[[np.ndarray], Any], crop: np.ndarray, iters: int = 20) -> float:
-    # not a2j.inference.benchmark.time_call: benchmark imports backends, which imports this module
-    run(crop)
-    times = []
-    for _ in range(iters):
-        t0 = time.perf_counter()
-        run(crop)
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
+    return run_batched(run, crops, batch)
 
 
 class _OpenVINO:
@@ -70,35 +63,31 @@ class _OpenVINO:
 
     def __init__(self, onnx_path: Path, groups: dict[str, tuple[str, ...]], calibration: EvalSet,
                  threads: int | None) -> None:
-        from a2j.inference.openvino import OpenVINORunner, cpu_has_bf16, openvino_module
-
         self.ov, self.runner, self.groups, self.calibration, self.threads = (
             openvino_module(), OpenVINORunner, groups, calibration, threads)
         self.fp32 = self.ov.convert_model(str(onnx_path))
         self.float_precision = "bf16" if cpu_has_bf16() else "f32"
 
-    def floating(self, precision: str) -> Candidate:
-        return Candidate(self.fp32, self.runner(self.fp32, precision=precision, threads=self.threads).joints)
+    def _candidate(self, model: Any, precision: str) -> Runner:
+        return Runner(f"openvino-{precision}", self.runner(model, precision=precision, threads=self.threads),
+                      artifact=model)
 
-    def quantize(self, float_groups: frozenset[str]) -> Candidate:
-        from a2j.inference.openvino import quantize_int8
+    def floating(self, precision: str) -> Runner:
+        return self._candidate(self.fp32, precision)
 
+    def quantize(self, float_groups: frozenset[str]) -> Runner:
         nodes = [n for g in float_groups for n in self.groups[g]]
         int8 = quantize_int8(self.fp32, self.calibration.crops, float_nodes=nodes)
-        return Candidate(int8, self.runner(int8, precision=self.float_precision, threads=self.threads).joints)
+        return self._candidate(int8, self.float_precision)
 
-    def accuracy_control(self, reference: np.ndarray, spec: Any, max_drop_mm: float) -> Candidate:
-        from a2j.inference.openvino import quantize_int8
-
+    def accuracy_control(self, reference: np.ndarray, spec: Any, max_drop_mm: float) -> Runner:
         quiet = lambda _: None  # noqa: E731 - NNCF logs its own progress
         int8 = quantize_int8(self.fp32, self.calibration, accuracy_control=True, reference=reference, spec=spec,
                              max_drop_mm=max_drop_mm, log=quiet)
-        return Candidate(int8, self.runner(int8, precision=self.float_precision, threads=self.threads).joints)
+        return self._candidate(int8, self.float_precision)
 
-    def save(self, candidate: Candidate, out: Path, metadata: dict, precision: str) -> Path:
-        from a2j.inference.openvino import save_ir
-
-        return save_ir(candidate.model, out, metadata, precision)
+    def save(self, candidate: Runner, out: Path, metadata: dict, precision: str) -> Path:
+        return save_ir(candidate.artifact, out, metadata, precision)
 
 
 class _OnnxRuntime:
@@ -112,24 +101,25 @@ class _OnnxRuntime:
             onnx_path, groups, calibration, threads, workdir)
         self.count = 0
 
-    def _candidate(self, path: Path) -> Candidate:
+    def _candidate(self, path: Path) -> Runner:
         session = onnx_session(path, threads=self.threads)
-        return Candidate(path, lambda crops: session.run(["joints"], {"crop": crops})[0])
+        return Runner("onnxruntime", lambda crops: tuple(session.run(["joints", "anchor_weights"], {"crop": crops})),
+                      artifact=path)
 
-    def floating(self, precision: str) -> Candidate:
+    def floating(self, precision: str) -> Runner:
         return self._candidate(self.onnx)
 
-    def quantize(self, float_groups: frozenset[str]) -> Candidate:
+    def quantize(self, float_groups: frozenset[str]) -> Runner:
         self.count += 1
         nodes = [n for g in float_groups for n in self.groups[g]]
         path = quantize_onnx(self.onnx, self.workdir / f"int8-{self.count}.onnx", self.calibration.crops,
                              float_nodes=nodes)
         return self._candidate(path)
 
-    def save(self, candidate: Candidate, out: Path, metadata: dict, precision: str) -> Path:
+    def save(self, candidate: Runner, out: Path, metadata: dict, precision: str) -> Path:
         import onnx
 
-        proto = onnx.load(str(candidate.model))
+        proto = onnx.load(str(candidate.artifact))
         for prop in proto.metadata_props:
             if prop.key == ONNX_METADATA_KEY:
                 prop.value = json.dumps(metadata)
@@ -164,8 +154,8 @@ def export_checked(model: torch.nn.Module, metadata: dict, out: str | Path, *, f
         log(f"judged on {frames.source} (rule: {rule.describe(labelled)})"
             + ("" if precision != "int8" else f"; calibrated on {calibration.source}"))
 
-        def judged(candidate: Candidate) -> JointChange:
-            return joint_change(batched(candidate.run, frames.crops), reference, frames, spec)
+        def judged(candidate: Runner) -> JointChange:
+            return joint_change(run_batched(candidate, frames.crops), reference, frames, spec)
 
         report: dict[str, Any] = {}
         if precision != "int8":
@@ -212,11 +202,11 @@ def _groups(onnx_path: Path, *, with_adds: bool) -> dict[str, tuple[str, ...]]:
     return groups
 
 
-def _speeds(runtime: Any, chosen: Candidate, crop: np.ndarray, every_conv: bool, log: Callable[[str], None]) -> dict:
+def _speeds(runtime: Any, chosen: Runner, crop: np.ndarray, every_conv: bool, log: Callable[[str], None]) -> dict:
     """Batch-1 ms of float32, every-conv int8 and the chosen file (which ``every_conv`` may be), side by side."""
     every = chosen if every_conv else runtime.quantize(frozenset())
-    ms = {"float32": _batch1_ms(runtime.floating("f32").run, crop), "every_conv_int8": _batch1_ms(every.run, crop),
-          "this_file": _batch1_ms(chosen.run, crop)}
+    ms = {"float32": batch1_ms(runtime.floating("f32"), crop), "every_conv_int8": batch1_ms(every, crop),
+          "this_file": batch1_ms(chosen, crop)}
     log(f"speed at batch 1: float32 {ms['float32']:.2f} ms, every-conv int8 {ms['every_conv_int8']:.2f} ms, this "
         f"file {ms['this_file']:.2f} ms ({ms['every_conv_int8'] / ms['this_file']:.0%} of every-conv int8's speed, "
         f"{ms['float32'] / ms['this_file']:.1f}x float32)")

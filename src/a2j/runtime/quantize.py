@@ -32,7 +32,7 @@ class _Reader:
 def quantize_onnx(fp32_path: str | Path, out: str | Path, calibration: np.ndarray, *,
                   per_channel: bool = True, float_nodes: Collection[str] = ()) -> Path:
     """Write a static-QDQ int8 copy of an exported A2J ``.onnx`` calibrated on ``calibration`` (N, 1, S, S);
-    the nodes named in ``float_nodes`` stay in float (the mixed recipe of :mod:`a2j.inference.mixed`)."""
+    the nodes named in ``float_nodes`` stay in float (the mixed recipe of :mod:`a2j.runtime.mixed`)."""
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 

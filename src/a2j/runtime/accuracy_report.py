@@ -4,8 +4,8 @@ Models are trained by the caller's ``train`` function (``a2j benchmark accuracy`
 demo's pipeline: ``a2j synth`` frames, ``a2j train``, a fixed number of epochs) unless checkpoints
 are given. Each backend runs on rendered, labelled test frames of the model's dataset (seed 2; 400
 by default, as the rule wants) and is compared with eager float32 on the same crops
-(:func:`a2j.inference.accuracy.joint_change`): the growth of the mean and p95 error against the
-labels, which the rule (:class:`a2j.inference.accuracy.AccuracyRule`) judges, and the joint change
+(:func:`a2j.runtime.accuracy.joint_change`): the growth of the mean and p95 error against the
+labels, which the rule (:class:`a2j.runtime.accuracy.AccuracyRule`) judges, and the joint change
 itself. int8 calibrates on other rendered frames (seed 1). A mixed-recipe backend whose export
 refuses the model gets a row saying so.
 """
@@ -17,16 +17,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from a2j.checkpoint import load_checkpoint
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, joint_change
-from a2j.inference.backends import available_cpu_backends, build_runner
-from a2j.inference.benchmark import time_call
-from a2j.inference.evalset import mean_error_mm, synthetic_eval_set
-from a2j.inference.registry import RULE_FRAMES
+from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, joint_change
+from a2j.runtime.evalset import mean_error_mm, synthetic_eval_set
+from a2j.runtime.registry import RULE_FRAMES
+from a2j.runtime.runner import batch1_ms, run_batched
+from a2j.runtime.runners import available_cpu_backends, build_runner
 
 __all__ = ["AccuracySettings", "accuracy_report", "format_accuracy", "LOW_PRECISION_BACKENDS"]
 
@@ -97,9 +96,9 @@ def accuracy_report(settings: AccuracySettings, log: Callable[[str], None] = pri
         calib = synthetic_eval_set(spec, settings.calibration, seed=1, mode=mode)
         with tempfile.TemporaryDirectory(prefix="a2j-accuracy-") as tmp:
             eager = build_runner("torch", model, meta, workdir=Path(tmp), threads=settings.threads)
-            reference = _batched(eager, test.crops)
+            reference = run_batched(eager, test.crops, 8)
             eager_error = mean_error_mm(test, reference, spec)
-            eager_ms = _batch1_ms(eager, test.crops)
+            eager_ms = batch1_ms(eager, test.crops[:1], warmup=3, iters=30)
             log(f"{ckpt}: {meta['architecture']} at {meta['input_size']}, eager float32 error on "
                 f"{len(test.crops)} rendered test frames: {_fmt(eager_error)} mm")
             for backend in backends:
@@ -112,23 +111,13 @@ def accuracy_report(settings: AccuracySettings, log: Callable[[str], None] = pri
                 except AccuracyRuleError as err:  # the mixed recipe found no int8 file within the rule
                     rows.append({**row, "rule": f"refused: {str(err).split(': ', 2)[-1]}"})
                 else:
-                    change = joint_change(_batched(runner, test.crops), reference, test, spec)
+                    change = joint_change(run_batched(runner, test.crops, 8), reference, test, spec)
                     refusal = settings.rule.refusal(change)
-                    ms = _batch1_ms(runner, test.crops)
+                    ms = batch1_ms(runner, test.crops[:1], warmup=3, iters=30)
                     rows.append({**row, **change.to_dict(), "ms_batch1": round(ms, 3),
                                  "x_eager": round(eager_ms / ms, 2), "rule": "ok" if refusal is None else refusal})
                 log(format_accuracy([rows[-1]], header=len(rows) == 1))
     return rows
-
-
-def _batch1_ms(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray) -> float:
-    """Median ms of one batch-1 call (forward pass + decoding)."""
-    one = np.ascontiguousarray(crops[:1])
-    return 1000.0 * time_call(lambda: run(one), warmup=3, iters=30)
-
-
-def _batched(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int = 8) -> np.ndarray:
-    return np.concatenate([run(crops[i : i + batch]) for i in range(0, len(crops), batch)])
 
 
 def _fmt(value: float | None, spec: str = "{:.2f}") -> str:

@@ -4,17 +4,17 @@ Measured on trained A2J models (docs/benchmarks.md, issue 24), sensitivity to in
 the stem convolution and the first stage move the joints most, the heads little. So the recipe
 
 1. quantises every convolution (and, in OpenVINO, the residual additions) and judges the file by
-   the accuracy rule (:class:`a2j.inference.accuracy.AccuracyRule`) on the rule frames; if it
+   the accuracy rule (:class:`a2j.runtime.accuracy.AccuracyRule`) on the rule frames; if it
    passes, that file is the result;
 2. otherwise ranks the layer groups (:func:`layer_groups`: the stem, each stage, each head, the
    residual additions) by how far quantising that group alone moves the joints on the calibration
    frames (mean 3D joint change, mm; crop px in 2D);
 3. keeps the most sensitive groups in float, one more at a time, until the rule holds; the fewest
    that meet it win. When every group would have to stay float there is no int8 file to give:
-   :class:`a2j.inference.accuracy.AccuracyRuleError`, naming the figure.
+   :class:`a2j.runtime.accuracy.AccuracyRuleError`, naming the figure.
 
 The runtime-specific part (OpenVINO / NNCF, ONNX Runtime QDQ) is a ``quantize(float_groups)``
-function handed in by :mod:`a2j.inference.openvino` and :mod:`a2j.inference.quantize`; the decoding
+function handed in by :mod:`a2j.runtime.openvino` and :mod:`a2j.runtime.quantize`; the decoding
 (softmax over anchors, weighted sums) is never quantised by either.
 """
 
@@ -28,10 +28,11 @@ from typing import Any
 import numpy as np
 
 from a2j.data.specs import DatasetSpec
-from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
-from a2j.inference.evalset import EvalSet
+from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
+from a2j.runtime.evalset import EvalSet
+from a2j.runtime.runner import Runner, run_batched
 
-__all__ = ["layer_groups", "RESIDUAL_ADDS", "Candidate", "MixedResult", "mixed_precision", "batched"]
+__all__ = ["layer_groups", "RESIDUAL_ADDS", "MixedResult", "mixed_precision"]
 
 #: The group of the trunk's residual additions (their own group: NNCF quantises both inputs of each add).
 RESIDUAL_ADDS = "residual adds"
@@ -64,7 +65,7 @@ def _group_of(module: str) -> str | None:
 
 
 def layer_groups(proto: Any) -> dict[str, tuple[str, ...]]:
-    """Group name -> ONNX node names of an A2J graph from ``a2j.inference.export.export_onnx``
+    """Group name -> ONNX node names of an A2J graph from ``a2j.runtime.export.export_onnx``
     (dynamo exporter), in network order: ``stem``, ``layer1`` … ``layer4`` (``features.N`` for
     MobileNetV3), ``offset_head``, ``depth_head``, ``proposal_head``, and :data:`RESIDUAL_ADDS` (the
     trunk's additions of two computed tensors). Decoding nodes belong to no group."""
@@ -88,19 +89,11 @@ def layer_groups(proto: Any) -> dict[str, tuple[str, ...]]:
 
 
 @dataclass
-class Candidate:
-    """A quantised model and its runner: ``run(crops (B, 1, S, S)) -> joints (B, K, C)``."""
-
-    model: Any
-    run: Callable[[np.ndarray], np.ndarray]
-
-
-@dataclass
 class MixedResult:
     """The file the recipe chose: ``float_groups`` kept in float (network order), its ``change`` on the
     rule frames, every-convolution int8's ``every_conv`` change, and each group's ``sensitivity``."""
 
-    candidate: Candidate
+    candidate: Runner
     float_groups: tuple[str, ...]
     change: JointChange
     every_conv: JointChange
@@ -113,23 +106,18 @@ class MixedResult:
                 "change": self.change.to_dict(), "every_conv": self.every_conv.to_dict()}
 
 
-def batched(run: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int = 16) -> np.ndarray:
-    """``run`` over ``crops`` (N, 1, S, S) in batches of ``batch``; the outputs concatenated."""
-    return np.concatenate([run(crops[i : i + batch]) for i in range(0, len(crops), batch)])
-
-
 def _change_figure(change: JointChange) -> float:
     return change.mean_mm if change.mean_mm is not None else change.mean_px
 
 
-def mixed_precision(quantize: Callable[[frozenset[str]], Candidate], groups: Sequence[str], *,
+def mixed_precision(quantize: Callable[[frozenset[str]], Runner], groups: Sequence[str], *,
                     calibration: EvalSet, calibration_reference: np.ndarray, frames: EvalSet,
                     reference: np.ndarray, spec: DatasetSpec, rule: AccuracyRule,
                     log: Callable[[str], None] = print) -> MixedResult:
     """Run the recipe (module docstring). ``quantize(float_groups)`` returns the int8 model with those
     groups in float; ``*reference``: float32 joints (N, K, C) of the calibration and rule ``frames``."""
-    def judge(candidate: Candidate, what: str) -> JointChange:
-        change = joint_change(batched(candidate.run, frames.crops), reference, frames, spec)
+    def judge(candidate: Runner, what: str) -> JointChange:
+        change = joint_change(run_batched(candidate, frames.crops), reference, frames, spec)
         verdict = rule.refusal(change)
         log(f"int8 {what}: {change.describe()} — {'within the rule' if verdict is None else verdict}")
         return change
@@ -141,7 +129,7 @@ def mixed_precision(quantize: Callable[[frozenset[str]], Candidate], groups: Seq
     sensitivity: dict[str, float] = {}
     for group in groups:
         alone = quantize(frozenset(groups) - {group})
-        moved = joint_change(batched(alone.run, calibration.crops), calibration_reference, calibration, spec)
+        moved = joint_change(run_batched(alone, calibration.crops), calibration_reference, calibration, spec)
         sensitivity[group] = _change_figure(moved)
     ranked = sorted(groups, key=lambda g: -sensitivity[g])
     unit = "mm" if every_change.mean_mm is not None else "crop px"

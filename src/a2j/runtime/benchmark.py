@@ -29,20 +29,22 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from a2j.checkpoint.metadata import preprocessing_of
+from a2j.checkpoint import load_checkpoint
+from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
 from a2j.data.crop import compute_crop, crop_depth
+from a2j.data.frames import read_depth
 from a2j.data.specs import DATASETS, DatasetSpec
 from a2j.data.synth import synth_frame
 from a2j.data.synth.scene import preset_for_spec
 from a2j.fileio import write_json_atomic
-from a2j.inference.accuracy import AccuracyRule, AccuracyRuleError, joint_change
-from a2j.inference.backends import available_cpu_backends, build_runner
-from a2j.inference.evalset import EvalSet, synthetic_eval_set
-from a2j.inference.frames import read_depth
-from a2j.inference.registry import BACKENDS, CUDA_BACKENDS, RULE_FRAMES
 from a2j.models import build_a2j
+from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, joint_change
+from a2j.runtime.evalset import EvalSet, synthetic_eval_set
+from a2j.runtime.registry import BACKENDS, CUDA_BACKENDS, RULE_FRAMES
+from a2j.runtime.runner import interleaved_ms, run_batched, time_call
+from a2j.runtime.runners import available_cpu_backends, build_runner
 
-__all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops", "time_call",
+__all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops",
            "format_table", "float64_joints"]
 
 
@@ -71,18 +73,6 @@ class ModelBenchmarkSettings:
         unknown = [b for b in self.backends or () if b not in BACKENDS]
         if unknown:
             raise ValueError(f"unknown backend(s) {', '.join(unknown)}; known: {', '.join(BACKENDS)}")
-
-
-def time_call(fn: Callable[[], object], *, warmup: int, iters: int) -> float:
-    """Median wall-clock seconds of ``fn()`` over ``iters`` runs after ``warmup`` runs."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(max(1, iters)):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def matmul_gflops(n: int = 2048, *, device: str = "cpu", iters: int = 5) -> float:
@@ -154,8 +144,6 @@ def _write_native(spec: DatasetSpec, depth: np.ndarray, workdir: Path) -> Path:
 def _load_model(settings: ModelBenchmarkSettings, backbone: str,
                 size: int) -> tuple[torch.nn.Module, dict, DatasetSpec]:
     if settings.checkpoint:
-        from a2j.checkpoint import load_checkpoint, spec_from_metadata
-
         model, meta = load_checkpoint(settings.checkpoint, dataset=getattr(settings, "dataset", None))
         spec = spec_from_metadata(meta, source=settings.checkpoint)  # custom-data checkpoints too
         return model.eval(), meta, spec
@@ -183,10 +171,6 @@ def float64_joints(model: torch.nn.Module, crops: np.ndarray, chunk: int = 8) ->
                 uv = np.concatenate([uv, np.einsum("bak,bak->bk", w, o.depths.double().numpy())[..., None]], -1)
             out.append(uv)
     return np.concatenate(out)
-
-
-def _batched(runner: Callable[[np.ndarray], np.ndarray], crops: np.ndarray, batch: int) -> np.ndarray:
-    return np.concatenate([runner(crops[i : i + batch]) for i in range(0, len(crops), batch)])
 
 
 def _tile(crops: np.ndarray, batch: int) -> np.ndarray:
@@ -239,8 +223,8 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
                     continue
                 setup_s[backend] = time.perf_counter() - t0
             for batch in batches:
-                joints = {name: _batched(run, crops, batch) for name, run in runners.items()}
-                ms = _interleaved_ms(runners, _tile(crops, batch), warmup=settings.warmup, iters=settings.iters)
+                joints = {name: run_batched(run, crops, batch) for name, run in runners.items()}
+                ms = interleaved_ms(runners, _tile(crops, batch), warmup=settings.warmup, iters=settings.iters)
                 for backend in [b for b in runners if b in backends]:
                     rows.append(_row(spec, meta, backend, batch, prep, ms[backend] / batch, gflop, ceiling,
                                      gpu_ceiling, joints[backend], joints["torch"], ms["torch"] / batch,
@@ -248,22 +232,6 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
                     log(format_table([rows[-1]], header=len(rows) == 1))
             del runners
     return rows
-
-
-def _interleaved_ms(runners: dict[str, Callable[[np.ndarray], np.ndarray]], x: np.ndarray, *, warmup: int,
-                    iters: int) -> dict[str, float]:
-    """Median ms per call of each runner on ``x``, the runners taking turns so that a change in the
-    machine's load (other processes) hits every backend alike."""
-    for run in runners.values():
-        for _ in range(warmup):
-            run(x)
-    times: dict[str, list[float]] = {name: [] for name in runners}
-    for _ in range(max(1, iters)):
-        for name, run in runners.items():
-            t0 = time.perf_counter()
-            run(x)
-            times[name].append(1000.0 * (time.perf_counter() - t0))
-    return {name: float(np.median(t)) for name, t in times.items()}
 
 
 def _row(spec: DatasetSpec, meta: dict, backend: str, batch: int, prep: float, fwd: float, gflop: float,

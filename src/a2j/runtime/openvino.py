@@ -1,7 +1,7 @@
 """OpenVINO backend (optional extra ``a2j[openvino]``): IR files from a2j's ONNX graph, compiled
 CPU sessions in float32 or bfloat16, and int8 through NNCF post-training quantisation.
 
-- :mod:`a2j.inference.lowprec` converts a2j's ONNX graph (decoding included, dynamic batch) with
+- :mod:`a2j.runtime.lowprec` converts a2j's ONNX graph (decoding included, dynamic batch) with
   ``openvino.convert_model``, checks it, and :func:`save_ir` saves ``.xml`` + ``.bin`` with float32
   weights. The a2j metadata (the same dict the ONNX file carries) is stored in the IR's ``rt_info``
   (:mod:`a2j.checkpoint.exported`, which reads it back), so :class:`a2j.Predictor` runs the ``.xml``
@@ -11,7 +11,7 @@ CPU sessions in float32 or bfloat16, and int8 through NNCF post-training quantis
   precision is always set explicitly: OpenVINO's own default on a CPU with AMX / AVX-512 BF16 is
   bfloat16, which would change results silently.
 - :func:`quantize_int8` runs ``nncf.quantize`` on calibration crops, leaving named layers in float
-  (the mixed recipe of :mod:`a2j.inference.mixed`); with ``accuracy_control`` it runs
+  (the mixed recipe of :mod:`a2j.runtime.mixed`); with ``accuracy_control`` it runs
   ``nncf.quantize_with_accuracy_control`` whose validation function is minus the mean 3D distance
   (mm) between the quantised and the float32 joints, so NNCF returns layers to float until that
   mean change is within the budget (a mixed-precision model). The decoding (softmax over anchors,
@@ -32,8 +32,8 @@ import numpy as np
 from a2j.checkpoint.exported import OPENVINO_METADATA_PATH, OPENVINO_PRECISION_PATH, openvino_module, read_openvino
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import atomic_write
-from a2j.inference.accuracy import camera_mm
-from a2j.inference.evalset import EvalSet
+from a2j.runtime.accuracy import camera_mm
+from a2j.runtime.evalset import EvalSet
 
 __all__ = ["save_ir", "openvino_session", "OpenVINORunner", "quantize_int8", "cpu_has_bf16",
            "nncf_module", "PRECISIONS"]
