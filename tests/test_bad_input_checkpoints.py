@@ -152,7 +152,7 @@ def unknown_dataset_lacking_facts(w):
 def official_pth(w):
     from test_official_checkpoint import official_state_dict
 
-    p = w["root"] / "NYU.pth"
+    p = w["root"] / "authors.pth"  # not a published name (NYU.pth would name its dataset)
     if not p.exists():
         torch.save(official_state_dict(14, True), p)
     return p

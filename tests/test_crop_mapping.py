@@ -8,12 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from a2j.camera import uvd_to_xyz
 from a2j.data.crop import (
     CropInfo,
     compute_crop,
     crop_depth,
-    crop_to_camera,
     crop_to_image,
     joints_to_crop,
 )
@@ -93,15 +91,6 @@ def test_round_trip_image_crop_image_batched(spec):
     back_t = crop_to_image(torch.as_tensor(crop_px, dtype=torch.float32), torch.as_tensor(rows), spec.input_size)
     assert isinstance(back_t, torch.Tensor) and back_t.dtype == torch.float32
     assert np.allclose(back_t.numpy(), uvd, rtol=0, atol=2e-3)
-
-
-def test_crop_to_camera_matches_camera_module():
-    crop = compute_crop(NYU, center=np.array([300.0, 200.0, 700.0]))
-    pred = np.array([[[10.0, 20.0, -30.0], [88.0, 88.0, 0.0]]])
-    xyz = crop_to_camera(pred, crop.to_array()[None], NYU.intrinsics, NYU.input_size)
-    assert np.allclose(xyz, uvd_to_xyz(crop_to_image(pred, crop), NYU.intrinsics))
-    assert xyz[0, 1, 2] == 700.0  # depth target 0 is the centre depth
-
 
 def test_array_crops_need_size():
     with pytest.raises(ValueError, match="size"):

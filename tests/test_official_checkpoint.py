@@ -254,6 +254,26 @@ def test_missing_and_unexpected_keys(nyu_file, tmp_path) -> None:
         load_official_checkpoint(tmp_path / "nothere.pth", 14)
 
 
-def test_authors_file_needs_dataset(nyu_file) -> None:
+def test_authors_file_needs_dataset_unless_its_published_name_says(nyu_file, tmp_path) -> None:
+    """NYU.pth (a published file name) names its dataset; the same tensors under another name do not."""
+    model, meta = load_checkpoint(nyu_file[0])
+    assert meta["dataset"] == "nyu" and meta["preprocessing"] == "authors" and model.num_joints == 14
+    renamed = tmp_path / "my_model.pth"
+    renamed.write_bytes(nyu_file[0].read_bytes())
     with pytest.raises(ValueError, match="pass dataset="):
-        load_checkpoint(nyu_file[0])
+        load_checkpoint(renamed)
+
+
+def test_weights_enum_name_is_a_checkpoint_path(nyu_file, tmp_path, monkeypatch) -> None:
+    """`A2J_ResNet50_Weights.NYU` wherever a checkpoint is: the file in the torch hub cache."""
+    import torch
+
+    from a2j.checkpoint import open_model_file
+
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
+    with pytest.raises(FileNotFoundError, match=str(tmp_path / "hub" / "checkpoints" / "NYU.pth")):
+        open_model_file("A2J_ResNet50_Weights.NYU")
+    (tmp_path / "hub" / "checkpoints").mkdir(parents=True)
+    (tmp_path / "hub" / "checkpoints" / "NYU.pth").write_bytes(nyu_file[0].read_bytes())
+    model, meta = load_checkpoint("A2J_ResNet50_Weights.NYU")
+    assert meta["dataset"] == "nyu" and model.num_joints == 14

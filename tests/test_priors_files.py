@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from a2j.data.priors import read_boxes, read_centers
+from a2j.data.readers.prior_files import read_boxes, read_centers
 
 
 @pytest.mark.parametrize(("path", "count", "first"), [

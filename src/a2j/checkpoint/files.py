@@ -20,7 +20,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save as safetensors_bytes
 
-from a2j.checkpoint.kinds import EXPORTED_KINDS, ModelFile, open_model_file
+from a2j.checkpoint.kinds import EXPORTED_KINDS, ModelFile, authors_dataset, open_model_file
 from a2j.checkpoint.metadata import (
     FORMAT_VERSION,
     OPTION_KEYS,
@@ -33,10 +33,10 @@ from a2j.checkpoint.metadata import (
 )
 from a2j.data.specs import get_spec
 from a2j.fileio import atomic_write
-from a2j.models.a2j import A2J
+from a2j.models.a2j import A2J, from_state
 from a2j.models.config import A2JConfig
-from a2j.models.official import is_official_state_dict, official_to_a2j
-from a2j.models.state import load_state, read_state_dict
+from a2j.models.official import is_official_state_dict, read_official
+from a2j.models.state import module_state, read_state_dict
 
 __all__ = ["save_checkpoint", "load_checkpoint", "read_metadata"]
 
@@ -115,11 +115,8 @@ def load_checkpoint(
             f"{file.path}: unknown file type, not a model a2j can read (expected a2j .safetensors, a Lightning "
             ".ckpt, an authors' .pth, or an exported .onnx / TorchScript file); truncated or corrupt?"
         )
-    config = A2JConfig.from_metadata(meta, source=str(file.path))
-    with torch.device("meta"):  # skip the random init; load_state fills every tensor
-        model = A2J(config)
-    load_state(model, state, str(file.path))
-    return model.to(map_location).eval(), meta
+    model = from_state(A2JConfig.from_metadata(meta, source=str(file.path)), state, str(file.path))
+    return model.to(map_location), meta
 
 
 def _safetensors_state(path: Path) -> dict[str, torch.Tensor]:
@@ -136,9 +133,7 @@ def _torch_file(path: Path, dataset: str | None) -> tuple[dict[str, Any], dict[s
     if isinstance(obj, dict) and isinstance(obj.get("state_dict"), dict) and "a2j_metadata" in obj:
         meta = check_metadata(obj["a2j_metadata"], path)
         check_dataset(meta, dataset, path)
-        # torch.compile'd modules add "_orig_mod." after the attribute name.
-        state = {k[len("model."):].removeprefix("_orig_mod."): v for k, v in obj["state_dict"].items()
-                 if k.startswith("model.")}
+        state = module_state(obj["state_dict"])
         if not state:
             raise ValueError(f"{path}: Lightning checkpoint has no 'model.*' entries in its state_dict")
         return meta, state
@@ -146,6 +141,7 @@ def _torch_file(path: Path, dataset: str | None) -> tuple[dict[str, Any], dict[s
         raise ValueError(f"{path}: a Lightning checkpoint without 'a2j_metadata'; was it written by `a2j train`?")
     if not is_official_state_dict(obj):
         raise ValueError(f"{path}: a PyTorch file that is neither an a2j Lightning checkpoint nor an authors' A2J")
+    dataset = dataset or authors_dataset(path)
     if dataset is None:
         raise ValueError(f"{path}: an authors' A2J checkpoint does not record its dataset; pass dataset= "
                          "(CLI: --dataset; e.g. nyu, itop-side, k2hpd)")
@@ -154,7 +150,7 @@ def _torch_file(path: Path, dataset: str | None) -> tuple[dict[str, Any], dict[s
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from None
     try:
-        arch, state = official_to_a2j(obj, spec.num_joints, not spec.is_2d, source=str(path))
+        arch, state = read_official(obj, spec.num_joints, not spec.is_2d, source=str(path))
     except ValueError as err:
         # Say which dataset asked for those joints: the user typed a dataset, not a joint count.
         kind = "2D" if spec.is_2d else "3D"

@@ -14,6 +14,7 @@ from typing import Any
 from xml.etree.ElementTree import ParseError, XMLPullParser
 
 from a2j.fileio import model_path
+from a2j.models.weights import A2J_ResNet50_Weights, resolve_a2j_weights
 
 __all__ = ["EXPORTED_KINDS", "ModelFile", "open_model_file", "file_kind"]
 
@@ -41,6 +42,25 @@ _TORCH_LEGACY_MAGIC = (0x1950A86A20F9469CFC6C).to_bytes(10, "little")
 _MAX_SAFETENSORS_HEADER = 100_000_000  # the safetensors library's own limit
 
 
+def authors_file(name: str | Path) -> Path | None:
+    """Where the authors' file of a weights enum name (``A2J_ResNet50_Weights.NYU``) lies (the torch hub
+    cache, as ``a2j weights`` lists), or None for any other name."""
+    text = str(name)
+    if not text.startswith(f"{A2J_ResNet50_Weights.__name__}.") or Path(text).exists():
+        return None
+    return resolve_a2j_weights("resnet50", text).path()
+
+
+def authors_dataset(path: str | Path) -> str | None:
+    """The dataset of an authors' released file by its published name (NYU.pth, ITOP_side.pth, ...) or
+    weights enum name, else None: those files record no dataset of their own."""
+    text = Path(path).name
+    for weights in A2J_ResNet50_Weights:
+        if text in (weights.meta["file_name"], f"{A2J_ResNet50_Weights.__name__}.{weights.name}"):
+            return weights.meta["dataset"]
+    return None
+
+
 def open_model_file(path: str | Path | ModelFile) -> ModelFile:
     """``path`` parsed once as what it claims to be (FileNotFoundError when it is not a file); a
     ``ModelFile`` comes back as it is, so every reader takes either.
@@ -52,7 +72,7 @@ def open_model_file(path: str | Path | ModelFile) -> ModelFile:
     """
     if isinstance(path, ModelFile):
         return path
-    path = model_path(path)
+    path = model_path(authors_file(path) or path)
     size = path.stat().st_size
     with open(path, "rb") as f:
         head = f.read(32)

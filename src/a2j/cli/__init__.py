@@ -91,8 +91,16 @@ def main(argv: list[str] | None = None) -> int:
         from a2j.cli.common import is_override
 
         args, extra = parser.parse_known_args(argv)
+        # a positional after an option (`a2j predict M --out o frames/`): argparse leaves it over when an
+        # optional positional before it took nothing; merge_either places it
+        spill = any(entry[3] for entry in getattr(args, "_either", None) or ())
+        words = [w for w in extra if spill and not w.startswith("-") and not is_override(w)]
+        extra = [w for w in extra if w not in words]
         if extra and not (hasattr(args, "overrides") and all(map(is_override, extra))):
-            parser.parse_args(argv)  # argparse's own message for what it does not know
+            # argparse says this on the top-level parser ("a2j: error:"); it is the command's word
+            unknown = [w for w in extra if not (hasattr(args, "overrides") and is_override(w))]
+            print(f"a2j {_name(args)}: error: unrecognized arguments: {' '.join(unknown)}", file=sys.stderr)
+            return 2
         # key=value after an option with an optional value (`--resume optim.epochs=40 data.root=...`):
         # argparse hands them back as unknown; they are overrides like the ones before the option
         if extra:
@@ -105,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from a2j.cli.common import merge_either
 
-        merge_either(args)
+        merge_either(args, words)
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print(f"\na2j {_name(args)}: interrupted", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""`a2j convert-official IN.pth --out OUT --dataset NAME`: an authors' released checkpoint → a2j's format."""
+"""`a2j convert-official IN.pth --out OUT [--dataset NAME]`: an authors' released checkpoint → a2j's format."""
 
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     common.flag_or_positional(parser, "--out", metavar="FILE", help="a2j checkpoint to write (.safetensors)")
     parser.add_argument(
-        "--dataset", required=True,
-        help="dataset the file was trained on (nyu, icvl, hands2017, itop-side, itop-top, k2hpd)",
+        "--dataset", default=None,
+        help="dataset the file was trained on (nyu, icvl, hands2017, itop-side, itop-top, k2hpd); found from the "
+             "file's published name (NYU.pth, ITOP_side.pth, ...) when left out",
     )
 
 

@@ -32,7 +32,7 @@ TOLERANCE = 1e-2
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth")
+    common.flag_or_positional(parser, "--checkpoint", metavar="CHECKPOINT", help=common.CHECKPOINT_HELP)
     common.flag_or_positional(parser, "--out", metavar="FILE",
                               help="output file (.onnx, .pt, or .xml for OpenVINO: the weights go beside it as .bin)")
     parser.add_argument("--format", choices=("onnx", "torchscript", "openvino"), required=True)

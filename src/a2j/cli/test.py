@@ -30,9 +30,7 @@ PARENTS = (common.dataset, common.data_root, common.reader, common.priors, commo
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = _EPILOG
-    common.flag_or_positional(parser, "--checkpoint", metavar="CHECKPOINT",
-                              help="a2j .safetensors, a Lightning .ckpt from `a2j train`, an exported .onnx / "
-                              "TorchScript file, or the authors' .pth")
+    common.flag_or_positional(parser, "--checkpoint", metavar="CHECKPOINT", help=common.CHECKPOINT_HELP)
     parser.add_argument("--out", required=True, help="prediction file to write (atomically)")
     parser.add_argument("--format", default="auto", help="uvd-txt, hands2017, result-mat, a2j-npz (see below)")
     parser.add_argument("--batch-size", type=common.positive_int, default=32)

@@ -48,7 +48,6 @@ __all__ = [
     "crop_depth",
     "joints_to_crop",
     "crop_to_image",
-    "crop_to_camera",
 ]
 
 Mode = Literal["a2j", "authors"]
@@ -82,14 +81,6 @@ class CropInfo:
     def to_array(self) -> np.ndarray:
         """(6,) float64 ``[x0, y0, x1, y1, center_depth, depth_scale]``."""
         return np.array([self.x0, self.y0, self.x1, self.y1, self.center_depth, self.depth_scale], np.float64)
-
-    @classmethod
-    def from_array(cls, row: np.ndarray, size: int) -> CropInfo:
-        """Inverse of ``to_array``; ``row`` (6,)."""
-        r = np.asarray(row, dtype=np.float64).reshape(-1)
-        if r.shape != (6,):
-            raise ValueError(f"a crop row needs 6 values [x0, y0, x1, y1, center_depth, depth_scale], got {r.shape}")
-        return cls(float(r[0]), float(r[1]), float(r[2]), float(r[3]), int(size), float(r[4]), float(r[5]))
 
 
 def _check_mode(mode: str) -> None:
@@ -307,15 +298,3 @@ def crop_to_image(joints: np.ndarray, crops: CropInfo | np.ndarray, size: int | 
         cols.append(joints[..., 2] / r[..., 5] + r[..., 4])
     return _stack(cols, joints)
 
-
-def crop_to_camera(
-    joints: np.ndarray, crops: CropInfo | np.ndarray, intrinsics: Intrinsics, size: int | None = None
-) -> np.ndarray:
-    """Crop predictions (..., K, 3) -> camera coordinates (..., K, 3) (x, y, z in depth units)."""
-    uvd = crop_to_image(joints, crops, size)
-    if uvd.shape[-1] != 3:
-        raise ValueError("crop_to_camera needs 3D joints (..., K, 3); 2D datasets have no camera coordinates")
-    z = uvd[..., 2]
-    x = (uvd[..., 0] - intrinsics.cx) * z / intrinsics.fx
-    y = (uvd[..., 1] - intrinsics.cy) * z / intrinsics.fy
-    return _stack([x, y, z], uvd)

@@ -58,7 +58,7 @@ def depth_dtype_for(spec: DatasetSpec) -> str:
     return {"mm": "uint16", "m": "float16", "uint8": "uint8"}[spec.depth_unit]
 
 
-def pack_item(reader, index: int, reach: Reach, dtype: str, crop_mode: str = "a2j") -> dict[str, Any]:
+def pack_item(reader, index: int, reach: Reach, dtype: str) -> dict[str, Any]:
     """The record of frame ``index`` of ``reader`` (raises for an unusable frame)."""
     spec = reader.spec
     sample = reader[index]

@@ -20,8 +20,8 @@ from a2j.models.backbone import build_trunk
 from a2j.models.codec import aggregate, informative_anchors, sum_dtype
 from a2j.models.config import A2JConfig
 from a2j.models.heads import A2JHead
-from a2j.models.official import is_official_state_dict, official_to_a2j
-from a2j.models.state import load_state, read_state_dict
+from a2j.models.official import read_official
+from a2j.models.state import load_state
 from a2j.models.weights import resolve_a2j_weights
 
 __all__ = [
@@ -31,6 +31,7 @@ __all__ = [
     "aggregate",
     "informative_anchors",
     "build_a2j",
+    "from_state",
     "load_official_checkpoint",
     "a2j_resnet18",
     "a2j_resnet34",
@@ -170,6 +171,15 @@ class A2J(nn.Module):
         return A2JOutput(joints, logits, offsets, depths)
 
 
+def from_state(config: A2JConfig, state: dict[str, torch.Tensor], source: str) -> A2J:
+    """The one way a trained A2J is made: ``config`` built on the meta device (no wasted random init),
+    every tensor of ``state`` loaded strictly (errors name ``source`` and the tensor); eval mode."""
+    with torch.device("meta"):
+        model = A2J(config)
+    load_state(model, state, source)
+    return model.eval()
+
+
 def build_a2j(architecture: str, *, backbone_weights: WeightsEnum | str | None = None, **fields: Any) -> A2J:
     """Build an A2J by backbone name (``resnet50`` or ``a2j_resnet50``); ``fields`` as ``A2JConfig``
     (``depth`` defaults to True and ``input_size`` to 176, the paper's hand crop)."""
@@ -198,10 +208,7 @@ def _a2j(backbone: str, *, num_joints: int | None, depth: bool | None, backbone_
         raise ValueError(f"{weights}: pass weights= or backbone_weights=, not both")
     config = A2JConfig(backbone=backbone, num_joints=meta["num_joints"], depth=meta["depth"],
                        **{"input_size": meta["input_size"], **switches})
-    with torch.device("meta"):  # skip the random init: every tensor comes from the file
-        model = A2J(config)
-    load_state(model, weights.get_state_dict(), str(weights.path()))
-    return model.eval()
+    return from_state(config, weights.get_state_dict(), str(weights.path()))
 
 
 def load_official_checkpoint(path: str | Path, num_joints: int, depth: bool = True, *, input_size: int = 176) -> A2J:
@@ -211,15 +218,9 @@ def load_official_checkpoint(path: str | Path, num_joints: int, depth: bool = Tr
     False); ``input_size`` only sets ``model.anchors`` (176 hands, 288 bodies). The returned
     model's ``joints`` equal the authors' post-processing with (row, col) swapped to (u, v).
     """
-    source = str(path)
-    state = read_state_dict(path)
-    if not is_official_state_dict(state):
-        raise ValueError(f"{source}: not an authors' A2J state dict (no 'Backbone.model.*' tensors)")
-    backbone, mapped = official_to_a2j(state, num_joints, depth, source=source)
-    with torch.device("meta"):  # skip the random init: every tensor comes from the file
-        model = A2J(A2JConfig(backbone=backbone, num_joints=num_joints, depth=depth, input_size=input_size))
-    load_state(model, mapped, source)
-    return model.eval()
+    backbone, mapped = read_official(path, num_joints, depth)
+    return from_state(A2JConfig(backbone=backbone, num_joints=num_joints, depth=depth, input_size=input_size),
+                      mapped, str(path))
 
 
 def a2j_resnet18(

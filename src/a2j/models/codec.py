@@ -91,13 +91,20 @@ class A2JCodec:
     def encode(self, joints_uvd: np.ndarray, crops: np.ndarray) -> np.ndarray:
         return joints_to_crop(np.asarray(joints_uvd, np.float64), crops, size=self.input_size)
 
-    def decode(self, joints_crop: np.ndarray, crops: np.ndarray) -> np.ndarray:
+    def decode(self, joints_crop: np.ndarray | torch.Tensor, crops: np.ndarray | torch.Tensor) -> np.ndarray:
+        """NumPy in, float64 out; torch tensors stay tensors (validation decodes on the device)."""
+        if isinstance(joints_crop, torch.Tensor):
+            return crop_to_image(joints_crop, crops, self.input_size)
         return crop_to_image(np.asarray(joints_crop, np.float64), crops, self.input_size)
+
+    def anchors_in_image(self, crops: np.ndarray) -> np.ndarray:
+        """(B, A, 2) image pixels of the anchors of crops (B, 6)."""
+        rows = np.asarray(crops, np.float64).reshape(-1, 6)
+        return crop_to_image(np.broadcast_to(self.anchors, (len(rows), *self.anchors.shape)), rows, self.input_size)
 
     def informative(self, weights: np.ndarray, crops: np.ndarray, threshold: float = 0.02) -> list[Anchors]:
         rows = np.asarray(crops, np.float64)
-        anchors_img = crop_to_image(np.broadcast_to(self.anchors, (len(rows), *self.anchors.shape)), rows,
-                                    self.input_size)                                # (B, A, 2)
+        anchors_img = self.anchors_in_image(rows)                                   # (B, A, 2)
         b_idx, a_idx, k_idx = np.nonzero(weights > threshold)                    # C order: sorted by frame
         bounds = np.searchsorted(b_idx, np.arange(len(rows) + 1))
         out = []

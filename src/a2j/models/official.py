@@ -17,22 +17,26 @@ What differs from a2j's layout, and how it is converted:
   a2j flattens cells row-major. That order comes from the heads' reshape, not from weights,
   so a2j's forward produces it without any weight change.
 
-Pure key mapping: reading the file is ``a2j.models.state.read_state_dict``, building the network
-``a2j.models.a2j.load_official_checkpoint``.
+The key mapping is pure; :func:`read_official` is the one reader of an authors' file (through
+``a2j.models.state.read_state_dict``), for the weights enums, ``load_official_checkpoint`` and
+``a2j.checkpoint.load_checkpoint``.
 """
 
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import torch
 
 from a2j.models.anchors import ANCHORS_PER_CELL
+from a2j.models.state import read_state_dict
 
 __all__ = [
     "inspect_official",
     "official_to_a2j",
     "is_official_state_dict",
+    "read_official",
     "strip_module_prefix",
 ]
 
@@ -136,3 +140,14 @@ def official_to_a2j(
         raise ValueError(f"{source}: unexpected keys not in the authors' A2J layout: {', '.join(unexpected[:8])}"
                          + (f" (+{len(unexpected) - 8} more)" if len(unexpected) > 8 else ""))
     return backbone, mapped
+
+
+def read_official(path: str | Path | dict, num_joints: int, depth: bool = True, *,
+                  source: str | None = None) -> tuple[str, dict]:
+    """(backbone name, a2j state dict) of an authors' released file (or the dict it holds); ValueError
+    naming the file when it is not one, or not one of ``num_joints`` joints in that mode."""
+    state = path if isinstance(path, dict) else read_state_dict(path)
+    source = source or str(path)
+    if not is_official_state_dict(state):
+        raise ValueError(f"{source}: not an authors' A2J state dict (no 'Backbone.model.*' tensors)")
+    return official_to_a2j(state, num_joints, depth, source=source)

@@ -14,7 +14,7 @@ from torch import nn
 from a2j.fileio import check_zip_crc, model_path
 from a2j.models.anchors import anchor_grid
 
-__all__ = ["read_state_dict", "load_state", "check_finite"]
+__all__ = ["read_state_dict", "load_state", "check_finite", "module_state"]
 
 
 def read_state_dict(path: str | Path) -> dict:
@@ -41,6 +41,12 @@ def read_state_dict(path: str | Path) -> dict:
     except Exception as err:  # zip/legacy readers raise OSError, RuntimeError, KeyError, EOFError...
         raise ValueError(f"{path}: not a readable PyTorch file (truncated or corrupt?): {err!r}") from err
     return obj
+
+
+def module_state(state: dict[str, torch.Tensor], prefix: str = "model.") -> dict[str, torch.Tensor]:
+    """The tensors of the module at attribute ``prefix`` of a Lightning ``state_dict``, named as that
+    module names them (torch.compile's ``_orig_mod.`` dropped too)."""
+    return {k[len(prefix):].removeprefix("_orig_mod."): v for k, v in state.items() if k.startswith(prefix)}
 
 
 def check_finite(tensors: dict[str, torch.Tensor], source: str) -> None:

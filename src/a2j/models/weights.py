@@ -26,8 +26,7 @@ from torchvision.models import Weights, WeightsEnum
 
 from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.specs import get_spec, spec_to_dict
-from a2j.models.official import official_to_a2j
-from a2j.models.state import read_state_dict
+from a2j.models.official import read_official
 
 __all__ = ["A2J_ResNet50_Weights", "AuthorsPreprocess", "resolve_a2j_weights", "weights_path", "PUBLISHED_AT"]
 
@@ -102,7 +101,7 @@ class A2J_ResNet50_Weights(WeightsEnum):  # noqa: N801 - torchvision's naming
                 f"{PUBLISHED_AT['baidu_yun']}) and put it at {path} (the folder follows $TORCH_HOME)"
             )
         m = self.meta
-        return official_to_a2j(read_state_dict(path), m["num_joints"], m["depth"], source=str(path))[1]
+        return read_official(path, m["num_joints"], m["depth"])[1]
 
 
 def weights_path(file_name: str) -> Path:

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from a2j.camera import uvd_to_xyz
-from a2j.data.crop import crop_to_image
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec
+from a2j.models.codec import A2JCodec
 from a2j.runtime.evalset import EvalSet
 
 __all__ = ["AccuracyRule", "JointChange", "AccuracyRuleError", "joint_change", "camera_mm"]
@@ -127,7 +127,7 @@ def camera_mm(joints: np.ndarray, evalset: EvalSet, spec: DatasetSpec,
     if joints.shape[-1] != 3 or evalset.intrinsics is None or spec.depth_unit not in MM_PER_UNIT:
         return None
     boxes = evalset.rows if rows is None else evalset.rows[np.asarray(rows)]
-    uvd = crop_to_image(np.asarray(joints, dtype=np.float64), boxes, spec.input_size)
+    uvd = A2JCodec(spec.input_size).decode(joints, boxes)
     return uvd_to_xyz(uvd, evalset.intrinsics) * MM_PER_UNIT[spec.depth_unit]
 
 

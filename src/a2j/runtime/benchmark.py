@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from a2j.checkpoint import load_checkpoint
-from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.checkpoint.metadata import metadata_for, preprocessing_of, spec_from_metadata
 from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.frames import read_depth
 from a2j.data.specs import DATASETS, DatasetSpec
@@ -150,7 +150,8 @@ def _load_model(settings: ModelBenchmarkSettings, backbone: str,
     spec = _spec_for(size, settings.joints)
     torch.manual_seed(0)
     model = build_a2j(backbone, num_joints=spec.num_joints, depth=not spec.is_2d, input_size=size).eval()
-    meta = {"architecture": backbone, "input_size": size, "num_joints": spec.num_joints, "dataset": spec.name}
+    # the full metadata of a checkpoint: the int8 backends export and read back a file carrying it
+    meta = metadata_for(spec, backbone, input_size=size)
     return model, meta, spec
 
 

@@ -19,12 +19,13 @@ import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-from a2j.data.crop import compute_crop, crop_depth, crop_to_image
+from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.dataset import A2JDataset
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.data.synth.frames import render_frame
 from a2j.data.synth.scene import preset_for_spec
 from a2j.data.views import FrameView
+from a2j.models.codec import A2JCodec
 
 __all__ = ["EvalSet", "synthetic_eval_set", "reader_eval_set", "synthetic_crops", "mean_error_mm"]
 
@@ -95,6 +96,6 @@ def mean_error_mm(evalset: EvalSet, joints_crop: np.ndarray, spec: DatasetSpec) 
     """Mean 3D joint error (mm) of network outputs ``joints_crop`` (N, K, 3) on ``evalset``; None for 2D data."""
     if evalset.joints_xyz is None or spec.depth_unit not in MM_PER_UNIT or joints_crop.shape[-1] != 3:
         return None
-    uvd = crop_to_image(joints_crop.astype(np.float64), evalset.rows, spec.input_size)
+    uvd = A2JCodec(spec.input_size).decode(joints_crop, evalset.rows)
     xyz = uvd_to_xyz(uvd, evalset.intrinsics)
     return float(np.nanmean(np.linalg.norm(xyz - evalset.joints_xyz, axis=-1)) * MM_PER_UNIT[spec.depth_unit])

@@ -17,11 +17,11 @@ import torch
 from torch import nn
 
 from a2j.checkpoint import metadata_for, spec_from_metadata
-from a2j.data.crop import crop_to_image
 from a2j.data.specs import DatasetSpec
 from a2j.evaluation.protocol import evaluate
 from a2j.losses import A2JLoss
 from a2j.models.a2j import A2J
+from a2j.models.codec import A2JCodec
 from a2j.models.config import A2JConfig
 from a2j.training.config import TrainConfig
 from a2j.training.schedule import lr_factor
@@ -98,6 +98,7 @@ class A2JModule(L.LightningModule):
         super().__init__()
         self.cfg = config if isinstance(config, TrainConfig) else TrainConfig.from_dict(config)
         self.spec = spec
+        self.codec = A2JCodec(spec.input_size)
         self.model = build_model(self.cfg, spec)
         # the parameters (and Adam's state, made like them) keep this layout, checkpoints too
         self._layout = torch.channels_last if self.cfg.trainer.channels_last else torch.contiguous_format
@@ -185,7 +186,7 @@ class A2JModule(L.LightningModule):
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         out = self.model(batch["image"].contiguous(memory_format=self._layout))
-        pred = crop_to_image(out.joints.float(), batch["crop"].float(), size=self.spec.input_size)
+        pred = self.codec.decode(out.joints.float(), batch["crop"].float())
         valid = batch.get("valid", torch.ones(pred.shape[:2], dtype=torch.bool, device=pred.device))
         self._val.append((batch["index"].detach(), pred.detach(), batch["joints_uvd"].detach().float(), valid))
 

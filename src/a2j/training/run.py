@@ -16,7 +16,6 @@ previous or the new file, never half of one; ``--resume`` continues from ``last.
 
 from __future__ import annotations
 
-import copy
 import json
 import logging
 import os
@@ -34,9 +33,8 @@ import torch
 from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.callbacks.callback import Callback
 
-from a2j.checkpoint import save_checkpoint
+from a2j.checkpoint import load_checkpoint, save_checkpoint
 from a2j.fileio import check_zip_crc, lock_folder, write_json_atomic
-from a2j.models.a2j import load_state
 from a2j.training.callbacks import AtomicCheckpointIO, LastCheckpoint, Throughput, stop_on_sigint
 from a2j.training.config import TrainConfig
 from a2j.training.datamodule import A2JDataModule
@@ -318,8 +316,6 @@ def export_run(run_dir: Path, module: A2JModule, best_path: Path | None) -> dict
     meta = checkpoint_metadata(module.model, module.spec, module.cfg)
     out = {"last": save_checkpoint(run_dir / "last.safetensors", module.model, meta)}
     if best_path is not None and best_path.is_file():
-        state = torch.load(best_path, map_location="cpu", weights_only=True)["state_dict"]
-        model = copy.deepcopy(module.model).cpu()  # not a rebuild: that would fetch ImageNet weights again
-        load_state(model, {k[len("model."):]: v for k, v in state.items() if k.startswith("model.")}, str(best_path))
+        model = load_checkpoint(best_path)[0]  # the one loader: the file's own metadata, no ImageNet fetch
         out["best"] = save_checkpoint(run_dir / "best.safetensors", model, meta)
     return out

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data import priors
+from a2j.data.readers.prior_files import read_boxes, read_centers
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
@@ -127,10 +128,10 @@ class Reader(Sequence[Sample]):
             centers, boxes = self._find(self.center_files), self._find(self.box_files)
         sources = []
         if centers is not None:
-            self.centers = self._select_rows(Path(centers), priors.read_centers(centers))
+            self.centers = self._select_rows(Path(centers), read_centers(centers))
             sources.append(str(centers))
         if boxes is not None:
-            self.boxes = self._select_rows(Path(boxes), priors.read_boxes(boxes))
+            self.boxes = self._select_rows(Path(boxes), read_boxes(boxes))
             sources.append(str(boxes))
         hand = self.spec.kind == "hand"
         needed = self.centers if hand else self.boxes
