@@ -12,7 +12,7 @@ import re
 import pytest
 
 from _docs import DOC_FILES, REPO, Command, all_commands, blocks, every_option, options, subparser
-from a2j.cli import build_parser, main
+from a2j.cli import build_parser, main, parse_args
 
 COMMANDS = all_commands()
 A2J = [c for c in COMMANDS if c.a2j_argv() is not None and not c.synopsis]
@@ -30,7 +30,7 @@ def _parse(command: Command) -> str | None:
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            build_parser().parse_args(command.a2j_argv())
+            parse_args(build_parser(), command.a2j_argv())  # as `a2j` parses it
     except SystemExit as exit_:
         if exit_.code:
             return err.getvalue().strip().splitlines()[-1]
@@ -70,6 +70,32 @@ def test_synopsis_names_real_flags(command):
     parser, _ = subparser(build_parser(), command.a2j_argv())
     named = set(re.findall(r"(?<![\w-])--[a-z][\w-]*", command.text.split(" # ")[0]))
     assert named - options(parser) == set(), f"{command.where}: {parser.prog} has no {named - options(parser)}"
+
+
+_ALTERNATIVES = re.compile(r"(?<![\w-])(--[a-z][\w-]*)[ =]\[?([\w.-]+(?:\|[\w.-]+)+)")
+
+
+def _choice_errors(command: Command) -> list[str]:
+    """The values a synopsis offers (``--precision f32|bf16|int8``) that the flag does not take."""
+    parser, _ = subparser(build_parser(), command.a2j_argv())
+    actions = {o: a for a in parser._actions for o in a.option_strings}
+    bad = []
+    for flag, values in _ALTERNATIVES.findall(command.text.split(" # ")[0]):
+        choices = getattr(actions.get(flag), "choices", None)
+        if choices:
+            bad += [f"{flag} {v}" for v in values.split("|") if v not in choices]
+    return bad
+
+
+@pytest.mark.parametrize("command", SYNOPSES, ids=[c.where for c in SYNOPSES])
+def test_synopsis_offers_real_values(command):
+    assert _choice_errors(command) == [], f"{command.where}: not accepted: {_choice_errors(command)}"
+
+
+def test_a_wrong_value_in_a_synopsis_would_be_caught():
+    """The control: the mutation the issue names (f32|fp16|int4) fails the check."""
+    fake = Command("docs/deployment.md", 1, "a2j export CHECKPOINT --format onnx|openvino --precision f32|fp16|int4")
+    assert _choice_errors(fake) == ["--precision fp16", "--precision int4"]
 
 
 def test_every_flag_is_documented():

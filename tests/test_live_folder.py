@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 
 import cv2
 import numpy as np
@@ -67,7 +68,7 @@ def test_cli_loop_stops_after_max_frames(setup, tmp_path, capsys):
     ckpt, frames = setup
     assert main(["live", str(ckpt), "--source", "folder", "--path", str(frames), "--loop", "--max-frames", "6",
                  "--save", str(tmp_path)]) == 0
-    assert "6 frames (1 skipped)" in capsys.readouterr().out  # 4 + 2 of the second pass, one empty skipped
+    assert "6 frames (1 skipped," in capsys.readouterr().out  # 4 + 2 of the second pass, one empty skipped
 
 
 @pytest.mark.skipif(importlib.util.find_spec("pyrealsense2") is not None, reason="pyrealsense2 installed")
@@ -88,3 +89,51 @@ def test_same_stem_frames_keep_their_own_overlays(setup, tmp_path):
     assert stats["frames"] == 2
     # Two inputs named "a" give two overlays, named by their extension (as `a2j predict` names results).
     assert sorted(p.name for p in out.glob("*.png")) == ["a.npy.png", "a.png.png"]
+
+
+def test_cli_jsonl_writes_one_parsable_line_per_frame(setup, tmp_path, capsys):
+    """--jsonl FILE: a record per frame (in order, the bad one skipped); --jsonl -: the same on stdout."""
+    ckpt, frames = setup
+    out = tmp_path / "poses.jsonl"
+    assert main(["live", "--checkpoint", str(ckpt), "--source", "folder", str(frames), "--jsonl", str(out)]) == 0
+    records = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["frame"] for r in records] == [f"image_{i:04d}" for i in range(4)]
+    assert [r["index"] for r in records] == [0, 1, 2, 4]  # the position in the stream: image_0002b was skipped
+    assert [r["timestamp"] for r in records] == pytest.approx([0, 1 / 30, 2 / 30, 4 / 30], abs=1e-6)
+    for r in records:
+        for hand in r["hands"]:
+            assert set(hand) == {"id", "score", "joints_uvd", "joints_xyz", "plausible", "redetected"}
+            assert np.asarray(hand["joints_uvd"]).shape == (16, 3) and np.asarray(hand["joints_xyz"]).shape == (16, 3)
+    assert records[0]["hands"][0]["redetected"] is True
+    capsys.readouterr()
+    assert main(["live", str(ckpt), "--source", "folder", "--path", str(frames), "--jsonl", "-", "--no-track"]) == 0
+    captured = capsys.readouterr()
+    lines = [json.loads(line) for line in captured.out.splitlines()]
+    assert len(lines) == 4 and all(h["redetected"] for r in lines for h in r["hands"])
+    assert "FPS overall" in captured.err  # progress goes to stderr when the poses go to stdout
+
+
+def test_headless_rerun_without_a_file_is_one_line(setup, monkeypatch, capsys):
+    ckpt, frames = setup
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["live", str(ckpt), "--source", "folder", str(frames), "--rerun"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a2j live: error:" in err and "--rerun FILE.rrd" in err
+    assert "Traceback" not in err
+
+
+def test_predict_track_writes_the_hands_record(setup, tmp_path):
+    ckpt, frames = setup
+    assert main(["predict", str(ckpt), str(frames), "--out", str(tmp_path / "r"), "--track", "--skip-bad",
+                 "--no-overlay"]) == 0
+    first = json.loads((tmp_path / "r" / "image_0000.json").read_text())
+    assert first["hands"][0]["redetected"] is True and first["hands"][0]["id"] == 0
+    assert np.allclose(first["hands"][0]["joints_uvd"], first["joints_uvd"], atol=1e-3)
+    # without --track the same record, one detected hand per frame
+    assert main(["predict", "--checkpoint", str(ckpt), str(frames / "image_0001.png"), "--out",
+                 str(tmp_path / "s")]) == 0
+    record = json.loads((tmp_path / "s" / "image_0001.json").read_text())
+    assert record["hands"][0]["redetected"] is True and record["hands"][0]["score"] in (0.0, 1.0)
+    assert main(["predict", str(ckpt), str(frames), "--out", str(tmp_path / "t"), "--track", "--center",
+                 "100,100,500"]) == 2

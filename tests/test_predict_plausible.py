@@ -139,8 +139,8 @@ def test_live_warns_and_strict_skips(tmp_path, capsys):
     ckpt, frames = _ckpt(tmp_path / "bad.safetensors", _offsets_500), str(_frames(tmp_path))
     assert main(["live", ckpt, "--source", "folder", "--path", frames]) == 0
     out = capsys.readouterr().out
-    assert out.count("implausible pose") == 2 and "2 frames (0 skipped)" in out
+    assert out.count("implausible pose") == 2 and "2 frames (0 skipped," in out
     assert main(["live", ckpt, "--source", "folder", "--path", frames, "--strict"]) == 2  # every frame skipped
-    assert "0 frames (2 skipped)" in capsys.readouterr().out
+    assert "0 frames (2 skipped," in capsys.readouterr().out
     assert main(["live", ckpt, "--source", "folder", "--path", frames, "--strict", "--stop-on-bad"]) == 2
     assert "refused under --strict" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from a2j.camera import uvd_to_xyz
-from a2j.data.priors import auto_box, auto_center
+from a2j.data.priors import auto_box, auto_center, detection_step
 from a2j.data.specs import get_spec
 from a2j.data.synth import preset, synth_frame
 
@@ -26,13 +26,15 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(w * h / (area - w * h))
 
 
-@pytest.mark.parametrize("dataset", ["nyu", "icvl", "hands2017"])
-def test_hand_centre_lies_on_the_hand(dataset):
+@pytest.mark.parametrize(("dataset", "step"), [("nyu", 1), ("icvl", 1), ("hands2017", 1), ("nyu", 2),
+                                             ("hands2017", 2)])
+def test_hand_centre_lies_on_the_hand(dataset, step):
+    """Also on every 2nd pixel (what the Predictor searches on a 640x480 frame: ``detection_step``)."""
     spec = get_spec(dataset)
     errors = []
     for i in range(FRAMES):
         frame = synth_frame(preset(dataset), SEED, "test", i)
-        found = auto_center(frame.depth, spec)
+        found = auto_center(frame.depth, spec, step=step)
         errors.append(np.linalg.norm(uvd_to_xyz(found, spec.intrinsics) - uvd_to_xyz(frame.center, spec.intrinsics)))
     errors = np.array(errors)
     assert np.median(errors) < 15.0, errors.round(1)
@@ -46,3 +48,7 @@ def test_person_box_leaves_out_floor_and_walls(dataset):
                      for f in (synth_frame(preset(dataset), SEED, "test", i) for i in range(FRAMES))])
     assert np.median(ious) > 0.9, ious.round(3)
     assert ious.min() > 0.8, ious.round(3)
+
+
+def test_detection_step_keeps_240_pixels_on_the_shorter_side():
+    assert [detection_step(s) for s in ((480, 640), (240, 320), (479, 640), (960, 1280), (120, 160))] == [2, 1, 1, 4, 1]

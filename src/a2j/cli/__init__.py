@@ -81,6 +81,35 @@ def error_line(err: BaseException) -> str:
     return " ".join(text.split("\n")).strip()
 
 
+def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """``argv`` parsed as ``a2j`` does: argparse, then the words it could not place. A positional after
+    an option (`a2j predict M --out o frames/`, `a2j live M --source folder frames/`) is left over
+    when an optional positional before it took nothing: ``merge_either`` places it. ``key=value``
+    words after an option with an optional value (`--resume optim.epochs=40`) are overrides. A usage
+    error is one line, ``a2j CMD: error: ...``, and SystemExit(2)."""
+    from a2j.cli.common import is_override, merge_either
+
+    args, extra = parser.parse_known_args(argv)
+    spill = any(entry[3] for entry in getattr(args, "_either", None) or ())
+    words = [w for w in extra if spill and not w.startswith("-") and not is_override(w)]
+    extra = [w for w in extra if w not in words]
+    if extra and getattr(args, "command", None) is None:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        if extra and not (hasattr(args, "overrides") and all(map(is_override, extra))):
+            # argparse says this on the top-level parser ("a2j: error:"); it is the command's word
+            unknown = [w for w in extra if not (hasattr(args, "overrides") and is_override(w))]
+            raise ValueError(f"unrecognized arguments: {' '.join(unknown)}")
+        if extra:
+            args.overrides = [*args.overrides, *extra]
+        if getattr(args, "command", None) is not None:
+            merge_either(args, words)
+    except ValueError as err:
+        print(f"a2j {_name(args)}: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run ``a2j`` with ``argv``; returns the exit status: 0 done, 1 a failure of the machine
     (disk full, permission, read-only file system, missing device or package), 2 bad input
@@ -88,32 +117,13 @@ def main(argv: list[str] | None = None) -> int:
     traceback."""
     parser = build_parser()
     try:
-        from a2j.cli.common import is_override
-
-        args, extra = parser.parse_known_args(argv)
-        # a positional after an option (`a2j predict M --out o frames/`): argparse leaves it over when an
-        # optional positional before it took nothing; merge_either places it
-        spill = any(entry[3] for entry in getattr(args, "_either", None) or ())
-        words = [w for w in extra if spill and not w.startswith("-") and not is_override(w)]
-        extra = [w for w in extra if w not in words]
-        if extra and not (hasattr(args, "overrides") and all(map(is_override, extra))):
-            # argparse says this on the top-level parser ("a2j: error:"); it is the command's word
-            unknown = [w for w in extra if not (hasattr(args, "overrides") and is_override(w))]
-            print(f"a2j {_name(args)}: error: unrecognized arguments: {' '.join(unknown)}", file=sys.stderr)
-            return 2
-        # key=value after an option with an optional value (`--resume optim.epochs=40 data.root=...`):
-        # argparse hands them back as unknown; they are overrides like the ones before the option
-        if extra:
-            args.overrides = [*args.overrides, *extra]
+        args = parse_args(parser, argv)
     except SystemExit as exit_:  # argparse: 2 for a usage error, 0 for --help / --version
         return exit_.code if isinstance(exit_.code, int) else 2
     if args.command is None:
         parser.print_help()
         return 0
     try:
-        from a2j.cli.common import merge_either
-
-        merge_either(args, words)
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print(f"\na2j {_name(args)}: interrupted", file=sys.stderr)

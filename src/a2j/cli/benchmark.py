@@ -1,9 +1,10 @@
-"""`a2j benchmark data|model|accuracy`: speed of the data pipeline and of the model, next to
-baselines, and the accuracy of every low-precision backend on trained models.
+"""`a2j benchmark data|model|accuracy|live`: speed of the data pipeline and of the model, next to
+baselines, the accuracy of every low-precision backend on trained models, and the whole tracked
+frame on labelled sequences.
 
-``data`` lives in ``a2j.data.benchmark``; ``model`` in ``a2j.runtime.benchmark`` and ``accuracy``
-in ``a2j.runtime.accuracy_report``, imported only when they run (they pull in torch and the
-model zoo). Options are parsed here; the libraries take typed settings.
+``data`` lives in ``a2j.data.benchmark``; ``model`` in ``a2j.runtime.benchmark``, ``accuracy``
+in ``a2j.runtime.accuracy_report`` and ``live`` in ``a2j.inference.live_benchmark``, imported only
+when they run (they pull in torch and the model zoo). Options are parsed here; the libraries take typed settings.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from pathlib import Path
 from a2j.cli import common
 from a2j.runtime.registry import CPU_BACKENDS, CUDA_BACKENDS, OPENVINO_BACKENDS, RULE_FRAMES
 
-HELP = "speed benchmarks: the data pipeline (data) and the model (model)"
+HELP = ("speed benchmarks: the data pipeline (data), the model (model), low-precision accuracy (accuracy) and the "
+        "whole tracked frame on labelled sequences (live)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d.set_defaults(_bench=_run_data)
     _add_model(sub)
     _add_accuracy(sub)
+    _add_live(sub)
     parser.set_defaults(_bench=None, _parser=parser)
 
 
@@ -102,6 +105,38 @@ def _add_accuracy(sub) -> None:
     a.add_argument("--threads", type=int, default=1, help="CPU threads (default: 1)")
     a.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
     a.set_defaults(_bench=_run_accuracy)
+
+
+def _add_live(sub) -> None:
+    v = sub.add_parser(
+        "live", help="the whole frame on labelled sequences: per-frame detection, tracking, tracking + filter",
+        description="End-to-end a2j live on a labelled split in sequence order (a2j synth --motion), read into "
+                    "memory first: FPS of the whole loop next to the network alone, mean error, error on fast "
+                    "frames, jitter, crops off the hand, re-acquisition, detections and latency, for per-frame "
+                    "detection, tracking, and tracking with the One Euro filter.",
+        parents=[common.dataset(), common.data_root(), common.backend()])
+    common.flag_or_positional(v, "--checkpoint", metavar="CHECKPOINT", help=common.CHECKPOINT_HELP)
+    v.add_argument("--split", default="test", help="split to replay (default: test)")
+    v.add_argument("--frames", type=common.positive_int, default=None, help="the first N frames only (default: all)")
+    v.add_argument("--rate", type=common.positive_float, default=30.0,
+                   help="frames per second of the sequence: the filter's clock (default: 30)")
+    v.add_argument("--threads", type=common.positive_int, default=1, help="CPU threads (default: 1)")
+    v.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
+    v.set_defaults(_bench=_run_live)
+
+
+def _run_live(args: argparse.Namespace) -> int:
+    from a2j.inference.live_benchmark import LiveBenchmarkSettings, live_benchmark, write_json
+
+    if args.json_out:
+        common.check_out_file(args.json_out, "--json")
+    settings = LiveBenchmarkSettings(checkpoint=args.checkpoint, data_root=args.data_root, dataset=args.dataset,
+                                     split=args.split, backend=args.backend, threads=args.threads,
+                                     frames=args.frames, rate=args.rate)
+    rows = live_benchmark(settings)
+    if args.json_out:
+        write_json(args.json_out, rows, settings)
+    return 0
 
 
 def _run_data(args: argparse.Namespace) -> int:

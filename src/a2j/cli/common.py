@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -184,16 +185,68 @@ def strict() -> argparse.ArgumentParser:
     return p
 
 
+def tracking(default: bool) -> argparse.ArgumentParser:
+    """The tracker's options (:class:`a2j.inference.tracker.Tracker`): ``--track`` / ``--no-track``,
+    ``--no-smooth``, ``--smooth-min-cutoff``, ``--smooth-beta``; ``default``: whether it tracks unasked."""
+    from a2j.inference.smoothing import SMOOTH_BETA, SMOOTH_MIN_CUTOFF
+
+    p = _parent()
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--track", dest="track", action="store_true", default=default,
+                   help="follow the hand: each crop from the previous frame's pose, detection on the whole frame "
+                        "only at the start and when the track is lost (frames in sorted order: a sequence)"
+                        + (" (default)" if default else ""))
+    g.add_argument("--no-track", dest="track", action="store_false",
+                   help="find the hand on every frame from scratch (the paper's per-frame protocol)"
+                        + ("" if default else " (default)"))
+    p.add_argument("--no-smooth", dest="smooth", action="store_false", default=True,
+                   help="with tracking: no One Euro filter on the joints")
+    p.add_argument("--smooth-min-cutoff", type=positive_float, default=SMOOTH_MIN_CUTOFF, metavar="HZ",
+                   help=f"One Euro filter: cutoff of a still hand, Hz (default {SMOOTH_MIN_CUTOFF:g}; lower: "
+                        "less jitter, more lag)")
+    p.add_argument("--smooth-beta", type=non_negative_float, default=SMOOTH_BETA, metavar="BETA",
+                   help=f"One Euro filter: cutoff rise per unit of speed, 1/mm (default {SMOOTH_BETA:g}; higher: "
+                        "less lag on fast moves)")
+    return p
+
+
+def bad_frames(skip: bool) -> argparse.ArgumentParser:
+    """``--skip-bad`` / ``--stop-on-bad``: what an unusable frame does; ``skip``: the command's default."""
+    p = _parent()
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--skip-bad", dest="skip_bad", action="store_true", default=skip,
+                   help="report an unusable frame (wrong units, no object, unreadable) and go on"
+                        + (" (default)" if skip else ""))
+    g.add_argument("--stop-on-bad", dest="skip_bad", action="store_false",
+                   help="stop at the first unusable frame (exit 2)" + ("" if skip else " (default)"))
+    return p
+
+
+def make_tracker(args: argparse.Namespace, predictor):
+    """The Tracker of the options of :func:`tracking`."""
+    from a2j.inference.tracker import Tracker
+
+    return Tracker(predictor, track=args.track, smooth=args.smooth, min_cutoff=args.smooth_min_cutoff,
+                   beta=args.smooth_beta)
+
+
+#: What ``--checkpoint`` (or the positional checkpoint) takes, in every command.
+CHECKPOINT_HELP = ("a2j .safetensors, a Lightning .ckpt from `a2j train`, an exported .onnx / TorchScript / OpenVINO "
+                   ".xml file, or the authors' .pth (NYU.pth, ..., K2HPD.pth: the dataset from its name, else "
+                   "--dataset) or its weights enum name (A2J_ResNet50_Weights.NYU: the file in the torch hub cache)")
+
+
 def flag_or_positional(parser: argparse.ArgumentParser, flag: str, *, metavar: str, help: str,
-                       required: bool = True) -> None:
-    """``flag`` (the documented form: ``--out``, ``--checkpoint``), whose value may also come as a
-    positional (the older command lines, e.g. ``a2j export IN OUT``; hidden from the help).
-    :func:`a2j.cli.main` merges the two and enforces ``required``."""
+                       required: bool = True, before: str | None = None) -> None:
+    """``flag`` (``--out``, ``--checkpoint``: the same word in every command), whose value may also come
+    as a positional (e.g. ``a2j export IN OUT``, ``a2j predict CKPT FRAMES``). :func:`a2j.cli.main`
+    merges the two and enforces ``required``. ``before``: the list positional that follows (e.g.
+    ``inputs``): with the flag given, the first positional word is that list's first item."""
     dest = flag.lstrip("-").replace("-", "_")
     parser.add_argument(f"_positional_{dest}", nargs="?", metavar=metavar, help=argparse.SUPPRESS)
     action = parser.add_argument(flag, dest=dest, metavar=metavar, help=help + (" (required)" if required else ""))
     action.shown_required = required  # the usage line shows it without brackets (usage_formatter)
-    parser.set_defaults(_either=[*(parser.get_default("_either") or []), (dest, flag, required)])
+    parser.set_defaults(_either=[*(parser.get_default("_either") or []), (dest, flag, required, before)])
 
 
 def usage_formatter(base: type[argparse.HelpFormatter]) -> type[argparse.HelpFormatter]:
@@ -222,16 +275,39 @@ def is_override(text: str) -> bool:
     return bool(_OVERRIDE.match(text))
 
 
-def merge_either(args: argparse.Namespace) -> None:
-    """Resolve :func:`flag_or_positional` options in ``args``; a usage error is a ValueError."""
-    for dest, flag, required in getattr(args, "_either", None) or ():
+def merge_either(args: argparse.Namespace, extra: Sequence[str] = ()) -> None:
+    """Resolve :func:`flag_or_positional` options in ``args``; a usage error is a ValueError.
+
+    Every word given as a positional (argparse's, then ``extra``: positionals it could not place) is
+    taken in order: first by the options whose flag was not given, the rest by the ``before``
+    positional that follows (``a2j predict --checkpoint M a b``: frames a, b); a word left over
+    means an option was given twice."""
+    entries = getattr(args, "_either", None) or ()
+    words = []
+    for dest, flag, _, _ in entries:
         positional = getattr(args, f"_positional_{dest}")
         delattr(args, f"_positional_{dest}")
-        value = getattr(args, dest)
-        if positional is not None and value is not None and positional != value:
-            raise ValueError(f"{flag} given twice ({value!r} and {positional!r})")
         if positional is not None:
-            setattr(args, dest, positional)
+            words.append((positional, flag, dest))
+    spill = next((before for _, _, _, before in entries if before is not None), None)
+    listed = spill is not None and isinstance(getattr(args, spill), list)
+    if spill is not None:
+        current = getattr(args, spill)
+        words += [(w, None, spill) for w in (current if listed else [] if current is None else [current])]
+    words += [(w, None, spill) for w in extra]
+    for dest, _, _, _ in entries:
+        if getattr(args, dest) is None and words:
+            setattr(args, dest, words.pop(0)[0])
+    if spill is not None and (listed or len(words) <= 1):
+        given = [w for w, _, _ in words]
+        setattr(args, spill, given if listed else (given[0] if given else None))
+        words = []
+    if words:
+        word, flag, dest = words[0]
+        if flag is None:
+            raise ValueError(f"unrecognized arguments: {' '.join(w for w, _, _ in words)}")
+        raise ValueError(f"{flag} given twice ({getattr(args, dest)!r} and {word!r})")
+    for dest, flag, required, _ in entries:
         if required and getattr(args, dest) is None:
             raise ValueError(f"the argument {flag} is required")
 
@@ -289,12 +365,12 @@ def _value(text: str) -> object:
 
 def parse_options(items: list[str], centers: str | None = None, boxes: str | None = None) -> dict:
     """``--option KEY=VALUE`` pairs plus ``--centers`` / ``--boxes`` as keyword options of a reader."""
+    from a2j.training.loading import parse_override
+
     options: dict = {}
     for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--option expects KEY=VALUE, got {item!r}")
-        options[key.strip()] = _value(value.strip())
+        key, value = parse_override(item, "--option", "test_subject=1")
+        options[key] = _value(value)
     if centers:
         options["centers"] = centers
     if boxes:
@@ -308,6 +384,23 @@ def check_out_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
     from a2j.fileio import check_folder
 
     return check_folder(path, flag)
+
+
+def overwrite(what: str) -> argparse.ArgumentParser:
+    """``--overwrite``: replace ``what`` of an earlier run (only once the new one is complete)."""
+    p = _parent()
+    p.add_argument("--overwrite", action="store_true",
+                   help=f"replace {what} instead of refusing it (the earlier one stays until the new one is complete)")
+    return p
+
+
+def refuse_earlier(path: str | os.PathLike, overwrite: bool, flag: str = "--out") -> None:
+    """ValueError when ``path`` already holds a result (a file, or a folder with files) and not ``overwrite``."""
+    path = Path(path)
+    held = path.is_file() or (path.is_dir() and any(not p.name.startswith(".") for p in path.iterdir()))
+    if held and not overwrite:
+        raise ValueError(f"{flag} {path}: holds an earlier result; choose another path, or pass --overwrite to "
+                         "replace it")
 
 
 def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tuple[str, ...] = ()) -> Path:

@@ -9,7 +9,7 @@ from a2j.cli import common
 HELP = "compare several methods' predictions: markdown tables, success-rate and per-joint figures"
 
 
-PARENTS = (common.dataset, common.meta)
+PARENTS = (common.dataset, common.meta, lambda: common.overwrite("an earlier report in --out"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.evaluation.tables import parse_methods
 
     common.check_out_dir(args.out)
+    common.refuse_earlier(args.out, args.overwrite)
     dataset, gt_coords = common.protocol_dataset(args.dataset, args.meta, args.ground_truth, args.gt_coords)
     paths = compare(dataset, args.ground_truth, parse_methods(args.methods), args.out,
                     gt_coords=gt_coords, highlight=args.highlight)

@@ -16,7 +16,9 @@ PARENTS = (common.dataset, common.meta, lambda: common.json_out("also write the 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("predictions", help="community u v d .txt, HANDS2017 lines, resultUVD .mat or a2j .npz")
-    parser.add_argument("ground_truth", help="same formats, the authors' keypoints .mat, or ITOP *_labels.h5")
+    common.flag_or_positional(parser, "--ground-truth", metavar="GT",
+                              help="same formats, the authors' keypoints .mat, or ITOP *_labels.h5 (also as the "
+                                   "second positional)")
     parser.add_argument("--pred-coords", choices=_COORDS, default="auto",
                         help="coordinates in the prediction file (default: as the format states)")
     parser.add_argument("--gt-coords", choices=_COORDS, default="auto",

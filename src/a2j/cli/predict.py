@@ -30,12 +30,13 @@ def _numbers(text: str, n: int, what: str):
     return values
 
 
-PARENTS = (common.device, common.threads, common.backend, common.strict)
+PARENTS = (common.device, common.threads, common.backend, common.strict, lambda: common.bad_frames(skip=False),
+           lambda: common.tracking(default=False))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="a2j .safetensors / Lightning .ckpt / authors' .pth (with --dataset), "
-                        "or an exported .onnx / TorchScript file")
+    common.flag_or_positional(parser, "--checkpoint", metavar="CHECKPOINT", before="inputs",
+                              help=common.CHECKPOINT_HELP)
     parser.add_argument("inputs", nargs="+", metavar="INPUT", help="depth files or folders of them")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output folder (removed again when no frame gets a result)")
@@ -67,8 +68,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the results of an earlier a2j predict in --out (its table and the JSON and "
                              "PNG files it lists) instead of refusing the folder")
-    parser.add_argument("--skip-bad", action="store_true",
-                        help="report unusable frames (wrong units, no object) and go on instead of stopping")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     refs = list_frames(args.inputs, png_mode=args.png_mode, defer_errors=args.skip_bad)
     priors = None
     if args.centers or args.boxes:
-        from a2j.data.priors import read_boxes, read_centers
+        from a2j.data.readers.prior_files import read_boxes, read_centers
 
         priors = read_centers(args.centers) if args.centers else read_boxes(args.boxes)
         if len(priors) != len(refs):
@@ -110,6 +109,10 @@ def run(args: argparse.Namespace) -> int:
     # With --depth-scale the user vouches for the values' unit; without it, 8-bit PNGs are refused for metric models.
     unit = spec.depth_unit if args.depth_scale == 1.0 else None
     names = result_names(refs)
+    if args.track and any(v is not None for v in (args.center, args.box, args.centers, args.boxes)):
+        raise ValueError("--track finds the hand and follows it from frame to frame; it takes no --center, --box, "
+                         "--centers or --boxes (use --no-track with them)")
+    tracker = common.make_tracker(args, predictor) if args.track else None
     results, failures = [], []
     with lock_folder(out, "predict"):  # one writer; a folder that gets no result is removed again
         earlier = earlier_results(out)
@@ -121,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
         try:
             _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results,
-                        failures, viewer)
+                        failures, viewer, tracker)
         except BaseException:
             bar.leave = False  # clear the bar, so that the error message stands on its own line
             bar.close()
@@ -145,11 +148,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
-                viewer=None) -> None:
-    """Predict ``refs`` chunk by chunk; write each frame's JSON and overlay; collect results / failures."""
+                viewer=None, tracker=None) -> None:
+    """Predict ``refs`` chunk by chunk (with ``tracker``: frame by frame, in order); write each frame's
+    JSON and overlay; collect results / failures."""
     import numpy as np
 
     from a2j.inference.outputs import check_finite, check_plausible, overlay_image, write_frame
+    from a2j.inference.tracker import TrackedHand
 
     spec = predictor.spec
     for start in range(0, len(refs), predictor.batch_size):
@@ -166,8 +171,11 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
         per_frame = [(args.center if args.center is not None else priors[i] if args.centers else None,
                       args.box if args.box is not None else priors[i] if args.boxes else None) for i in chunk]
         try:
-            chunk_results = (_predict(predictor, depths, per_frame, frame_names, intrinsics, args.skip_bad, failures)
-                             if chunk else [])
+            if tracker is not None:
+                chunk_results = _track(tracker, depths, frame_names, intrinsics, args.skip_bad, failures)
+            else:
+                chunk_results = (_predict(predictor, depths, per_frame, frame_names, intrinsics, args.skip_bad,
+                                          failures) if chunk else [])
         finally:
             bar.update(min(start + predictor.batch_size, len(refs)) - start)
         for i, depth, result in zip(chunk, depths, chunk_results, strict=True):
@@ -188,6 +196,7 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
             result.extra["source"] = {"path": str(refs[i].path), "index": refs[i].index}
             result.extra["dataset"] = spec.name
             result.extra["depth_unit"] = spec.depth_unit
+            result.extra.setdefault("hands", [TrackedHand.of(result).to_record(spec.depth_unit)])
             image = None if args.no_overlay else overlay_image(depth, result, spec, joint)
             write_frame(out, stem, result.to_dict(spec.joint_names), image)
             if viewer is not None:
@@ -198,6 +207,27 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
 def _frame_name(ref) -> str:
     """``path`` or ``path[index]`` for a frame of a multi-frame file: how messages name it."""
     return f"{ref.path}" + ("" if ref.index is None else f"[{ref.index}]")
+
+
+def _track(tracker, depths, names, intrinsics, skip_bad, failures):
+    """The frames through ``tracker`` in order: each one's pose (its first hand, smoothed), None where no hand is."""
+    results = []
+    for depth, name in zip(depths, names, strict=True):
+        try:
+            frame = tracker.update(depth, intrinsics=intrinsics, name=name)
+        except ValueError as err:
+            if not skip_bad:
+                raise
+            failures.append((name, str(err)))
+            results.append(None)
+            continue
+        pose = frame.pose()
+        if pose is None:
+            failures.append((name, f"{name}: no hand (or body) found in the frame"))
+        else:
+            pose.extra["hands"] = [h.to_record(tracker.predictor.spec.depth_unit) for h in frame.hands]
+        results.append(pose)
+    return results
 
 
 def _predict(predictor, depths, priors, names, intrinsics, skip_bad, failures):

@@ -26,6 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None,
                         help="rendering processes (default: one per CPU core, at most 8; any number gives the "
                              "same bytes)")
+    parser.add_argument("--motion", action="store_true",
+                        help="hand layouts: render continuous sequences (a hand that moves, turns and articulates, "
+                             "sometimes a ball beside it or the hand leaving the image and coming back) in frame "
+                             "order, for tracking")
+    parser.add_argument("--sequence-frames", type=common.positive_int, default=100,
+                        help="with --motion: frames per sequence (default 100)")
     # the shared --no-progress comes from PARENTS; --quiet is its older spelling, kept, hidden
     parser.add_argument("--quiet", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
 
@@ -40,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
     summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
                             test_frames=args.test_frames, kind=args.kind, progress=not args.no_progress,
-                            workers=default_workers() if args.workers is None else args.workers)
+                            workers=default_workers() if args.workers is None else args.workers,
+                            sequence_frames=args.sequence_frames if args.motion else 0)
     print(summary.line())
     return 0

@@ -24,7 +24,8 @@ Formats (--format, default from the suffix: .txt uvd-txt, .mat result-mat, .npz 
 
 
 PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device, common.threads,
-           common.backend, lambda: common.json_out("also write the metrics as JSON to FILE"))
+           common.backend, lambda: common.json_out("also write the metrics as JSON to FILE"),
+           lambda: common.overwrite("an existing --out file"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.inference.split import predict_split, resolve_format, write_predictions
 
     common.check_out_file(args.out)
+    common.refuse_earlier(args.out, args.overwrite)
     fmt = resolve_format(args.out, args.format)  # fail before the slow part
     if args.json:
         common.check_out_file(args.json, "--json")

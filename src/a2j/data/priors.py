@@ -15,81 +15,28 @@ A frame without a usable prior raises ``NoPriorError`` (a ValueError): a2j never
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import cv2
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.planes import background_mask, smooth_depth
-from a2j.data.readers.files import mat_array, parse_numbers
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
 __all__ = [
     "NoPriorError",
-    "CENTER_KEYS",
-    "BOX_KEYS",
-    "read_centers",
-    "read_boxes",
     "center_from_joints",
     "box_from_joints",
     "auto_center",
     "auto_box",
+    "track_center",
+    "detection_step",
     "prior_for",
 ]
 
-CENTER_KEYS = ("centre_pixel", "center_pixel")
-BOX_KEYS = ("FRbndbox_test", "bndbox", "FRbndbox")
-
-
 class NoPriorError(ValueError):
     """A frame has no usable localisation prior."""
-
-
-# --------------------------------------------------------------------------- files
-def _read_prior_file(path: str | Path, keys: tuple[str, ...], width: int, what: str, key: str | None) -> np.ndarray:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: {what} file not found")
-    suffix = path.suffix.lower()
-    if suffix == ".mat":
-        field, values = mat_array(path, key or keys)
-    elif suffix == ".npy":
-        try:
-            field, values = "array", np.load(path, allow_pickle=False)
-        except (ValueError, OSError, EOFError) as err:
-            raise ValueError(f"{path}: not a readable .npy {what} array ({err})") from None
-    else:
-        field = "lines"
-        try:
-            with open(path, encoding="utf-8-sig") as f:  # -sig: a UTF-8 byte-order mark is not a character
-                lines = f.read().splitlines()
-        except UnicodeDecodeError as err:
-            raise ValueError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
-        while lines and not lines[-1].strip():
-            lines.pop()
-        numbered = [(i, s) for i, s in enumerate(lines, start=1) if not s.lstrip().startswith("#")]
-        values = parse_numbers(path, [s for _, s in numbered], [i for i, _ in numbered], width)
-    values = np.asarray(values)
-    if values.dtype.kind not in "biuf":
-        raise ValueError(f"{path}: field '{field}' holds {values.dtype} values, not numbers")
-    values = values.astype(np.float64)
-    if values.ndim == 3 and values.shape[1] == 1:  # V2V's N x 1 x 3
-        values = values[:, 0]
-    if values.ndim != 2 or values.shape[1] != width:
-        raise ValueError(f"{path}: field '{field}' has shape {values.shape}, expected (N, {width}) {what}s")
-    return values
-
-
-def read_centers(path: str | Path, *, key: str | None = None) -> np.ndarray:
-    """Centre priors (N, 3) as (u, v, d) from a ``.mat`` (``centre_pixel``), ``.npy`` or text file."""
-    return _read_prior_file(path, CENTER_KEYS, 3, "centre", key)
-
-
-def read_boxes(path: str | Path, *, key: str | None = None) -> np.ndarray:
-    """Box priors (N, 4) as (x0, y0, x1, y1) from a ``.mat`` (``FRbndbox_test``/``bndbox``), ``.npy`` or text."""
-    return _read_prior_file(path, BOX_KEYS, 4, "box", key)
 
 
 # --------------------------------------------------------------------------- labels
@@ -176,11 +123,14 @@ def _mean_shift(points: np.ndarray, weights: np.ndarray, start: np.ndarray, radi
     """(N, 3) points, (N,) weights, (3,) start -> (3,) the weighted mean of the points within ``radius``,
     iterated from ``start`` to a fixed point (a local mode of the point density)."""
     c = start
+    # |p - c|² = |p|² - 2 p·c + |c|²: one matrix-vector product per step instead of a difference array
+    norms = np.einsum("ij,ij->i", points, points)
     for _ in range(30):
-        inside = np.einsum("ij,ij->i", points - c, points - c) <= radius * radius
-        if not inside.any():
+        w = np.where(norms - 2.0 * (points @ c) + c @ c <= radius * radius, weights, 0.0)
+        total = w.sum()
+        if total <= 0:
             break
-        new = np.average(points[inside], axis=0, weights=weights[inside])
+        new = (w @ points) / total
         moved = float(np.linalg.norm(new - c))
         c = new
         if moved < 0.5:
@@ -204,8 +154,12 @@ def auto_center(
     *,
     name: str = "frame",
     iterations: int = 10,
+    step: int = 1,
 ) -> np.ndarray:
     """(H, W) depth -> (3,) centre (u, v, d) of the hand nearest to the camera.
+
+    ``step`` > 1: the search runs on every ``step``-th pixel in each direction (the intrinsics scaled
+    alike) and the centre is scaled back: about ``step²`` times cheaper (:func:`detection_step`).
 
     1. Background planes (walls, tables: :mod:`a2j.data.planes`) are set aside.
     2. The object is the connected region within ``cube_depth`` behind the nearest depth (after a
@@ -224,6 +178,10 @@ def auto_center(
     if intr is None or spec.cube_xy is None or spec.cube_depth is None:
         raise ValueError(f"{spec.name}: automatic hand centres need intrinsics and the crop cube in the spec")
     depth = np.asarray(depth, dtype=np.float32)
+    if step > 1:
+        small = Intrinsics(intr.fx / step, intr.fy / step, intr.cx / step, intr.cy / step)
+        u, v, d = auto_center(depth[::step, ::step], spec, small, name=name, iterations=iterations)
+        return np.array([u * step, v * step, d])  # small pixel (i, j) is the frame's (i·step, j·step)
     valid = _valid(depth)
     _usable_frame(depth, valid, name, "hand", "give a centre file")
     smooth = smooth_depth(depth, valid)
@@ -237,8 +195,9 @@ def auto_center(
     cube = spec.cube_xy
     center = _hand_mode(xyz, us, vs, ds, cube, abs(intr.fx))
     inside = np.ones(len(ds), dtype=bool)
+    norms = np.einsum("ij,ij->i", xyz, xyz)  # |p - c|² = |p|² - 2 p·c + |c|², as in _mean_shift
     for _ in range(max(iterations, 1)):
-        near = np.einsum("ij,ij->i", xyz - center, xyz - center) <= (_FINAL_RADIUS * cube) ** 2
+        near = norms - 2.0 * (xyz @ center) + center @ center <= (_FINAL_RADIUS * cube) ** 2
         if not near.any():
             break
         inside = near
@@ -270,6 +229,60 @@ def _hand_mode(xyz: np.ndarray, us: np.ndarray, vs: np.ndarray, ds: np.ndarray, 
         near = np.einsum("ij,ij->i", xyz - m, xyz - m) <= (_SCORE_RADIUS * cube) ** 2
         scores.append(_boundary_length(us[near], vs[near]) * m[2] / focal)  # px -> mm at the mode's depth
     return modes[int(np.argmax(scores))]
+
+
+def detection_step(shape: tuple[int, ...]) -> int:
+    """The ``step`` of :func:`auto_center` for a frame of ``shape`` (H, W): the search keeps at least
+    240 pixels on the shorter side (640x480 -> every 2nd pixel; 320x240 -> every one)."""
+    return max(1, min(int(shape[0]), int(shape[1])) // 240)
+
+
+# track_center looks at about this many pixels (a regular sample of the window around the start).
+_TRACK_SAMPLES = 6000
+
+
+def track_center(depth: np.ndarray, start: np.ndarray, spec: DatasetSpec, intrinsics: Intrinsics | None = None, *,
+                 name: str = "frame", iterations: int = 3) -> np.ndarray:
+    """(H, W) depth, (3,) a centre (u, v, d) near the hand (the previous frame's pose) -> (3,) the centre
+    a crop of this frame takes: step 4 of :func:`auto_center` started at ``start``.
+
+    The pixels with depth in a window around ``start`` (the cube's reach, a regular sample of at most
+    about 6,000) are lifted to camera space once; the centre is then moved to the mean of those within
+    ``0.8 cube_xy`` of it, at most ``iterations`` times (few: a forearm beside the hand would pull it
+    along, frame after frame). ``NoPriorError`` when nothing lies within reach: the track is lost.
+    """
+    intr = intrinsics or spec.intrinsics
+    if intr is None or spec.cube_xy is None or spec.cube_depth is None:
+        raise ValueError(f"{spec.name}: tracked hand centres need intrinsics and the crop cube in the spec")
+    u0, v0, d0 = (float(x) for x in np.asarray(start, np.float64)[:3])
+    if not (np.isfinite([u0, v0, d0]).all() and d0 > 0):
+        raise NoPriorError(f"{name}: no usable centre to track from ({u0:g}, {v0:g}, {d0:g})")
+    radius = _FINAL_RADIUS * spec.cube_xy
+    reach = 1.5 * radius  # the centre may move by half a radius and still see a whole neighbourhood
+    half = reach * max(abs(intr.fx), abs(intr.fy)) / max(d0 - reach, 0.25 * d0)
+    h, w = depth.shape
+    x0, x1 = max(int(u0 - half), 0), min(int(u0 + half) + 1, w)
+    y0, y1 = max(int(v0 - half), 0), min(int(v0 + half) + 1, h)
+    if x0 >= x1 or y0 >= y1:
+        raise NoPriorError(f"{name}: the tracked centre ({u0:.0f}, {v0:.0f}) left the frame")
+    step = max(1, int(np.sqrt((x1 - x0) * (y1 - y0) / _TRACK_SAMPLES)))
+    patch = np.asarray(depth[y0:y1:step, x0:x1:step], np.float64)
+    vs, us = np.nonzero((patch > 0) & (np.abs(patch - d0) <= spec.cube_depth + reach))
+    if not len(vs):
+        raise NoPriorError(f"{name}: nothing within reach of the tracked centre ({u0:.0f}, {v0:.0f}, {d0:.0f})")
+    uvd = np.stack([us * step + x0, vs * step + y0, patch[vs, us]], axis=1).astype(np.float64)
+    xyz = uvd_to_xyz(uvd, intr)
+    center = uvd_to_xyz(np.array([u0, v0, d0]), intr)
+    inside = None
+    for _ in range(max(iterations, 1)):
+        near = np.einsum("ij,ij->i", xyz - center, xyz - center) <= radius * radius
+        if not near.any():
+            break
+        inside = near
+        center = xyz[inside].mean(axis=0)
+    if inside is None:
+        raise NoPriorError(f"{name}: nothing within {radius:g} of the tracked centre ({u0:.0f}, {v0:.0f}, {d0:.0f})")
+    return uvd[inside].mean(axis=0)
 
 
 def auto_box(depth: np.ndarray, spec: DatasetSpec, *, margin: float | None = None, name: str = "frame") -> np.ndarray:

@@ -12,12 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from a2j.data.crop import crop_to_image
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import atomic_write
 from a2j.inference.draw import draw_overlay, write_png
 from a2j.inference.predictor import Prediction
-from a2j.models.anchors import anchor_grid
+from a2j.models.codec import A2JCodec
 
 __all__ = ["TABLES", "earlier_results", "write_atomic", "write_json", "write_table", "overlay_image",
            "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame"]
@@ -210,7 +209,7 @@ def overlay_image(depth: np.ndarray, result: Prediction, spec: DatasetSpec, join
     box = (crop.x0, crop.y0, crop.x1, crop.y1)
     full = draw_overlay(depth, result.joints_uvd, spec.skeleton, crop_box=box, depth_range=depth_range,
                         label=result.name)
-    grid = crop_to_image(anchor_grid(crop.size, crop.size).numpy().astype(np.float64), crop)   # (A, 2) image px
+    grid = A2JCodec(crop.size).anchors_in_image(crop.to_array())[0]                  # (A, 2) image px
     largest = f", max {w.max():.2f}" if len(w) else ""
     legend = [f"{spec.joint_names[joint]}: {len(w)} informative anchors (w > {result.threshold:g}{largest})",
               "yellow: joint  red: informative (size ~ w)  grey: anchors"]

@@ -27,7 +27,7 @@ from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint import load_checkpoint, open_model_file, preprocessing_of, spec_from_metadata
 from a2j.checkpoint.kinds import ModelFile
 from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, warp_depth
-from a2j.data.priors import auto_box, auto_center
+from a2j.data.priors import NoPriorError, auto_box, auto_center, detection_step
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.plausible import implausibility
@@ -135,7 +135,9 @@ def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame")
     if not valid.any():
         raise ValueError(f"{name}: the frame holds no depth (all pixels 0 or invalid)")
     lo, hi = _UNIT_RANGE[spec.depth_unit]
-    median = float(np.median(depth[valid]))
+    # the median of every 4th pixel in each direction: the unit is told apart at a sixteenth of the cost
+    sample = depth[::4, ::4][valid[::4, ::4]]
+    median = float(np.median(sample if sample.size else depth[valid]))
     unit = _UNIT_HINT[spec.depth_unit]
     largest = float(depth[valid].max())
     if lo <= median <= hi and largest > _UNIT_MAX[spec.depth_unit]:  # name what is wrong: the maximum
@@ -177,6 +179,7 @@ class Predictor:
         self.threshold = threshold
         self.batch_size = max(1, int(batch_size))
         self.last_timing: dict[str, float] = {}
+        self._find_s = 0.0
         runner, meta = self._open(file, dataset, threads)
         self._run = runner.fn
         self.backend = runner.name
@@ -251,14 +254,13 @@ class Predictor:
         depth = finite_depth(depth)  # NaN/inf = no measurement, as in every reader
         check_depth_units(depth, spec, name)
         intr = intrinsics or spec.intrinsics
-        if spec.kind == "hand":
-            if box is not None and center is None:
-                raise ValueError(f"{name}: the {spec.name} model crops around a centre (u, v, d), not a box")
-            prior = np.asarray(center, np.float64) if center is not None else auto_center(depth, spec, intr, name=name)
-        else:
-            if center is not None and box is None:
-                raise ValueError(f"{name}: the {spec.name} model crops a box (x0, y0, x1, y1), not a centre")
-            prior = np.asarray(box, np.float64) if box is not None else auto_box(depth, spec, name=name)
+        if spec.kind == "hand" and box is not None and center is None:
+            raise ValueError(f"{name}: the {spec.name} model crops around a centre (u, v, d), not a box")
+        if spec.kind == "body" and center is not None and box is None:
+            raise ValueError(f"{name}: the {spec.name} model crops a box (x0, y0, x1, y1), not a centre")
+        given = center if spec.kind == "hand" else box
+        prior = np.asarray(given, np.float64) if given is not None else self.find(depth, intrinsics=intr, name=name,
+                                                                               checked=True)
         h, w = depth.shape
         try:
             crop = compute_crop(spec, center=prior if spec.kind == "hand" else None,
@@ -268,6 +270,24 @@ class Predictor:
             raise ValueError(f"{name}: {err}") from err
         self._check_object(depth, crop, name)
         return crop_depth(depth, crop, spec, mode=self.mode), crop, prior
+
+    def find(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, name: str = "frame",
+             checked: bool = False) -> np.ndarray:
+        """The automatic prior of a frame (H, W): hands the centre (3,) of the nearest hand, searched on every
+        ``detection_step``-th pixel; bodies the foreground box (4,). ``NoPriorError`` when there is none.
+        ``checked``: the depth is already finite and in the model's unit."""
+        spec = self.spec
+        if not checked:
+            depth = finite_depth(depth)
+            check_depth_units(depth, spec, name)
+        t0 = time.perf_counter()
+        try:
+            if spec.kind == "hand":
+                return auto_center(depth, spec, intrinsics or spec.intrinsics, name=name,
+                                   step=detection_step(depth.shape))
+            return auto_box(depth, spec, name=name)
+        finally:
+            self._find_s += time.perf_counter() - t0
 
     def _check_object(self, depth: np.ndarray, crop: CropInfo, name: str) -> None:
         """A crop with (almost) nothing in range would give a pose of noise: refuse it."""
@@ -279,7 +299,7 @@ class Predictor:
         if fraction < _MIN_OBJECT_FRACTION:
             where = (f"within ±{self.spec.cube_depth:g} of depth {crop.center_depth:g}" if self.spec.kind == "hand"
                      else "with valid depth")
-            raise ValueError(f"{name}: no object in range: only {100 * fraction:.2f}% of the crop box "
+            raise NoPriorError(f"{name}: no object in range: only {100 * fraction:.2f}% of the crop box "
                              f"{[round(v, 1) for v in (crop.x0, crop.y0, crop.x1, crop.y1)]} is {where}")
 
     def predict(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
@@ -303,6 +323,7 @@ class Predictor:
             if given is not None and len(given) != n:
                 raise ValueError(f"predict_batch: {len(given)} {what} for {n} frames")
         t0 = time.perf_counter()
+        self._find_s = 0.0
         prepared = [self.prepare(d, intrinsics=intrinsics, name=names[i],
                                  center=None if centers is None else centers[i],
                                  box=None if boxes is None else boxes[i]) for i, d in enumerate(depths)]
@@ -311,7 +332,9 @@ class Predictor:
         joints_crop, weights = self.run_crops(crops)
         t2 = time.perf_counter()
         # per-frame means of this call: prior + crop, and network + decoding
-        self.last_timing = {"crop_ms": 1000 * (t1 - t0) / max(n, 1), "forward_decode_ms": 1000 * (t2 - t1) / max(n, 1)}
+        self.last_timing = {"find_ms": 1000 * self._find_s / max(n, 1),
+                            "crop_ms": 1000 * (t1 - t0 - self._find_s) / max(n, 1),
+                            "forward_decode_ms": 1000 * (t2 - t1) / max(n, 1)}
         return self._results(names, prepared, joints_crop, weights, intrinsics)
 
     def _results(self, names: Sequence[str], prepared: Sequence[tuple[np.ndarray, CropInfo, np.ndarray]],

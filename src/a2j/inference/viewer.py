@@ -17,6 +17,8 @@ Per frame (timeline ``frame``), entities:
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -29,9 +31,24 @@ if TYPE_CHECKING:
     from a2j.data.specs import DatasetSpec
     from a2j.inference.predictor import Prediction
 
-__all__ = ["RerunViewer", "MAX_POINTS"]
+__all__ = ["RerunViewer", "MAX_POINTS", "can_spawn_viewer", "check_target"]
 
 MAX_POINTS = 20_000  # point cloud subsampled to at most this many points per frame
+
+
+def can_spawn_viewer() -> bool:
+    """Whether a viewer window can open here: on Linux only with an X11 or Wayland display."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def check_target(path: str | Path | None) -> None:
+    """ValueError (one line, before any work) when ``--rerun`` has no file and no viewer can be spawned here."""
+    if path is None and not can_spawn_viewer():
+        raise ValueError("--rerun without a file spawns a viewer window, and this machine has no display "
+                         "(DISPLAY and WAYLAND_DISPLAY are unset): give --rerun FILE.rrd and open the file "
+                         "with `rerun FILE.rrd` where there is a screen")
 
 
 def _import_rerun():
@@ -62,6 +79,7 @@ class RerunViewer:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(str(self.path))
         else:
+            check_target(None)
             self.rec.spawn()
         names = [rr.AnnotationInfo(id=j, label=name) for j, name in enumerate(spec.joint_names)]
         context = rr.AnnotationContext([rr.ClassDescription(

@@ -143,6 +143,7 @@ def export_checked(model: torch.nn.Module, metadata: dict, out: str | Path, *, f
     spec = spec_from_metadata(metadata)
     reference = float_joints(model, frames.crops)
     with tempfile.TemporaryDirectory(prefix="a2j-export-") as tmp:
+        log("exporting the float32 ONNX graph" + (" and converting it to OpenVINO IR" if fmt == "openvino" else ""))
         onnx_path = export_onnx(model, metadata, Path(tmp) / "model.onnx")
         groups = _groups(onnx_path, with_adds=fmt == "openvino")
         if fmt == "openvino":
@@ -159,11 +160,14 @@ def export_checked(model: torch.nn.Module, metadata: dict, out: str | Path, *, f
 
         report: dict[str, Any] = {}
         if precision != "int8":
+            log(f"running {what} on the {len(frames.crops)} rule frames")
             chosen = runtime.floating(precision)
             change = judged(chosen)
             log(f"{what}: {change.describe()}")
             saved_precision = precision
         elif scheme == "mixed":
+            log(f"int8, the mixed recipe: every convolution first, then {len(groups)} layer groups ranked by how far "
+                "each moves the joints")
             result = mixed_precision(runtime.quantize, list(groups), calibration=calibration,
                                      calibration_reference=float_joints(model, calibration.crops), frames=frames,
                                      reference=reference, spec=spec, rule=rule, log=log)

@@ -127,10 +127,12 @@ def mixed_precision(quantize: Callable[[frozenset[str]], Runner], groups: Sequen
     if rule.within(every_change):
         return MixedResult(every, (), every_change, every_change)
     sensitivity: dict[str, float] = {}
-    for group in groups:
+    for i, group in enumerate(groups, start=1):  # a line per group: each takes seconds to calibrate
         alone = quantize(frozenset(groups) - {group})
         moved = joint_change(run_batched(alone, calibration.crops), calibration_reference, calibration, spec)
         sensitivity[group] = _change_figure(moved)
+        log(f"int8 sensitivity {i}/{len(groups)}: {group} alone in int8 moves the joints by "
+            f"{sensitivity[group]:.3f} {'mm' if moved.mean_mm is not None else 'crop px'}")
     ranked = sorted(groups, key=lambda g: -sensitivity[g])
     unit = "mm" if every_change.mean_mm is not None else "crop px"
     log("int8 sensitivity (mean joint change when only this group is int8, calibration frames): "

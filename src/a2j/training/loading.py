@@ -135,14 +135,15 @@ def apply_overrides(config: TrainConfig, overrides: list[str] | tuple[str, ...])
     return config
 
 
-def parse_override(item: str) -> tuple[str, str]:
-    """``"optim.lr=1e-3"`` -> ``("optim.lr", "1e-3")``."""
+def parse_override(item: str, what: str = "override", example: str = "optim.lr=1e-3") -> tuple[str, str]:
+    """``"optim.lr=1e-3"`` -> ``("optim.lr", "1e-3")``: the one ``KEY=VALUE`` parser (config overrides,
+    ``--option`` reader options); ``what`` and ``example`` name the kind in the error."""
     if "=" not in item:
-        raise ValueError(f"override {item!r}: expected key=value, e.g. optim.lr=1e-3")
+        raise ValueError(f"{what} {item!r}: expected key=value, e.g. {example}")
     key, value = item.split("=", 1)
     key = key.strip()
     if not key or any(not p for p in key.split(".")):
-        raise ValueError(f"override {item!r}: empty key")
+        raise ValueError(f"{what} {item!r}: empty key")
     return key, value.strip()
 
 

@@ -11,7 +11,8 @@ from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import DatasetSpec
 from a2j.data.synth import body, hand
 from a2j.data.synth.joints import joint_set
-from a2j.data.synth.placement import place_body, place_hand
+from a2j.data.synth.motion import place_hand_in_sequence, sequence_plan
+from a2j.data.synth.placement import SceneGeometry, place_body, place_hand
 from a2j.data.synth.render import DepthCanvas
 from a2j.data.synth.scene import ScenePreset, preset, preset_for_spec
 from a2j.data.synth.sensor import apply_sensor
@@ -70,11 +71,15 @@ def frame_rng(seed: int, split: str, index: int) -> np.random.Generator:
 
 
 def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bool, ...] | None = None,
-                 full_rotation: bool = False, cull: bool = True) -> SynthFrame:
+                 full_rotation: bool = False, cull: bool = True, geometry: SceneGeometry | None = None) -> SynthFrame:
     """Render one random frame of preset ``p``. ``extended`` (5 bools, thumb first) fixes which
     fingers are open; ``full_rotation`` lets a hand take any orientation; ``cull=False`` renders
-    without bounding boxes (same frame, slower; the benchmark's baseline)."""
-    if p.kind == "hand":
+    without bounding boxes (same frame, slower; the benchmark's baseline); ``geometry``: the scene
+    to render instead of a random one (a frame of a sequence)."""
+    if geometry is not None:
+        geo = geometry
+        radii = (hand.POINT_RADII * 1.15) if p.kind == "hand" else (body.POINT_RADII * 1.2)
+    elif p.kind == "hand":
         geo = place_hand(p, rng, extended=extended, full_rotation=full_rotation)
         radii = hand.POINT_RADII * 1.15
     else:
@@ -135,6 +140,10 @@ def synth_frame(p: ScenePreset, seed: int, split: str, index: int, **hints) -> S
     With ``p.invalid_every = n``, frames ``index % n == 1`` are flagged invalid and their labels
     are displaced by ~0.3 m, as badly annotated frames are in ITOP."""
     rng = frame_rng(seed, split, index)
+    if p.sequence_frames:
+        sequence, t = divmod(int(index), int(p.sequence_frames))
+        plan = sequence_plan(p, int(seed), SPLIT_CODES[split], sequence, int(p.sequence_frames))
+        hints = {**hints, "geometry": place_hand_in_sequence(p, plan, t)}
     frame = render_frame(p, rng, **hints)
     if p.invalid_every and index % p.invalid_every == 1:
         frame.valid = False

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from a2j.data.synth.scene import preset
@@ -60,7 +60,7 @@ def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
 
 def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split: str = "both", *,
                   test_frames: int | None = None, kind: str = "hand", progress: bool = True,
-                  workers: int = 1) -> SynthSummary:
+                  workers: int = 1, sequence_frames: int = 0) -> SynthSummary:
     """Generate ``frames`` synthetic frames per split and write them under ``out`` in the native
     layout of dataset ``name`` (``nyu icvl msra hands2017 itop-side itop-top k2hpd custom``).
 
@@ -71,7 +71,9 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     processes, which re-import the calling script: call it under ``if __name__ == "__main__":``
     there (``a2j synth`` and ``a2j demo`` use :func:`default_workers`).
     ``out`` must be new, empty, or an earlier output of this function (whose files are replaced);
-    the folder also gets ``a2j-synth.json`` listing what was written."""
+    the folder also gets ``a2j-synth.json`` listing what was written. ``sequence_frames`` > 0: each
+    split is rendered as continuous hand sequences of that many frames, in frame order
+    (:mod:`a2j.data.synth.motion`; hand layouts only)."""
     key = name.strip().lower().replace("_", "-")
     if key not in WRITERS:
         raise ValueError(f"a2j synth: unknown dataset {name!r}; known: {', '.join(WRITERS)}")
@@ -81,6 +83,13 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
             raise ValueError(f"custom kind must be 'hand' or 'body', got {kind!r}")
         preset_name = f"custom-{kind}"
     splits = _splits(split, int(frames), test_frames)
+    scene = preset(preset_name)
+    if sequence_frames:
+        if int(sequence_frames) < 2:
+            raise ValueError(f"--sequence-frames must be >= 2, got {sequence_frames}")
+        if scene.kind != "hand":
+            raise ValueError(f"a2j synth --motion renders hand sequences; {key} is a body layout")
+        scene = replace(scene, sequence_frames=int(sequence_frames))
     root = Path(out)
     if root.exists() and not root.is_dir():
         raise ValueError(f"output {root} exists and is not a folder")
@@ -91,8 +100,9 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
         # A marker first: an interrupted run leaves a folder that the next run may still clean up.
         _write_marker(root, {"complete": False, "preexisting": sorted(before)})
         run = Rendering(progress=progress, workers=int(workers))
-        written = writer(root, preset(preset_name), int(seed), splits, run)
+        written = writer(root, scene, int(seed), splits, run)
         _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
+                             "sequence_frames": int(sequence_frames) or None,
                              "kind": kind if preset_name.startswith("custom") else None,
                              "files": sorted(_listing(root) - before)})
     return SynthSummary(key, root, written, time.perf_counter() - start)

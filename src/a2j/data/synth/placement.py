@@ -17,7 +17,7 @@ from a2j.data.synth.geometry import Capsules, deg, random_rotation, rot_x, rot_y
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.scene import ScenePreset
 
-__all__ = ["SceneGeometry", "place_hand", "place_body", "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
+__all__ = ["SceneGeometry", "place_hand", "add_hand_background", "place_body", "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
 
 LABEL_BACKGROUND = -1   # walls, floor, table
 LABEL_DISTRACTOR = 3    # the person's torso behind a hand
@@ -100,10 +100,15 @@ def place_hand(preset: ScenePreset, rng: np.random.Generator, extended: tuple[bo
     points = pts @ rot.T + shift
     model = caps.transformed(rot, shift)
     scene = SceneGeometry(points=points, model=model)
-    if not preset.background:
-        return scene
+    if preset.background:
+        add_hand_background(scene, rng, centre, far=float(points[labelled, 2].max()))
+    return scene
 
-    far = float(points[labelled, 2].max())
+
+def add_hand_background(scene: SceneGeometry, rng: np.random.Generator, centre: np.ndarray, *, far: float) -> None:
+    """A hand's surroundings, drawn from ``rng``: a wall behind ``far`` (mm), often the person's torso,
+    sometimes a table under the hand (``scene.points``, ``scene.model``: the hand placed)."""
+    points, model = scene.points, scene.model
     if rng.random() < 0.9:  # a wall behind, slightly turned
         normal = rot_x(deg(rng.uniform(-25, 25))) @ rot_y(deg(rng.uniform(-25, 25))) @ np.array([0.0, 0.0, -1.0])
         wall = np.array([centre[0], centre[1], far + rng.uniform(200.0, 900.0)])
@@ -120,7 +125,6 @@ def place_hand(preset: ScenePreset, rng: np.random.Generator, extended: tuple[bo
         lowest = float((points @ normal).min()) - float(model.radius.max()) - rng.uniform(40.0, 250.0)
         if lowest < -50.0:  # only below the camera: a plane between camera and hand would hide it
             scene.planes.append((lowest * normal, normal, LABEL_BACKGROUND))
-    return scene
 
 
 # World (x, y up, z) -> OpenCV camera axes for a ceiling camera looking down.

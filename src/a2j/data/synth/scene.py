@@ -38,6 +38,7 @@ class ScenePreset:
     invalid_every: int = 0                      # every n-th frame (from frame 1) flagged invalid (ITOP)
     require_all_joints: bool = False            # bodies: keep every labelled joint inside the image
     spec_name: str | None = None                # the a2j.data.specs record, where there is one
+    sequence_frames: int = 0                    # > 0: continuous sequences of this many frames (a2j.data.synth.motion)
 
 
 _HAND_SENSOR = SensorModel(min_range_mm=150.0, max_range_mm=3000.0, noise_mm=0.6, noise_quad=1.5)

@@ -1,0 +1,182 @@
+"""`a2j benchmark live`: the whole frame's speed and the tracker's accuracy, side by side, on labelled
+sequences (``a2j synth --motion``, or any split whose frames are in sequence order).
+
+The split's frames are read into memory first, so the figures are the pipeline's, not the disk's.
+Then every mode runs the same frames through :func:`a2j.inference.live.run_live` (capture thread,
+tracker, pose records):
+
+- ``network only``: the checkpoint's runner at batch 1 on one crop, nothing else (the ceiling);
+- ``per-frame detection``: the automatic centre on every frame (the paper's protocol, ``--no-track``);
+- ``tracking``: each crop from the previous pose (``--no-smooth``);
+- ``tracking + filter``: the same with the One Euro filter (``a2j live``'s default).
+
+Columns: FPS of the whole loop; ``mean_error_mm`` over the frames whose hand is wholly in view
+(a frame where no pose lies on the hand — mean error within the cube — counts in ``missed``);
+``fast_error_mm``, the same on frames whose palm moves faster than 300 mm/s (the filter's lag
+shows there); ``jitter_mm``, the RMS of the second difference over time of each joint's error
+(pose − label), on three consecutive frames of one track whose pose is on the hand: the
+frame-to-frame noise that the hand's own motion does not explain; ``center_off``, the fraction of
+the frames on the hand whose crop centre lies more than half a cube from the labelled centre;
+``reacquire``, the most frames after the hand comes back into view until a pose is on it again;
+``detections`` and the mean ``latency_ms`` from a frame's arrival to its pose written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from a2j.camera import uvd_to_xyz
+from a2j.data.readers import open_dataset
+from a2j.data.specs import MM_PER_UNIT
+from a2j.fileio import write_json_atomic
+from a2j.inference.live import run_live
+from a2j.inference.predictor import Predictor
+from a2j.inference.tracker import Tracker, TrackFrame
+from a2j.runtime.runner import batch1_ms
+
+__all__ = ["LiveBenchmarkSettings", "MODES", "live_benchmark", "format_live", "write_json"]
+
+#: mode name -> (track, smooth)
+MODES = {"per-frame detection": (False, False), "tracking": (True, False), "tracking + filter": (True, True)}
+_FAST_MM_PER_S = 300.0
+
+
+@dataclass(frozen=True)
+class LiveBenchmarkSettings:
+    """What ``a2j benchmark live`` measures (its options, parsed by ``a2j.cli.benchmark``)."""
+
+    checkpoint: str
+    data_root: str
+    dataset: str
+    split: str = "test"
+    backend: str = "native"
+    threads: int = 1
+    frames: int | None = None   # the first N frames of the split (None: all)
+    rate: float = 30.0          # frames per second of the sequence (the filter's clock)
+
+
+@dataclass
+class _Truth:
+    uvd: np.ndarray          # (N, K, 3) labels, image px + depth unit
+    xyz_mm: np.ndarray       # (N, K, 3)
+    centers_mm: np.ndarray   # (N, 3) labelled crop centres in camera mm
+    in_view: np.ndarray      # (N,) every joint inside the image
+    fast: np.ndarray         # (N,) palm faster than 300 mm/s
+
+
+def _truth(reader: Any, n: int, rate: float) -> _Truth:
+    spec = reader.spec
+    if reader.joints_uvd is None or spec.intrinsics is None or spec.is_2d or spec.depth_unit not in MM_PER_UNIT:
+        raise ValueError(f"{reader.root}: a2j benchmark live needs labelled 3D frames with a camera (a hand or body "
+                         "layout with metric depth, e.g. a2j synth --motion)")
+    if reader.centers is None:
+        raise ValueError(f"{reader.root}: a2j benchmark live needs the split's centre file (a2j synth writes one)")
+    scale = MM_PER_UNIT[spec.depth_unit]
+    uvd = np.asarray(reader.joints_uvd[:n], np.float64)
+    xyz = uvd_to_xyz(uvd, spec.intrinsics) * scale
+    w, h = spec.image_size
+    in_view = ((uvd[..., 0] >= 0) & (uvd[..., 0] < w) & (uvd[..., 1] >= 0) & (uvd[..., 1] < h)).all(axis=1)
+    palm = xyz.mean(axis=1)
+    speed = np.r_[0.0, np.linalg.norm(np.diff(palm, axis=0), axis=-1) * rate]
+    return _Truth(uvd, xyz, uvd_to_xyz(np.asarray(reader.centers[:n], np.float64), spec.intrinsics) * scale,
+                  in_view, speed > _FAST_MM_PER_S)
+
+
+def _row(name: str, frames: Sequence[TrackFrame], stats: dict, truth: _Truth, predictor: Predictor) -> dict:
+    spec = predictor.spec
+    scale = MM_PER_UNIT[spec.depth_unit]
+    n = len(truth.in_view)
+    pose = np.full((n, spec.num_joints, 3), np.nan)
+    off = np.full(n, np.nan)
+    ids = np.full(n, -1)
+    for f in frames:
+        found = [h for h in f.hands if h.plausible and h.joints_xyz is not None]
+        if found:
+            pose[f.index] = found[0].joints_xyz * scale
+            ids[f.index] = found[0].id
+            prior = uvd_to_xyz(found[0].prediction.prior, spec.intrinsics) * scale
+            off[f.index] = np.linalg.norm(prior - truth.centers_mm[f.index])
+    error = np.linalg.norm(pose - truth.xyz_mm, axis=-1).mean(axis=1)         # (N,) NaN where not found
+    view = truth.in_view
+    err = pose - truth.xyz_mm                                                  # (N, K, 3)
+    second = err[2:] - 2 * err[1:-1] + err[:-2]
+    # on the hand (mean error within the cube) in three frames of one track: a jump to another object is
+    # a miss, not jitter
+    on = view & (np.nan_to_num(error, nan=np.inf) < spec.cube_xy)
+    ok = on[2:] & on[1:-1] & on[:-2] & (ids[2:] == ids[:-2]) & np.isfinite(second).all(axis=(1, 2))
+    jitter = float(np.sqrt(np.mean(np.sum(second[ok] ** 2, axis=-1)))) if ok.any() else None
+    found = np.nan_to_num(error, nan=np.inf) < spec.cube_xy  # a pose on the hand, not on what lies beside it
+    returns = [i for i in range(1, n) if view[i] and not view[i - 1]]
+    reacquire = [next((j - i for j in range(i, n) if found[j]), n - i) for i in returns]
+    return {
+        "mode": name, "fps": round(stats["fps"], 2),
+        "mean_error_mm": _round(np.nanmean(error[view]) if (view & found).any() else None),
+        "fast_error_mm": _round(np.nanmean(error[view & truth.fast]) if (view & truth.fast & found).any() else None),
+        "jitter_mm": _round(jitter), "missed": int((view & ~found).sum()), "in_view": int(view.sum()),
+        "center_off": _round(float(np.mean(off[view & found] > spec.cube_xy / 2)) if (view & found).any() else None, 4),
+        "reacquire_frames": max(reacquire) if reacquire else None, "detections": int(stats["redetections"]),
+        "latency_ms": round(stats["latency_ms"], 2),
+        **{k: round(stats[k], 3) for k in ("read_ms", "find_ms", "crop_ms", "forward_decode_ms", "output_ms")},
+    }
+
+
+def _round(value: float | None, digits: int = 3) -> float | None:
+    return None if value is None or not np.isfinite(value) else round(float(value), digits)
+
+
+def live_benchmark(settings: LiveBenchmarkSettings, log: Callable[[str], None] = print) -> list[dict]:
+    """One row per mode (module docstring), the network alone first."""
+    torch.set_num_threads(settings.threads)
+    reader = open_dataset(settings.dataset, settings.data_root, settings.split)
+    n = len(reader) if settings.frames is None else min(int(settings.frames), len(reader))
+    predictor = Predictor(settings.checkpoint, device="cpu", backend=settings.backend, threads=settings.threads,
+                          data=reader.spec, batch_size=1)
+    truth = _truth(reader, n, settings.rate)
+    depths = [reader.load_depth(i) for i in range(n)]  # in memory: the pipeline is measured, not the disk
+    names = [str(reader.names[i]) for i in range(n)]
+    crop = predictor.prepare(depths[int(np.argmax(truth.in_view))], name=names[0])[0][None, None]
+    ms = batch1_ms(predictor.run_crops, crop, warmup=3, iters=50)
+    log(f"{n} frames of {settings.data_root} ({settings.dataset} {settings.split}), {int(truth.in_view.sum())} "
+        f"with the hand wholly in view; {predictor.backend} at batch 1, {settings.threads} thread(s)")
+    rows = [{"mode": "network only", "fps": round(1000.0 / ms, 2), "forward_decode_ms": round(ms, 3)}]
+    log(format_live(rows))
+
+    def source() -> Iterator[tuple[str, np.ndarray, None]]:
+        yield from ((name, depth, None) for name, depth in zip(names, depths, strict=True))
+
+    for name, (track, smooth) in MODES.items():
+        frames: list[TrackFrame] = []
+        tracker = Tracker(predictor, track=track, smooth=smooth, rate=settings.rate)
+        stats = run_live(predictor, source(), tracker=tracker, log=lambda _: None, on_frame=frames.append)
+        rows.append(_row(name, frames, stats, truth, predictor))
+        log(format_live(rows[-1:], header=False))
+    return rows
+
+
+_COLUMNS = (("mode", "mode", "{}", 20), ("fps", "FPS", "{:.1f}", 7), ("mean_error_mm", "err mm", "{:.2f}", 7),
+            ("fast_error_mm", "fast err", "{:.2f}", 8), ("jitter_mm", "jitter", "{:.2f}", 7),
+            ("missed", "missed", "{}", 6), ("center_off", "ctr off", "{:.2%}", 7),
+            ("reacquire_frames", "reacq", "{}", 5), ("detections", "detect", "{}", 6),
+            ("latency_ms", "lat ms", "{:.1f}", 7), ("find_ms", "find", "{:.2f}", 6), ("crop_ms", "crop", "{:.2f}", 6),
+            ("forward_decode_ms", "net", "{:.2f}", 6), ("output_ms", "out", "{:.2f}", 6))
+
+
+def format_live(rows: Sequence[dict], header: bool = True) -> str:
+    """Fixed-width text table of :func:`live_benchmark` rows."""
+    lines = [" ".join(f"{title:>{w}}" for _, title, _, w in _COLUMNS)] if header else []
+    for row in rows:
+        lines.append(" ".join(f"{'-' if row.get(k) is None else fmt.format(row[k]):>{w}}" for k, _, fmt, w in _COLUMNS))
+    return "\n".join(lines)
+
+
+def write_json(path: str | Path, rows: list[dict], settings: LiveBenchmarkSettings) -> None:
+    """``{"rows": [...], "settings": ...}`` written atomically."""
+    write_json_atomic(path, {"rows": rows, "command": "a2j benchmark live", "settings": dataclasses.asdict(settings),
+                             "torch": torch.__version__})
