@@ -162,8 +162,8 @@ def _link(src: Path, dst: Path) -> None:
         os.link(src, dst)  # a2j replaces files by rename: the shared inode is never written
 
 
-def workspace(inputs: Path, folder: Path, reference: Path | None) -> dict[str, str]:
-    """``folder`` with what the docs name; returns the environment the commands run in."""
+def workspace(inputs: Path, folder: Path, reference: Path | None, doc: str = "") -> dict[str, str]:
+    """``folder`` with what the docs name (for ``doc``); returns the environment the commands run in."""
     folder.mkdir()
     for name in ("nyu", "icvl", "itop", "k2hpd", "hands2017", "my_hands", "my_frames"):
         _link(inputs / name, folder / name)
@@ -177,8 +177,10 @@ def workspace(inputs: Path, folder: Path, reference: Path | None) -> dict[str, s
         _link(c / f"{name}.safetensors", folder / "runs" / name / "best.safetensors")
     for f in ("nyu/nyu_center_test.mat", "itop/itop_side_bndbox_test.mat", "k2hpd/k2hpd_bndbox_test.mat"):
         _link(inputs / f, folder / Path(f).name)
-    rows = [line.split() for line in (inputs / "my_hands" / "test.txt").read_text().splitlines() if line[:1] != "#"]
-    (folder / "my_hands_test.txt").write_text("".join(" ".join(r[1:]) + "\n" for r in rows))  # a2j test's format
+    if doc != "docs/custom_data.md":  # there `a2j test` writes it, and refuses to replace one
+        rows = [line.split() for line in (inputs / "my_hands" / "test.txt").read_text().splitlines()
+                if line[:1] != "#"]
+        (folder / "my_hands_test.txt").write_text("".join(" ".join(r[1:]) + "\n" for r in rows))  # a2j test's format
     if reference is not None:  # copies: no command may ever write into ../shared/reference
         for src, dst in (("nyu/predictions/ICCV19_NYU_A2J.txt", "ICCV19_NYU_A2J.txt"),
                          ("nyu/nyu_keypointsUVD_test.mat", "nyu_keypointsUVD_test.mat"),
@@ -210,7 +212,7 @@ RUN_FILES = [f for f in DOC_FILES
 def test_doc_commands_run(doc, inputs, tmp_path):
     reference = _reference()
     folder = tmp_path / "ws"
-    env = workspace(inputs, folder, reference)
+    env = workspace(inputs, folder, reference, doc)
     if doc == "docs/training.md":  # its channels-last line trains on "a folder of a2j synth"
         _link(inputs / "nyu", folder / "data" / "synth-nyu")
     for yaml in (b for f in DOC_FILES for b in blocks(f) if b.lang == "yaml"):

@@ -179,9 +179,10 @@ def strict() -> argparse.ArgumentParser:
     """``--strict``: an implausible pose (:mod:`a2j.inference.plausible`) is an error, not a warning."""
     p = _parent()
     p.add_argument("--strict", action="store_true",
-                   help="an implausible pose (joints far outside their crop or its depth range) stops the run "
-                        "with exit 2 (with --skip-bad: skips the frame) instead of a warning and \"plausible\": "
-                        "false in its JSON")
+                   help="an implausible pose (joints far outside their crop or its depth range), or a frame of "
+                        "another size than the model's training camera without --intrinsics, stops the run "
+                        "with exit 2 (with --skip-bad: skips the frame) instead of a warning (and \"plausible\": "
+                        "false in its JSON)")
     return p
 
 

@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     predictor = Predictor(args.checkpoint, device=common.resolve_device(args.device), backend=args.backend,
-                          dataset=args.dataset, threads=args.threads)
+                          dataset=args.dataset, strict_camera=args.strict, threads=args.threads)
     unit = predictor.spec.depth_unit
     joint = resolve_joint(args.anchor_joint, predictor.spec.joint_names)
     if args.source == "folder":

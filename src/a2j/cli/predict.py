@@ -85,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     out = common.check_out_dir(args.out)
     predictor = Predictor(args.checkpoint, device=common.resolve_device(args.device), backend=args.backend,
-                          dataset=args.dataset, batch_size=args.batch_size, threads=args.threads)
+                          dataset=args.dataset, strict_camera=args.strict, batch_size=args.batch_size,
+                          threads=args.threads)
     spec = predictor.spec
     # --intrinsics, else the checkpoint's camera (its metadata; an authors' file: --dataset's)
     intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics else None

@@ -13,9 +13,10 @@ pixels, then camera coordinates, and picks the informative anchors (weight > 0.0
 
 from __future__ import annotations
 
+import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -169,8 +170,14 @@ class Predictor:
 
     def __init__(self, checkpoint: str | Path, device: str = "auto", backend: str = "native", *,
                  dataset: str | None = None, threshold: float = 0.02, batch_size: int = 16,
-                 threads: int | None = None, data: DatasetSpec | None = None) -> None:
+                 threads: int | None = None, data: DatasetSpec | None = None, strict_camera: bool = False,
+                 warn: Callable[[str], None] | None = None) -> None:
         file = open_model_file(checkpoint)
+        # a frame of another size than the training camera's, without its intrinsics: warned once
+        # (``warn``, default standard error), or refused under ``strict_camera``
+        self.strict_camera = strict_camera
+        self._warn = warn or (lambda text: print(f"warning: {text}", file=sys.stderr))
+        self._camera_warned = False
         self.path = file.path
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -253,6 +260,8 @@ class Predictor:
         spec = self.spec
         depth = finite_depth(depth)  # NaN/inf = no measurement, as in every reader
         check_depth_units(depth, spec, name)
+        if intrinsics is None:
+            self._check_camera(depth.shape, name)
         intr = intrinsics or spec.intrinsics
         if spec.kind == "hand" and box is not None and center is None:
             raise ValueError(f"{name}: the {spec.name} model crops around a centre (u, v, d), not a box")
@@ -270,6 +279,21 @@ class Predictor:
             raise ValueError(f"{name}: {err}") from err
         self._check_object(depth, crop, name)
         return crop_depth(depth, crop, spec, mode=self.mode), crop, prior
+
+    def _check_camera(self, shape: tuple[int, ...], name: str) -> None:
+        """A frame whose size is not the training camera's, cropped with that camera's intrinsics, gets a
+        crop of the wrong size and a wrong pose: say so once (refuse under ``strict_camera``)."""
+        size = self.spec.image_size
+        if not size or self.spec.intrinsics is None or (shape[1], shape[0]) == tuple(size):
+            return
+        text = (f"{name}: the frame is {shape[1]}x{shape[0]}, but the model's training camera is {size[0]}x{size[1]} "
+                "and no intrinsics were given, so the crop uses that camera's: give the frames' own "
+                "(--intrinsics FX,FY,CX,CY)")
+        if self.strict_camera:
+            raise ValueError(text + "; refused under --strict")
+        if not self._camera_warned:
+            self._camera_warned = True
+            self._warn(text)
 
     def find(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, name: str = "frame",
              checked: bool = False) -> np.ndarray:
