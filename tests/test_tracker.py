@@ -124,6 +124,9 @@ def test_tracker_follows_the_hand_and_finds_it_again_after_it_leaves(sequences, 
 
 
 def test_without_tracking_every_frame_is_detected_and_records_parse_back(sequences, oracle):
+    import a2j.inference
+
+    assert a2j.inference.Tracker is Tracker  # the public name
     tracker, frames = _follow(sequences, oracle, track=False, smooth=False)
     found = [f for f in frames if f.hands]
     assert tracker.redetections == len(found) and all(f.hands[0].redetected for f in found)
