@@ -206,7 +206,8 @@ def tracking(default: bool) -> argparse.ArgumentParser:
                    help=f"One Euro filter: cutoff of a still hand, Hz (default {SMOOTH_MIN_CUTOFF:g}; lower: "
                         "less jitter, more lag)")
     p.add_argument("--smooth-beta", type=non_negative_float, default=SMOOTH_BETA, metavar="BETA",
-                   help=f"One Euro filter: cutoff rise per unit of speed, 1/mm (default {SMOOTH_BETA:g}; higher: "
+                   help=f"One Euro filter: cutoff rise per unit of speed, 1 / the depth unit (mm: hands) (default "
+                        f"{SMOOTH_BETA:g}; higher: "
                         "less lag on fast moves)")
     return p
 
