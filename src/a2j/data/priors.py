@@ -194,10 +194,19 @@ def auto_center(
     xyz = uvd_to_xyz(np.stack([us, vs, ds], axis=1).astype(np.float64), intr)  # (N, 3)
     cube = spec.cube_xy
     center = _hand_mode(xyz, us, vs, ds, cube, abs(intr.fx))
-    inside = np.ones(len(ds), dtype=bool)
+    inside = _settle(xyz, center, _FINAL_RADIUS * cube, iterations)
+    if inside is None:
+        inside = np.ones(len(ds), dtype=bool)
+    return np.array([us[inside].mean(), vs[inside].mean(), ds[inside].mean()])
+
+
+def _settle(xyz: np.ndarray, center: np.ndarray, radius: float, iterations: int) -> np.ndarray | None:
+    """(N,) bool: the points of ``xyz`` (N, 3) within ``radius`` of the centre, after moving the centre
+    (3,) to their mean until it settles (by < 0.1) or ``iterations`` times; None when none is near."""
+    inside = None
     norms = np.einsum("ij,ij->i", xyz, xyz)  # |p - c|² = |p|² - 2 p·c + |c|², as in _mean_shift
     for _ in range(max(iterations, 1)):
-        near = norms - 2.0 * (xyz @ center) + center @ center <= (_FINAL_RADIUS * cube) ** 2
+        near = norms - 2.0 * (xyz @ center) + center @ center <= radius * radius
         if not near.any():
             break
         inside = near
@@ -206,7 +215,7 @@ def auto_center(
         center = new
         if moved < 0.1:
             break
-    return np.array([us[inside].mean(), vs[inside].mean(), ds[inside].mean()])
+    return inside
 
 
 def _hand_mode(xyz: np.ndarray, us: np.ndarray, vs: np.ndarray, ds: np.ndarray, cube: float, focal: float
@@ -248,8 +257,8 @@ def track_center(depth: np.ndarray, start: np.ndarray, spec: DatasetSpec, intrin
 
     The pixels with depth in a window around ``start`` (the cube's reach, a regular sample of at most
     about 6,000) are lifted to camera space once; the centre is then moved to the mean of those within
-    ``0.8 cube_xy`` of it, at most ``iterations`` times (few: a forearm beside the hand would pull it
-    along, frame after frame). ``NoPriorError`` when nothing lies within reach: the track is lost.
+    ``0.8 cube_xy`` of it until it settles, at most ``iterations`` times (few: a forearm beside the hand
+    would pull it along, frame after frame). ``NoPriorError`` when nothing lies within reach: the track is lost.
     """
     intr = intrinsics or spec.intrinsics
     if intr is None or spec.cube_xy is None or spec.cube_depth is None:
@@ -271,15 +280,7 @@ def track_center(depth: np.ndarray, start: np.ndarray, spec: DatasetSpec, intrin
     if not len(vs):
         raise NoPriorError(f"{name}: nothing within reach of the tracked centre ({u0:.0f}, {v0:.0f}, {d0:.0f})")
     uvd = np.stack([us * step + x0, vs * step + y0, patch[vs, us]], axis=1).astype(np.float64)
-    xyz = uvd_to_xyz(uvd, intr)
-    center = uvd_to_xyz(np.array([u0, v0, d0]), intr)
-    inside = None
-    for _ in range(max(iterations, 1)):
-        near = np.einsum("ij,ij->i", xyz - center, xyz - center) <= radius * radius
-        if not near.any():
-            break
-        inside = near
-        center = xyz[inside].mean(axis=0)
+    inside = _settle(uvd_to_xyz(uvd, intr), uvd_to_xyz(np.array([u0, v0, d0]), intr), radius, iterations)
     if inside is None:
         raise NoPriorError(f"{name}: nothing within {radius:g} of the tracked centre ({u0:.0f}, {v0:.0f}, {d0:.0f})")
     return uvd[inside].mean(axis=0)
