@@ -3,7 +3,8 @@ the viewer, the live loop and prediction over a split.
 
 Modules: ``predictor`` (``Predictor``, ``Prediction``), ``tracker`` (``Tracker``), ``smoothing`` (One Euro),
 ``plausible`` (is it a hand or body), ``draw`` (overlays), ``outputs`` (result files), ``viewer``
-(Rerun), ``live`` (``a2j live``), ``live_benchmark`` (``a2j benchmark live``), ``split`` (``a2j test``). Making a model runnable (backends, export, precision, benchmarks) is
+(Rerun), ``live`` (``a2j live``), ``live_benchmark`` (``a2j benchmark live``), ``split``
+(``a2j test``). Making a model runnable (backends, export, precision, benchmarks) is
 :mod:`a2j.runtime`'s job; reading a user's depth files is :mod:`a2j.data.frames`'.
 Submodules are imported on use, so ``import a2j.inference`` stays light.
 """
