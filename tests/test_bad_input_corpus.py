@@ -547,7 +547,7 @@ def test_text_files_with_commas_bom_and_comments_read_right(ws, tmp_path, capsys
     assert json.loads(again.read_text()) == json.loads(plain.read_text())
 
 
-def test_export_check_failure_removes_the_file(ws, tmp_path, monkeypatch, capsys):
+def test_export_check_failure_writes_nothing(ws, tmp_path, monkeypatch, capsys):
     """An export that differs from PyTorch beyond --tolerance exits 1 and leaves no file."""
     import a2j.runtime.export as export
 
@@ -556,7 +556,32 @@ def test_export_check_failure_removes_the_file(ws, tmp_path, monkeypatch, capsys
     assert main(["export", str(ws.nyu_ckpt), str(out), "--format", "torchscript"]) == 1
     err = capsys.readouterr().err
     assert "differs from PyTorch by 3.5" in err and str(out) in err
-    assert not out.exists()
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("through_link", [False, True])
+def test_a_rejected_export_keeps_what_out_held(ws, tmp_path, monkeypatch, through_link):
+    """Checked first, replaced after: a rejected export leaves the earlier file (and a link to it) as it was,
+    even with --overwrite; a passing one then replaces the link's target."""
+    import a2j.runtime.export as export
+
+    real = export.check_export
+    earlier = tmp_path / "kept" / "model.onnx"
+    earlier.parent.mkdir()
+    earlier.write_bytes(b"OLD\n")
+    out = tmp_path / "model.onnx"
+    if through_link:
+        out.symlink_to(earlier)
+    else:
+        out = earlier
+    monkeypatch.setattr(export, "check_export", lambda *a, **k: 0.5)
+    argv = ["export", str(ws.nyu_ckpt), "--out", str(out), "--format", "onnx", "--overwrite"]
+    assert main([*argv, "--tolerance", "0"]) == 1
+    assert earlier.read_bytes() == b"OLD\n" and out.exists()
+    assert sorted(p.name for p in earlier.parent.iterdir()) == ["model.onnx"]  # no temporary left
+    monkeypatch.setattr(export, "check_export", real)
+    assert main(argv) == 0
+    assert earlier.stat().st_size > 1000 and (out.is_symlink() == through_link)
 
 
 def test_train_data_root_is_data_root_override(tmp_path, capsys):

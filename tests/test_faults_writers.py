@@ -167,5 +167,7 @@ def test_json_through_a_symlink_updates_its_target(tmp_path, icvl_files) -> None
     target.write_text("{}\n")
     link = tmp_path / "metrics.json"
     link.symlink_to(target)
-    assert main(_evaluate(icvl_files, link)) == 0
+    assert main(_evaluate(icvl_files, link)) == 2  # an earlier result: kept without --overwrite
+    assert target.read_text() == "{}\n"
+    assert main([*_evaluate(icvl_files, link), "--overwrite"]) == 0
     assert link.is_symlink() and '"mean_error_mm"' in target.read_text()

@@ -111,3 +111,61 @@ def test_a_killed_writers_temporaries_are_cleaned_a_live_ones_kept(tmp_path):
         f.write(b"new")
     left = sorted(p.name for p in tmp_path.iterdir())
     assert left == sorted([live.name, fresh.name, other.name, "model.onnx"])
+
+
+def _family():
+    """Each writer of a2j.fileio's family with a value and how to read it back."""
+    import numpy as np
+    import scipy.io
+
+    from a2j.fileio import write_bytes, write_json, write_mat, write_npz, write_png, write_text
+
+    image = (np.arange(12, dtype=np.uint16) * 4000).reshape(3, 4)
+    return {
+        "bytes": (lambda p: write_bytes(p, b"\x00ab"), lambda p: p.read_bytes() == b"\x00ab"),
+        "text": (lambda p: write_text(p, "é\n"), lambda p: p.read_text("utf-8") == "é\n"),
+        "json": (lambda p: write_json(p, {"k": [1, 2]}, key_per_line=True),
+                 lambda p: p.read_text() == '{\n "k": [1, 2]\n}\n'),
+        "png": (lambda p: write_png(p, image),
+                lambda p: np.array_equal(__import__("cv2").imread(str(p), -1), image)),
+        "mat": (lambda p: write_mat(p, {"x": np.eye(2)}),
+                lambda p: np.array_equal(scipy.io.loadmat(p)["x"], np.eye(2))),
+        "npz": (lambda p: write_npz(p, {"x": np.arange(3)}, compressed=True),
+                lambda p: np.array_equal(np.load(p)["x"], np.arange(3))),
+    }
+
+
+@pytest.mark.parametrize("kind", ["bytes", "text", "json", "png", "mat", "npz"])
+def test_every_writer_of_the_family_follows_links_and_leaves_no_temporary(kind, tmp_path):
+    write, read_back = _family()[kind]
+    target = tmp_path / "real" / "out.bin"
+    target.parent.mkdir()
+    target.write_bytes(b"old")
+    link = tmp_path / "out.bin"
+    link.symlink_to(target)
+    write(link)
+    assert link.is_symlink() and read_back(target)
+    assert sorted(p.name for p in target.parent.iterdir()) == ["out.bin"]
+
+
+def test_a_failed_write_of_the_family_keeps_the_earlier_file(tmp_path, monkeypatch):
+    import numpy as np
+
+    from a2j.fileio import write_png
+
+    path = tmp_path / "f.png"
+    path.write_bytes(b"earlier")
+    with pytest.raises(ValueError, match="f.png"):
+        write_png(path, np.zeros((2, 2), np.float32))  # not a PNG pixel type: refused before writing
+    assert path.read_bytes() == b"earlier"
+
+
+def test_a_mat_file_has_the_same_bytes_every_time(tmp_path):
+    import numpy as np
+
+    from a2j.fileio import write_mat
+
+    write_mat(tmp_path / "a.mat", {"x": np.arange(4.0)})
+    time.sleep(1.1)  # scipy's own header holds the clock to the second
+    write_mat(tmp_path / "b.mat", {"x": np.arange(4.0)})
+    assert (tmp_path / "a.mat").read_bytes() == (tmp_path / "b.mat").read_bytes()

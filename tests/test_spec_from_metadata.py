@@ -80,3 +80,42 @@ def test_unknown_dataset_without_its_facts_says_what_is_missing() -> None:
     with pytest.raises(ValueError, match="lacks the metadata field.*image_size.*intrinsics"):
         spec_from_metadata(meta, source="old.safetensors")
     assert {f.name for f in fields(DatasetSpec)} >= set(CARRIED)
+
+
+def test_a_file_is_validated_once_and_its_spec_made_once(tmp_path, monkeypatch) -> None:
+    """``a2j test`` checks the checkpoint's metadata when it opens the file, and makes its spec once:
+    the read record is read-only, so the later steps can trust it without checking again."""
+    import numpy as np
+    import torch
+
+    import a2j.checkpoint.metadata as M
+    import a2j.inference.predictor as P
+    import a2j.inference.split as S
+    from a2j.checkpoint import read_metadata, save_checkpoint, validate_metadata
+    from a2j.cli import main
+    from a2j.data.synth import write_dataset
+    from a2j.models import a2j_resnet18
+
+    write_dataset("nyu", tmp_path / "nyu", frames=2, split="test", seed=1, progress=False)
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "m.safetensors", a2j_resnet18(num_joints=14, input_size=64),
+                           metadata_for("nyu", "resnet18", input_size=64))
+    meta = read_metadata(ckpt)
+    with pytest.raises(TypeError, match="read-only"):
+        meta["std"] = 0.0
+    assert validate_metadata(meta) is meta and dict(meta)["std"] == meta["std"]
+    bad = dict(meta, std=-1.0)  # a copy is a plain record again, and checked
+    with pytest.raises(ValueError, match="'std'"):
+        validate_metadata(bad, "copy")
+
+    checks, specs = [], []
+    real_validate, real_spec = M.validate_metadata, M.spec_from_metadata
+    monkeypatch.setattr(M, "validate_metadata", lambda m, source="checkpoint": (
+        checks.append(source) if not isinstance(m, M.Metadata) else None) or real_validate(m, source))
+    spy = lambda *a, **k: specs.append(1) or real_spec(*a, **k)  # noqa: E731
+    for module in (M, P, S):
+        monkeypatch.setattr(module, "spec_from_metadata", spy)
+    assert main(["test", "--dataset", "nyu", "--data-root", str(tmp_path / "nyu"), "--checkpoint", str(ckpt),
+                 "--out", str(tmp_path / "p.txt"), "--workers", "0"]) == 0
+    assert len(checks) == 1 and len(specs) == 1
+    assert np.isfinite(np.loadtxt(tmp_path / "p.txt")).all()

@@ -155,4 +155,4 @@ def _torch_file(path: Path, dataset: str | None) -> tuple[dict[str, Any], dict[s
         # Say which dataset asked for those joints: the user typed a dataset, not a joint count.
         kind = "2D" if spec.is_2d else "3D"
         raise ValueError(f"{err} (dataset {spec.name!r}: {spec.num_joints} joints, {kind})") from None
-    return metadata_for(spec, arch, preprocessing="authors", source=path.name), state
+    return check_metadata(metadata_for(spec, arch, preprocessing="authors", source=path.name), path), state

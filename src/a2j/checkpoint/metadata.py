@@ -31,7 +31,8 @@ from a2j.data.specs import DatasetSpec, get_spec, spec_to_dict
 from a2j.models.config import MAX_INPUT_SIZE
 
 __all__ = [
-    "FORMAT_VERSION", "REQUIRED", "OPTION_KEYS", "SPEC_FIELDS", "metadata_for", "validate_metadata", "check_metadata",
+    "FORMAT_VERSION", "Metadata", "REQUIRED", "OPTION_KEYS", "SPEC_FIELDS", "metadata_for", "validate_metadata",
+    "check_metadata",
     "check_dataset", "spec_from_metadata", "preprocessing_of", "json_default",
 ]
 
@@ -93,13 +94,28 @@ def _num_joints(meta: dict[str, Any]) -> int | None:
     return k if isinstance(k, int) and not isinstance(k, bool) else None
 
 
-def validate_metadata(meta: Any, source: str | Path = "checkpoint") -> dict[str, Any]:
+class Metadata(dict):
+    """Metadata that passed :func:`validate_metadata`: read-only, so that it stays valid, and not
+    checked again by the functions it is handed to (a file's record is checked once, when read).
+    ``dict(meta)`` is a plain, editable copy."""
+
+    def _read_only(self, *args: Any, **kwargs: Any) -> None:
+        raise TypeError("validated metadata is read-only; edit a copy (dict(meta))")
+
+    __setitem__ = __delitem__ = update = pop = popitem = setdefault = clear = _read_only  # type: ignore[assignment]
+    __ior__ = _read_only  # type: ignore[assignment]
+
+
+def validate_metadata(meta: Any, source: str | Path = "checkpoint") -> Metadata:
     """Check every field the metadata holds; ValueError naming ``source`` and the first bad field.
 
     Missing fields are not errors here (older files lack some); wrong values are: joint names
     that do not match the joint count, a non-positive or non-finite std, an input size that is
     not a multiple of 16 in 16..MAX_INPUT_SIZE, non-finite intrinsics, an unknown depth unit...
+    Returns the record as a read-only :class:`Metadata`; one that already is one is returned as is.
     """
+    if isinstance(meta, Metadata):
+        return meta
     if not isinstance(meta, dict):
         raise ValueError(f"{source}: a2j_metadata must be a JSON object / dict, got {type(meta).__name__}")
     k = meta.get("num_joints")
@@ -164,7 +180,7 @@ def validate_metadata(meta: Any, source: str | Path = "checkpoint") -> dict[str,
         raise _bad(source, "dataset", f"must be a dataset name, got {meta['dataset']!r}")
     if "depth" in meta and not isinstance(meta["depth"], bool):
         raise _bad(source, "depth", f"must be true or false, got {meta['depth']!r}")
-    return meta
+    return Metadata(meta)
 
 
 def _registered(name: Any) -> DatasetSpec | None:
@@ -190,7 +206,7 @@ def spec_from_metadata(
     name none) for fields older files lack. A checkpoint of custom data carries them all.
     Validated first (:func:`validate_metadata`): ValueError naming ``source`` and the field.
     """
-    validate_metadata(meta, source)
+    meta = validate_metadata(meta, source)
     model_facts = {k: meta[k] for k in _MODEL_FIELDS if meta.get(k) is not None}
     k = _num_joints(meta)
     depth = meta.get("depth")
@@ -263,9 +279,9 @@ def json_default(value: Any) -> Any:
     raise TypeError(f"metadata value {value!r} ({type(value).__name__}) is not JSON-serialisable")
 
 
-def check_metadata(meta: Any, path: str | Path) -> dict[str, Any]:
+def check_metadata(meta: Any, path: str | Path) -> Metadata:
     """:func:`validate_metadata`, and the network's fields must be there (``model`` or the flat ones)."""
-    validate_metadata(meta, path)
+    meta = validate_metadata(meta, path)
     missing = [k for k in REQUIRED if k not in meta]
     if missing and "model" not in meta:
         raise ValueError(f"{path}: a2j_metadata lacks the field(s) {', '.join(missing)}")

@@ -32,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d.add_argument("--repeats", type=int, default=5, help="timed passes; the best is kept (default: %(default)s)")
     d.add_argument("--seed", type=int, default=0, help="seed of frames and draws (default: %(default)s)")
     d.add_argument("--json", dest="json_out", metavar="FILE", help="also write the figures to this JSON file")
+    d.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     d.add_argument("--no-packed", dest="packed", action="store_false",
                    help="skip the packed-set rows (a2j synth frames on local disk, packed with a2j data pack)")
     d.add_argument("--workers", type=int, help="loader workers of the all-cores rows (default: one per core)")
@@ -77,6 +78,7 @@ def _add_model(sub) -> None:
                    help="rendered test frames on which each backend is compared with eager (default: %(default)s)")
     m.add_argument("--calibration", type=int, default=32, help="rendered frames calibrating int8 (default: 32)")
     m.add_argument("--json", dest="json_out", default=None, help="write {\"rows\": [...]} to this file")
+    m.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     m.set_defaults(_bench=_run_model)
 
 
@@ -104,6 +106,7 @@ def _add_accuracy(sub) -> None:
                    help="rendered frames calibrating int8 (default: %(default)s)")
     a.add_argument("--threads", type=int, default=1, help="CPU threads (default: 1)")
     a.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
+    a.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     a.set_defaults(_bench=_run_accuracy)
 
 
@@ -122,6 +125,7 @@ def _add_live(sub) -> None:
                    help="frames per second of the sequence: the filter's clock (default: 30)")
     v.add_argument("--threads", type=common.positive_int, default=1, help="CPU threads (default: 1)")
     v.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
+    v.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     v.set_defaults(_bench=_run_live)
 
 
@@ -129,7 +133,7 @@ def _run_live(args: argparse.Namespace) -> int:
     from a2j.inference.live_benchmark import LiveBenchmarkSettings, live_benchmark, write_json
 
     if args.json_out:
-        common.check_out_file(args.json_out, "--json")
+        common.check_out_file(args.json_out, "--json", overwrite=args.overwrite)
     settings = LiveBenchmarkSettings(checkpoint=args.checkpoint, data_root=args.data_root, dataset=args.dataset,
                                      split=args.split, backend=args.backend, threads=args.threads,
                                      frames=args.frames, rate=args.rate)
@@ -147,7 +151,7 @@ def _run_data(args: argparse.Namespace) -> int:
     if args.frames < 1 or args.repeats < 1:
         raise ValueError("--frames and --repeats must be >= 1")
     if args.json_out:
-        common.check_out_file(args.json_out, "--json")
+        common.check_out_file(args.json_out, "--json", overwrite=args.overwrite)
     spec = get_spec(args.dataset)
     result = run_benchmark(spec, frames=args.frames, repeats=args.repeats, seed=args.seed)
     if args.packed:
@@ -168,6 +172,8 @@ def _run_data(args: argparse.Namespace) -> int:
 def _run_model(args: argparse.Namespace) -> int:
     from a2j.runtime.benchmark import ModelBenchmarkSettings, benchmark_rows, write_json
 
+    if args.json_out:
+        common.check_out_file(args.json_out, "--json", overwrite=args.overwrite)
     settings = ModelBenchmarkSettings(
         backbones=args.backbones, sizes=args.sizes, batches=args.batches, backends=args.backends,
         joints=args.joints, checkpoint=args.checkpoint, threads=args.threads, warmup=args.warmup, iters=args.iters,
@@ -194,6 +200,8 @@ def _run_accuracy(args: argparse.Namespace) -> int:
     from a2j.fileio import write_json_atomic
     from a2j.runtime.accuracy_report import AccuracySettings, accuracy_report, format_accuracy
 
+    if args.json_out:
+        common.check_out_file(args.json_out, "--json", overwrite=args.overwrite)
     settings = AccuracySettings(
         checkpoints=tuple(args.checkpoint), train=args.train, frames=args.frames, epochs=args.epochs,
         workdir=args.workdir, backends=args.backends, test_frames=args.test_frames, calibration=args.calibration,

@@ -405,8 +405,10 @@ def refuse_earlier(path: str | os.PathLike, overwrite: bool, flag: str = "--out"
                          "replace it")
 
 
-def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tuple[str, ...] = ()) -> Path:
-    """A file the command will write: refuse a folder, a path under a file, a wrong suffix."""
+def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tuple[str, ...] = (),
+                   overwrite: bool | None = None) -> Path:
+    """A file the command will write: refuse a folder, a path under a file, a wrong suffix, and (with
+    ``overwrite`` given: the command's ``--overwrite``) an earlier result unless it is True."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{flag} {path}: is a folder; name the file to write")
@@ -417,6 +419,8 @@ def check_out_file(path: str | os.PathLike, flag: str = "--out", *, suffixes: tu
         raise ValueError(f"{flag} {path}: {above} is a file, not a folder")
     if suffixes and path.suffix.lower() not in suffixes:
         raise ValueError(f"{flag} {path}: expected a {' or '.join(suffixes)} file")
+    if overwrite is not None:
+        refuse_earlier(path, overwrite, flag)
     return path
 
 

@@ -12,6 +12,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from a2j.cli import common
 
     common.flag_or_positional(parser, "--out", metavar="FILE", help="a2j checkpoint to write (.safetensors)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing --out file (only once the new one is complete)")
     parser.add_argument(
         "--dataset", default=None,
         help="dataset the file was trained on (nyu, icvl, hands2017, itop-side, itop-top, k2hpd); found from the "
@@ -23,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.checkpoint import load_checkpoint, open_model_file, preprocessing_of, save_checkpoint
     from a2j.cli import common
 
-    common.check_out_file(args.out)
+    common.check_out_file(args.out, overwrite=args.overwrite)
     source = open_model_file(args.input)
     if source.kind == "safetensors":  # also an earlier conversion: nothing to convert
         raise ValueError(f"{source.path}: already an a2j .safetensors checkpoint, not an authors' .pth file")

@@ -15,7 +15,8 @@ HELP = ("dataset tools: `stats` (crop mean/std for normalisation), `check` (what
 
 def _parents() -> list[argparse.ArgumentParser]:
     return [common.dataset(), common.data_root(), common.reader(split="train"), common.priors(exclusive=False),
-            common.json_out("also write the result as JSON to FILE"), common.progress()]
+            common.json_out("also write the result as JSON to FILE"), common.progress(),
+            common.overwrite("an existing --json file")]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -72,6 +73,7 @@ def _pack_arguments(sub) -> None:
                    help="frames per resumable shard (default: %(default)s)")
     p.add_argument("--workers", type=int, default=1, help="LitData writer processes (default: %(default)s)")
     p.add_argument("--json", metavar="FILE", help="also write the summary as JSON")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -86,7 +88,7 @@ def _check_paths(args: argparse.Namespace) -> None:
     common.check_input_dir(args.data_root, "--data-root")
     check_synth_complete(args.data_root)
     if args.json:
-        common.check_out_file(args.json, "--json")
+        common.check_out_file(args.json, "--json", overwrite=args.overwrite)
 
 
 def _stats(args: argparse.Namespace) -> int:
@@ -149,6 +151,8 @@ def _pack(args: argparse.Namespace) -> int:
     from a2j.training.datamodule import augment_config, check_training_priors, training_reader_options
 
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # bad frames are reported once each
+    if args.json:
+        common.check_out_file(args.json, "--json", overwrite=args.overwrite)
     config = pack_config(args)
     reach = reach_for(augment_config(config), config.data.preprocessing)
     # the recipe's reader options and priors (as unpacked training reads them), then the command line's

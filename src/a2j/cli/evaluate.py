@@ -11,7 +11,8 @@ HELP = "evaluate a prediction file against ground truth (mean error, success rat
 _COORDS = ("auto", "uvd", "xyz", "uv")
 
 
-PARENTS = (common.dataset, common.meta, lambda: common.json_out("also write the metrics as JSON to FILE (atomically)"))
+PARENTS = (common.dataset, common.meta, lambda: common.json_out("also write the metrics as JSON to FILE (atomically)"),
+           lambda: common.overwrite("an existing --json file"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.fileio import write_json_atomic
 
     if args.json:
-        common.check_out_file(args.json, "--json")
+        common.check_out_file(args.json, "--json", overwrite=args.overwrite)
     dataset, gt_coords = common.protocol_dataset(args.dataset, args.meta, args.ground_truth, args.gt_coords)
     result = evaluate_files(dataset, args.predictions, args.ground_truth,
                             pred_coords=args.pred_coords, gt_coords=gt_coords)

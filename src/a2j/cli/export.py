@@ -24,7 +24,7 @@ HELP = "export a checkpoint to ONNX, TorchScript or OpenVINO (dynamic batch, dec
 PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint (e.g. nyu); with "
                                                       "--data-root, the layout to read (default: the checkpoint's)"),
            lambda: common.data_root(required=False), common.reader, common.priors, common.threads,
-           common.accuracy_rule)
+           common.accuracy_rule, lambda: common.overwrite("an existing --out file"))
 
 #: Largest |joints(exported) - joints(PyTorch)| accepted (crop pixels / depth units): float32
 #: reordering gives ~1e-4; anything near a pixel means the exported graph computes something else.
@@ -42,9 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="use the TorchScript-based ONNX exporter (dynamo=False) instead of torch.export")
     parser.add_argument("--no-check", action="store_true", help="skip the comparison with PyTorch")
     parser.add_argument("--tolerance", type=common.non_negative_float, default=TOLERANCE,
-                        help="ONNX / TorchScript: largest accepted |joints(export) - joints(PyTorch)|; above it the "
-                             "file is removed and the exit status is 1 (default: %(default)g). OpenVINO and int8 "
-                             "files are judged by the accuracy rule instead")
+                        help="ONNX / TorchScript: largest accepted |joints(export) - joints(PyTorch)|; above it "
+                             "the file is not written (what --out held is kept) and the exit status is 1 (default: "
+                             "%(default)g). OpenVINO and int8 files are judged by the accuracy rule instead")
     low = parser.add_argument_group(
         "low precision (checked: written only within the accuracy rule; OpenVINO needs a2j[openvino])")
     low.add_argument("--precision", choices=("f32", "bf16", "int8"), default="f32",
@@ -72,7 +72,7 @@ OPSETS = {"dynamo": (18, 23), "legacy": (11, 20)}
 def _check_options(args: argparse.Namespace) -> None:
     """Every option checked before the checkpoint is loaded (exit 2, naming the option)."""
     suffixes = {"onnx": (".onnx",), "openvino": (".xml",)}.get(args.format, ())
-    common.check_out_file(args.out, suffixes=suffixes)
+    common.check_out_file(args.out, suffixes=suffixes, overwrite=args.overwrite)
     if args.format == "torchscript" and Path(args.out).suffix.lower() in (".onnx", ".xml", ".bin", ".safetensors"):
         raise ValueError(f"--out {args.out}: a {Path(args.out).suffix} name for a TorchScript file; use .pt")
     if args.precision != "f32" and args.format not in ("openvino", "onnx"):
@@ -101,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     from a2j.checkpoint import load_checkpoint
+    from a2j.fileio import staged
     from a2j.runtime.export import check_export, export_onnx, export_torchscript
 
     _check_options(args)
@@ -123,22 +124,33 @@ def run(args: argparse.Namespace) -> int:
         out = export_checked(model, meta, args.out, fmt=args.format, precision=args.precision, scheme=args.int8,
                              rule=common.rule_of(args), frames=frames, calibration=calibration,
                              threads=args.threads)[0]
-    elif args.format == "onnx":
-        out = export_onnx(model, meta, args.out, opset=args.opset, dynamo=not args.legacy_onnx)
-    else:
-        out = export_torchscript(model, meta, args.out)
-    print(f"wrote {out} ({args.format}, input crop (B, 1, {meta['input_size']}, {meta['input_size']}), dynamic B)")
-    checked = args.format == "openvino" or args.precision != "f32"  # judged by the rule (printed above)
-    if not args.no_check and not checked:
-        runtime = "ONNX Runtime" if args.format == "onnx" else "reloaded TorchScript"
-        diff = check_export(out, model, args.format, int(meta["input_size"]), batches=(1, 3))
-        print(f"max |joints({runtime}) - joints(PyTorch)| = {diff:.3g} (crop px / depth units, batches 1 and 3)")
-        if not diff <= args.tolerance:  # also NaN
-            out.unlink(missing_ok=True)
-            print(f"a2j export: error: {out}: the exported model differs from PyTorch by {diff:.3g} > "
-                  f"--tolerance {args.tolerance:g}; file removed", file=sys.stderr)
+    else:  # written beside --out and checked there: only a file that passes replaces what --out holds
+        try:
+            with staged(args.out) as tmp:
+                if args.format == "onnx":
+                    export_onnx(model, meta, tmp, opset=args.opset, dynamo=not args.legacy_onnx)
+                else:
+                    export_torchscript(model, meta, tmp)
+                if not args.no_check:
+                    runtime = "ONNX Runtime" if args.format == "onnx" else "reloaded TorchScript"
+                    diff = check_export(tmp, model, args.format, int(meta["input_size"]), batches=(1, 3))
+                    print(f"max |joints({runtime}) - joints(PyTorch)| = {diff:.3g} (crop px / depth units, "
+                          "batches 1 and 3)")
+                    if not diff <= args.tolerance:  # also NaN
+                        raise _Rejected(diff)
+        except _Rejected as rejected:
+            print(f"a2j export: error: {args.out}: the exported model differs from PyTorch by {rejected.diff:.3g} > "
+                  f"--tolerance {args.tolerance:g}; not written (what --out held is kept)", file=sys.stderr)
             return 1
+        out = Path(args.out)
+    print(f"wrote {out} ({args.format}, input crop (B, 1, {meta['input_size']}, {meta['input_size']}), dynamic B)")
     return 0
+
+
+class _Rejected(Exception):
+    def __init__(self, diff: float) -> None:
+        super().__init__(diff)
+        self.diff = diff
 
 
 def _frames(args: argparse.Namespace, meta: dict):

@@ -17,7 +17,8 @@ HELP = ("live prediction from a RealSense or Azure Kinect / Orbbec Femto camera 
 
 PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint"),
            common.device, common.threads, common.backend, common.strict, lambda: common.bad_frames(skip=True),
-           lambda: common.tracking(default=True))
+           lambda: common.tracking(default=True),
+           lambda: common.overwrite("an existing --jsonl or --rerun file, or the overlays in --out"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -72,8 +73,10 @@ def run(args: argparse.Namespace) -> int:
         from a2j.inference.viewer import check_target
 
         check_target(args.rerun or None)  # before the model is loaded: no viewer can open here
+        if args.rerun:
+            common.check_out_file(args.rerun, "--rerun", overwrite=args.overwrite)
     if args.jsonl and args.jsonl != "-":
-        common.check_out_file(args.jsonl, "--jsonl")
+        common.check_out_file(args.jsonl, "--jsonl", overwrite=args.overwrite)
     if args.source in ("realsense", "k4a"):
         # the camera's package first: before backends are probed and a viewer is spawned for nothing
         import importlib
@@ -81,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         importlib.import_module({"realsense": "pyrealsense2", "k4a": "pyk4a"}[args.source])
     if args.save:
         common.check_out_dir(args.save, "--save")
+        common.refuse_earlier(args.save, args.overwrite, "--out")
     if args.threads:
         import torch
 

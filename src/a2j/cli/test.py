@@ -25,7 +25,7 @@ Formats (--format, default from the suffix: .txt uvd-txt, .mat result-mat, .npz 
 
 PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device, common.threads,
            common.backend, lambda: common.json_out("also write the metrics as JSON to FILE"),
-           lambda: common.overwrite("an existing --out file"))
+           lambda: common.overwrite("an existing --out or --json file"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     common.refuse_earlier(args.out, args.overwrite)
     fmt = resolve_format(args.out, args.format)  # fail before the slow part
     if args.json:
-        common.check_out_file(args.json, "--json")
+        common.check_out_file(args.json, "--json", overwrite=args.overwrite)
     common.check_input_dir(args.data_root)
     if args.threads:
         import torch
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         print("a2j test: note: no centre/box file: crops are placed from the ground-truth labels, which makes "
               "the numbers optimistic; pass --centers/--boxes for the published protocol")
     preds = predict_split(predictor, meta, reader, batch_size=args.batch_size, num_workers=args.workers,
-                          source=args.checkpoint)
+                          source=args.checkpoint, spec=predictor.spec)
     write_predictions(args.out, preds, fmt)
     print(f"a2j test: predictions ({fmt}) written to {args.out}")
     gt = getattr(reader, "joints_uvd", None)

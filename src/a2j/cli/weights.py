@@ -13,6 +13,7 @@ HELP = "list the authors' released A2J weights (torchvision-style enums) and whe
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="FILE", help="also write the list as JSON to FILE")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
 
 
 def _figure(published: dict) -> str:
@@ -24,9 +25,12 @@ def _figure(published: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from a2j.cli import common
     from a2j.fileio import write_json_atomic
     from a2j.models.weights import PUBLISHED_AT, A2J_ResNet50_Weights
 
+    if args.json:
+        common.check_out_file(args.json, "--json", overwrite=args.overwrite)
     rows = []
     for w in A2J_ResNet50_Weights:
         m = w.meta

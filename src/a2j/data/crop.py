@@ -42,6 +42,8 @@ __all__ = [
     "CropInfo",
     "Mode",
     "compute_crop",
+    "crop_for",
+    "prepare_input",
     "crop_matrix",
     "warp_depth",
     "normalize_crop",
@@ -151,6 +153,24 @@ def compute_crop(
         raise ValueError(f"{spec.name}: crop box {[round(float(v), 2) for v in crop.to_array()[:4]]} lies outside the "
                          f"{W}x{H} image: unusable prior")
     return crop
+
+
+def crop_for(spec: DatasetSpec, prior: np.ndarray, image_size: tuple[int, int], *,
+             intrinsics: Intrinsics | None = None, mode: Mode = "a2j", clip: bool = True) -> CropInfo:
+    """The crop of a frame of ``image_size`` (W, H) from its prior: a centre (3,) for hands, a box (4,)
+    for bodies (``compute_crop`` with the argument the spec's kind takes)."""
+    hand = spec.kind == "hand"
+    return compute_crop(spec, center=prior if hand else None, box=None if hand else prior, intrinsics=intrinsics,
+                        mode=mode, image_size=image_size, clip=clip)
+
+
+def prepare_input(depth: np.ndarray, spec: DatasetSpec, prior: np.ndarray, *, intrinsics: Intrinsics | None = None,
+                  mode: Mode = "a2j") -> tuple[np.ndarray, CropInfo]:
+    """The one way from a depth frame (H, W) and its prior to the network's input, shared by ``a2j
+    test`` (``A2JDataset`` without augmentation) and ``a2j predict`` (``Predictor.prepare``):
+    returns the normalised crop (S, S) float32 and its ``CropInfo`` (float64 fields)."""
+    crop = crop_for(spec, prior, (depth.shape[1], depth.shape[0]), intrinsics=intrinsics, mode=mode)
+    return crop_depth(depth, crop, spec, mode=mode), crop
 
 
 def crop_matrix(crop: CropInfo) -> np.ndarray:

@@ -11,7 +11,7 @@ import torch
 from torch.utils.data import Dataset
 
 from a2j.data.augment import AugmentConfig, AugmentParams, apply_params, sample_params
-from a2j.data.crop import CropInfo, Mode, compute_crop, crop_depth, crop_matrix, joints_to_crop
+from a2j.data.crop import Mode, crop_for, crop_matrix, joints_to_crop, prepare_input
 from a2j.data.priors import NoPriorError, box_from_joints, center_from_joints, prior_for
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
@@ -30,7 +30,7 @@ class A2JDataset(Dataset):
     - ``target``: float32 (K, C) crop pixels (u, v) + depth target ``mu (Z - theta)`` (times the
       augmentation's depth factor); 0 where a joint is missing
     - ``valid``: bool (K,), False for joints the labels lack (NaN) or frames without labels
-    - ``crop``: float32 (6,) ``[x0, y0, x1, y1, center_depth, depth_scale]`` of the un-augmented
+    - ``crop``: float64 (6,) ``[x0, y0, x1, y1, center_depth, depth_scale]`` of the un-augmented
       crop (exactly invertible with ``crop_to_image`` when ``train`` is False)
     - ``affine``: float32 (2, 3) image pixels -> crop pixels actually applied (augmentation included)
     - ``joints_uvd``: float32 (K, C) image labels (0 where missing)
@@ -103,25 +103,17 @@ class A2JDataset(Dataset):
         j = j[:, :C]
         return j, np.isfinite(j).all(axis=1)
 
-    def _crop(self, sample: Sample, depth: np.ndarray, joints: np.ndarray | None, valid: np.ndarray) -> CropInfo:
-        spec = self.spec
+    def _prior(self, sample: Sample, depth: np.ndarray, joints: np.ndarray | None, valid: np.ndarray) -> np.ndarray:
+        """The crop's prior: from the labels (training) or the frame's own (``prior_for``)."""
+        if self.prior == "sample":
+            return prior_for(sample, depth)
+        if joints is None or not valid.any():
+            raise NoPriorError(f"{sample.name}: prior='labels' but the frame has no valid joint labels")
+        good = joints[valid]
+        if self.spec.kind == "hand":
+            return center_from_joints(good)
         H, W = depth.shape
-        if self.prior == "labels":
-            if joints is None or not valid.any():
-                raise NoPriorError(f"{sample.name}: prior='labels' but the frame has no valid joint labels")
-            good = joints[valid]
-            if spec.kind == "hand":
-                p = center_from_joints(good)
-            else:
-                p = box_from_joints(good, spec.box_margin or 0.0, (W, H))
-        else:
-            p = prior_for(sample, depth)
-        if spec.kind == "hand":
-            # The authors' training code jitters the unclipped cube box and clips afterwards.
-            clip = self.augment is None or self.mode != "authors"
-            return compute_crop(spec, center=p, intrinsics=sample.intrinsics, mode=self.mode, image_size=(W, H),
-                                clip=clip)
-        return compute_crop(spec, box=p, mode=self.mode, image_size=(W, H))
+        return box_from_joints(good, self.spec.box_margin or 0.0, (W, H))
 
     # ------------------------------------------------------------------ item
     def __getitem__(self, key: int | tuple[int, int]) -> dict:
@@ -139,14 +131,17 @@ class A2JDataset(Dataset):
         if depth.ndim != 2:
             raise ValueError(f"{sample.name}: depth frame has shape {depth.shape}, expected (H, W)")
         joints, valid = self._joints(sample)
-        crop = self._crop(sample, depth, joints, valid)
+        prior = self._prior(sample, depth, joints, valid)
         filled = None if joints is None else np.where(valid[:, None], joints, 0.0)
         if self.augment is not None:
+            # The authors' training code jitters the unclipped cube box and clips afterwards.
+            crop = crop_for(self.spec, prior, (depth.shape[1], depth.shape[0]), intrinsics=sample.intrinsics,
+                            mode=self.mode, clip=self.mode != "authors")
             if draws is None:
                 draws = sample_params(self.augment, self._generator(index, epoch), crop.size)
             img, target, matrix = apply_params(depth, filled, crop, self.spec, self.augment, draws, mode=self.mode)
-        else:
-            img = crop_depth(depth, crop, self.spec, mode=self.mode)
+        else:  # the crop path of a2j predict too
+            img, crop = prepare_input(depth, self.spec, prior, intrinsics=sample.intrinsics, mode=self.mode)
             target = None if filled is None else joints_to_crop(filled, crop)
             matrix = crop_matrix(crop)
         K, C = self.spec.num_joints, 2 if self.spec.is_2d else 3
@@ -157,7 +152,7 @@ class A2JDataset(Dataset):
             "image": torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32)[None]),
             "target": torch.from_numpy(target.astype(np.float32)),
             "valid": torch.from_numpy(valid),
-            "crop": torch.from_numpy(crop.to_array().astype(np.float32)),
+            "crop": torch.from_numpy(crop.to_array()),  # float64: the rows decode joints exactly
             "affine": torch.from_numpy(matrix.astype(np.float32)),
             "joints_uvd": torch.from_numpy(filled.astype(np.float32)),
             "index": int(index),

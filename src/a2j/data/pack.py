@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from a2j.data.crop import compute_crop
+from a2j.data.crop import crop_for
 from a2j.data.priors import prior_for
 from a2j.data.reach import Reach
 from a2j.data.readers import open_dataset
@@ -67,10 +67,8 @@ def pack_item(reader, index: int, reach: Reach, dtype: str) -> dict[str, Any]:
         raise ValueError(f"depth frame has shape {depth.shape}, expected (H, W)")
     H, W = depth.shape
     prior = prior_for(sample, depth)
-    hand = spec.kind == "hand"
     # The a2j crop box (never clipped) contains the authors' clipped one: one region serves both modes.
-    crop = compute_crop(spec, center=prior if hand else None, box=None if hand else prior,
-                        intrinsics=sample.intrinsics, mode="a2j", image_size=(W, H))
+    crop = crop_for(spec, prior, (W, H), intrinsics=sample.intrinsics, mode="a2j")
     x0, y0, x1, y1 = reach.region(crop, (W, H))
     region = depth[y0:y1, x0:x1]
     stored = region.astype(dtype)

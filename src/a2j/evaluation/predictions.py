@@ -32,7 +32,7 @@ import numpy as np
 
 from a2j.data.readers.files import h5_dataset, h5_strings, load_mat, open_h5, split_fields
 from a2j.data.specs import DatasetSpec, get_spec
-from a2j.fileio import atomic_write
+from a2j.fileio import atomic_write, write_mat, write_npz
 
 if TYPE_CHECKING:
     from a2j.data.specs import DatasetSpec
@@ -277,13 +277,10 @@ def read_keypoints_mat(path: str | Path) -> Keypoints:
 
 def write_result_uvd_mat(path: str | Path, uvd: np.ndarray) -> None:
     """Write ITOP predictions as the authors' ``resultUVD`` (N, 15, 3: u, v px, depth m), atomically."""
-    from scipy.io import savemat
-
     uvd = np.asarray(uvd, dtype=np.float64)
     if uvd.ndim != 3 or uvd.shape[-1] != 3 or not np.isfinite(uvd).all():
         raise ValueError(f"{path}: refusing to write: need finite (N, K, 3) values, got shape {uvd.shape}")
-    with atomic_write(path, "wb") as f:
-        savemat(f, {"resultUVD": uvd})
+    write_mat(path, {"resultUVD": uvd})
 
 
 def read_itop_labels_h5(path: str | Path) -> Keypoints:
@@ -336,8 +333,7 @@ def write_a2j_predictions(
         if len(frames) != len(uvd):
             raise ValueError(f"{path}: {len(frames)} frame names for {len(uvd)} frames")
         arrays["frames"] = np.asarray(list(frames), dtype=str)
-    with atomic_write(path, "wb") as f:
-        np.savez_compressed(f, **arrays)
+    write_npz(path, arrays, compressed=True)
 
 
 def read_a2j_predictions(path: str | Path) -> Keypoints:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import stat
 import tempfile
 import time
@@ -13,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_write", "write_json_atomic", "umask", "write_target"]
+__all__ = ["atomic_write", "staged", "write_json_atomic", "umask", "write_target"]
 
 # A temporary a2j writes: ".NAME.PID.RANDOM.tmp" beside NAME (the PID tells a live writer from a dead one).
 _TMP_SUFFIX = ".tmp"
@@ -127,8 +128,42 @@ def atomic_write(path: str | Path, mode: str = "wb", *, fsync: bool = False) -> 
         raise
 
 
-def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2, undefined_as_null: bool = False) -> None:
+@contextmanager
+def staged(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path``'s target, for an output that must pass a check before it
+    replaces anything: write it there and check it; on a normal exit it takes ``path``'s place as
+    :func:`atomic_write` would (links followed, a FIFO or character device gets its bytes); on an
+    exception it is removed, and whatever was at ``path`` is left as it was."""
+    path = Path(path)
+    target, how = write_target(path)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _clean_stale(target)
+        fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.{os.getpid()}.", suffix=_TMP_SUFFIX)
+    except OSError as err:
+        raise type(err)(err.errno, f"{err.strerror} (no file can be created in {target.parent})", str(path)) from err
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        if how == "through":
+            with open(tmp, "rb") as src, open(target, "wb") as dst:
+                shutil.copyfileobj(src, dst)
+        else:
+            os.chmod(tmp, 0o666 & ~umask())
+            os.replace(tmp, target)
+    except OSError as err:
+        raise _named(err, path) from err
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2, undefined_as_null: bool = False,
+                      key_per_line: bool = False) -> Path:
     """``value`` as standard JSON (trailing newline) to ``path`` through :func:`atomic_write`.
+
+    ``key_per_line``: a dict with one top-level key per line and each value on its line (a frame's
+    record: readable, and a diff shows which field changed).
 
     A NaN or inf is a ValueError naming ``path`` before anything is written: JSON has no such numbers.
     ``undefined_as_null``: a NaN is written as ``null`` instead — for metrics where NaN means "not
@@ -137,12 +172,17 @@ def write_json_atomic(path: str | Path, value: Any, *, indent: int = 2, undefine
     if undefined_as_null:
         value = _nan_to_none(value)
     try:
-        text = json.dumps(value, indent=indent, allow_nan=False)
+        if key_per_line:
+            text = "{\n" + ",\n".join(f" {json.dumps(key)}: {json.dumps(item, allow_nan=False)}"
+                                       for key, item in value.items()) + "\n}"
+        else:
+            text = json.dumps(value, indent=indent, allow_nan=False)
     except ValueError as err:
         raise ValueError(f"{path}: refusing to write a non-finite number ({err})") from None
     with atomic_write(path, "w") as f:
         f.write(text)
         f.write("\n")
+    return Path(path)
 
 
 def _nan_to_none(value: Any) -> Any:

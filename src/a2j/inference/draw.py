@@ -5,15 +5,12 @@ drawn as in the paper's Fig. 1 / Fig. 5: the anchor grid as grey dots, the infor
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import cv2
 import numpy as np
 from matplotlib import colormaps
 
-from a2j.fileio import atomic_write
-
-__all__ = ["colorize_depth", "draw_overlay", "write_png"]
+__all__ = ["colorize_depth", "draw_overlay"]
 
 _FAR = 1 << 20  # output pixels; far beyond any image, well inside int32 after OpenCV's sub-pixel shift
 
@@ -134,14 +131,3 @@ def _text(image: np.ndarray, text: str, row: int) -> None:
     y = 6 + row * (th + base + 6)
     cv2.rectangle(image, (4, y), (12 + tw, y + th + base + 4), (30, 30, 30), -1)
     cv2.putText(image, text, (8, y + th + 2), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
-
-
-def write_png(path: str | Path, image: np.ndarray) -> Path:
-    """Write an image as PNG atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    ok, buffer = cv2.imencode(".png", image)
-    if not ok:
-        raise ValueError(f"{path}: could not encode image of shape {image.shape}")
-    with atomic_write(path) as f:
-        f.write(buffer.tobytes())
-    return path

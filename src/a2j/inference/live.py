@@ -24,8 +24,7 @@ import numpy as np
 
 from a2j.camera import Intrinsics
 from a2j.data.frames import list_frames
-from a2j.fileio import atomic_write
-from a2j.inference.draw import write_png
+from a2j.fileio import atomic_write, write_png
 from a2j.inference.outputs import check_finite, check_plausible, overlay_image, result_names, safe_name
 from a2j.inference.predictor import Predictor
 from a2j.inference.tracker import Tracker, TrackFrame

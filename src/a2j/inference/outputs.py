@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,27 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.specs import DatasetSpec
-from a2j.fileio import atomic_write
-from a2j.inference.draw import draw_overlay, write_png
+from a2j.fileio import write_bytes, write_json, write_npz, write_png
+from a2j.inference.draw import draw_overlay
 from a2j.inference.predictor import Prediction
 from a2j.models.codec import A2JCodec
 
-__all__ = ["TABLES", "earlier_results", "write_atomic", "write_json", "write_table", "overlay_image",
+__all__ = ["TABLES", "earlier_results", "write_table", "overlay_image",
            "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame"]
-
-
-def write_atomic(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder (normal permissions)."""
-    with atomic_write(path) as f:
-        f.write(data)
-    return Path(path)
-
-
-def write_json(path: str | Path, record: dict) -> Path:
-    """One top-level key per line (arrays stay on their line: readable and diff-friendly)."""
-    # allow_nan=False: a NaN/inf is a ValueError here, never a non-standard JSON file
-    body = ",\n".join(f" {json.dumps(key)}: {json.dumps(value, allow_nan=False)}" for key, value in record.items())
-    return write_atomic(path, ("{\n" + body + "\n}\n").encode())
 
 
 def safe_name(name: str) -> str:
@@ -101,7 +86,7 @@ def check_plausible(result: Prediction, where: str, strict: bool) -> str | None:
 
 def write_frame(out: Path, stem: str, record: dict, image: np.ndarray | None) -> None:
     """``out/stem.json`` and (``image`` given) ``out/stem.png``: both or neither."""
-    target = write_json(out / f"{stem}.json", record)
+    target = write_json(out / f"{stem}.json", record, key_per_line=True)
     if image is None:
         return
     try:
@@ -125,14 +110,12 @@ def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Se
     for r in results:  # a table with "nan" cells is never written
         check_finite(r, f"{path}: frame {r.name}")
     if path.suffix.lower() == ".npz":
-        buffer = io.BytesIO()
         arrays = {"names": np.array([r.name for r in results]), "joints_uvd": uvd,
                   "crops": np.stack([r.crop.to_array() for r in results]), "joint_names": np.array(joint_names),
                   "plausible": np.array([r.plausible for r in results])}
         if has_xyz:
             arrays["joints_xyz"] = np.stack([r.joints_xyz for r in results])
-        np.savez(buffer, **arrays)
-        return write_atomic(path, buffer.getvalue())
+        return write_npz(path, arrays)
     if path.suffix.lower() != ".csv":
         raise ValueError(f"{path}: the results table must be .csv or .npz")
     coords = "uvd"[: uvd.shape[-1]]
@@ -148,7 +131,7 @@ def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Se
         if has_xyz:
             row += [f"{v:.4f}" for v in r.joints_xyz.reshape(-1)]
         writer.writerow(row + [int(r.plausible)])
-    return write_atomic(path, text.getvalue().encode())
+    return write_bytes(path, text.getvalue().encode())
 
 
 TABLES = ("predictions.csv", "predictions.npz")

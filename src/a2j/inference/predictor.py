@@ -27,7 +27,7 @@ import torch
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint import load_checkpoint, open_model_file, preprocessing_of, spec_from_metadata
 from a2j.checkpoint.kinds import ModelFile
-from a2j.data.crop import CropInfo, compute_crop, crop_depth, crop_matrix, warp_depth
+from a2j.data.crop import CropInfo, crop_matrix, prepare_input, warp_depth
 from a2j.data.priors import NoPriorError, auto_box, auto_center, detection_step
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
@@ -187,12 +187,10 @@ class Predictor:
         self.batch_size = max(1, int(batch_size))
         self.last_timing: dict[str, float] = {}
         self._find_s = 0.0
-        runner, meta = self._open(file, dataset, threads)
+        runner, meta = self._open(file, dataset, data, threads)
         self._run = runner.fn
         self.backend = runner.name
         self.metadata = meta
-        # the one metadata -> spec function: validated, custom-data checkpoints included
-        self.spec = spec_from_metadata(meta, data=data, dataset=dataset, source=self.path)
         self.mode = preprocessing_of(meta)
         self.codec = A2JCodec(self.spec.input_size)
         # One blank crop through the network now (also a warm-up): a graph that disagrees with its
@@ -214,22 +212,27 @@ class Predictor:
         """The anchors (A, 2) as (u, v) crop pixels."""
         return self.codec.anchors
 
-    def _open(self, file: ModelFile, dataset: str | None, threads: int | None) -> tuple[Runner, dict[str, Any]]:
-        """The runner of ``self.backend`` for ``file``, and the file's metadata."""
+    def _open(self, file: ModelFile, dataset: str | None, data: DatasetSpec | None,
+              threads: int | None) -> tuple[Runner, dict[str, Any]]:
+        """The runner of ``self.backend`` for ``file``, and the file's metadata; sets ``self.spec``, the
+        one spec of this Predictor (validated, custom-data checkpoints included)."""
         if file.kind in NATIVE:
-            return file_runner(file, threads=threads, device=self.device)
+            runner, meta = file_runner(file, threads=threads, device=self.device)
+            self.spec = spec_from_metadata(meta, data=data, dataset=dataset, source=self.path)
+            return runner, meta
         on_cpu = self.device.type == "cpu"
         model, meta = load_checkpoint(file, dataset=dataset, map_location=self.device if on_cpu else "cpu")
+        self.spec = spec_from_metadata(meta, data=data, dataset=dataset, source=self.path)
         backend = self.backend
         if backend == "auto" and not on_cpu:  # the probe compares CPU runtimes; on a GPU, torch runs there
             print(f"--backend auto: on {self.device}, torch (the probe compares CPU runtimes only)")
             backend = "torch"
         if backend == "auto":
-            return fastest_runner(model, meta, threads=threads), meta
+            return fastest_runner(model, meta, threads=threads, spec=self.spec), meta
         if backend == "torch":
             return build_runner("torch", model, meta, device=self.device), meta
         with tempfile.TemporaryDirectory(prefix="a2j-backend-") as tmp:  # the ONNX graph a runtime reads
-            return build_runner(backend, model, meta, workdir=Path(tmp), threads=threads), meta
+            return build_runner(backend, model, meta, workdir=Path(tmp), threads=threads, spec=self.spec), meta
 
     # ------------------------------------------------------------------ network
     def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -270,15 +273,12 @@ class Predictor:
         given = center if spec.kind == "hand" else box
         prior = np.asarray(given, np.float64) if given is not None else self.find(depth, intrinsics=intr, name=name,
                                                                                checked=True)
-        h, w = depth.shape
         try:
-            crop = compute_crop(spec, center=prior if spec.kind == "hand" else None,
-                                box=prior if spec.kind == "body" else None, intrinsics=intr, mode=self.mode,
-                                image_size=(w, h))
+            image, crop = prepare_input(depth, spec, prior, intrinsics=intr, mode=self.mode)
         except ValueError as err:  # a2j.data.crop names the dataset; the user needs the frame too
             raise ValueError(f"{name}: {err}") from err
         self._check_object(depth, crop, name)
-        return crop_depth(depth, crop, spec, mode=self.mode), crop, prior
+        return image, crop, prior
 
     def _check_camera(self, shape: tuple[int, ...], name: str) -> None:
         """A frame whose size is not the training camera's, cropped with that camera's intrinsics, gets a

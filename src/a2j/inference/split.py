@@ -61,11 +61,13 @@ def predict_split(
     keep_anchors: int = 0,
     progress: bool = True,
     source: str | Path = "checkpoint",
+    spec: DatasetSpec | None = None,
 ) -> SplitPredictions:
     """Predict every frame of ``reader`` (crops from the reader's priors) with ``model``: an ``A2J``
     (run by the "torch" backend on ``device``) or an object with ``run_crops(crops (B, 1, S, S)) ->
-    (joints (B, K, C), weights (B, A, K))`` (an ``a2j.Predictor``)."""
-    spec = spec_from_metadata(meta, data=reader.spec, source=source)
+    (joints (B, K, C), weights (B, A, K))`` (an ``a2j.Predictor``). ``spec``: the one the caller already
+    made from ``meta`` and the reader's (``Predictor(..., data=reader.spec).spec``); default: made here."""
+    spec = spec or spec_from_metadata(meta, data=reader.spec, source=source)
     view = FrameView(reader, np.arange(len(reader)), spec)
     dataset = A2JDataset(view, train=False, mode=preprocessing_of(meta), prior="sample")
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
@@ -75,8 +77,9 @@ def predict_split(
     kept = 0
     for batch in tqdm(loader, desc="predict", unit="batch", disable=not progress):
         joints, w = run(batch["image"].numpy())
-        preds.append(codec.decode(joints, batch["crop"].double().numpy()))
-        crops.append(batch["crop"].double().numpy())
+        rows = batch["crop"].numpy()  # float64, as Predictor's
+        preds.append(codec.decode(joints, rows))
+        crops.append(rows)
         if kept < keep_anchors:
             take = min(keep_anchors - kept, len(w))
             weights.append(w[:take])

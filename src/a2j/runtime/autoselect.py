@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.data.specs import DatasetSpec
 from a2j.runtime.accuracy import AccuracyRule, joint_change
 from a2j.runtime.evalset import synthetic_eval_set
 from a2j.runtime.openvino import cpu_has_bf16
@@ -46,12 +47,13 @@ def _candidates(model: torch.nn.Module, metadata: dict, threads: int | None, wor
 
 def fastest_runner(model: torch.nn.Module, metadata: dict, *, rule: AccuracyRule | None = None,
                    threads: int | None = None, frames: int = 100, iters: int = 7,
-                   log: Callable[[str], None] = print) -> Runner:
+                   log: Callable[[str], None] = print, spec: DatasetSpec | None = None) -> Runner:
     """The runner of the fastest backend within ``rule`` (its ``name`` says which),
     judged on ``frames`` rendered frames of the model's dataset (100, not the export's 400: the probe
-    runs before every ``--backend auto`` session, and float runtimes move joints by micrometres)."""
+    runs before every ``--backend auto`` session, and float runtimes move joints by micrometres).
+    ``spec``: the one the caller made from ``metadata`` (default: made here)."""
     rule = rule or AccuracyRule()
-    spec = spec_from_metadata(metadata)
+    spec = spec or spec_from_metadata(metadata)
     data = synthetic_eval_set(spec, frames, seed=1, mode=preprocessing_of(metadata))
     with tempfile.TemporaryDirectory(prefix="a2j-fastest-") as tmp:
         runs = _candidates(model.eval(), metadata, threads, Path(tmp))

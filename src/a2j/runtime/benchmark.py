@@ -36,7 +36,7 @@ from a2j.data.frames import read_depth
 from a2j.data.specs import DATASETS, DatasetSpec
 from a2j.data.synth import synth_frame
 from a2j.data.synth.scene import preset_for_spec
-from a2j.fileio import write_json_atomic
+from a2j.fileio import write_json_atomic, write_png
 from a2j.models import build_a2j
 from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, joint_change
 from a2j.runtime.evalset import EvalSet, synthetic_eval_set
@@ -126,7 +126,6 @@ def _prep_ms(spec: DatasetSpec, workdir: Path, *, warmup: int, iters: int) -> fl
 
 def _write_native(spec: DatasetSpec, depth: np.ndarray, workdir: Path) -> Path:
     """The frame in its dataset's usual file: 16-bit PNG (mm), ITOP-style HDF5 (m), 8-bit PNG (uint8)."""
-    import cv2
 
     if spec.depth_unit == "m":
         import h5py
@@ -137,8 +136,7 @@ def _write_native(spec: DatasetSpec, depth: np.ndarray, workdir: Path) -> Path:
         return path
     path = workdir / f"{spec.name}.png"
     dtype = np.uint16 if spec.depth_unit == "mm" else np.uint8
-    cv2.imwrite(str(path), np.round(depth).astype(dtype))
-    return path
+    return write_png(path, np.round(depth).astype(dtype))
 
 
 def _load_model(settings: ModelBenchmarkSettings, backbone: str,

@@ -74,7 +74,7 @@ def reader_eval_set(reader: Sequence[Any], metadata: dict, n: int, *, source: st
     for i in range(len(items)):
         item = items[i]
         crops.append(item["image"].numpy())
-        rows.append(item["crop"].numpy().astype(np.float64))
+        rows.append(item["crop"].numpy())
         sample = reader[int(pick[i])]
         uvd.append(None if sample.joints_uvd is None else np.asarray(sample.joints_uvd, np.float64))
     labelled = all(u is not None for u in uvd) and not spec.is_2d and spec.intrinsics is not None

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import multiprocessing
 from collections import deque
 from collections.abc import Iterator
@@ -11,20 +10,14 @@ from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
 
-import cv2
 import numpy as np
-import scipy.io
 from tqdm import tqdm
 
 from a2j.data.synth.frames import SynthFrame, synth_frame
 from a2j.data.synth.scene import ScenePreset
-from a2j.fileio import atomic_write
+from a2j.fileio import write_bytes, write_mat, write_png
 
 __all__ = ["Rendering", "frames", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16", "fmt_row"]
-
-# MAT-file v5 header text (116 bytes): fixed, because scipy stamps the creation time there and
-# the generator promises byte-identical files for a seed.
-_MAT_HEADER = b"MATLAB 5.0 MAT-file, Platform: a2j synth, Created on: fixed for reproducibility"
 
 
 @dataclass(frozen=True)
@@ -70,32 +63,12 @@ def frames(p: ScenePreset, seed: int, split: str, n: int, desc: str, run: Render
                 bar.update(1)
 
 
-def write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` atomically (temporary file in the same folder, then ``os.replace``)."""
-    with atomic_write(path, "wb") as f:
-        f.write(data)
-
-
 def write_text(path: Path, lines: list[str]) -> None:
     write_bytes(path, "".join(line + "\n" for line in lines).encode("ascii"))
 
 
 def save_mat(path: Path, variables: dict[str, np.ndarray]) -> None:
-    """A MATLAB v5 .mat file (readable by scipy.io.loadmat and MATLAB), written atomically."""
-    buf = io.BytesIO()
-    scipy.io.savemat(buf, variables, do_compression=False, oned_as="column")
-    data = bytearray(buf.getvalue())
-    data[:116] = _MAT_HEADER.ljust(116, b" ")
-    write_bytes(path, bytes(data))
-
-
-def write_png(path: Path, image: np.ndarray) -> None:
-    """A PNG of a uint8 / uint16 array (H, W) or (H, W, 3) in OpenCV's BGR channel order."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise RuntimeError(f"could not encode PNG {path}")
-    path.write_bytes(data.tobytes())
+    write_mat(path, variables, platform="a2j synth")
 
 
 def depth_to_uint16(depth: np.ndarray) -> np.ndarray:
