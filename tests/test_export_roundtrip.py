@@ -128,7 +128,7 @@ def test_exported_and_predicted_files_have_normal_permissions(exported, tmp_path
 def test_int8_copy_keeps_metadata_and_stays_close(exported, tmp_path):
     import onnxruntime as ort
 
-    from a2j.runtime.quantize import quantize_onnx
+    from a2j.runtime.export import quantize_onnx
 
     root, model = exported
     int8 = quantize_onnx(root / "tiny.onnx", tmp_path / "tiny.int8.onnx", synthetic_crops(32, S, seed=1))

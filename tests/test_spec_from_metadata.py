@@ -89,8 +89,8 @@ def test_a_file_is_validated_once_and_its_spec_made_once(tmp_path, monkeypatch) 
     import torch
 
     import a2j.checkpoint.metadata as M
-    import a2j.inference.predictor as P
     import a2j.inference.split as S
+    import a2j.runtime.runners as R
     from a2j.checkpoint import read_metadata, save_checkpoint, validate_metadata
     from a2j.cli import main
     from a2j.data.synth import write_dataset
@@ -113,7 +113,7 @@ def test_a_file_is_validated_once_and_its_spec_made_once(tmp_path, monkeypatch) 
     monkeypatch.setattr(M, "validate_metadata", lambda m, source="checkpoint": (
         checks.append(source) if not isinstance(m, M.Metadata) else None) or real_validate(m, source))
     spy = lambda *a, **k: specs.append(1) or real_spec(*a, **k)  # noqa: E731
-    for module in (M, P, S):
+    for module in (M, R, S):
         monkeypatch.setattr(module, "spec_from_metadata", spy)
     assert main(["test", "--dataset", "nyu", "--data-root", str(tmp_path / "nyu"), "--checkpoint", str(ckpt),
                  "--out", str(tmp_path / "p.txt"), "--workers", "0"]) == 0

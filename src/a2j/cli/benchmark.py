@@ -31,8 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d.add_argument("--frames", type=int, default=200, help="synthetic frames per pass (default: %(default)s)")
     d.add_argument("--repeats", type=int, default=5, help="timed passes; the best is kept (default: %(default)s)")
     d.add_argument("--seed", type=int, default=0, help="seed of frames and draws (default: %(default)s)")
-    d.add_argument("--json", dest="json_out", metavar="FILE", help="also write the figures to this JSON file")
-    d.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+    _json_out(d, "also write the figures to this JSON file")
     d.add_argument("--no-packed", dest="packed", action="store_false",
                    help="skip the packed-set rows (a2j synth frames on local disk, packed with a2j data pack)")
     d.add_argument("--workers", type=int, help="loader workers of the all-cores rows (default: one per core)")
@@ -41,6 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _add_accuracy(sub)
     _add_live(sub)
     parser.set_defaults(_bench=None, _parser=parser)
+
+
+def _json_out(parser: argparse.ArgumentParser, help: str) -> None:
+    parser.add_argument("--json", dest="json_out", default=None, metavar="FILE", help=help)
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
 
 
 _CPU, _OPENVINO, _CUDA = (", ".join(names) for names in (CPU_BACKENDS, OPENVINO_BACKENDS, CUDA_BACKENDS))
@@ -77,8 +81,7 @@ def _add_model(sub) -> None:
     m.add_argument("--eval-crops", type=int, default=16,
                    help="rendered test frames on which each backend is compared with eager (default: %(default)s)")
     m.add_argument("--calibration", type=int, default=32, help="rendered frames calibrating int8 (default: 32)")
-    m.add_argument("--json", dest="json_out", default=None, help="write {\"rows\": [...]} to this file")
-    m.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+    _json_out(m, "write {\"rows\": [...]} to this file")
     m.set_defaults(_bench=_run_model)
 
 
@@ -105,8 +108,7 @@ def _add_accuracy(sub) -> None:
     a.add_argument("--calibration", type=int, default=64,
                    help="rendered frames calibrating int8 (default: %(default)s)")
     a.add_argument("--threads", type=int, default=1, help="CPU threads (default: 1)")
-    a.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
-    a.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+    _json_out(a, "also write the rows to this JSON file")
     a.set_defaults(_bench=_run_accuracy)
 
 
@@ -124,8 +126,7 @@ def _add_live(sub) -> None:
     v.add_argument("--rate", type=common.positive_float, default=30.0,
                    help="frames per second of the sequence: the filter's clock (default: 30)")
     v.add_argument("--threads", type=common.positive_int, default=1, help="CPU threads (default: 1)")
-    v.add_argument("--json", dest="json_out", default=None, help="also write the rows to this JSON file")
-    v.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+    _json_out(v, "also write the rows to this JSON file")
     v.set_defaults(_bench=_run_live)
 
 

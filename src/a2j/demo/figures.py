@@ -13,7 +13,7 @@ from a2j.evaluation.figures import plot_curves
 from a2j.evaluation.tables import MethodResult
 from a2j.fileio import write_png
 from a2j.inference.draw import draw_overlay
-from a2j.models.anchors import anchor_grid
+from a2j.models.codec import anchor_grid
 
 __all__ = ["write_figures"]
 

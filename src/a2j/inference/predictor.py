@@ -14,7 +14,6 @@ pixels, then camera coordinates, and picks the informative anchors (weight > 0.0
 from __future__ import annotations
 
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -25,18 +24,15 @@ import numpy as np
 import torch
 
 from a2j.camera import Intrinsics, uvd_to_xyz
-from a2j.checkpoint import load_checkpoint, open_model_file, preprocessing_of, spec_from_metadata
-from a2j.checkpoint.kinds import ModelFile
+from a2j.checkpoint import open_model_file, preprocessing_of
 from a2j.data.crop import CropInfo, crop_matrix, prepare_input, warp_depth
 from a2j.data.priors import NoPriorError, auto_box, auto_center, detection_step
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.plausible import implausibility
 from a2j.models.codec import A2JCodec
-from a2j.runtime.autoselect import fastest_runner
-from a2j.runtime.registry import CHOICES, NATIVE
-from a2j.runtime.runner import Runner, run_batched
-from a2j.runtime.runners import build_runner, file_runner
+from a2j.runtime.runner import run_batched
+from a2j.runtime.runners import backend_for, open_runner
 
 __all__ = ["Predictor", "Prediction", "backend_for", "check_depth_units"]
 
@@ -107,25 +103,6 @@ class Prediction:
         }
 
 
-def backend_for(path: str | Path | ModelFile, backend: str = "native") -> str:
-    """The backend that runs ``path``: for "native" (and "auto", whose probe needs a PyTorch model) the
-    file's own, by its content — an ONNX model -> "onnxruntime", an OpenVINO IR -> "openvino", a
-    TorchScript archive -> "torchscript", else "torch" (a2j .safetensors, Lightning .ckpt, authors'
-    .pth); "auto" stays "auto" for a PyTorch checkpoint (:mod:`a2j.runtime.autoselect`). Any other
-    name of :mod:`a2j.runtime.registry` runs a PyTorch checkpoint converted to that runtime; an
-    exported file runs only on its own backend (its precision is fixed)."""
-    if backend not in CHOICES:
-        raise ValueError(f"unknown backend {backend!r}; use {', '.join(CHOICES)}")
-    file = open_model_file(path)
-    native = NATIVE.get(file.kind)
-    if native is None:  # a PyTorch checkpoint (or a file load_checkpoint will refuse, naming it)
-        return "torch" if backend == "native" else backend
-    if backend not in ("native", "auto", native):
-        raise ValueError(f"{file.path}: an exported {file.kind} file runs on backend {native} (or native), not "
-                         f"{backend}; pick the backend that fits the file, or give the PyTorch checkpoint")
-    return native
-
-
 def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame") -> np.ndarray:
     """Raise ValueError when ``depth`` (H, W) is empty or not in ``spec.depth_unit``; returns the valid mask."""
     if depth.ndim != 2:
@@ -182,12 +159,12 @@ class Predictor:
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
-        self.backend = backend_for(file, backend)
         self.threshold = threshold
         self.batch_size = max(1, int(batch_size))
         self.last_timing: dict[str, float] = {}
         self._find_s = 0.0
-        runner, meta = self._open(file, dataset, data, threads)
+        runner, meta, self.spec = open_runner(file, backend, dataset=dataset, data=data, device=self.device,
+                                              threads=threads)
         self._run = runner.fn
         self.backend = runner.name
         self.metadata = meta
@@ -211,28 +188,6 @@ class Predictor:
     def anchors(self) -> np.ndarray:
         """The anchors (A, 2) as (u, v) crop pixels."""
         return self.codec.anchors
-
-    def _open(self, file: ModelFile, dataset: str | None, data: DatasetSpec | None,
-              threads: int | None) -> tuple[Runner, dict[str, Any]]:
-        """The runner of ``self.backend`` for ``file``, and the file's metadata; sets ``self.spec``, the
-        one spec of this Predictor (validated, custom-data checkpoints included)."""
-        if file.kind in NATIVE:
-            runner, meta = file_runner(file, threads=threads, device=self.device)
-            self.spec = spec_from_metadata(meta, data=data, dataset=dataset, source=self.path)
-            return runner, meta
-        on_cpu = self.device.type == "cpu"
-        model, meta = load_checkpoint(file, dataset=dataset, map_location=self.device if on_cpu else "cpu")
-        self.spec = spec_from_metadata(meta, data=data, dataset=dataset, source=self.path)
-        backend = self.backend
-        if backend == "auto" and not on_cpu:  # the probe compares CPU runtimes; on a GPU, torch runs there
-            print(f"--backend auto: on {self.device}, torch (the probe compares CPU runtimes only)")
-            backend = "torch"
-        if backend == "auto":
-            return fastest_runner(model, meta, threads=threads, spec=self.spec), meta
-        if backend == "torch":
-            return build_runner("torch", model, meta, device=self.device), meta
-        with tempfile.TemporaryDirectory(prefix="a2j-backend-") as tmp:  # the ONNX graph a runtime reads
-            return build_runner(backend, model, meta, workdir=Path(tmp), threads=threads, spec=self.spec), meta
 
     # ------------------------------------------------------------------ network
     def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ from a2j.models.a2j import (
     informative_anchors,
     load_official_checkpoint,
 )
-from a2j.models.anchors import anchor_grid
+from a2j.models.codec import anchor_grid
 from a2j.models.config import A2JConfig
 from a2j.models.weights import A2J_ResNet50_Weights
 

@@ -1,4 +1,5 @@
-"""The A2J codec: joints to the network's targets and back (paper §3.1-3.2), in one place.
+"""The A2J codec: the anchor grid, and joints to the network's targets and back (paper §3.1-3.2),
+in one place.
 
 Two halves, as in mmpose's codecs:
 
@@ -8,6 +9,19 @@ Two halves, as in mmpose's codecs:
 - around it (NumPy, for every runtime): :class:`A2JCodec` ``encode``s image joints into crop
   targets and ``decode``s a runtime's crop joints and anchor weights into image joints and the
   informative anchors.
+
+The anchor grid (paper §3.1, spec §2): anchors are set densely on the input crop with a stride of
+4 px; each 16×16 cell of the stride-16 feature map owns 16 anchors at in-cell offsets (2, 6, 10,
+14) in each direction.
+
+a2j's flattening (used by every head output and by ``A2J.anchors``)::
+
+    index = ((y_cell * W_cells) + x_cell) * 16 + a,     a = 4 * r + s
+    (u, v) = (16 * x_cell + 2 + 4 * s,  16 * y_cell + 2 + 4 * r)
+
+i.e. row-major over cells (like the feature map's memory order), then row-major inside the
+cell. u is the column and v the row, both in crop pixels. The authors' released code uses
+another order; ``a2j.models.official`` converts between the two.
 
 Shapes: B batch, A anchors, K joints, C coordinates (3: u, v, d; 2 in 2D mode), crops (B, 6)
 rows ``[x0, y0, x1, y1, center_depth, depth_scale]`` (``a2j.data.crop.CropInfo.to_array``).
@@ -22,9 +36,43 @@ import torch
 import torch.nn.functional as F
 
 from a2j.data.crop import crop_to_image, joints_to_crop
-from a2j.models.anchors import anchor_grid
 
-__all__ = ["aggregate", "anchor_weights", "informative_anchors", "sum_dtype", "A2JCodec", "Anchors"]
+__all__ = ["CELL", "ANCHORS_PER_CELL", "IN_CELL_OFFSETS", "anchor_grid", "check_input_size", "aggregate",
+           "anchor_weights", "informative_anchors", "sum_dtype", "A2JCodec", "Anchors"]
+
+
+CELL = 16  # input pixels per feature-map cell (backbone output stride)
+IN_CELL_OFFSETS = (2, 6, 10, 14)
+ANCHORS_PER_CELL = len(IN_CELL_OFFSETS) ** 2
+
+
+def check_input_size(height: int, width: int) -> None:
+    """Raise ValueError unless both sides are positive multiples of 16 (the feature stride)."""
+    if height <= 0 or width <= 0 or height % CELL or width % CELL:
+        raise ValueError(f"A2J input size must be a positive multiple of {CELL} on both sides; got {height}x{width}")
+
+
+def anchor_grid(
+    height: int,
+    width: int,
+    *,
+    device: torch.device | str | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """Anchor positions for an input crop of ``height``×``width`` pixels.
+
+    Returns (A, 2) as (u, v) crop pixels, A = (height/16)·(width/16)·16, in a2j's flattening
+    (module docstring).
+    """
+    check_input_size(height, width)
+    offsets = torch.tensor(IN_CELL_OFFSETS, device=device, dtype=dtype)
+    ys = torch.arange(height // CELL, device=device, dtype=dtype) * CELL
+    xs = torch.arange(width // CELL, device=device, dtype=dtype) * CELL
+    # v: (Hc, 1, 4, 1) and u: (1, Wc, 1, 4) broadcast to (Hc, Wc, r, s): cells row-major, then r, then s.
+    v = (ys[:, None] + offsets[None, :])[:, None, :, None]
+    u = (xs[:, None] + offsets[None, :])[None, :, None, :]
+    v, u = torch.broadcast_tensors(v, u)
+    return torch.stack([u, v], dim=-1).reshape(-1, 2)
 
 
 def sum_dtype(t: torch.Tensor) -> torch.dtype:

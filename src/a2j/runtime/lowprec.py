@@ -34,10 +34,9 @@ from a2j.checkpoint.metadata import spec_from_metadata
 from a2j.fileio import atomic_write
 from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
 from a2j.runtime.evalset import EvalSet
-from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session
+from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session, quantize_onnx
 from a2j.runtime.mixed import RESIDUAL_ADDS, layer_groups, mixed_precision
 from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16, openvino_module, quantize_int8, save_ir
-from a2j.runtime.quantize import quantize_onnx
 from a2j.runtime.registry import INT8_SCHEMES
 from a2j.runtime.runner import Runner, batch1_ms, run_batched
 

@@ -14,7 +14,7 @@ the stem convolution and the first stage move the joints most, the heads little.
    :class:`a2j.runtime.accuracy.AccuracyRuleError`, naming the figure.
 
 The runtime-specific part (OpenVINO / NNCF, ONNX Runtime QDQ) is a ``quantize(float_groups)``
-function handed in by :mod:`a2j.runtime.openvino` and :mod:`a2j.runtime.quantize`; the decoding
+function handed in by :mod:`a2j.runtime.openvino` and :func:`a2j.runtime.export.quantize_onnx`; the decoding
 (softmax over anchors, weighted sums) is never quantised by either.
 """
 

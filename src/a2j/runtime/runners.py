@@ -3,12 +3,25 @@
 ``a2j benchmark accuracy`` and ``--backend auto``'s probe run (:class:`a2j.runtime.runner.Runner`).
 
 :func:`build_runner` builds a backend for a PyTorch model; :func:`file_runner` runs an exported
-file (ONNX, TorchScript, OpenVINO IR) as written.
+file (ONNX, TorchScript, OpenVINO IR) as written; :func:`fastest_runner` is ``--backend auto``.
+:func:`open_runner` is the one way from a model file to a runner (the file's own backend,
+:func:`backend_for`, a named one, or the fastest), which ``a2j.Predictor`` and so every command takes.
+
+``--backend auto``: a short probe, run every time (nothing is cached): each candidate — torch eager
+float32, ONNX Runtime float32, OpenVINO float32 and, where the CPU computes it natively, OpenVINO
+bfloat16 — is built for the checkpoint, run on ``frames`` rendered frames of its dataset, compared
+with eager float32 (:func:`a2j.runtime.accuracy.joint_change`) and timed at batch 1 (median of a few
+runs, the candidates taking turns). The fastest candidate that keeps the accuracy rule
+(:class:`a2j.runtime.accuracy.AccuracyRule`, the one ``a2j export`` applies, on the same labelled
+rendered frames) wins; the choice and the reasons (the figure that refused a candidate) are
+printed. int8 is not probed (the mixed recipe takes a minute or more): export an int8 file with
+``a2j export --precision int8``, which applies the same rule, and run that file.
 """
 
 from __future__ import annotations
 
 import copy
+import tempfile
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -18,19 +31,21 @@ import numpy as np
 import torch
 from torch import nn
 
+from a2j.checkpoint import load_checkpoint
 from a2j.checkpoint.exported import read_exported
 from a2j.checkpoint.kinds import ModelFile, open_model_file
-from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.checkpoint.metadata import Metadata, preprocessing_of, spec_from_metadata
 from a2j.data.specs import DATASETS, DatasetSpec
+from a2j.runtime.accuracy import AccuracyRule, joint_change
 from a2j.runtime.evalset import EvalSet, synthetic_crops, synthetic_eval_set
-from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session
+from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session, quantize_onnx
 from a2j.runtime.lowprec import export_checked
 from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16, nncf_module, quantize_int8
-from a2j.runtime.quantize import quantize_onnx
-from a2j.runtime.registry import CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, RULE_FRAMES, backend_info
-from a2j.runtime.runner import Outputs, Runner
+from a2j.runtime.registry import CHOICES, CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, PROBED, RULE_FRAMES, backend_info
+from a2j.runtime.runner import Outputs, Runner, interleaved_ms, run_batched
 
-__all__ = ["Runner", "build_runner", "file_runner", "available_cpu_backends"]
+__all__ = ["Runner", "build_runner", "file_runner", "available_cpu_backends", "fastest_runner", "backend_for",
+           "open_runner"]
 
 
 def available_cpu_backends() -> tuple[str, ...]:
@@ -253,3 +268,90 @@ def file_runner(file: ModelFile, *, threads: int | None = None,
         return Runner(backend, _onnxruntime(file.path, threads, device.type), from_file=True), meta
     ov_model, precision = model
     return Runner(backend, OpenVINORunner(ov_model, precision=precision, threads=threads), from_file=True), meta
+
+
+def _candidates(model: torch.nn.Module, metadata: dict, threads: int | None, workdir: Path) -> dict[str, Runner]:
+    """The probed runtimes (registry ``probed``) this installation has, each built by ``build_runner``."""
+    out: dict[str, Runner] = {}
+    for name in PROBED:
+        try:
+            if name == "openvino-bf16" and not cpu_has_bf16():  # emulated bf16 is slower than float32
+                continue
+            out[name] = build_runner(name, model, metadata, workdir=workdir, threads=threads)
+        except ImportError:  # an optional extra (onnx / onnxruntime / openvino) not installed
+            continue
+    return out
+
+
+def fastest_runner(model: torch.nn.Module, metadata: dict, *, rule: AccuracyRule | None = None,
+                   threads: int | None = None, frames: int = 100, iters: int = 7,
+                   log: Callable[[str], None] = print, spec: DatasetSpec | None = None) -> Runner:
+    """The runner of the fastest backend within ``rule`` (its ``name`` says which),
+    judged on ``frames`` rendered frames of the model's dataset (100, not the export's 400: the probe
+    runs before every ``--backend auto`` session, and float runtimes move joints by micrometres).
+    ``spec``: the one the caller made from ``metadata`` (default: made here)."""
+    rule = rule or AccuracyRule()
+    spec = spec or spec_from_metadata(metadata)
+    data = synthetic_eval_set(spec, frames, seed=1, mode=preprocessing_of(metadata))
+    with tempfile.TemporaryDirectory(prefix="a2j-fastest-") as tmp:
+        runs = _candidates(model.eval(), metadata, threads, Path(tmp))
+    reference = run_batched(runs["torch"], data.crops)
+    times = interleaved_ms(  # after a warm-up: first-call allocations, kernel selection
+        runs, np.ascontiguousarray(data.crops[:1]), warmup=1, iters=iters)
+    report, allowed = [], {}
+    for name, run in runs.items():
+        ms = times[name]
+        joints = run_batched(run, data.crops)
+        refusal = rule.refusal(joint_change(joints, reference, data, spec))
+        report.append(f"{name} {ms:.1f} ms/frame" + ("" if refusal is None else f" (refused: {refusal})"))
+        if refusal is None:
+            allowed[name] = ms
+    best = min(allowed, key=allowed.get)
+    log(f"--backend auto: probed at batch 1, judged on {frames} rendered {spec.name} frames (rule: "
+        f"{rule.describe(data.joints_xyz is not None)}): " + "; ".join(report))
+    log(f"--backend auto: picked {best} ({allowed[best]:.1f} ms/frame, the fastest within the rule)")
+    return runs[best]
+
+
+def backend_for(path: str | Path | ModelFile, backend: str = "native") -> str:
+    """The backend that runs ``path``: for "native" (and "auto", whose probe needs a PyTorch model) the
+    file's own, by its content — an ONNX model -> "onnxruntime", an OpenVINO IR -> "openvino", a
+    TorchScript archive -> "torchscript", else "torch" (a2j .safetensors, Lightning .ckpt, authors'
+    .pth); "auto" stays "auto" for a PyTorch checkpoint (the probe of :func:`fastest_runner`). Any other
+    name of :mod:`a2j.runtime.registry` runs a PyTorch checkpoint converted to that runtime; an
+    exported file runs only on its own backend (its precision is fixed)."""
+    if backend not in CHOICES:
+        raise ValueError(f"unknown backend {backend!r}; use {', '.join(CHOICES)}")
+    file = open_model_file(path)
+    native = NATIVE.get(file.kind)
+    if native is None:  # a PyTorch checkpoint (or a file load_checkpoint will refuse, naming it)
+        return "torch" if backend == "native" else backend
+    if backend not in ("native", "auto", native):
+        raise ValueError(f"{file.path}: an exported {file.kind} file runs on backend {native} (or native), not "
+                         f"{backend}; pick the backend that fits the file, or give the PyTorch checkpoint")
+    return native
+
+
+def open_runner(file: ModelFile, backend: str = "native", *, dataset: str | None = None,
+                data: DatasetSpec | None = None, device: torch.device | str = "cpu",
+                threads: int | None = None) -> tuple[Runner, Metadata, DatasetSpec]:
+    """(runner, checked metadata, spec) of ``file`` on ``backend`` (see :func:`backend_for`). The spec is
+    made once here (``spec_from_metadata`` with ``data``, the frames' facts, and ``dataset`` for the
+    authors' files) and handed to the runtimes that need it."""
+    backend = backend_for(file, backend)
+    device = torch.device(device)
+    if file.kind in NATIVE:
+        runner, meta = file_runner(file, threads=threads, device=device)
+        return runner, meta, spec_from_metadata(meta, data=data, dataset=dataset, source=file.path)
+    on_cpu = device.type == "cpu"
+    model, meta = load_checkpoint(file, dataset=dataset, map_location=device if on_cpu else "cpu")
+    spec = spec_from_metadata(meta, data=data, dataset=dataset, source=file.path)
+    if backend == "auto" and not on_cpu:  # the probe compares CPU runtimes; on a GPU, torch runs there
+        print(f"--backend auto: on {device}, torch (the probe compares CPU runtimes only)")
+        backend = "torch"
+    if backend == "auto":
+        return fastest_runner(model, meta, threads=threads, spec=spec), meta, spec
+    if backend == "torch":
+        return build_runner("torch", model, meta, device=device), meta, spec
+    with tempfile.TemporaryDirectory(prefix="a2j-backend-") as tmp:  # the ONNX graph a runtime reads
+        return build_runner(backend, model, meta, workdir=Path(tmp), threads=threads, spec=spec), meta, spec
