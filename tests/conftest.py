@@ -9,6 +9,10 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
+# The "still working" lines of a silent command (a2j.cli.heartbeat) depend on how loaded the machine
+# is: off for the suite, so that outputs are the same on every run; tests/test_heartbeat.py turns them on.
+os.environ["A2J_HEARTBEAT_S"] = "0"
+
 
 def _reference_dir() -> Path:
     env = os.environ.get("A2J_REFERENCE")

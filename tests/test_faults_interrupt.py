@@ -23,8 +23,9 @@ from a2j.data.synth import preset, synth_frame, write_dataset
 from a2j.models import a2j_resnet18
 
 
-def _ctrl_c_after(args: list[str], wait_for: str, seconds: float = 0.5) -> subprocess.CompletedProcess:
-    """Run ``a2j ARGS`` in its own session; once ``wait_for`` shows on stdout/stderr, SIGINT the group."""
+def _ctrl_c_after(args: list[str], wait_for: str, seconds: float = 0.5,
+                  sig: int = signal.SIGINT) -> subprocess.CompletedProcess:
+    """Run ``a2j ARGS`` in its own session; once ``wait_for`` shows on stdout/stderr, ``sig`` the group."""
     proc = subprocess.Popen([sys.executable, "-u", "-m", "a2j", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     seen = []
@@ -34,7 +35,7 @@ def _ctrl_c_after(args: list[str], wait_for: str, seconds: float = 0.5) -> subpr
         if wait_for in line or time.monotonic() > deadline:
             break
     time.sleep(seconds)
-    os.killpg(proc.pid, signal.SIGINT)
+    os.killpg(proc.pid, sig)
     rest, _ = proc.communicate(timeout=60)
     return subprocess.CompletedProcess(args, proc.returncode, "".join(seen) + rest, "")
 
@@ -55,11 +56,29 @@ def test_ctrl_c_in_live_loop_prints_the_summary_and_exits_130(tmp_path) -> None:
     assert "interrupted: " in done.stdout and "FPS overall" in done.stdout
 
 
-def test_ctrl_c_in_synth_is_130_with_one_line(tmp_path) -> None:
+def test_sigterm_in_live_is_143_after_the_summary(tmp_path) -> None:
+    spec = get_spec("nyu")
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=spec.num_joints, depth=True, input_size=32)
+    ckpt = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for(spec, "resnet18", input_size=32))
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    np.save(frames / "f0.npy", synth_frame(preset("nyu"), 0, "test", 0).depth)
+    done = _ctrl_c_after(["live", str(ckpt), "--source", "folder", str(frames), "--loop", "--threads", "1",
+                          "--jsonl", str(tmp_path / "poses.jsonl")], "FPS", sig=signal.SIGTERM)
+    assert done.returncode == 143, done.stdout[-3000:]
+    assert "Traceback" not in done.stdout and "FPS overall" in done.stdout
+    lines = (tmp_path / "poses.jsonl").read_text().splitlines()
+    assert lines and all(json.loads(line)["hands"] is not None for line in lines)  # every line whole
+
+
+@pytest.mark.parametrize(("sig", "status", "said"), [(signal.SIGINT, 130, "interrupted"),
+                                                     (signal.SIGTERM, 143, "terminated (SIGTERM)")])
+def test_ctrl_c_or_sigterm_in_synth_is_one_line(tmp_path, sig, status, said) -> None:
     done = _ctrl_c_after(["synth", "--dataset", "nyu", "--frames", "400", "--workers", "1", str(tmp_path / "s")],
-                         "", seconds=3)
-    assert done.returncode == 130, done.stdout[-3000:]
-    assert "Traceback" not in done.stdout and "a2j synth: interrupted" in done.stdout
+                         "", seconds=3, sig=sig)
+    assert done.returncode == status, done.stdout[-3000:]
+    assert "Traceback" not in done.stdout and f"a2j synth: {said}" in done.stdout
     # and the folder it left is named as interrupted by what reads it next
     assert main(["data", "check", "--dataset", "nyu", "--data-root", str(tmp_path / "s"), "--no-progress"]) == 2
 

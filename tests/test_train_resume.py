@@ -118,28 +118,36 @@ def test_any_number_of_kills_resumes_to_identical_weights(tmp_path, workers: int
     assert not different, f"killed at steps {steps}: {len(different)} tensors differ, e.g. {different[:3]}"
 
 
-def _interrupt_after_step(cmd, last, step: int, presses: int = 1) -> subprocess.CompletedProcess:
-    """Start the run in its own session and send SIGINT to the whole group (what Ctrl-C in a terminal
-    does: the loader's workers get it too) once last.ckpt holds ``step``; ``presses`` times."""
+def _interrupt_after_step(cmd, last, step: int, presses: int = 1, sig: int = signal.SIGINT,
+                          group: bool = True) -> subprocess.CompletedProcess:
+    """Start the run in its own session and send ``sig`` once last.ckpt holds ``step``, ``presses`` times:
+    to the whole group (what Ctrl-C in a terminal does, and Slurm's SIGTERM: the loader's workers get it
+    too), or to the main process alone (``group=False``: Kubernetes' SIGTERM)."""
     proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     _wait_for_step(proc, last, step)
     for _ in range(presses):
-        os.killpg(proc.pid, signal.SIGINT)
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         time.sleep(0.05)
     out, err = proc.communicate(timeout=120)
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
 @pytest.mark.slow
-def test_ctrl_c_saves_last_ckpt_exits_130_and_resumes_to_identical_weights(tmp_path) -> None:
+@pytest.mark.parametrize(("sig", "group", "status"), [(signal.SIGINT, True, 130), (signal.SIGTERM, True, 143),
+                                                      (signal.SIGTERM, False, 143)],
+                         ids=["ctrl-c", "sigterm-group", "sigterm-main"])
+def test_ctrl_c_or_sigterm_saves_last_ckpt_and_resumes_to_identical_weights(tmp_path, sig, group, status) -> None:
     root = write_hand_dataset(tmp_path / "data", n=16)
     want = _straight_weights(root, tmp_path, 2)
     run_dir = tmp_path / "run"
     last = run_dir / "checkpoints" / "last.ckpt"
     cmd = _cmd(root, run_dir, 2)
-    done = _interrupt_after_step(cmd, last, 2)
-    assert done.returncode == 130, done.stderr[-3000:]
+    done = _interrupt_after_step(cmd, last, 2, sig=sig, group=group)
+    assert done.returncode == status, done.stderr[-3000:]
     assert "Traceback" not in done.stderr
     assert done.stderr.count("stopping after this step") == 1  # said by the main process, not each worker
     step = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
@@ -164,3 +172,39 @@ def test_ctrl_c_twice_stops_at_once_and_keeps_the_last_checkpoint(tmp_path) -> N
     assert "Traceback" not in done.stderr
     assert "interrupted at once; last.ckpt is the last scheduled one" in done.stderr
     assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= 1  # still a checkpoint
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(p) for p in f.read().split()]
+    except OSError:
+        return []
+
+
+@pytest.mark.slow
+def test_a_killed_loader_worker_is_one_line_and_the_run_resumes_exactly(tmp_path) -> None:
+    """kill -9 of one loader worker (what the OOM killer does): one line naming it, exit 1, last.ckpt kept
+    and whole, and --resume ends on the weights of the uninterrupted run."""
+    if not os.path.exists(f"/proc/{os.getpid()}/task/{os.getpid()}/children"):
+        pytest.skip("needs /proc/PID/task/PID/children to find the loader's workers")
+    root = write_hand_dataset(tmp_path / "data", n=16)
+    want = _straight_weights(root, tmp_path, 2)
+    run_dir = tmp_path / "run"
+    last = run_dir / "checkpoints" / "last.ckpt"
+    cmd = _cmd(root, run_dir, 2)
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(proc, last, 2)
+    workers = _children(proc.pid)
+    assert workers, "no loader worker found"
+    os.kill(workers[0], signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err[-3000:]
+    assert "Traceback" not in err
+    assert "a data-loading worker was killed" in err and f"a2j train --resume {run_dir}" in err
+    step = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+    assert 2 <= step < EPOCHS * STEPS_PER_EPOCH
+    resumed = subprocess.run(cmd + ["--resume"], env=ENV, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    got = _weights(last)
+    assert all(torch.equal(got[k], want[k]) for k in want)

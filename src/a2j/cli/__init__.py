@@ -9,7 +9,8 @@ import importlib
 import os
 import sys
 
-from a2j import __version__
+from a2j import __version__, signals
+from a2j.cli.heartbeat import Heartbeat
 
 # command name -> module in a2j.cli (a plain dict, no registry magic)
 COMMANDS: dict[str, str] = {
@@ -36,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="a2j",
         description="A2J: anchor-to-joint regression for 3D hand and body pose from one depth image.",
         epilog="exit status: 0 done, 1 the machine failed (disk full, permission, missing device) or "
-               "`a2j data check` found problems, 2 bad input (the message names the file), 130 interrupted",
+               "`a2j data check` found problems, 2 bad input (the message names the file), 130 interrupted "
+               "(Ctrl-C), 143 terminated (SIGTERM; both save first, as at a Ctrl-C)",
     )
     parser.add_argument("--version", action="version", version=f"a2j {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -113,8 +115,8 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argpa
 def main(argv: list[str] | None = None) -> int:
     """Run ``a2j`` with ``argv``; returns the exit status: 0 done, 1 a failure of the machine
     (disk full, permission, read-only file system, missing device or package), 2 bad input
-    (the one-line message names the file and what is wrong), 130 interrupted. A bug keeps its
-    traceback."""
+    (the one-line message names the file and what is wrong), 130 interrupted (Ctrl-C), 143
+    terminated (SIGTERM, handled as Ctrl-C). A bug keeps its traceback."""
     parser = build_parser()
     try:
         args = parse_args(parser, argv)
@@ -123,11 +125,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    signals.install()
     try:
-        return int(args._run(args) or 0)
+        with Heartbeat(f"a2j {_name(args)}", enabled=not (getattr(args, "no_progress", False)
+                                                         or getattr(args, "quiet", False))):
+            return int(args._run(args) or 0)
     except KeyboardInterrupt:
-        print(f"\na2j {_name(args)}: interrupted", file=sys.stderr)
-        return 130
+        what = "terminated (SIGTERM)" if signals.exit_status() == 143 else "interrupted"
+        print(f"\na2j {_name(args)}: {what}", file=sys.stderr)
+        return signals.exit_status()
     except BrokenPipeError:
         # Output piped into e.g. `head`, which closed early: stop quietly like other Unix tools.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

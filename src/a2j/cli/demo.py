@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from a2j import signals
+
 HELP = "the tour: synthetic NYU-layout hands, train a small A2J on the CPU for fixed epochs, evaluate, draw"
 
 
@@ -72,5 +74,5 @@ def run(args: argparse.Namespace) -> int:
     except TrainingInterrupted:
         print(f"a2j demo: interrupted during training; the rendered frames in {settings.out / 'data'} are kept, "
               "and the same command trains again from the start", file=sys.stderr)
-        return 130
+        return signals.exit_status()
     return 0

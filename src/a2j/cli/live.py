@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 
+from a2j import signals
 from a2j.cli import common
 
 HELP = ("live prediction from a RealSense or Azure Kinect / Orbbec Femto camera or a folder replay; shows/saves "
@@ -115,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         if viewer is not None:
             viewer.close()
     if stats["interrupted"]:
-        return 130
+        return signals.exit_status()
     if not stats["hands"]:
         where = path if args.source == "folder" else "the camera"
         raise ValueError(f"{where}: no frame could be predicted ({stats['skipped']} unusable, "

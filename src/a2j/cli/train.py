@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from a2j import signals
 from a2j.cli import common
 
 HELP = "train A2J with a paper preset or a config file (one GPU, several, several nodes); resumable"
@@ -110,7 +111,16 @@ def run(args: argparse.Namespace) -> int:
         where = (f"at step {stop.step}, last.ckpt saved" if stop.saved
                  else "at once; last.ckpt is the last scheduled one")
         print(f"a2j train: interrupted {where}; continue with `a2j train --resume {run_dir}`", file=sys.stderr)
-        return 130
+        return signals.exit_status()
+    except RuntimeError as err:
+        if "DataLoader worker" not in str(err):
+            raise
+        # torch: "DataLoader worker (pid 123) is killed by signal: Killed." (the OOM killer, most often)
+        why = str(err).split(":", 1)[1].strip().rstrip(".") if "by signal:" in str(err) else "it exited"
+        print(f"a2j train: error: a data-loading worker was killed ({why}), most likely for memory: lower "
+              f"data.num_workers or data.batch_size; last.ckpt is kept; continue with `a2j train --resume "
+              f"{config.trainer.run_dir}`", file=sys.stderr)
+        return 1
     best = (f"best {result.monitor} = {result.best_score:.4g} ({result.best_checkpoint})" if result.best_score
             is not None else "no validation ran (no held-out frames, or the run ended inside its first epoch), so "
             "there is no best checkpoint")

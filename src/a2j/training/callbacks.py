@@ -21,14 +21,15 @@ from lightning.pytorch.callbacks import Checkpoint
 from lightning.pytorch.callbacks.callback import Callback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from a2j import signals
 from a2j.fileio import atomic_write
 
 __all__ = ["AtomicCheckpointIO", "LastCheckpoint", "Throughput", "TrainingInterrupted", "stop_on_sigint"]
 
 
 class TrainingInterrupted(Exception):
-    """Training stopped at a Ctrl-C. ``saved``: ``last.ckpt`` was written at ``step`` (the first
-    Ctrl-C: the step in flight finished first); False after a second Ctrl-C stopped it at once,
+    """Training stopped at a Ctrl-C or SIGTERM. ``saved``: ``last.ckpt`` was written at ``step`` (the
+    first signal: the step in flight finished first); False after a second one stopped it at once,
     when ``last.ckpt`` is the latest scheduled one."""
 
     def __init__(self, step: int, saved: bool) -> None:
@@ -46,6 +47,34 @@ class _Sigint:
 
 
 _SIGINT = _Sigint()
+_HANDLER: list[Any] = [None]  # the handler of the active stop_on_sigint block (LastCheckpoint re-installs it)
+_STOPPING = (signal.SIGINT, signal.SIGTERM)
+_HELD_WHILE_WRITING = (*_STOPPING, *((signal.SIGCHLD,) if hasattr(signal, "SIGCHLD") else ()))
+
+
+@contextmanager
+def _held_signals() -> Iterator[None]:
+    """Ctrl-C, SIGTERM and a dying loader worker's SIGCHLD (torch raises from its handler) wait until
+    the block is done: a Python handler that runs inside torch's zip writer (between its write
+    callbacks) fails the write. Each signal that came is then handed to its own handler, once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    before = {s: signal.getsignal(s) for s in _HELD_WHILE_WRITING}
+    for s in before:
+        signal.signal(s, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(held):
+            handler = before[s]
+            if callable(handler):
+                handler(s, None)
+            elif handler == signal.SIG_DFL and s != getattr(signal, "SIGCHLD", None):
+                os.kill(os.getpid(), s)  # the default action (a SIGTERM with no handler: the end)
 
 
 def _write_error(path: Path) -> OSError:
@@ -68,7 +97,7 @@ class AtomicCheckpointIO(TorchCheckpointIO):
             raise TypeError("AtomicCheckpointIO.save_checkpoint does not take storage_options")
         _SIGINT.writing += 1
         try:
-            with atomic_write(path, "wb", fsync=True) as f:
+            with _held_signals(), atomic_write(path, "wb", fsync=True) as f:
                 torch.save(checkpoint, f)
         except RuntimeError as err:
             # torch's zip writer reports a failed write as "[enforce fail ...] unexpected pos N vs M"
@@ -118,6 +147,12 @@ class LastCheckpoint(Checkpoint):
         # Named by the non-finite-loss error; on resume the file from before counts.
         self.a2j_last_written = self.path if self.path.is_file() else None
 
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        # Lightning's fit installs its own SIGTERM handler (it stops at the next batch without saving):
+        # SIGTERM gets ours back, which saves like the first Ctrl-C
+        if _HANDLER[0] is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, _HANDLER[0])
+
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args: Any) -> None:
         # Not after an epoch's last batch: the epoch-end save follows, and Lightning restarts from a
         # checkpoint of that moment into the next epoch without marking it started, so that a second
@@ -139,9 +174,11 @@ class LastCheckpoint(Checkpoint):
 
 @contextmanager
 def stop_on_sigint() -> Iterator[None]:
-    """While the block runs (``trainer.fit``), the first Ctrl-C (SIGINT) makes :class:`LastCheckpoint`
-    save ``last.ckpt`` after the step in flight and stop with :class:`TrainingInterrupted`; a second one
-    stops at once (KeyboardInterrupt), but never inside a checkpoint write: that finishes first.
+    """While the block runs (``trainer.fit``), the first Ctrl-C (SIGINT) or SIGTERM (what Slurm and
+    Kubernetes send before a kill) makes :class:`LastCheckpoint` save ``last.ckpt`` after the step in
+    flight and stop with :class:`TrainingInterrupted`; a second one stops at once (KeyboardInterrupt),
+    but never inside a checkpoint write: that finishes first. The signal is recorded in
+    :mod:`a2j.signals` (exit status 143 after SIGTERM, 130 after Ctrl-C).
 
     Installed before the loader's workers start, which inherit the handler: a Ctrl-C that reaches the
     whole terminal's process group then leaves them running until the main process is done with them.
@@ -149,23 +186,27 @@ def stop_on_sigint() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.getsignal(signal.SIGINT)
+    previous = {s: signal.getsignal(s) for s in _STOPPING}
     _SIGINT.__init__()
     owner = os.getpid()
 
     def handler(signum: int, frame: Any) -> None:
         if os.getpid() != owner:  # a loader worker: the main process decides, and stops it
             return
+        signals.note(signum)
         if not _SIGINT.requested:
             _SIGINT.requested = True
-            print("\na2j train: stopping after this step, with last.ckpt saved (Ctrl-C again: stop at once)",
+            what = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
+            print(f"\na2j train: {what}: stopping after this step, with last.ckpt saved (again: stop at once)",
                   file=sys.stderr, flush=True)
         elif _SIGINT.writing:
             _SIGINT.abort = True
         else:
             raise KeyboardInterrupt
 
-    signal.signal(signal.SIGINT, handler)
+    for s in _STOPPING:
+        signal.signal(s, handler)
+    _HANDLER[0] = handler
     try:
         yield
     except SystemExit:  # Lightning's answer to a KeyboardInterrupt inside fit: sys.exit(1)
@@ -173,7 +214,9 @@ def stop_on_sigint() -> Iterator[None]:
             raise TrainingInterrupted(-1, saved=False) from None
         raise
     finally:
-        signal.signal(signal.SIGINT, previous)  # Lightning leaves SIGINT ignored after its own handling
+        for s, before in previous.items():  # Lightning leaves SIGINT ignored after its own handling
+            signal.signal(s, before)
+        _HANDLER[0] = None
         _SIGINT.__init__()
 
 

@@ -7,6 +7,7 @@ reader; only the training half is augmented.
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,14 @@ __all__ = [
     "augment_config", "expected_prior_files", "training_reader_options", "check_training_priors", "PackedData",
 ]
 
+
+
+def leave_signals_to_main(worker_id: int) -> None:
+    """A loader worker ignores Ctrl-C and SIGTERM: a terminal's Ctrl-C and Slurm's SIGTERM reach the
+    whole process group, and the main process finishes the step, saves ``last.ckpt`` and then stops
+    the workers itself (torch's worker would die at SIGTERM and fail the step in flight)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 class EpochSampler(Sampler[tuple[int, int]]):
     """Frame order of one epoch as a pure function of (seed, epoch): yields ``(epoch, index)`` keys.
@@ -181,7 +190,7 @@ class PackedData:
         d = self.cfg.data
         return ResumableLoader(self.dataset(half, train), batch_size=d.batch_size, num_workers=d.num_workers,
                                drop_last=False, pin_memory=torch.cuda.is_available(),
-                               persistent_workers=d.num_workers > 0)
+                               persistent_workers=d.num_workers > 0, worker_init_fn=leave_signals_to_main)
 
 
 class A2JDataModule(L.LightningDataModule):
@@ -229,6 +238,7 @@ class A2JDataModule(L.LightningDataModule):
         return DataLoader(
             dataset, batch_size=d.batch_size, sampler=sampler, drop_last=False, num_workers=d.num_workers,
             persistent_workers=d.num_workers > 0, pin_memory=torch.cuda.is_available(),
+            worker_init_fn=leave_signals_to_main,
         )
 
     def train_dataloader(self) -> DataLoader:
