@@ -22,7 +22,7 @@ from a2j.camera import xyz_to_uvd  # noqa: E402
 from a2j.checkpoint import metadata_for, save_checkpoint  # noqa: E402
 from a2j.checkpoint.exported import read_openvino  # noqa: E402
 from a2j.cli import main  # noqa: E402
-from a2j.data.crop import joints_to_crop  # noqa: E402
+from a2j.codec import joints_to_crop  # noqa: E402
 from a2j.data.specs import get_spec  # noqa: E402
 from a2j.data.synth import preset, synth_frame  # noqa: E402
 from a2j.losses import A2JLoss  # noqa: E402

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from a2j.codec import joints_to_crop
 from a2j.data.augment import AugmentConfig, AugmentParams, augment_sample, get_preset, sample_params
-from a2j.data.crop import compute_crop, crop_depth, joints_to_crop
+from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.specs import get_spec
 
 NYU, ICVL, ITOP = get_spec("nyu"), get_spec("icvl"), get_spec("itop-side")

@@ -13,7 +13,8 @@ import torch
 
 from a2j.checkpoint import metadata_for, save_checkpoint
 from a2j.cli import main
-from a2j.data.crop import compute_crop, crop_depth, crop_to_image
+from a2j.codec import crop_to_image
+from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.readers import open_dataset
 from a2j.data.specs import get_spec
 from a2j.data.synth import write_dataset

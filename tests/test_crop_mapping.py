@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from a2j.data.crop import (
-    CropInfo,
-    compute_crop,
-    crop_depth,
-    crop_to_image,
-    joints_to_crop,
-)
+from a2j.codec import crop_to_image, joints_to_crop
+from a2j.data.crop import CropInfo, compute_crop, crop_depth
 from a2j.data.specs import get_spec
 
 NYU, ICVL, ITOP, K2HPD = (get_spec(n) for n in ("nyu", "icvl", "itop-side", "k2hpd"))

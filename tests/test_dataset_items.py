@@ -7,8 +7,9 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
+from a2j.codec import crop_to_image
 from a2j.data.augment import AugmentConfig
-from a2j.data.crop import compute_crop, crop_depth, crop_to_image
+from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.dataset import A2JDataset
 from a2j.data.specs import get_spec
 from a2j.data.types import Sample

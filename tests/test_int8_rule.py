@@ -68,7 +68,7 @@ def test_error_growth_against_the_labels():
     rows = np.array([[300.0, 200.0, 220.0, 220.0, 600.0, 150.0]])
     truth_crop = np.array([[[88.0, 88.0, 10.0], [60.0, 100.0, -20.0]]])
     from a2j.camera import uvd_to_xyz
-    from a2j.data.crop import crop_to_image
+    from a2j.codec import crop_to_image
 
     xyz = uvd_to_xyz(crop_to_image(truth_crop, rows, spec.input_size), spec.intrinsics)
     data = EvalSet(np.zeros((1, 1, 176, 176), np.float32), rows, xyz, spec.intrinsics)

@@ -29,8 +29,9 @@ import cv2
 import numpy as np
 import torch
 
+from a2j.codec import A2JCodec
 from a2j.data.augment import AugmentConfig, AugmentParams, augment_sample, sample_params
-from a2j.data.crop import compute_crop, crop_depth, joints_to_crop
+from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.dataset import A2JDataset
 from a2j.data.pack import pack_dataset
 from a2j.data.packed import PackedDataset, ResumableLoader
@@ -164,11 +165,13 @@ def run_benchmark(spec: DatasetSpec, frames: int = 200, repeats: int = 5, seed: 
         for f in data:
             decode_png(f.png, spec)
 
+    codec = A2JCodec(spec.input_size)
+
     def a2j_crop() -> None:
         for dep, f in zip(depths, data, strict=True):
             c = compute_crop(spec, **{crop_kw: f.prior})
             crop_depth(dep, c, spec)
-            joints_to_crop(f.joints_uvd, c)
+            codec.encode(f.joints_uvd, c.to_array())
 
     def base_crop() -> None:
         rng = np.random.default_rng(seed)

@@ -48,8 +48,6 @@ __all__ = [
     "warp_depth",
     "normalize_crop",
     "crop_depth",
-    "joints_to_crop",
-    "crop_to_image",
 ]
 
 Mode = Literal["a2j", "authors"]
@@ -250,71 +248,3 @@ def crop_depth(
     if mode == "authors":
         return _crop_authors(depth, crop, spec, normalize)
     return normalize_crop(warp_depth(depth, crop_matrix(crop), crop.size), crop, spec, normalize=normalize)
-
-
-# --------------------------------------------------------------------------- point mapping
-def _is_torch(x: object) -> bool:
-    return type(x).__module__.startswith("torch")
-
-
-def _crop_columns(crops: CropInfo | np.ndarray, joints: object, size: int | None) -> tuple[object, int]:
-    """Crop rows shaped to broadcast against joints (..., K, C): returns (..., 1, 6) and S."""
-    if isinstance(crops, CropInfo):
-        rows, size = crops.to_array(), crops.size
-    else:
-        if size is None:
-            raise ValueError("crop_to_image / joints_to_crop: `size` (S) is required with an array of crops")
-        rows = crops
-    if _is_torch(joints):
-        import torch
-
-        rows = torch.as_tensor(rows, dtype=joints.dtype, device=joints.device)
-    else:
-        rows = np.asarray(rows, dtype=np.result_type(np.asarray(joints).dtype, np.float32))
-    if rows.shape[-1] != 6:
-        raise ValueError(f"crops need 6 columns [x0, y0, x1, y1, center_depth, depth_scale], got {tuple(rows.shape)}")
-    return rows[..., None, :], int(size)
-
-
-def _stack(cols: list, like: object) -> object:
-    if _is_torch(like):
-        import torch
-
-        return torch.stack(cols, dim=-1)
-    return np.stack(cols, axis=-1)
-
-
-def joints_to_crop(uvd: np.ndarray, crop: CropInfo | np.ndarray, size: int | None = None) -> np.ndarray:
-    """Image joints (..., K, 3|2) (u, v px, d depth units) -> crop pixels + depth target mu (Z - theta).
-
-    ``crop`` is a ``CropInfo`` or crop rows (..., 6) matching the leading dims (then give ``size``).
-    Works on NumPy arrays and torch tensors alike.
-    """
-    if not _is_torch(uvd):
-        uvd = np.asarray(uvd, dtype=np.float64)
-    r, S = _crop_columns(crop, uvd, size)
-    u = (uvd[..., 0] - r[..., 0]) * (S / (r[..., 2] - r[..., 0]))
-    v = (uvd[..., 1] - r[..., 1]) * (S / (r[..., 3] - r[..., 1]))
-    cols = [u, v]
-    if uvd.shape[-1] == 3:
-        cols.append((uvd[..., 2] - r[..., 4]) * r[..., 5])
-    return _stack(cols, uvd)
-
-
-def crop_to_image(joints: np.ndarray, crops: CropInfo | np.ndarray, size: int | None = None) -> np.ndarray:
-    """Crop predictions (..., K, 3|2) -> image pixels (u, v) + depth in depth units; inverse of ``joints_to_crop``.
-
-    ``crops`` is a ``CropInfo`` or an array/tensor (B, 6) ``[x0, y0, x1, y1, center_depth, depth_scale]``
-    for joints (B, K, C) (any matching leading dims); ``size`` is S. NumPy in, NumPy out; torch in,
-    torch out (differentiable, on the joints' device).
-    """
-    if not _is_torch(joints):
-        joints = np.asarray(joints, dtype=np.float64)
-    r, S = _crop_columns(crops, joints, size)
-    u = joints[..., 0] * ((r[..., 2] - r[..., 0]) / S) + r[..., 0]
-    v = joints[..., 1] * ((r[..., 3] - r[..., 1]) / S) + r[..., 1]
-    cols = [u, v]
-    if joints.shape[-1] == 3:
-        cols.append(joints[..., 2] / r[..., 5] + r[..., 4])
-    return _stack(cols, joints)
-

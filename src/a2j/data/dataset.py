@@ -10,8 +10,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from a2j.codec import A2JCodec
 from a2j.data.augment import AugmentConfig, AugmentParams, apply_params, sample_params
-from a2j.data.crop import Mode, crop_for, crop_matrix, joints_to_crop, prepare_input
+from a2j.data.crop import Mode, crop_for, crop_matrix, prepare_input
 from a2j.data.priors import NoPriorError, box_from_joints, center_from_joints, prior_for
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
@@ -67,6 +68,7 @@ class A2JDataset(Dataset):
             spec = reader[0].spec
         self.reader = reader
         self.spec: DatasetSpec = spec
+        self.codec = A2JCodec(spec.input_size)
         self.train = train
         self.augment = augment if train and augment is not None and augment.enabled else None
         self.mode: Mode = mode
@@ -142,7 +144,7 @@ class A2JDataset(Dataset):
             img, target, matrix = apply_params(depth, filled, crop, self.spec, self.augment, draws, mode=self.mode)
         else:  # the crop path of a2j predict too
             img, crop = prepare_input(depth, self.spec, prior, intrinsics=sample.intrinsics, mode=self.mode)
-            target = None if filled is None else joints_to_crop(filled, crop)
+            target = None if filled is None else self.codec.encode(filled, crop.to_array())
             matrix = crop_matrix(crop)
         K, C = self.spec.num_joints, 2 if self.spec.is_2d else 3
         if target is None:

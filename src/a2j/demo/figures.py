@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 
 from a2j.camera import uvd_to_xyz
+from a2j.codec import anchor_grid
 from a2j.evaluation.figures import plot_curves
 from a2j.evaluation.tables import MethodResult
 from a2j.fileio import write_png
 from a2j.inference.draw import draw_overlay
-from a2j.models.codec import anchor_grid
 
 __all__ = ["write_figures"]
 

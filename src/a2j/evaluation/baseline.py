@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from a2j.codec import A2JCodec
 from a2j.data.crop import compute_crop
 from a2j.data.specs import DatasetSpec
-from a2j.models.codec import A2JCodec
 
 __all__ = ["BASELINE_TEXT", "mean_pose_baseline"]
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import write_bytes, write_json, write_npz, write_png
 from a2j.inference.draw import draw_overlay
 from a2j.inference.predictor import Prediction
-from a2j.models.codec import A2JCodec
 
 __all__ = ["TABLES", "earlier_results", "write_table", "overlay_image",
            "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame"]

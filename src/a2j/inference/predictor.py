@@ -25,12 +25,12 @@ import torch
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint import open_model_file, preprocessing_of
+from a2j.codec import A2JCodec
 from a2j.data.crop import CropInfo, crop_matrix, prepare_input, warp_depth
 from a2j.data.priors import NoPriorError, auto_box, auto_center, detection_step
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.plausible import implausibility
-from a2j.models.codec import A2JCodec
 from a2j.runtime.runner import run_batched
 from a2j.runtime.runners import backend_for, open_runner
 

@@ -21,12 +21,12 @@ from tqdm import tqdm
 
 from a2j.camera import uvd_to_xyz
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.codec import A2JCodec
 from a2j.data.dataset import A2JDataset
 from a2j.data.specs import DatasetSpec
 from a2j.data.views import FrameView
 from a2j.evaluation import predictions as P
 from a2j.models.a2j import A2J
-from a2j.models.codec import A2JCodec
 from a2j.runtime.runners import build_runner
 
 __all__ = ["SplitPredictions", "predict_split", "write_predictions", "resolve_format", "FORMATS"]

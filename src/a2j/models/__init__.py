@@ -10,6 +10,7 @@ Example::
 
 from __future__ import annotations
 
+from a2j.codec import anchor_grid
 from a2j.models.a2j import (
     A2J,
     A2JOutput,
@@ -23,7 +24,6 @@ from a2j.models.a2j import (
     informative_anchors,
     load_official_checkpoint,
 )
-from a2j.models.codec import anchor_grid
 from a2j.models.config import A2JConfig
 from a2j.models.weights import A2J_ResNet50_Weights
 

@@ -15,8 +15,8 @@ import torch
 from torch import nn
 from torchvision.models import WeightsEnum
 
+from a2j.codec import aggregate, anchor_grid, check_input_size, informative_anchors, sum_dtype
 from a2j.models.backbone import build_trunk
-from a2j.models.codec import aggregate, anchor_grid, check_input_size, informative_anchors, sum_dtype
 from a2j.models.config import A2JConfig
 from a2j.models.heads import A2JHead
 from a2j.models.official import read_official

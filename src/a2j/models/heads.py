@@ -16,7 +16,7 @@ import math
 import torch
 from torch import nn
 
-from a2j.models.codec import ANCHORS_PER_CELL
+from a2j.codec import ANCHORS_PER_CELL
 
 __all__ = ["A2JHead"]
 

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import torch
 
-from a2j.models.codec import ANCHORS_PER_CELL
+from a2j.codec import ANCHORS_PER_CELL
 from a2j.models.state import read_state_dict
 
 __all__ = [

@@ -11,8 +11,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from a2j.codec import anchor_grid
 from a2j.fileio import check_zip_crc, model_path
-from a2j.models.codec import anchor_grid
 
 __all__ = ["read_state_dict", "load_state", "check_finite", "module_state"]
 

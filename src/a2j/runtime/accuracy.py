@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from a2j.camera import uvd_to_xyz
+from a2j.codec import A2JCodec
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec
-from a2j.models.codec import A2JCodec
 from a2j.runtime.evalset import EvalSet
 
 __all__ = ["AccuracyRule", "JointChange", "AccuracyRuleError", "joint_change", "camera_mm"]

@@ -19,13 +19,13 @@ import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
+from a2j.codec import A2JCodec
 from a2j.data.crop import compute_crop, crop_depth
 from a2j.data.dataset import A2JDataset
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.data.synth.frames import render_frame
 from a2j.data.synth.scene import preset_for_spec
 from a2j.data.views import FrameView
-from a2j.models.codec import A2JCodec
 
 __all__ = ["EvalSet", "synthetic_eval_set", "reader_eval_set", "synthetic_crops", "mean_error_mm"]
 

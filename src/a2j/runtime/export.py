@@ -38,8 +38,8 @@ import torch
 from torch import nn
 
 from a2j.checkpoint.exported import ONNX_METADATA_KEY, TORCHSCRIPT_METADATA_FILE, read_torchscript
+from a2j.codec import anchor_weights
 from a2j.fileio import atomic_write
-from a2j.models.codec import anchor_weights
 
 if TYPE_CHECKING:
     import onnxruntime

@@ -5,7 +5,7 @@ A runner's ``outputs(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_
 gives NumPy arrays in crop coordinates (``runner(crops)``: the joints alone), with the work finished
 when it returns (CUDA synchronised), so wall-clock timing of the call is the latency. The decoding
 runs inside every graph (:class:`a2j.runtime.export.DeployedA2J`); mapping to the image is the
-codec's (:class:`a2j.models.codec.A2JCodec`).
+codec's (:class:`a2j.codec.A2JCodec`).
 """
 
 from __future__ import annotations

@@ -17,11 +17,11 @@ import torch
 from torch import nn
 
 from a2j.checkpoint import metadata_for, spec_from_metadata
+from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
 from a2j.evaluation.protocol import evaluate
 from a2j.losses import A2JLoss
 from a2j.models.a2j import A2J
-from a2j.models.codec import A2JCodec
 from a2j.models.config import A2JConfig
 from a2j.training.config import TrainConfig
 from a2j.training.schedule import lr_factor

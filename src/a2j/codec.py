@@ -23,23 +23,32 @@ i.e. row-major over cells (like the feature map's memory order), then row-major 
 cell. u is the column and v the row, both in crop pixels. The authors' released code uses
 another order; ``a2j.models.official`` converts between the two.
 
+The crop <-> image mapping itself (:func:`joints_to_crop`, :func:`crop_to_image`): a crop is an
+image box ``(x0, y0, x1, y1)`` mapped linearly onto S×S, ``u' = (u - x0) S / (x1 - x0)``, and the
+depth target is ``mu (Z - theta)`` (``a2j.data.crop`` documents the crops).
+
+The codec sits below the data pipeline and the network, as mmpose's codecs do: the datasets
+encode training targets with it, the network and every runtime decode with it.
+
 Shapes: B batch, A anchors, K joints, C coordinates (3: u, v, d; 2 in 2D mode), crops (B, 6)
 rows ``[x0, y0, x1, y1, center_depth, depth_scale]`` (``a2j.data.crop.CropInfo.to_array``).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from a2j.data.crop import crop_to_image, joints_to_crop
+__all__ = ["joints_to_crop", "crop_to_image", "CELL", "ANCHORS_PER_CELL", "IN_CELL_OFFSETS", "anchor_grid",
+           "check_input_size", "aggregate", "anchor_weights", "informative_anchors", "sum_dtype", "A2JCodec",
+           "Anchors"]
 
-__all__ = ["CELL", "ANCHORS_PER_CELL", "IN_CELL_OFFSETS", "anchor_grid", "check_input_size", "aggregate",
-           "anchor_weights", "informative_anchors", "sum_dtype", "A2JCodec", "Anchors"]
 
+# A CropInfo (anything with to_array() and size) or crop rows (..., 6)
+CropLike = Any  # noqa: UP007 - duck-typed: a2j.data.crop sits above the codec
 
 CELL = 16  # input pixels per feature-map cell (backbone output stride)
 IN_CELL_OFFSETS = (2, 6, 10, 14)
@@ -113,6 +122,69 @@ def informative_anchors(anchor_logits: torch.Tensor, threshold: float = 0.02) ->
     anchor_logits (B, A, K) → bool (B, A, K).
     """
     return anchor_weights(anchor_logits) > threshold
+
+
+# --------------------------------------------------------------------------- point mapping
+def _is_torch(x: object) -> bool:
+    return type(x).__module__.startswith("torch")
+
+
+def _crop_columns(crops: CropLike, joints: object, size: int | None) -> tuple[object, int]:
+    """Crop rows shaped to broadcast against joints (..., K, C): returns (..., 1, 6) and S."""
+    if hasattr(crops, "to_array"):  # an a2j.data.crop.CropInfo
+        rows, size = crops.to_array(), crops.size
+    else:
+        if size is None:
+            raise ValueError("crop_to_image / joints_to_crop: `size` (S) is required with an array of crops")
+        rows = crops
+    if _is_torch(joints):
+        rows = torch.as_tensor(rows, dtype=joints.dtype, device=joints.device)
+    else:
+        rows = np.asarray(rows, dtype=np.result_type(np.asarray(joints).dtype, np.float32))
+    if rows.shape[-1] != 6:
+        raise ValueError(f"crops need 6 columns [x0, y0, x1, y1, center_depth, depth_scale], got {tuple(rows.shape)}")
+    return rows[..., None, :], int(size)
+
+
+def _stack(cols: list, like: object) -> object:
+    if _is_torch(like):
+        return torch.stack(cols, dim=-1)
+    return np.stack(cols, axis=-1)
+
+
+def joints_to_crop(uvd: np.ndarray, crop: CropLike, size: int | None = None) -> np.ndarray:
+    """Image joints (..., K, 3|2) (u, v px, d depth units) -> crop pixels + depth target mu (Z - theta).
+
+    ``crop`` is an ``a2j.data.crop.CropInfo`` or crop rows (..., 6) matching the leading dims (then give ``size``).
+    Works on NumPy arrays and torch tensors alike.
+    """
+    if not _is_torch(uvd):
+        uvd = np.asarray(uvd, dtype=np.float64)
+    r, S = _crop_columns(crop, uvd, size)
+    u = (uvd[..., 0] - r[..., 0]) * (S / (r[..., 2] - r[..., 0]))
+    v = (uvd[..., 1] - r[..., 1]) * (S / (r[..., 3] - r[..., 1]))
+    cols = [u, v]
+    if uvd.shape[-1] == 3:
+        cols.append((uvd[..., 2] - r[..., 4]) * r[..., 5])
+    return _stack(cols, uvd)
+
+
+def crop_to_image(joints: np.ndarray, crops: CropLike, size: int | None = None) -> np.ndarray:
+    """Crop predictions (..., K, 3|2) -> image pixels (u, v) + depth in depth units; inverse of ``joints_to_crop``.
+
+    ``crops`` is an ``a2j.data.crop.CropInfo`` or an array/tensor (B, 6) ``[x0, y0, x1, y1, center_depth, depth_scale]``
+    for joints (B, K, C) (any matching leading dims); ``size`` is S. NumPy in, NumPy out; torch in,
+    torch out (differentiable, on the joints' device).
+    """
+    if not _is_torch(joints):
+        joints = np.asarray(joints, dtype=np.float64)
+    r, S = _crop_columns(crops, joints, size)
+    u = joints[..., 0] * ((r[..., 2] - r[..., 0]) / S) + r[..., 0]
+    v = joints[..., 1] * ((r[..., 3] - r[..., 1]) / S) + r[..., 1]
+    cols = [u, v]
+    if joints.shape[-1] == 3:
+        cols.append(joints[..., 2] / r[..., 5] + r[..., 4])
+    return _stack(cols, joints)
 
 
 class Anchors(NamedTuple):
