@@ -171,3 +171,53 @@ def test_json_through_a_symlink_updates_its_target(tmp_path, icvl_files) -> None
     assert target.read_text() == "{}\n"
     assert main([*_evaluate(icvl_files, link), "--overwrite"]) == 0
     assert link.is_symlink() and '"mean_error_mm"' in target.read_text()
+
+
+@pytest.mark.parametrize("command", ["synth", "predict", "data pack", "train"])
+def test_a_link_where_the_lock_goes_is_refused_and_its_target_untouched(command, tmp_path, inputs, capsys) -> None:
+    precious = tmp_path / "precious.txt"
+    precious.write_text("the user's words\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / LOCK_FILE).symlink_to("../precious.txt")
+    assert main(_argv(command, out, inputs)) == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "symbolic link" in lines[0] and LOCK_FILE in lines[0], err
+    assert precious.read_text() == "the user's words\n" and (out / LOCK_FILE).is_symlink()
+
+
+def test_a_refused_overwrite_leaves_the_earlier_results_as_they_were(tmp_path, inputs, capsys) -> None:
+    """--overwrite replaces only once the new run is complete: a run refused at its first frame (an
+    all-zero frame) leaves every earlier file byte for byte."""
+    out = tmp_path / "out"
+    assert main(["predict", str(inputs["ckpt"]), str(inputs["frame"]), "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    empty = tmp_path / "empty.npy"
+    np.save(empty, np.zeros((480, 640), np.float32))
+    assert main(["predict", str(inputs["ckpt"]), str(empty), "--out", str(out), "--overwrite"]) == 2
+    assert "holds no depth" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_a_killed_predict_leaves_no_frames_without_a_table(tmp_path, inputs) -> None:
+    """kill -9 in the middle of a run: the folder holds no frame of it (they wait, hidden, for the table),
+    so the next run starts clean and removes what the dead one left."""
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(40):
+        np.save(frames / f"f{i:03d}.npy", synth_frame(preset("nyu"), 0, "test", i % 4).depth)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "a2j", "predict", str(inputs["ckpt"]), str(frames), "--out",
+                             str(out), "--threads", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    import time
+
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(out.glob(".a2j-predict.*/*.json")):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert list(out.glob(".a2j-predict.*/*.json")), "the run ended before it was killed"
+    assert [p.name for p in out.iterdir() if not p.name.startswith(".")] == []
+    assert main(["predict", str(inputs["ckpt"]), str(inputs["frame"]), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["frame.json", "frame.png", "predictions.csv"]

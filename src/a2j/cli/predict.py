@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.camera import Intrinsics
     from a2j.data.frames import list_frames
     from a2j.fileio import lock_folder
-    from a2j.inference.outputs import earlier_results, resolve_joint, result_names, write_table
+    from a2j.inference.outputs import earlier_results, publish, resolve_joint, result_names, staging, write_table
     from a2j.inference.predictor import Predictor
 
     if args.threads:
@@ -120,21 +120,26 @@ def run(args: argparse.Namespace) -> int:
         if earlier and not args.overwrite:
             raise ValueError(f"--out {out}: holds the results of an earlier a2j predict ({earlier[0].name}); "
                              "choose another folder, or pass --overwrite to replace them")
-        for path in earlier:
-            path.unlink(missing_ok=True)  # both tables may list a frame
-        bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
-        try:
-            _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results,
-                        failures, viewer, tracker)
-        except BaseException:
-            bar.leave = False  # clear the bar, so that the error message stands on its own line
+        # The run writes into a hidden folder inside --out and is published only once its table is
+        # written: a refused, failed or killed run leaves the earlier results as they were, and never
+        # frames without a table
+        with staging(out) as stage:
+            bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
+            try:
+                _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, stage, bar, names, results,
+                            failures, viewer, tracker)
+            except BaseException:
+                bar.leave = False  # clear the bar, so that the error message stands on its own line
+                bar.close()
+                raise
+            finally:
+                if viewer is not None:
+                    viewer.close()
             bar.close()
-            raise
-        finally:
-            if viewer is not None:
-                viewer.close()
-        bar.close()
-        table = write_table(out / f"predictions.{args.table}", results, spec.joint_names) if results else None
+            table = None
+            if results:
+                table = out / write_table(stage / f"predictions.{args.table}", results, spec.joint_names).name
+                publish(stage, out, table.name, earlier)
     if table is not None:
         what = "JSON per frame" + ("" if args.no_overlay else ", overlay PNG")
         print(f"{len(results)} frame(s) -> {out}/ ({what}, {table.name})"

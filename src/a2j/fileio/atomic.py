@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_write", "staged", "write_json_atomic", "umask", "write_target"]
+__all__ = ["atomic_write", "staged", "pid_alive", "write_json_atomic", "umask", "write_target"]
 
 # A temporary a2j writes: ".NAME.PID.RANDOM.tmp" beside NAME (the PID tells a live writer from a dead one).
 _TMP_SUFFIX = ".tmp"
@@ -45,7 +45,8 @@ def write_target(path: str | Path) -> tuple[Path, str]:
     raise ValueError(f"{path}: is {kind}; refusing to write to it (name a regular file, a FIFO or a character device)")
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (another user's counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -70,7 +71,7 @@ def _clean_stale(target: Path) -> None:
         middle = name[len(prefix):-len(_TMP_SUFFIX)].split(".")
         try:
             if middle[0].isdigit() and len(middle) == 2:
-                stale = not _pid_alive(int(middle[0]))
+                stale = not pid_alive(int(middle[0]))
             else:
                 stale = time.time() - entry.stat(follow_symlinks=False).st_mtime > _UNNAMED_STALE_SECONDS
             if stale and entry.is_file(follow_symlinks=False):

@@ -10,9 +10,11 @@ needs the inode check below.) Where the OS has no ``flock`` (Windows) the folder
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import socket
+import stat
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -45,10 +47,26 @@ def _holder(path: Path) -> str:
         return "another a2j process"
 
 
+def _open_lock(path: Path) -> int:
+    """``path`` opened (created) as a2j's lock file; never through a link and never a special file,
+    since the note is written into it: a ValueError names what is there instead."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
+    except OSError as err:
+        if err.errno == errno.ELOOP or path.is_symlink():
+            raise ValueError(f"{path}: is a symbolic link, not a2j's lock file; a2j writes its lock note "
+                             "there, so it does not follow the link: remove the link") from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise ValueError(f"{path}: is not a regular file, so not a2j's lock file; remove it")
+    return fd
+
+
 def _acquire(path: Path) -> int | None:
     """An open descriptor holding ``path``'s lock, or None when another process holds it."""
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = _open_lock(path)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -117,7 +135,8 @@ def lock_folder(folder: str | Path, command: str, option: str = "") -> Iterator[
         yield folder
     finally:
         try:
-            os.unlink(path)  # while still holding it: see _acquire
+            if os.lstat(path).st_ino == os.fstat(fd).st_ino:  # ours still (never a link put there since)
+                os.unlink(path)  # while still holding it: see _acquire
         except OSError:
             pass
         os.close(fd)

@@ -5,15 +5,18 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import re
-from collections.abc import Sequence
+import shutil
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
-from a2j.fileio import write_bytes, write_json, write_npz, write_png
+from a2j.fileio import pid_alive, write_bytes, write_json, write_npz, write_png
 from a2j.inference.draw import draw_overlay
 from a2j.inference.predictor import Prediction
 
@@ -156,6 +159,37 @@ def earlier_results(out: str | Path) -> list[Path]:
         found += [p for n in names for p in (out / f"{safe_name(n)}.json", out / f"{safe_name(n)}.png")
                   if p.is_file()]
     return found
+
+
+_STAGE = ".a2j-predict."  # + PID + ".tmp": a run's results before they are published
+
+
+@contextmanager
+def staging(out: Path) -> Iterator[Path]:
+    """A hidden folder inside ``out`` that a run writes its results into (removed afterwards, published
+    or not); the folders of runs whose process is gone (``kill -9``) are removed first."""
+    for old in out.glob(f"{_STAGE}*.tmp"):
+        pid = old.name[len(_STAGE):-len(".tmp")]
+        if pid.isdigit() and not pid_alive(int(pid)):
+            shutil.rmtree(old, ignore_errors=True)
+    stage = out / f"{_STAGE}{os.getpid()}.tmp"
+    stage.mkdir()
+    try:
+        yield stage
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def publish(stage: Path, out: Path, table: str, earlier: Sequence[Path]) -> None:
+    """Move a finished run from ``stage`` into ``out``, replacing the ``earlier`` run's files: the new
+    table first (one rename), so that the folder's table always names what it holds; then the earlier
+    frames that the new run does not replace go, and the new frames come in (each one rename)."""
+    os.replace(stage / table, out / table)
+    for path in earlier:
+        if path.name != table and not (stage / path.name).exists():
+            path.unlink(missing_ok=True)
+    for path in sorted(stage.iterdir()):
+        os.replace(path, out / path.name)
 
 
 def resolve_joint(joint: str | int | None, joint_names: Sequence[str]) -> int:
