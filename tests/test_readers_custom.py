@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from a2j.data.readers import open_dataset
+from a2j.data.readers.custom import spec_from_meta
+from a2j.data.synth import write_dataset
 
 W, H = 160, 120
 INTR = [200.0, -210.0, 80.0, 60.0]
@@ -111,3 +113,23 @@ def test_sequence_protocol_and_copies(hand_root):
     s = reader[0]
     s.joints_uvd[:] = 0  # editing a sample leaves the reader's labels alone
     assert reader.joints_uvd[0, 0, 2] == 600
+
+
+@pytest.mark.parametrize(("field", "value", "unit"), [("cube_depth", 0.15, "mm"), ("cube_xy", 0.1, "mm"),
+                                                      ("cube_depth", 5000.0, "mm")])
+def test_a_cube_in_the_wrong_unit_is_refused_by_name(tmp_path, capsys, field, value, unit) -> None:
+    """cube_depth: 0.15 (metres in a mm field) is named, not turned into a near-zero std by data stats."""
+    from a2j.cli import main
+
+    write_dataset("custom", tmp_path / "c", 2, split="test", progress=False)
+    meta_path = tmp_path / "c" / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta.update({field: value, "depth_unit": unit})
+    meta_path.write_text(json.dumps(meta))
+    for argv, status in ((["data", "check"], 1), (["data", "stats"], 2)):  # check: "found problems"
+        assert main([*argv, "--dataset", "custom", "--data-root", str(tmp_path / "c"), "--split", "test",
+                     "--no-progress"]) == status
+        said = capsys.readouterr()
+        assert field in said.out + said.err
+    with pytest.raises(ValueError, match=rf"meta.json.*{field}.*{value:g}"):
+        spec_from_meta(meta_path, meta)

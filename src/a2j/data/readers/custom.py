@@ -54,6 +54,21 @@ def _number(path: Path, meta: dict, field: str, default: float | None, positive:
     return float(value)
 
 
+# A hand crop cube's half-sizes (hands are in mm): a hand is some 20 mm to 1 m across, so a value
+# outside is in another unit (0.15 for 150 mm, written in metres into a millimetre field)
+_CUBE_RANGE = {"mm": (20.0, 1000.0)}
+
+
+def _cube(path: Path, meta: dict, field: str, default: float, unit: str) -> float:
+    """``field`` of a hand's crop cube, checked to be a plausible size in ``unit``."""
+    value = _number(path, meta, field, default)
+    lo, hi = _CUBE_RANGE.get(unit, (0.0, float("inf")))
+    if not lo <= value <= hi:
+        hint = " (the value looks like metres)" if value < lo else ""
+        raise _fail(path, field, f"is {value:g}, but a hand cube's half-size in {unit} lies in {lo:g}..{hi:g}{hint}")
+    return value
+
+
 def read_meta(root: PathLike) -> tuple[Path, dict]:
     """``ROOT/meta.json`` as a dict, with its path."""
     path = Path(root) / "meta.json"
@@ -120,8 +135,8 @@ def spec_from_meta(path: Path, meta: dict, image_size: tuple[int, int] | None = 
         intrinsics=Intrinsics(*(float(v) for v in intr)), depth_unit=unit, input_size=input_size,
         mean=_number(path, meta, "mean", defaults["mean"], positive=False),
         std=_number(path, meta, "std", defaults["std"]),
-        cube_xy=_number(path, meta, "cube_xy", defaults["cube_xy"]) if hand else None,
-        cube_depth=_number(path, meta, "cube_depth", defaults["cube_depth"]) if hand else None,
+        cube_xy=_cube(path, meta, "cube_xy", defaults["cube_xy"], unit) if hand else None,
+        cube_depth=_cube(path, meta, "cube_depth", defaults["cube_depth"], unit) if hand else None,
         depth_scale=1.0 if hand else _DEPTH_SCALE_BODY[unit],
         box_margin=None if hand else _number(path, meta, "box_margin", defaults["box_margin"], positive=False),
         notes=notes,
