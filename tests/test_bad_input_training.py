@@ -60,6 +60,10 @@ CONFIG_CASES = [
     ("loss.lam=inf", {"loss.lam": "inf"}, "field 'loss.lam'"),
     ("noise_sigma=nan", {"augment.noise_sigma": "nan"}, "field 'augment"),
     ("scale to inf", {"augment.scale": "0.5,inf"}, "field 'augment"),
+    ("accelerator typo", {"trainer.accelerator": "gpux"}, "field 'trainer.accelerator'"),
+    ("devices<0", {"trainer.devices": -2}, "field 'trainer.devices'"),
+    ("devices=0", {"trainer.devices": 0}, "field 'trainer.devices'"),
+    ("devices list", {"trainer.devices": "0,0"}, "field 'trainer.devices'"),
 ]
 
 
@@ -178,3 +182,12 @@ def test_existing_run_without_resume(tiny, tmp_path, capsys) -> None:
     before = _snapshot(run)
     _check_refused(main(["train", "--config", "synth-hand", *_ok(root, run)]), capsys, "already holds a run")
     assert _snapshot(run) == before
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a CUDA GPU")
+def test_a_gpu_asked_for_where_there_is_none_is_one_line_exit_1(tmp_path, capsys) -> None:
+    root = write_hand_dataset(tmp_path / "data", n=4)
+    code = main(["train", "--config", "synth-hand", *_ok(root, tmp_path / "run", **{"trainer.accelerator": "gpu"})])
+    err = capsys.readouterr().err
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "trainer.accelerator=gpu" in err and "no CUDA GPU" in err

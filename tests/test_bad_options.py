@@ -37,6 +37,10 @@ CASES = {
     "live/max-frames-negative": (["live", "{ckpt}", "--source", "folder", "--path", "{t}", "--max-frames", "-1"],
                                  "--max-frames"),
     "live/threads-0": (["live", "{ckpt}", "--source", "folder", "--path", "{t}", "--threads", "0"], "--threads"),
+    "predict/device-gpu": (["predict", "{ckpt}", "{t}/f.npy", "--out", "{t}/r", "--device", "gpu"], "--device gpu"),
+    "test/device-typo": (["test", "--dataset", "nyu", "--data-root", "{t}", "--checkpoint", "{ckpt}", "--out",
+                          "{t}/p.txt", "--device", "cdua"], "--device cdua"),
+    "live/device-gpu": (["live", "{ckpt}", "--source", "folder", "--path", "{t}", "--device", "gpu"], "--device gpu"),
 }
 
 
@@ -52,3 +56,13 @@ def test_a_bad_option_is_refused_before_any_work(case_id, tmp_path, capsys) -> N
     assert len(lines) == 1 and "Traceback" not in err, err
     assert named in lines[0] and "checkpoint not found" not in lines[0], lines[0]
     assert sorted(p.name for p in t.iterdir()) == [], "nothing written"
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has a CUDA GPU")
+@pytest.mark.parametrize("device", ["cuda", "cuda:1"])
+def test_a_missing_gpu_is_one_line_exit_1(device, tmp_path, capsys) -> None:
+    """The machine lacks what was asked for: exit 1 (the README's missing GPU), one line naming --device."""
+    assert main(["predict", str(tmp_path / "missing.safetensors"), str(tmp_path / "f.npy"), "--out",
+                 str(tmp_path / "r"), "--device", device]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--device {device}" in err and "no CUDA GPU" in err and "Traceback" not in err

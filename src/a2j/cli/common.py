@@ -20,6 +20,7 @@ Flags (one name per thing, no short aliases):
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import re
 from collections.abc import Sequence
@@ -346,13 +347,27 @@ def non_negative_float(text: str) -> float:
     return _finite(text, zero=True)
 
 
-def resolve_device(name: str) -> str:
-    """``auto`` -> ``cuda`` when a GPU is usable, else ``cpu``; anything else as given."""
-    if name != "auto":
-        return name
+def resolve_device(name: str, flag: str = "--device") -> str:
+    """``auto`` -> ``cuda`` when a GPU is usable, else ``cpu``; anything else checked: a name torch does
+    not know is a ValueError (exit 2), a CUDA device this machine lacks an OSError (exit 1)."""
     import torch
 
-    return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        device = None
+    if device is None or device.type not in ("cpu", "cuda", "mps"):
+        raise ValueError(f"{flag} {name}: not a device; use auto, cpu, cuda or cuda:N")
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise OSError(errno.ENODEV, "no CUDA GPU is usable on this machine (use --device cpu or auto)",
+                          f"{flag} {name}")
+        if device.index is not None and device.index >= count:
+            raise OSError(errno.ENODEV, f"this machine has {count} CUDA GPU(s), numbered from 0", f"{flag} {name}")
+    return name
 
 
 def _value(text: str) -> object:

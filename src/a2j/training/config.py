@@ -26,7 +26,7 @@ from a2j.models.config import A2JConfig
 
 __all__ = [
     "DataConfig", "AugmentConfig", "LossConfig", "OptimConfig", "TrainerConfig", "TrainConfig", "validate_config",
-    "rename_key", "known_keys", "migrate_keys",
+    "rename_key", "known_keys", "migrate_keys", "parse_devices",
 ]
 
 # allow_inf_nan=False: "inf" or "nan" for a number is refused by name (inf minutes, an inf loss weight ...)
@@ -42,6 +42,35 @@ Name = Annotated[str, BeforeValidator(_number_as_text), Field(min_length=1)]
 Fraction = Annotated[float, Field(ge=0.0, lt=1.0)]
 NonNeg = Annotated[float, Field(ge=0.0)]
 Positive = Annotated[float, Field(gt=0.0)]
+
+
+def parse_devices(text: str) -> int | str | list[int]:
+    """``trainer.devices`` as Lightning takes it: "auto", -1 (all), a count >= 1 or device numbers "0,1"."""
+    text = str(text).strip()
+    if text == "auto":
+        return text
+    try:
+        value: int | list[int] | None = [int(t) for t in text.split(",") if t.strip()] if "," in text else int(text)
+    except ValueError:
+        value = None
+    if value == -1:
+        return -1
+    if value is None or (isinstance(value, int) and value < 1) or (isinstance(value, list) and (
+            not value or min(value) < 0 or len(set(value)) != len(value))):
+        raise ValueError(f"expected auto, -1 (all), a count >= 1 or distinct device numbers like 0,1; got {text!r}")
+    return value
+
+
+def _devices_text(value: Any) -> Any:
+    text = _number_as_text(value)
+    if isinstance(text, str):
+        parse_devices(text)
+    return text
+
+
+Devices = Annotated[str, BeforeValidator(_devices_text), Field(min_length=1)]
+Accelerator = Annotated[Literal["auto", "cpu", "gpu", "cuda", "mps", "tpu", "hpu"],
+                        BeforeValidator(lambda v: v.strip().lower() if isinstance(v, str) else v)]
 
 
 class DataConfig(BaseModel):
@@ -121,8 +150,8 @@ class TrainerConfig(BaseModel):
     model_config = _STRICT
 
     run_dir: Name = "runs/a2j"  # config.json, checkpoints/, logs/, exports
-    accelerator: Name = "auto"  # cpu, gpu, auto
-    devices: Name = "auto"      # "auto", a count ("4") or a list ("0,1")
+    accelerator: Accelerator = "auto"
+    devices: Devices = "auto"   # "auto", -1 (all), a count ("4") or a list ("0,1")
     num_nodes: Annotated[int, Field(ge=1)] = 1     # set with torchrun / SLURM; see docs/training.md
     strategy: Name = "auto"     # auto, ddp, ddp_find_unused_parameters_true, ...
     precision: Literal["32-true", "32", "16-mixed", "bf16-mixed", "bf16-true", "16-true", "64-true", "64"] = "32-true"

@@ -16,6 +16,7 @@ previous or the new file, never half of one; ``--resume`` continues from ``last.
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
@@ -36,7 +37,7 @@ from lightning.pytorch.callbacks.callback import Callback
 from a2j.checkpoint import load_checkpoint, save_checkpoint
 from a2j.fileio import check_zip_crc, lock_folder, write_json_atomic
 from a2j.training.callbacks import AtomicCheckpointIO, LastCheckpoint, Throughput, stop_on_sigint
-from a2j.training.config import TrainConfig
+from a2j.training.config import TrainConfig, parse_devices
 from a2j.training.datamodule import A2JDataModule
 from a2j.training.module import A2JModule, checkpoint_metadata
 
@@ -75,16 +76,13 @@ def _loggers(run_dir: Path, tensorboard: bool) -> list:
     return loggers
 
 
-def _devices(text: str) -> int | str | list[int]:
-    text = text.strip()
-    if text == "auto" or text == "-1":
-        return text if text == "auto" else -1
-    if "," in text:
-        return [int(t) for t in text.split(",") if t.strip()]
-    try:
-        return int(text)
-    except ValueError:
-        raise ValueError(f"trainer.devices: expected auto, a count or a list like 0,1; got {text!r}") from None
+def _accelerator(name: str) -> str:
+    """``trainer.accelerator`` (a name the config has checked): a GPU this machine lacks is an OSError
+    (exit 1, one line), before Lightning's own traceback."""
+    if name in ("gpu", "cuda") and not torch.cuda.is_available():
+        raise OSError(errno.ENODEV, "no CUDA GPU is usable on this machine (use trainer.accelerator=cpu or auto)",
+                      f"trainer.accelerator={name}")
+    return name
 
 
 def last_checkpoint_path(run_dir: str | Path) -> Path:
@@ -136,7 +134,8 @@ def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = Tr
         all_callbacks.append(TQDMProgressBar(refresh_rate=1))
     limit = t.limit_train_batches
     return L.Trainer(
-        accelerator=t.accelerator, devices=_devices(t.devices), num_nodes=t.num_nodes, strategy=t.strategy,
+        accelerator=_accelerator(t.accelerator), devices=parse_devices(t.devices), num_nodes=t.num_nodes,
+        strategy=t.strategy,
         precision=t.precision, sync_batchnorm=t.sync_batchnorm, max_epochs=config.optim.epochs,
         max_steps=t.max_steps, max_time=timedelta(minutes=t.max_minutes) if t.max_minutes > 0 else None,
         # None for "all": an explicit 1.0 makes Lightning print a line about it
