@@ -272,3 +272,34 @@ def test_an_interrupted_run_is_cleaned_up_by_the_next(tmp_path, monkeypatch):
     write_dataset("icvl", root, 1, split="train", progress=False)
     assert len(list((root / "Training" / "Depth").rglob("*.png"))) == 1
     assert len(open_dataset("icvl", root, "train")) == 1
+
+
+def test_a_rerun_after_an_interrupt_keeps_the_files_a_user_added(tmp_path, monkeypatch):
+    """Only what the interrupted run wrote (its journal) is removed: a note and a predict output saved in
+    the folder since stay, byte for byte."""
+    import a2j.data.synth.writers.common as common
+
+    root = tmp_path / "icvl"
+    real = common.synth_frame
+
+    def failing(p, seed, split, index, **hints):
+        if index == 2:
+            raise KeyboardInterrupt
+        return real(p, seed, split, index, **hints)
+
+    monkeypatch.setattr(common, "synth_frame", failing)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset("icvl", root, 4, split="train", progress=False)
+    monkeypatch.setattr(common, "synth_frame", real)
+    (root / "NOTES.txt").write_text("mine\n")
+    (root / "Training" / "Depth" / "predicted").mkdir(parents=True)
+    (root / "Training" / "Depth" / "predicted" / "f.json").write_text("{}\n")
+    write_dataset("icvl", root, 1, split="train", progress=False)
+    assert (root / "NOTES.txt").read_text() == "mine\n"
+    assert (root / "Training" / "Depth" / "predicted" / "f.json").read_text() == "{}\n"
+    assert len(open_dataset("icvl", root, "train")) == 1
+    marker = json.loads((root / "a2j-synth.json").read_text())
+    assert "NOTES.txt" not in marker["files"] and not (root / ".a2j-synth.written").exists()
+    # and a complete run's own record is only its files: the next run removes those, not the user's
+    write_dataset("icvl", root, 2, split="train", progress=False)
+    assert (root / "NOTES.txt").read_text() == "mine\n" and len(open_dataset("icvl", root, "train")) == 2

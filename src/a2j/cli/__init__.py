@@ -8,6 +8,7 @@ import argparse
 import importlib
 import os
 import sys
+from concurrent.futures.process import BrokenProcessPool
 
 from a2j import __version__, signals
 from a2j.cli.heartbeat import Heartbeat
@@ -154,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except OSError as err:
         print(f"a2j {_name(args)}: error: {error_line(err)}", file=sys.stderr)
+        return 1
+    except BrokenProcessPool:  # a worker process died (kill -9, most often the out-of-memory killer)
+        print(f"a2j {_name(args)}: error: a worker process was killed, most likely for memory: run again with "
+              "fewer --workers (what was written is kept, and the same command goes on from there)",
+              file=sys.stderr)
         return 1
     except RuntimeError as err:
         if isinstance(err.__cause__, OSError):  # e.g. ImageNet weights offline: the machine, said in one line

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from a2j.data.synth.scene import preset
 from a2j.data.synth.writers import WRITERS
-from a2j.data.synth.writers.common import Rendering, write_bytes
+from a2j.data.synth.writers.common import Rendering, journal, write_bytes
 from a2j.fileio import is_lock_file, lock_folder
 
 __all__ = ["SynthSummary", "write_dataset", "default_workers", "check_synth_complete", "DATASET_NAMES", "MARKER"]
@@ -18,6 +18,7 @@ __all__ = ["SynthSummary", "write_dataset", "default_workers", "check_synth_comp
 DATASET_NAMES: tuple[str, ...] = tuple(WRITERS)
 # Written last into every output folder: what was generated, and the files, so a rerun can replace them.
 MARKER = "a2j-synth.json"
+JOURNAL = ".a2j-synth.written"  # the files a running a2j synth has written so far
 
 
 @dataclass(frozen=True)
@@ -96,15 +97,17 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     with lock_folder(root, "synth"):
         _prepare(root)
         start = time.perf_counter()
-        before = _listing(root)
-        # A marker first: an interrupted run leaves a folder that the next run may still clean up.
-        _write_marker(root, {"complete": False, "preexisting": sorted(before)})
+        # A marker first, and a journal of every file as it is written: an interrupted run leaves a
+        # folder that the next run cleans up, removing what it wrote and nothing a user put there.
+        _write_marker(root, {"complete": False})
         run = Rendering(progress=progress, workers=int(workers))
-        written = writer(root, scene, int(seed), splits, run)
+        with journal(root, root / JOURNAL):
+            written = writer(root, scene, int(seed), splits, run)
         _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
                              "sequence_frames": int(sequence_frames) or None,
                              "kind": kind if preset_name.startswith("custom") else None,
-                             "files": sorted(_listing(root) - before)})
+                             "files": _journaled(root)})
+        (root / JOURNAL).unlink(missing_ok=True)
     return SynthSummary(key, root, written, time.perf_counter() - start)
 
 
@@ -128,7 +131,16 @@ def _write_marker(root: Path, record: dict) -> None:
 
 def _listing(root: Path) -> set[str]:
     return {p.relative_to(root).as_posix() for p in root.rglob("*")
-            if p.is_file() and p.name != MARKER and not is_lock_file(p.name)}
+            if p.is_file() and p.name not in (MARKER, JOURNAL) and not is_lock_file(p.name)}
+
+
+def _journaled(root: Path) -> list[str]:
+    """The files the journal lists (a line cut short by a kill is no file name: it names nothing there)."""
+    try:
+        lines = (root / JOURNAL).read_text(encoding="utf-8").splitlines()
+    except OSError:
+        return []
+    return sorted({ln for ln in lines if ln and (root / ln).is_file()})
 
 
 def _prepare(root: Path) -> None:
@@ -144,8 +156,14 @@ def _prepare(root: Path) -> None:
         return
     try:
         record = json.loads(marker.read_text(encoding="utf-8"))
-        # complete: the files it wrote; interrupted: everything but what was there before it began
-        old = record["files"] if record["complete"] else sorted(_listing(root) - set(record["preexisting"]))
+        # complete: the files it wrote; interrupted: the files its journal lists (an older a2j's marker:
+        # everything but what was there before it began)
+        if record["complete"]:
+            old = record["files"]
+        elif (root / JOURNAL).is_file() or "preexisting" not in record:
+            old = _journaled(root)
+        else:
+            old = sorted(_listing(root) - set(record["preexisting"]))
     except (ValueError, KeyError, TypeError) as err:
         raise ValueError(f"{marker}: unreadable ({err}); delete the folder to regenerate") from None
     top = root.resolve()
@@ -158,3 +176,4 @@ def _prepare(root: Path) -> None:
     for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):  # deepest first
         if folder.is_dir() and not any(folder.iterdir()):
             folder.rmdir()  # e.g. a gesture folder of MSRA that the new run does not fill
+    (root / JOURNAL).unlink(missing_ok=True)

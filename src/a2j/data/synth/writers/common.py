@@ -6,18 +6,21 @@ import multiprocessing
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 from tqdm import tqdm
 
+from a2j import fileio
 from a2j.data.synth.frames import SynthFrame, synth_frame
 from a2j.data.synth.scene import ScenePreset
-from a2j.fileio import write_bytes, write_mat, write_png
 
-__all__ = ["Rendering", "frames", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16", "fmt_row"]
+__all__ = ["Rendering", "frames", "journal", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16",
+           "fmt_row"]
 
 
 @dataclass(frozen=True)
@@ -63,12 +66,47 @@ def frames(p: ScenePreset, seed: int, split: str, n: int, desc: str, run: Render
                 bar.update(1)
 
 
+# The journal of the running write_dataset: (its root, the open journal file), or None.
+_JOURNAL: list[tuple[Path, TextIO] | None] = [None]
+
+
+@contextmanager
+def journal(root: Path, path: Path) -> Iterator[None]:
+    """While the block runs, every file the layout writers write is listed in ``path`` (relative to
+    ``root``, one per line) as soon as it is whole: what an interrupted run wrote, and nothing else."""
+    with open(path, "a", encoding="utf-8") as f:
+        _JOURNAL[0] = (Path(root), f)
+        try:
+            yield
+        finally:
+            _JOURNAL[0] = None
+
+
+def _note(path: Path) -> None:
+    entry = _JOURNAL[0]
+    if entry is not None:
+        root, f = entry
+        f.write(Path(path).relative_to(root).as_posix() + "\n")
+        f.flush()
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    fileio.write_bytes(path, data)
+    _note(path)
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    fileio.write_png(path, image)
+    _note(path)
+
+
 def write_text(path: Path, lines: list[str]) -> None:
     write_bytes(path, "".join(line + "\n" for line in lines).encode("ascii"))
 
 
 def save_mat(path: Path, variables: dict[str, np.ndarray]) -> None:
-    write_mat(path, variables, platform="a2j synth")
+    fileio.write_mat(path, variables, platform="a2j synth")
+    _note(path)
 
 
 def depth_to_uint16(depth: np.ndarray) -> np.ndarray:
