@@ -58,3 +58,25 @@ def test_missing_meta_and_misplaced_flag_are_usage_errors(root, tmp_path, capsys
     assert main(["evaluate", "--dataset", "nyu", "--meta", str(root / "meta.json"), str(tmp_path / "gt.txt"),
                  str(tmp_path / "gt.txt")]) == 2
     assert "--meta belongs to --dataset custom" in capsys.readouterr().err
+
+
+def test_a_copy_of_the_labels_as_predictions_scores_zero(root, tmp_path, capsys):
+    """The custom label format is read one way, as predictions as well as labels (it once scored 380 mm
+    against itself, read as HANDS2017 camera coordinates); a header stating x, y, z is honoured."""
+    pred = tmp_path / "p.txt"
+    shutil.copy(root / "test.txt", pred)
+    out = tmp_path / "m.json"
+    assert main(["evaluate", "--dataset", "custom", str(pred), str(root / "test.txt"), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["mean_error_mm"] == pytest.approx(0.0, abs=1e-6)
+    # the same frames in camera mm, with a2j's header for HANDS2017-style lines: the same score
+    fx, fy, cx, cy = json.loads((root / "meta.json").read_text())["intrinsics"]
+    uvd = _labels(root)
+    names = [ln.split()[0] for ln in (root / "test.txt").read_text().splitlines() if not ln.startswith("#")]
+    xyz = np.stack([(uvd[..., 0] - cx) * uvd[..., 2] / fx, (uvd[..., 1] - cy) * uvd[..., 2] / fy, uvd[..., 2]], -1)
+    from a2j.evaluation.predictions import write_hands2017
+
+    write_hands2017(tmp_path / "x.txt", xyz, frames=names, header=True)
+    out2 = tmp_path / "m2.json"
+    assert main(["evaluate", "--dataset", "custom", str(tmp_path / "x.txt"), str(root / "test.txt"), "--json",
+                 str(out2)]) == 0
+    assert json.loads(out2.read_text())["mean_error_mm"] == pytest.approx(0.0, abs=1e-3)

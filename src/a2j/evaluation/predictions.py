@@ -44,6 +44,7 @@ __all__ = [
     "read_uvd_txt",
     "write_uvd_txt",
     "read_hands2017",
+    "stated_coords",
     "write_hands2017",
     "hands2017_frame_names",
     "read_keypoints_mat",
@@ -239,13 +240,29 @@ def read_hands2017(path: str | Path, num_joints: int | Sequence[int] | None = No
         if name in first_line:
             raise ValueError(f"{path}: line {no}: frame {name!r} is listed twice (also line {first_line[name]})")
         first_line[name] = no
-    return Keypoints(values.reshape(len(nos), width // 3, 3), "xyz", path, frames=names, lines=np.asarray(nos))
+    return Keypoints(values.reshape(len(nos), width // 3, 3), stated_coords(path) or "xyz", path, frames=names,
+                     lines=np.asarray(nos), metadata={"named_lines": True})
+
+
+def stated_coords(path: str | Path) -> str | None:
+    """What a ``#`` header of a text file says its numbers are: ``x1 y1 z1`` -> "xyz", ``u1 v1 d1`` -> "uvd"
+    (as a2j's writers state them), else None."""
+    try:
+        with open(path, encoding="utf-8-sig", errors="replace") as f:
+            head = [line for _, line in zip(range(5), f, strict=False) if line.lstrip().startswith("#")]
+    except OSError:
+        return None
+    text = " ".join(head)
+    return "xyz" if "x1 y1 z1" in text else "uvd" if "u1 v1 d1" in text else None
 
 
 def write_hands2017(
-    path: str | Path, xyz: np.ndarray, frames: Sequence[str] | None = None, fmt: str = "%.4f"
+    path: str | Path, xyz: np.ndarray, frames: Sequence[str] | None = None, fmt: str = "%.4f", *,
+    header: bool = False,
 ) -> None:
-    """Write the HANDS2017 submission: ``frame<TAB>x1 y1 z1 ...`` (camera mm), atomically."""
+    """Write the HANDS2017 submission: ``frame<TAB>x1 y1 z1 ...`` (camera mm), atomically. ``header``: a
+    first line ``# frame x1 y1 z1 ...`` saying so (for the datasets whose own named lines are u, v, d;
+    the challenge's submission has none)."""
     xyz = np.asarray(xyz, dtype=np.float64)
     if xyz.ndim != 3 or xyz.shape[-1] != 3 or not np.isfinite(xyz).all():
         raise ValueError(f"{path}: refusing to write: need finite (N, K, 3) camera coordinates, got {xyz.shape}")
@@ -253,6 +270,8 @@ def write_hands2017(
     if len(frames) != len(xyz):
         raise ValueError(f"{path}: {len(frames)} frame names for {len(xyz)} frames")
     with atomic_write(path, "w") as f:
+        if header:
+            f.write("# frame x1 y1 z1 ... (camera mm); written by a2j\n")
         for name, row in zip(frames, xyz.reshape(len(xyz), -1), strict=True):
             f.write(name + "\t" + " ".join(fmt % v for v in row) + "\n")
 

@@ -19,7 +19,7 @@ import numpy as np
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.evaluation import metrics
-from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints
+from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints, stated_coords
 
 __all__ = ["evaluate", "evaluate_files", "load_uvd", "align", "check_plausible"]
 
@@ -163,6 +163,11 @@ def _guess_coords(values: np.ndarray) -> str:
     return "xyz" if negative.mean() > _MAX_NEGATIVE_PIXEL_FRACTION else "uvd"
 
 
+# Datasets whose "frame name + numbers" lines are camera x, y, z (the HANDS2017 challenge's format); for
+# every other dataset such lines are u, v, d, as ICVL's and the custom layout's labels are.
+_NAMED_LINES_XYZ = ("hands2017",)
+
+
 def load_uvd(dataset: str | DatasetSpec, path: str | Path, coords: str = "auto") -> Keypoints:
     """Read a prediction / ground-truth file for ``dataset`` and return it as image u, v (+ d).
 
@@ -185,6 +190,10 @@ def load_uvd(dataset: str | DatasetSpec, path: str | Path, coords: str = "auto")
         if coords not in ("uvd", "xyz", "uv"):
             raise ValueError(f"coordinates must be auto, uvd, xyz or uv, got {coords!r}")
         kp.coords = coords
+    elif kp.metadata.get("named_lines") and stated_coords(kp.path) is None:
+        # "frame name + 3 numbers per joint" is HANDS2017's camera-space format, and the label format of
+        # ICVL and the custom layout (u, v, d): one way per dataset, for predictions and labels alike
+        kp.coords = "xyz" if spec.name in _NAMED_LINES_XYZ else "uvd"
     elif kp.coords is None:
         kp.coords = _guess_coords(kp.values)
     if len(kp.coords) != kp.values.shape[-1]:

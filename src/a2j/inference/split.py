@@ -113,5 +113,6 @@ def write_predictions(path: str | Path, preds: SplitPredictions, fmt: str = "aut
         if preds.spec.intrinsics is None or preds.uvd.shape[-1] != 3:
             raise ValueError(f"--format hands2017 needs 3D predictions with intrinsics; {preds.spec.name} has none")
         scale = 1000.0 if preds.spec.depth_unit == "m" else 1.0
-        P.write_hands2017(path, scale * uvd_to_xyz(preds.uvd, preds.spec.intrinsics), frames=preds.frames)
+        P.write_hands2017(path, scale * uvd_to_xyz(preds.uvd, preds.spec.intrinsics), frames=preds.frames,
+                          header=preds.spec.name != "hands2017")
     return fmt
