@@ -284,3 +284,32 @@ def test_pack_leaves_nothing_in_the_system_temp_folder(synth_roots, tmp_path, mo
     assert sorted(p.name for p in system_tmp.iterdir()) == []
     assert not (tmp_path / "pack" / ".a2j-pack" / "litdata-cache").exists()  # its own cache is removed too
     assert all(os.environ.get(v) is None for v in ("DATA_OPTIMIZER_CACHE_FOLDER", "DATA_OPTIMIZER_DATA_CACHE_FOLDER"))
+
+
+def test_a_kill_after_litdata_appended_a_shard_resumes_without_duplicates(synth_roots, tmp_path, monkeypatch) -> None:
+    """The window the pack cannot close: LitData has appended the shard to index.json, a2j-pack.json does
+    not record it yet. The resumed pack holds each frame once, in order."""
+    import a2j.data.pack as pack
+
+    root, reach = synth_roots["nyu"], reach_for(*RECIPES[1][::-1])
+    out = tmp_path / "cut"
+    real = pack._optimize_shard
+    calls = []
+
+    def killed_after_the_second_append(litdata, writer, indices, *args):
+        calls.append(indices)
+        real(litdata, writer, indices, *args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # index.json has shard 1, the record does not
+
+    monkeypatch.setattr(pack, "_optimize_shard", killed_after_the_second_append)
+    with pytest.raises(KeyboardInterrupt):
+        pack_dataset("nyu", root, "train", out, reach=reach, shard_frames=3, progress=False)
+    monkeypatch.setattr(pack, "_optimize_shard", real)
+    summary = pack_dataset("nyu", root, "train", out, reach=reach, shard_frames=3, progress=False)
+    assert summary.frames == {"train": 10, "val": 0}
+
+    from litdata import StreamingDataset
+
+    ds = StreamingDataset(str(out / "train"))
+    assert [ds[i]["index"] for i in range(len(ds))] == list(range(10))

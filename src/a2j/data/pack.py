@@ -15,9 +15,10 @@ training (``a2j.data.views.split_indices``), so a packed run trains and validate
 the same frames as an unpacked one; training refuses a pack made with another hold-out.
 
 Frames are written in shards of ``shard_frames`` consecutive frames, each one
-``litdata.optimize(mode="append")`` call; ``a2j-pack.json`` lists the finished shards, so an
-interrupted pack re-run with the same arguments skips them (a shard cut short is written again;
-its orphan chunk files are overwritten or ignored: they are not in ``index.json``).
+``litdata.optimize(mode="append")`` call; ``a2j-pack.json`` lists the finished shards and the chunk
+files they left in each ``index.json``, so an interrupted pack re-run with the same arguments skips
+them. A shard cut short is written again: its chunks are dropped from ``index.json`` first (also
+when LitData had appended it before the kill), so no frame is packed twice.
 Unreadable frames are named and left out.
 """
 
@@ -214,6 +215,11 @@ def pack_dataset(
         write_json_atomic(meta_path, meta)
 
         halves = [("train", train_idx), ("val", val_idx)]
+        # A kill after LitData appended a shard to index.json but before a2j-pack.json recorded it would
+        # leave that shard in twice once it is written again: index.json goes back to the recorded chunks.
+        recorded = meta.setdefault("chunks", {})
+        for half, _ in halves:
+            _reconcile(out / half, recorded.get(half, []))
         shards = [(h, k, idx[k * shard_frames:(k + 1) * shard_frames])
                   for h, idx in halves for k in range(math.ceil(len(idx) / shard_frames))]
         done = set(meta["shards_done"])
@@ -244,6 +250,7 @@ def pack_dataset(
                                     compression, num_workers, skipped_file)
                 meta["skipped"] += [json.loads(x) for x in skipped_file.read_text().splitlines() if x.strip()]
                 meta["shards_done"].append(key)
+                recorded[half] = _chunk_files(out / half)
                 done.add(key)
                 rate = max(rate or 0.0, (_folder_bytes(out) - before) / max(1, len(indices)))
                 write_json_atomic(meta_path, meta)
@@ -312,6 +319,34 @@ def _litdata_caches(folder: Path) -> Iterator[None]:
             if value is None:
                 os.environ.pop(key, None)
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def _chunk_files(folder: Path) -> list[str]:
+    """The chunk files ``folder/index.json`` lists, in order (none without an index)."""
+    index = folder / "index.json"
+    return [str(c["filename"]) for c in json.loads(index.read_text())["chunks"]] if index.is_file() else []
+
+
+def _reconcile(folder: Path, recorded: list[str]) -> None:
+    """Bring ``folder``'s LitData index back to the chunks of the shards ``a2j-pack.json`` records as done:
+    chunks appended by a shard whose end was not recorded are dropped from the index and deleted."""
+    index = folder / "index.json"
+    if not index.is_file():
+        return
+    data = json.loads(index.read_text())
+    names = [str(c["filename"]) for c in data["chunks"]]
+    if names == recorded:
+        return
+    if names[:len(recorded)] != recorded:
+        raise ValueError(f"{index}: lists other chunks than {META_FILE} records for this pack; delete the folder "
+                         "and pack again")
+    for name in names[len(recorded):]:
+        (folder / name).unlink(missing_ok=True)
+    if recorded:
+        data["chunks"] = data["chunks"][:len(recorded)]
+        write_json_atomic(index, data)
+    else:
+        index.unlink()
 
 
 def _count(index_file: Path) -> int:
