@@ -147,3 +147,34 @@ def test_two_gloo_ranks_stream_disjoint_shares_of_the_pack(tmp_path) -> None:
     rank0, rank1 = (torch.load(out / f"end_rank{i}.pt", weights_only=True) for i in (0, 1))
     assert all(torch.equal(rank0[k], rank1[k]) for k in rank0)  # DDP kept the replicas equal
     assert (tmp_path / "run" / "checkpoints").is_dir()
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_a_corrupt_chunk_is_one_line_naming_it(tmp_path, workers) -> None:
+    """An item header overwritten in place (same size: LitData's index still fits) stops training with
+    one line naming the chunk file, exit 2, with or without loader workers."""
+    import struct
+
+    from a2j.data.pack import pack_dataset
+    from a2j.data.reach import reach_for
+    from a2j.training.datamodule import augment_config
+    from a2j.training.loading import load_config
+
+    root = tmp_path / "nyu"
+    write_dataset("nyu", root, 8, split="train", progress=False)
+    config = load_config("synth-hand", ["data.val_fraction=0.25"])
+    pack = tmp_path / "pack"
+    pack_dataset("nyu", root, "train", pack, reach=reach_for(augment_config(config), config.data.preprocessing),
+                 val_fraction=0.25, progress=False)
+    chunk = next((pack / "train").glob("chunk-*.bin"))
+    data = bytearray(chunk.read_bytes())
+    n = struct.unpack("<I", data[:4])[0]
+    offsets = struct.unpack(f"<{n + 1}I", data[4:4 + 4 * (n + 1)])
+    data[offsets[1]:offsets[1] + 16] = b"\xff" * 16
+    chunk.write_bytes(bytes(data))
+    done = subprocess.run(_cmd(pack, tmp_path / "run", f"data.num_workers={workers}", "optim.epochs=1"),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr[-3000:]
+    assert "Traceback" not in done.stderr
+    lines = [ln for ln in done.stderr.splitlines() if "error:" in ln]
+    assert len(lines) == 1 and chunk.name in lines[0] and "corrupt" in lines[0], done.stderr[-2000:]

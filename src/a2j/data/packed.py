@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import tempfile
 from collections.abc import Sequence
 from typing import Any
@@ -120,6 +121,17 @@ class PackedDataset(StreamingDataset):
         self.items = A2JDataset(_Slot(spec, frames_in_split), train=train, augment=augment, mode=mode,
                                 prior="sample", seed=seed)
 
+    def _chunk_of(self, index: Any) -> str:
+        """The chunk file (or at least the pack folder) that holds item ``index``."""
+        folder = str(getattr(self.input_dir, "path", None) or getattr(self.input_dir, "url", "") or "the pack")
+        try:
+            chunk = getattr(index, "chunk_index", None)
+            if chunk is None:
+                chunk = self.cache._get_chunk_index_from_index(int(index))[1]
+            return f"{folder}/{self.cache._reader.config._chunks[chunk]['filename']}"
+        except Exception:  # noqa: BLE001 - LitData's internals differ between versions: the folder then
+            return folder
+
     def _frame(self, record: dict[str, Any]) -> np.ndarray:
         """``frame_from_region`` into one buffer per process: only the last region is zeroed again
         (a fresh 640x480 frame costs a page fault per 4 kB). Safe because an item holds no view of
@@ -137,7 +149,14 @@ class PackedDataset(StreamingDataset):
         return buf
 
     def __getitem__(self, index: Any) -> dict:
-        record = super().__getitem__(index)
+        try:
+            record = super().__getitem__(index)
+        except (struct.error, ValueError, TypeError, KeyError, IndexError, OverflowError, UnicodeDecodeError,
+                EOFError) as err:
+            # LitData decodes a record from the sizes in its header: a damaged header fails inside its
+            # serializers (struct.error, a reshape...), naming nothing
+            raise ValueError(f"{self._chunk_of(index)}: a record cannot be decoded ({type(err).__name__}: "
+                             f"{str(err)[:120]}); the chunk is corrupt: pack the data again (a2j data pack)") from None
         self.items.reader.sample = packed_sample(record, self.spec, self._frame(record))
         self.items.set_epoch(self.current_epoch)
         return self.items[int(record["index"])]
