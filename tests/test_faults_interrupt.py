@@ -121,3 +121,37 @@ def test_resume_with_the_preset_finds_the_data_folder_the_run_used(tmp_path, cap
     without_root = [o for o in over if not o.startswith("data.root=")] + ["optim.epochs=2"]
     assert main(["train", "--config", "nyu", *without_root, "--resume"]) == 0, capsys.readouterr().err
     assert torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 1
+
+
+@pytest.mark.slow
+def test_a_killed_synth_worker_is_one_line_exit_1_and_the_same_command_finishes(tmp_path) -> None:
+    """kill -9 of one rendering process of `a2j synth --workers 2` (the OOM killer's way): one line, exit 1;
+    running the same command again completes the set."""
+    if not os.path.exists(f"/proc/{os.getpid()}/task/{os.getpid()}/children"):
+        pytest.skip("needs /proc to find the worker processes")
+    argv = [sys.executable, "-m", "a2j", "synth", "--dataset", "nyu", "--frames", "300", "--split", "train",
+            "--workers", "2", "--no-progress", "--out", str(tmp_path / "s")]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    workers: list[int] = []
+    deadline = time.monotonic() + 60
+    while not workers and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+            kids = [int(p) for p in f.read().split()]
+        for kid in kids:
+            try:
+                with open(f"/proc/{kid}/cmdline", "rb") as f:
+                    if b"spawn_main" in f.read():
+                        workers.append(kid)
+            except OSError:
+                pass
+    assert workers, "no rendering worker found"
+    time.sleep(0.5)
+    os.kill(workers[0], signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err[-3000:]
+    assert "Traceback" not in err and "a worker process was killed" in err
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert main(["data", "check", "--dataset", "nyu", "--data-root", str(tmp_path / "s"), "--split", "train",
+                 "--no-progress"]) == 0
