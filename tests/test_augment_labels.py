@@ -71,17 +71,39 @@ def test_hand_markers_follow_joints_a2j(spec):
     assert total > 200
 
 
-@pytest.mark.parametrize("cfg", [AugmentConfig.authors_itop("side"), AugmentConfig.paper_hand().with_(noise=False)],
-                         ids=["authors-itop", "depth-scaled"])
-def test_body_markers_follow_joints_a2j(cfg):
+def test_body_markers_follow_joints_a2j():
+    cfg = AugmentConfig.authors_itop("side")
     rng = np.random.default_rng(4)
     depth, joints = _marked_frame(ITOP, (160.0, 120.0), 70.0, 3.0, 0.04, 0.0, 1, rng)
     crop = compute_crop(ITOP, box=np.array([85.0, 45.0, 235.0, 195.0]))
     for _ in range(30):
         params = sample_params(cfg.with_(erase_prob=0.0), rng, crop.size)
         img, target, _ = augment_sample(depth, joints, crop, ITOP, cfg, rng, params=params)
-        assert np.allclose(target[:, 2], 50.0 * joints[:, 2] * params.depth_factor)
+        assert params.depth_factor == 1.0 and np.allclose(target[:, 2], 50.0 * joints[:, 2])
         _check_blobs(img, target, joints, ITOP, crop, params.depth_factor, tol=1.2, min_inside=5)
+
+
+@pytest.mark.parametrize("mode", ["a2j", "authors"])
+def test_a_bodys_depth_is_scaled_about_the_body_not_the_camera(mode):
+    """The paper's "scaling in depth" for a body 3 m away: the body grows (or shrinks) in depth about its
+    own median depth, as in the image, instead of moving to 4.5 m at a scale of 1.5; the markers in the
+    input and the depth targets agree."""
+    cfg = AugmentConfig.paper_hand().with_(noise=False, erase_prob=0.0, rotation=0.0, jitter=0.0)
+    rng = np.random.default_rng(4)
+    depth, joints = _marked_frame(ITOP, (160.0, 120.0), 70.0, 3.0, 0.04, 0.0, 1, rng)
+    crop = compute_crop(ITOP, box=np.array([85.0, 45.0, 235.0, 195.0]))
+    for factor in (0.5, 1.5):
+        params = AugmentParams(scale=factor, depth_factor=factor)
+        img, target, _ = augment_sample(depth, joints, crop, ITOP, cfg, rng, params=params, mode=mode)
+        # the body's depth extent scales by f: Z'_j - Z'_0 = f (Z_j - Z_0), times the body depth scale 50
+        assert np.allclose(target[:, 2] - target[0, 2], 50.0 * factor * (joints[:, 2] - joints[0, 2]), atol=1e-6)
+        # and it stays where it was: about 3 m away (not 4.5 m at 1.5), within the body's own extent
+        assert abs(np.mean(target[:, 2]) / 50.0 - np.mean(joints[:, 2])) < 0.1
+        decoded = img.astype(np.float64) * ITOP.std + ITOP.mean
+        for j in range(len(joints)):
+            u, v = (int(round(x)) for x in target[j, :2])
+            if 2 <= u < crop.size - 2 and 2 <= v < crop.size - 2 and decoded[v, u] > 0.5:
+                assert decoded[v, u] == pytest.approx(target[j, 2] / 50.0, abs=0.03)
 
 
 def test_hand_markers_follow_joints_authors_mode():

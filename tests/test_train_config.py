@@ -88,7 +88,32 @@ def test_paper_presets(name: str) -> None:
                                                                                            0.5, 3.0)
     assert c.data.dataset == name.removesuffix("-paper")
     assert c.trainer.run_dir == f"runs/{name}"
-    assert augment_config(c) == AugmentConfig.paper_hand()
+    if name.startswith(("itop", "k2hpd")):
+        # bodies: the paper gives no ranges, so the authors' ITOP code's (spec §4.2), depth scaled too
+        rotation = 30.0 if name == "itop-top-paper" else 45.0
+        assert augment_config(c) == AugmentConfig.paper_hand().with_(rotation=rotation, scale=(0.8, 1.2),
+                                                                     jitter=15.0)
+        assert c.data.batch_size == 256 and c.augment.scale_depth
+    else:
+        assert augment_config(c) == AugmentConfig.paper_hand()
+        assert c.data.batch_size == 64
+
+
+@pytest.mark.parametrize(("name", "frames", "steps"), [("nyu", 72757, 1137), ("itop-side", 17991, 71),
+                                                       ("itop-top", 17991, 71)])
+def test_the_authors_presets_train_on_every_frame(name, frames, steps) -> None:
+    """The authors trained on the whole training split (NYU: 72,757 frames, 1,137 steps of 64 an epoch;
+    ITOP side 17,991 frames in batches of 256); holding out is a choice the user makes by name."""
+    import math
+
+    from a2j.data.views import split_indices
+
+    c = load_config(name)
+    train, val = split_indices(frames, c.data.val_fraction, c.data.val_seed)
+    assert (len(train), len(val)) == (frames, 0)
+    assert math.ceil(len(train) / c.data.batch_size) == steps
+    held = load_config(name, ["data.val_fraction=0.05"])
+    assert len(split_indices(frames, held.data.val_fraction, held.data.val_seed)[1]) == round(0.05 * frames)
 
 
 def _rates(name: str, *extra: str) -> list[float]:

@@ -16,7 +16,8 @@ plain mean |D̂_j − T^d_j| (their smooth version is computed but unused)::
 
     total = λ · (α · inplane + depth) + surrounding,   α = 0.5 ("spatial factor"), λ = 3
 
-Their later ITOP code corresponds to ``A2JLoss("authors", alpha=1.0, lam=5.0)``.
+Their ITOP training behind the published 88.0 mAP corresponds to ``A2JLoss("authors", alpha=1.0,
+lam=3.0)`` (its log and checkpoint name, spec §4.2; the released ITOP script says ``lam=5``).
 
 2D mode (no depth branch, targets (B, K, 2)) drops the depth term. ``surrounding=False`` is
 the paper's "no surrounding loss" ablation (Table 6).

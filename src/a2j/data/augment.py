@@ -214,15 +214,33 @@ def augment_matrix(crop: CropInfo, params: AugmentParams) -> np.ndarray:
     return np.concatenate([rot[:, :2] @ base[:, :2], rot[:, :2] @ base[:, 2:] + rot[:, 2:]], axis=1)
 
 
-def transform_joints(uvd: np.ndarray, matrix: np.ndarray, crop: CropInfo, depth_factor: float = 1.0) -> np.ndarray:
+def transform_joints(uvd: np.ndarray, matrix: np.ndarray, crop: CropInfo, depth_factor: float = 1.0,
+                     pivot: float = 0.0) -> np.ndarray:
     """Image joints (K, 3|2) -> augmented crop targets (K, 3|2): ``matrix`` on (u, v), depth target
-    ``depth_factor * mu * (Z - theta)``."""
+    ``depth_factor * mu * (Z - theta)`` for hands; for bodies (theta = 0) the depth is scaled about
+    the body's own depth ``pivot``: ``mu * (pivot + depth_factor * (Z - pivot))``."""
     uvd = np.asarray(uvd, dtype=np.float64)
     out = np.empty_like(uvd)
     out[:, :2] = uvd[:, :2] @ matrix[:, :2].T + matrix[:, 2]
     if uvd.shape[1] == 3:
-        out[:, 2] = (uvd[:, 2] - crop.center_depth) * (crop.depth_scale * depth_factor)
+        if pivot:
+            out[:, 2] = (pivot + depth_factor * (uvd[:, 2] - pivot)) * crop.depth_scale
+        else:
+            out[:, 2] = (uvd[:, 2] - crop.center_depth) * (crop.depth_scale * depth_factor)
     return out
+
+
+def body_pivot(raw: np.ndarray) -> float:
+    """The depth a body's depth scaling keeps fixed: the median valid depth of its crop (S, S), so that
+    the body grows in depth about itself, as in the image, instead of moving away from the camera."""
+    valid = raw[raw > 0]
+    return float(np.median(valid)) if valid.size else 0.0
+
+
+def _scale_body_depth(raw: np.ndarray, pivot: float, factor: float) -> None:
+    """In place: valid depths (> 0) become ``pivot + factor (Z - pivot)``; holes stay 0."""
+    valid = raw > 0
+    raw[valid] = np.float32(pivot) + np.float32(factor) * (raw[valid] - np.float32(pivot))
 
 
 def _add_noise(x: np.ndarray, spec: DatasetSpec, cfg: AugmentConfig, seed: int) -> None:
@@ -266,18 +284,25 @@ def apply_params(
     """
     S = crop.size
     p = params
+    pivot = 0.0
+    body_scaling = spec.kind == "body" and p.depth_factor != 1.0
     if mode == "a2j":
         matrix = augment_matrix(crop, p)
         raw = warp_depth(depth, matrix, S)
         if p.noise:
             _add_noise(raw, spec, cfg, p.noise_seed)
-        img = normalize_crop(raw, crop, spec, depth_factor=p.depth_factor)
+        factor = p.depth_factor
+        if body_scaling:  # about the body's own depth: image and depth then agree with perspective
+            pivot = body_pivot(raw)
+            _scale_body_depth(raw, pivot, p.depth_factor)
+            factor = 1.0
+        img = normalize_crop(raw, crop, spec, depth_factor=factor)
     elif mode == "authors":
-        img, matrix = _augment_authors(depth, crop, spec, cfg, p)
+        img, matrix, pivot = _augment_authors(depth, crop, spec, cfg, p)
     else:
         raise ValueError(f"unknown preprocessing mode {mode!r}; expected 'a2j' or 'authors'")
     _erase(img, p, cfg)
-    target = None if joints_uvd is None else transform_joints(joints_uvd, matrix, crop, p.depth_factor)
+    target = None if joints_uvd is None else transform_joints(joints_uvd, matrix, crop, p.depth_factor, pivot)
     return img, target, matrix
 
 
@@ -299,7 +324,7 @@ def augment_sample(
 
 def _augment_authors(
     depth: np.ndarray, crop: CropInfo, spec: DatasetSpec, cfg: AugmentConfig, p: AugmentParams,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, float]:
     """The authors' order: jitter, clip, integer crop, nearest resize, clamp, scale, normalise, rotate.
 
     ``crop`` should be the *unclipped* box (``compute_crop(..., clip=False)``): the authors added the
@@ -311,12 +336,17 @@ def _augment_authors(
     img = crop_depth(depth, box, spec, mode="authors", normalize=False)
     if p.noise:
         _add_noise(img, spec, cfg, p.noise_seed)  # after their clamp; they never applied it at all
+    pivot = 0.0
     if p.depth_factor != 1.0:
-        img *= np.float32(p.depth_factor)
+        if spec.kind == "body":  # the authors never scaled a body's depth; a2j scales it about the body
+            pivot = body_pivot(img)
+            _scale_body_depth(img, pivot, p.depth_factor)
+        else:
+            img *= np.float32(p.depth_factor)
     img = (img - np.float32(spec.mean)) / np.float32(spec.std)
     rot = _rotation(crop.size, p)
     if p.angle != 0.0 or p.scale != 1.0:
         img = cv2.warpAffine(img, rot, (crop.size, crop.size))  # their call: bilinear, 0 outside
     base = crop_matrix(box)  # labels use the float box, the image the integer slice (their quirk)
     matrix = np.concatenate([rot[:, :2] @ base[:, :2], rot[:, :2] @ base[:, 2:] + rot[:, 2:]], axis=1)
-    return img, matrix
+    return img, matrix, pivot

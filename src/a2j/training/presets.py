@@ -48,6 +48,8 @@ class Setting:
 
 S = Setting
 _VAL = "model selection on a held-out 5 % of the training split, never on the test set"
+_ALL = ("the authors trained on every frame of the training split (NYU: 72,757 frames, 1,137 steps an epoch) and "
+        "published the best epoch on the test set; to select on a held-out part instead, pass data.val_fraction=0.05")
 
 
 def _authors_nyu(dataset: str, epochs: int, every: int, epochs_src: str, epochs_note: str = "") -> list[Setting]:
@@ -58,7 +60,7 @@ def _authors_nyu(dataset: str, epochs: int, every: int, epochs_src: str, epochs_
         S("data.batch_size", 64, "§4.1"),
         S("data.shuffle", True, "§4.1"),
         S("data.label_priors", False, "§4.1", "precomputed centres (nyu_center_train.mat style), as at test time"),
-        S("data.val_fraction", 0.05, "a2j", _VAL),
+        S("data.val_fraction", 0.0, "§4.1", _ALL),
         S("model.backbone", "resnet50", "paper"),
         S("model.pretrained", True, "paper", "ImageNet weights (Table 8)"),
         S("model.input_size", 0, "spec", "176 for hands"),
@@ -98,7 +100,7 @@ def _authors_itop(dataset: str, rotation: float, epochs: int, epochs_src: str, d
         S("data.batch_size", 256, "§4.2"),
         S("data.shuffle", True, "§4.2"),
         S("data.label_priors", False, "§4.2", "boxes from bndbox.mat, as at test time"),
-        S("data.val_fraction", 0.05, "a2j", _VAL),
+        S("data.val_fraction", 0.0, "§4.2", _ALL),
         S("model.backbone", "resnet50", "paper"),
         S("model.pretrained", True, "paper", "ImageNet weights (Table 8)"),
         S("model.input_size", 288, "§4.2", "288 for both views (the released test code and the paper)"),
@@ -135,6 +137,20 @@ def _authors_itop(dataset: str, rotation: float, epochs: int, epochs_src: str, d
     return out
 
 
+def _paper_body(settings: list[Setting], rotation: float) -> list[Setting]:
+    """The paper's body presets: where the paper gives no range, the authors' ITOP code's (spec §4.2);
+    its "scaling for both in-plane and depth" scales a body's depth about the body's own depth
+    (``a2j.data.augment.body_pivot``), so that image and depth agree, instead of moving it away."""
+    why = "the paper gives no range for bodies: the authors' ITOP code's"
+    return _with(settings,
+                 S("data.batch_size", 256, "§4.2", "the paper gives no batch size: the authors' ITOP code's"),
+                 S("augment.rotation", rotation, "§4.2", why),
+                 S("augment.scale", [0.8, 1.2], "§4.2", why),
+                 S("augment.jitter", 15.0, "§4.2", why),
+                 S("augment.scale_depth", True, "paper", "in-plane and depth (the paper's text); a body's depth "
+                   "about its own median depth, as a hand's about its centre"))
+
+
 def _paper(dataset: str, epochs: int, every: int) -> list[Setting]:
     """The paper's text (spec §3/§4) — what a2j's presets were before the released code was read."""
     return [
@@ -164,7 +180,9 @@ def _paper(dataset: str, epochs: int, every: int) -> list[Setting]:
         S("augment.jitter", 5.0, "§4.1", "the paper does not give the jitter"),
         S("augment.noise", True, "paper", "Gaussian noise with probability 0.5"),
         S("augment.noise_prob", 0.5, "paper"),
-        S("augment.noise_sigma", 0.05, "a2j", "not given; 0.05 std = 1.4 mm on NYU, sensor-like"),
+        S("augment.noise_sigma", 0.05, "a2j", "not given; 0.05 std = 1.4 mm on NYU, sensor-like: two-sided "
+          "N(0, sigma) on every valid pixel, as the paper's text reads (the authors' unused code drew it one-sided on "
+          "about 16 % of pixels)"),
         S("augment.erase_prob", 0.0, "paper", "random erasing is not in the paper"),
     ]
 
@@ -190,7 +208,9 @@ def _synth(dataset: str, root: str, size: int, batch: int, rotation: float, jitt
     ]
 
 
-_HANDS_NOTE = "the paper's count for this dataset; recipe otherwise the NYU code's (nearest released)"
+_HANDS_NOTE = ("the paper's count for this dataset; recipe otherwise the NYU code's (the nearest released), its "
+               "x0.2 decay included: a2j's choice, so that these presets differ from the NYU recipe only where the "
+               "paper gives a figure (the -paper presets decay x0.1 every 7 epochs, as the paper says)")
 _PLACEHOLDER = ("a placeholder of a2j.data.specs: MSRA's crop statistics are not published; run `a2j data stats "
                 "--dataset msra` and pass data.mean= data.std=")
 
@@ -222,9 +242,9 @@ PRESETS: dict[str, list[Setting]] = {
     "icvl-paper": _paper("icvl", 17, 7),
     "hands2017-paper": _paper("hands2017", 17, 7),
     "msra-paper": _msra(_paper("msra", 17, 7)),
-    "itop-side-paper": _paper("itop-side", 26, 10),
-    "itop-top-paper": _paper("itop-top", 26, 10),
-    "k2hpd-paper": _paper("k2hpd", 26, 10) + [S("model.depth", False, "paper", "2D labels only")],
+    "itop-side-paper": _paper_body(_paper("itop-side", 26, 10), 45.0),
+    "itop-top-paper": _paper_body(_paper("itop-top", 26, 10), 30.0),
+    "k2hpd-paper": _paper_body(_paper("k2hpd", 26, 10), 45.0) + [S("model.depth", False, "paper", "2D labels only")],
     # Synthetic data from `a2j synth` (NYU / ITOP layouts); their writers save the centre/box files.
     "synth-hand": _synth("nyu", "synth-hand", 128, 32, 30.0, 3.0),
     "synth-body": _synth("itop-side", "synth-body", 192, 16, 20.0, 5.0),
