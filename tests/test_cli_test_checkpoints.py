@@ -111,3 +111,30 @@ def test_wrong_dataset_for_checkpoint(nyu_root, tmp_path, capsys) -> None:
     assert "icvl" in capsys.readouterr().err
     assert main(["test", "--dataset", "nyu", "--data-root", str(nyu_root), "--checkpoint", str(ckpt),
                  "--out", str(tmp_path / "p.csv")]) == 2
+
+
+@pytest.mark.parametrize(("dataset", "suffix"), [("nyu", ".txt"), ("nyu", ".npz"), ("itop-side", ".txt"),
+                                                 ("itop-side", ".mat"), ("itop-side", ".npz"), ("icvl", ".txt"),
+                                                 ("k2hpd", ".txt")])
+def test_what_a2j_test_writes_a2j_evaluate_scores_the_same(dataset, suffix, tmp_path, capsys) -> None:
+    """An untrained model's depths are far from the dataset's unit range; the file a2j test wrote is still
+    scored by a2j evaluate, with the numbers a2j test printed (a user's file keeps the unit check)."""
+    root = tmp_path / dataset
+    write_dataset(dataset, root, frames=3, split="test", seed=1, progress=False)
+    spec = get_spec(dataset)
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=spec.num_joints, depth=not spec.is_2d, input_size=64).eval()
+    ckpt = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for(dataset, "resnet18", input_size=64))
+    out, metrics = tmp_path / f"pred{suffix}", tmp_path / "metrics.json"
+    assert main(["test", "--dataset", dataset, "--data-root", str(root), "--checkpoint", str(ckpt), "--out",
+                 str(out), "--json", str(metrics), "--workers", "0"]) == 0
+    gt = {"nyu": root / "test" / "joint_data.mat", "itop-side": root / "ITOP_side_test_labels.h5",
+          "k2hpd": root / "k2hpd_keypoints_test.mat", "icvl": tmp_path / "gt.txt"}[dataset]
+    if dataset == "icvl":  # two sequence files: their labels, in the reader's order, as one file
+        write_uvd_txt(gt, open_dataset("icvl", root, split="test").joints_uvd)
+    again = tmp_path / "again.json"
+    code = main(["evaluate", "--dataset", dataset, str(out), str(gt), "--json", str(again)])
+    assert code == 0, capsys.readouterr().err
+    want, got = json.loads(metrics.read_text()), json.loads(again.read_text())
+    key = next(k for k in ("map", "mean_error_mm", "pdj_average") if k in got)
+    assert got[key] == pytest.approx(want[key], rel=1e-6, abs=1e-6)

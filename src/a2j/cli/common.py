@@ -33,7 +33,8 @@ if TYPE_CHECKING:
     from a2j.data.specs import DatasetSpec
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
-           "progress", "strict", "meta", "protocol_dataset", "positive_int", "positive_float", "non_negative_float",
+           "progress", "strict", "unit_check", "meta", "protocol_dataset", "positive_int", "positive_float",
+           "non_negative_float",
            "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
            "flag_or_positional", "merge_either", "usage_formatter", "is_override"]
 
@@ -174,6 +175,15 @@ def protocol_dataset(name: str, meta_file: str | None, ground_truth: str | os.Pa
     if meta_path.name == "meta.json" and gt.parent.resolve() == meta_path.parent.resolve() and gt.suffix == ".txt":
         return CustomReader(gt.parent, gt.stem, label_priors=False).spec, gt_coords
     return load_meta(meta_path.parent), gt_coords
+
+
+def unit_check() -> argparse.ArgumentParser:
+    """``--no-unit-check``: score predictions whatever their depth values look like."""
+    p = _parent()
+    p.add_argument("--no-unit-check", dest="check_units", action="store_false",
+                   help="score the predictions as they are, without the check that their depths are in the "
+                        "dataset's unit (files a2j wrote are never checked: a model's output is what it is)")
+    return p
 
 
 def strict() -> argparse.ArgumentParser:

@@ -9,7 +9,7 @@ from a2j.cli import common
 HELP = "compare several methods' predictions: markdown tables, success-rate and per-joint figures"
 
 
-PARENTS = (common.dataset, common.meta, lambda: common.overwrite("an earlier report in --out"))
+PARENTS = (common.dataset, common.meta, lambda: common.overwrite("an earlier report in --out"), common.unit_check)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     common.refuse_earlier(args.out, args.overwrite)
     dataset, gt_coords = common.protocol_dataset(args.dataset, args.meta, args.ground_truth, args.gt_coords)
     paths = compare(dataset, args.ground_truth, parse_methods(args.methods), args.out,
-                    gt_coords=gt_coords, highlight=args.highlight)
+                    gt_coords=gt_coords, highlight=args.highlight, check_units=args.check_units)
     for kind, path in paths.items():
         print(f"{kind:<11} {path}")
     return 0

@@ -12,7 +12,7 @@ _COORDS = ("auto", "uvd", "xyz", "uv")
 
 
 PARENTS = (common.dataset, common.meta, lambda: common.json_out("also write the metrics as JSON to FILE (atomically)"),
-           lambda: common.overwrite("an existing --json file"))
+           lambda: common.overwrite("an existing --json file"), common.unit_check)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
         common.check_out_file(args.json, "--json", overwrite=args.overwrite)
     dataset, gt_coords = common.protocol_dataset(args.dataset, args.meta, args.ground_truth, args.gt_coords)
     result = evaluate_files(dataset, args.predictions, args.ground_truth,
-                            pred_coords=args.pred_coords, gt_coords=gt_coords)
+                            pred_coords=args.pred_coords, gt_coords=gt_coords, check_units=args.check_units)
     print(f"predictions:  {args.predictions}\nground truth: {args.ground_truth}")
     print(format_summary(result))
     if args.json:

@@ -45,6 +45,7 @@ __all__ = [
     "write_uvd_txt",
     "read_hands2017",
     "stated_coords",
+    "written_by_a2j",
     "write_hands2017",
     "hands2017_frame_names",
     "read_keypoints_mat",
@@ -216,13 +217,38 @@ def read_uvd_txt(
     return Keypoints(values.reshape(len(nos), width // c, c), coords, path, lines=np.asarray(nos))
 
 
-def write_uvd_txt(path: str | Path, uvd: np.ndarray, fmt: str = "%.6f") -> None:
-    """Write (N, K, C) as one line per frame (the community format), atomically."""
+# In a header: written by `a2j test` from a model's output (in the model's unit by construction), so
+# scored as written, without the unit check a user's file gets.
+WRITTEN_BY_A2J = "written by a2j test"
+
+
+def write_uvd_txt(path: str | Path, uvd: np.ndarray, fmt: str = "%.6f", *, header: str | None = None) -> None:
+    """Write (N, K, C) as one line per frame (the community format), atomically; ``header``: a first
+    ``#`` line (NumPy's and a2j's readers skip it)."""
     uvd = np.asarray(uvd, dtype=np.float64)
     if uvd.ndim != 3 or not np.isfinite(uvd).all():
         raise ValueError(f"{path}: refusing to write: need finite (N, K, C) values, got shape {uvd.shape}")
     with atomic_write(path, "w") as f:
+        if header:
+            f.write(f"# {header}\n")
         np.savetxt(f, uvd.reshape(len(uvd), -1), fmt=fmt, delimiter=" ")
+
+
+def written_by_a2j(path: str | Path) -> bool:
+    """Whether a prediction file says ``a2j test`` wrote it: in a text header, in an ``.npz``'s metadata
+    (``written_by``), in a ``.mat``'s header. Such a file is scored as written (the model's own unit)."""
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".npz":
+            with np.load(path, allow_pickle=False) as npz:
+                return json.loads(str(npz["metadata"])).get("written_by") == WRITTEN_BY_A2J
+        with open(path, "rb") as f:
+            head = f.read(512)
+    except (OSError, KeyError, ValueError, AttributeError):
+        return False
+    if path.suffix.lower() == ".mat":
+        return b"Platform: " + WRITTEN_BY_A2J.encode() in head[:116]
+    return any(line.lstrip().startswith(b"#") and WRITTEN_BY_A2J.encode() in line for line in head.splitlines()[:5])
 
 
 # --------------------------------------------------------------------------- HANDS2017
@@ -271,7 +297,7 @@ def write_hands2017(
         raise ValueError(f"{path}: {len(frames)} frame names for {len(xyz)} frames")
     with atomic_write(path, "w") as f:
         if header:
-            f.write("# frame x1 y1 z1 ... (camera mm); written by a2j\n")
+            f.write(f"# frame x1 y1 z1 ... (camera mm); {WRITTEN_BY_A2J}\n")
         for name, row in zip(frames, xyz.reshape(len(xyz), -1), strict=True):
             f.write(name + "\t" + " ".join(fmt % v for v in row) + "\n")
 
@@ -294,12 +320,13 @@ def read_keypoints_mat(path: str | Path) -> Keypoints:
     return Keypoints(values, coords, path, metadata={"key": key})
 
 
-def write_result_uvd_mat(path: str | Path, uvd: np.ndarray) -> None:
-    """Write ITOP predictions as the authors' ``resultUVD`` (N, 15, 3: u, v px, depth m), atomically."""
+def write_result_uvd_mat(path: str | Path, uvd: np.ndarray, *, platform: str = "a2j") -> None:
+    """Write ITOP predictions as the authors' ``resultUVD`` (N, 15, 3: u, v px, depth m), atomically;
+    ``platform`` goes into the .mat header."""
     uvd = np.asarray(uvd, dtype=np.float64)
     if uvd.ndim != 3 or uvd.shape[-1] != 3 or not np.isfinite(uvd).all():
         raise ValueError(f"{path}: refusing to write: need finite (N, K, 3) values, got shape {uvd.shape}")
-    write_mat(path, {"resultUVD": uvd})
+    write_mat(path, {"resultUVD": uvd}, platform=platform)
 
 
 def read_itop_labels_h5(path: str | Path) -> Keypoints:

@@ -19,7 +19,7 @@ import numpy as np
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.evaluation import metrics
-from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints, stated_coords
+from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints, stated_coords, written_by_a2j
 
 __all__ = ["evaluate", "evaluate_files", "load_uvd", "align", "check_plausible"]
 
@@ -168,12 +168,15 @@ def _guess_coords(values: np.ndarray) -> str:
 _NAMED_LINES_XYZ = ("hands2017",)
 
 
-def load_uvd(dataset: str | DatasetSpec, path: str | Path, coords: str = "auto") -> Keypoints:
+def load_uvd(dataset: str | DatasetSpec, path: str | Path, coords: str = "auto", *,
+             check_units: bool = True) -> Keypoints:
     """Read a prediction / ground-truth file for ``dataset`` and return it as image u, v (+ d).
 
     ``coords``: "auto" (what the file states; for the authors' ``keypoints3D`` decided from the
     values), or "uvd" / "xyz" / "uv" to override. Camera coordinates are projected with the
-    dataset's intrinsics. Checks joint count, finiteness and units, naming the file and line.
+    dataset's intrinsics. Checks joint count, finiteness and units, naming the file and line; the unit
+    check is skipped with ``check_units=False`` and for a file a2j wrote (``written_by_a2j``: a model's
+    predictions are scored as it made them, as ``a2j test`` scored them).
     """
     spec = _spec(dataset)
     dims = (2, 3) if spec.is_2d else (3,)
@@ -209,7 +212,8 @@ def load_uvd(dataset: str | DatasetSpec, path: str | Path, coords: str = "auto")
         kp.coords = "uvd"
     if kp.coords == "uv" and not spec.is_2d:
         raise ValueError(f"{kp.path}: only u, v per joint, but {spec.name} is evaluated in 3D (needs u, v, d)")
-    check_plausible(spec, kp.values, kp.where)
+    if check_units and not written_by_a2j(kp.path):
+        check_plausible(spec, kp.values, kp.where)
     return kp
 
 
@@ -254,8 +258,10 @@ def evaluate_files(
     *,
     pred_coords: str = "auto",
     gt_coords: str = "auto",
+    check_units: bool = True,
 ) -> dict[str, Any]:
-    """Read both files (any supported format), align their frames and :func:`evaluate`."""
+    """Read both files (any supported format), align their frames and :func:`evaluate`. ``check_units``:
+    the predictions' unit check (``a2j evaluate --no-unit-check``); the ground truth's always runs."""
     gt = load_uvd(dataset, gt_path, gt_coords)
-    pred = load_uvd(dataset, pred_path, pred_coords)
-    return evaluate(dataset, align(pred, gt), gt.values)
+    pred = load_uvd(dataset, pred_path, pred_coords, check_units=check_units)
+    return evaluate(dataset, align(pred, gt), gt.values, check_units=False)  # both checked as they were read

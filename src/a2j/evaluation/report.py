@@ -34,6 +34,7 @@ def compare(
     *,
     gt_coords: str = "auto",
     highlight: Sequence[str] = (),
+    check_units: bool = True,
 ) -> dict[str, Path]:
     """Evaluate every (name, prediction file) against ``gt_path`` and write the report into ``out_dir``.
     ``highlight`` names methods to emphasise in the figures (e.g. your own).
@@ -47,8 +48,8 @@ def compare(
     gt = load_uvd(spec, gt_path, gt_coords)
     results = []
     for name, file in methods:
-        pred = load_uvd(spec, file)
-        results.append(MethodResult(name, Path(file), evaluate(spec, align(pred, gt), gt.values)))
+        pred = load_uvd(spec, file, check_units=check_units)
+        results.append(MethodResult(name, Path(file), evaluate(spec, align(pred, gt), gt.values, check_units=False)))
     results.sort(key=lambda r: sort_key(r.metrics))
     unknown = [h for h in highlight if h not in {r.name for r in results}]
     if unknown:

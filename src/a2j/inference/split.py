@@ -104,11 +104,14 @@ def write_predictions(path: str | Path, preds: SplitPredictions, fmt: str = "aut
     """Write ``preds`` atomically in ``fmt`` (auto: by suffix); returns the format used."""
     fmt = resolve_format(path, fmt)
     if fmt == "uvd-txt":
-        P.write_uvd_txt(path, preds.uvd)
+        what = "u1 v1 ... (pixels)" if preds.uvd.shape[-1] == 2 else \
+            f"u1 v1 d1 ... (pixels, depth in {preds.spec.depth_unit})"
+        P.write_uvd_txt(path, preds.uvd, header=f"{what}; {P.WRITTEN_BY_A2J}")
     elif fmt == "result-mat":
-        P.write_result_uvd_mat(path, preds.uvd)
+        P.write_result_uvd_mat(path, preds.uvd, platform=P.WRITTEN_BY_A2J)
     elif fmt == "a2j-npz":
-        P.write_a2j_predictions(path, preds.uvd, dataset=preds.spec, frames=preds.frames)
+        P.write_a2j_predictions(path, preds.uvd, dataset=preds.spec, frames=preds.frames,
+                                metadata={"written_by": P.WRITTEN_BY_A2J})
     else:
         if preds.spec.intrinsics is None or preds.uvd.shape[-1] != 3:
             raise ValueError(f"--format hands2017 needs 3D predictions with intrinsics; {preds.spec.name} has none")
