@@ -146,6 +146,9 @@ def test_max_steps_inside_the_first_epoch_still_gives_a_best_checkpoint(tiny_roo
         "optim.epochs": 1, "data.input_size": 64, "trainer.max_steps": 2}))  # 3 steps make an epoch
     result = train(config, log=lambda *_: None)
     assert result.global_step == 2 and set(result.exported) == {"best", "last"}
+    # stopped at batch 2 of 3 of epoch 0: no epoch was completed (it once said "done at epoch 1")
+    assert result.epoch == 0 and result.stopped_in == (0, 2, 3)
+    assert result.best_checkpoint.name == "best-final-step2.ckpt"
     # validated once at the end: the best weights are the final ones, scored on the held-out frames
     model, meta = load_checkpoint(result.exported["best"])
     reader = open_dataset("custom", tiny_root, split="train")

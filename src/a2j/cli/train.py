@@ -124,7 +124,9 @@ def run(args: argparse.Namespace) -> int:
     best = (f"best {result.monitor} = {result.best_score:.4g} ({result.best_checkpoint})" if result.best_score
             is not None else "no validation ran (no held-out frames, or the run ended inside its first epoch), so "
             "there is no best checkpoint")
-    print(f"a2j train: done at epoch {result.epoch}, step {result.global_step}; {best}")
+    where = (f"after {result.epoch} full epoch(s) and {result.stopped_in[1]} of {result.stopped_in[2]} batches of "
+             f"epoch {result.stopped_in[0]}" if result.stopped_in else f"after {result.epoch} epoch(s)")
+    print(f"a2j train: done {where}, step {result.global_step}; {best}")
     for kind, path in result.exported.items():
         print(f"a2j train: {kind} weights: {path}")
     return 0

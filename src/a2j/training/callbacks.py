@@ -4,6 +4,7 @@ Ctrl-C, and the samples/s meter."""
 from __future__ import annotations
 
 import errno
+import logging
 import os
 import shutil
 import signal
@@ -17,14 +18,17 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import Checkpoint
+from lightning.pytorch.callbacks import Checkpoint, ModelSummary
 from lightning.pytorch.callbacks.callback import Callback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
+from lightning.pytorch.utilities.model_summary.model_summary import _format_summary_table
 
 from a2j import signals
 from a2j.fileio import atomic_write
 
-__all__ = ["AtomicCheckpointIO", "LastCheckpoint", "Throughput", "TrainingInterrupted", "stop_on_sigint"]
+__all__ = ["AtomicCheckpointIO", "LastCheckpoint", "Summary", "Throughput", "TrainingInterrupted", "stop_on_sigint"]
+
+_log = logging.getLogger("lightning.pytorch.callbacks.model_summary")  # where Lightning logs its own summary
 
 
 class TrainingInterrupted(Exception):
@@ -243,3 +247,17 @@ class Throughput(Callback):
             self._rate = rate if self._rate is None else (1 - self.smoothing) * self._rate + self.smoothing * rate
             pl_module.log("samples/s", self._rate, prog_bar=True, on_step=True, on_epoch=False, batch_size=1)
         self._last = now
+
+
+class Summary(ModelSummary):
+    """Lightning's model summary without its FLOPs column and "Total Flops" line: Lightning counts no
+    FLOPs for A2J, so they read 0 (the rich summary too), a figure that is no figure."""
+
+    @staticmethod
+    def summarize(summary_data: list[tuple[str, list[str]]], total_parameters: int, trainable_parameters: int,
+                  model_size: float, total_training_modes: dict[str, int], total_flops: int,
+                  **kwargs: Any) -> None:
+        data = [column for column in summary_data if column[0] != "FLOPs"]
+        table = _format_summary_table(total_parameters, trainable_parameters, model_size, total_training_modes,
+                                      total_flops, *data)
+        _log.info("\n" + "\n".join(line for line in table.splitlines() if not line.rstrip().endswith("Total Flops")))

@@ -36,7 +36,7 @@ from lightning.pytorch.callbacks.callback import Callback
 
 from a2j.checkpoint import load_checkpoint, save_checkpoint
 from a2j.fileio import check_zip_crc, lock_folder, write_json_atomic
-from a2j.training.callbacks import AtomicCheckpointIO, LastCheckpoint, Throughput, stop_on_sigint
+from a2j.training.callbacks import AtomicCheckpointIO, LastCheckpoint, Summary, Throughput, stop_on_sigint
 from a2j.training.config import TrainConfig, parse_devices
 from a2j.training.datamodule import A2JDataModule
 from a2j.training.module import A2JModule, checkpoint_metadata
@@ -109,6 +109,9 @@ def _quiet_lightning() -> None:
     # checkpoint counts (a2j_position), and any number of kills resumes to the same weights
     # (tests/test_train_resume.py), so its "not resumable ... unreliable results" warning is wrong here.
     warnings.filterwarnings("ignore", message=r"You're resuming from a checkpoint that ended before the epoch ended")
+    # a2j logs every trainer.log_every_n_steps steps and at every epoch end, so a short epoch is logged
+    # anyway: Lightning's advice to lower the interval for it is noise in a short run
+    warnings.filterwarnings("ignore", message=r"The number of training batches \(\d+\) is smaller than the logging")
     # the validation metric is missing only when a run ends before its first validation; _train then
     # validates the final weights itself, so the "could not find the monitored key" warning misleads
     warnings.filterwarnings("ignore", message=r"`ModelCheckpoint\(monitor='val/.*could not find the monitored key")
@@ -122,7 +125,8 @@ def build_trainer(config: TrainConfig, module: A2JModule, *, validate: bool = Tr
     t = config.trainer
     run_dir = Path(t.run_dir)
     ckpt_dir = run_dir / "checkpoints"
-    all_callbacks: list[Callback] = [Throughput(), LearningRateMonitor(logging_interval="epoch")]
+    all_callbacks: list[Callback] = [Throughput(), LearningRateMonitor(logging_interval="epoch"),
+                                     Summary(max_depth=1)]
     if validate:
         all_callbacks.append(ModelCheckpoint(
             dirpath=str(ckpt_dir), filename="best-epoch{epoch:03d}-step{step}", monitor=module.monitor,
@@ -156,9 +160,12 @@ class TrainResult:
     best_checkpoint: Path | None
     best_score: float | None
     monitor: str
-    epoch: int
+    epoch: int                 # epochs completed
     global_step: int
     exported: dict[str, Path]
+    # where a run that stopped inside an epoch (trainer.max_steps, max_minutes) stopped: (epoch index,
+    # batches done, batches in the epoch); None when it ended at an epoch's end
+    stopped_in: tuple[int, int, int] | None = None
 
 
 def _clean_partial_files(ckpt_dir: Path) -> None:
@@ -300,13 +307,19 @@ def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Ca
             best_path = ckpt_dir / f"best-final-step{trainer.global_step}.ckpt"
             trainer.save_checkpoint(best_path, weights_only=True)
             score = value
+    # from the step count (one optimiser step per batch): Lightning's epoch counter has already moved on
+    # when trainer.max_steps stops a run inside an epoch
+    in_epoch = trainer.num_training_batches
+    completed, done_in_epoch = (divmod(trainer.global_step, in_epoch) if isinstance(in_epoch, int) and in_epoch > 0
+                                else (trainer.current_epoch, 0))
+    stopped_in = (completed, done_in_epoch, in_epoch) if done_in_epoch else None
     exported: dict[str, Path] = {}
     if trainer.is_global_zero and config.trainer.export and not trainer.interrupted:
         exported = export_run(run_dir, module, best_path)
     return TrainResult(
         run_dir=run_dir, last_checkpoint=last if last.is_file() else None, best_checkpoint=best_path,
         best_score=None if score is None else float(score), monitor=module.monitor,
-        epoch=trainer.current_epoch, global_step=trainer.global_step, exported=exported,
+        epoch=completed, global_step=trainer.global_step, exported=exported, stopped_in=stopped_in,
     )
 
 
