@@ -231,6 +231,12 @@ def test_doc_commands_run(doc, inputs, tmp_path):
         prefix = "".join(f"{q.run}; " for q in map(plan, commands(doc)) if q.run and q.run.startswith("R="))
         if p.fresh and (folder / p.fresh).exists():
             (folder / p.fresh).rename(folder / f"{p.fresh}-earlier-{ran}")
+        # an output file the workspace (or an earlier line) already holds is moved aside, as on a user's
+        # machine that runs the line the first time: a2j refuses to replace it without --overwrite
+        words = p.command.a2j_argv() or []
+        for flag, value in zip(words, words[1:], strict=False):
+            if flag in ("--out", "--json", "--jsonl") and "--overwrite" not in words and (folder / value).is_file():
+                (folder / value).rename(folder / f"{value}-earlier-{ran}")
         start = time.perf_counter()
         done = subprocess.run(["bash", "-c", prefix + p.run], cwd=folder, env=env, capture_output=True, text=True,
                               timeout=900)

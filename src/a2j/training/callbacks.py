@@ -53,14 +53,17 @@ class _Sigint:
 _SIGINT = _Sigint()
 _HANDLER: list[Any] = [None]  # the handler of the active stop_on_sigint block (LastCheckpoint re-installs it)
 _STOPPING = (signal.SIGINT, signal.SIGTERM)
-_HELD_WHILE_WRITING = (*_STOPPING, *((signal.SIGCHLD,) if hasattr(signal, "SIGCHLD") else ()))
+# torch's SIGCHLD handler raises when a loader worker died: inside torch's zip writer that fails the
+# write, so it waits until the checkpoint is whole (a2j's own Ctrl-C/SIGTERM handler never raises
+# during a write: it marks the stop, and the save raises after it)
+_HELD_WHILE_WRITING = (signal.SIGCHLD,) if hasattr(signal, "SIGCHLD") else ()
 
 
 @contextmanager
 def _held_signals() -> Iterator[None]:
-    """Ctrl-C, SIGTERM and a dying loader worker's SIGCHLD (torch raises from its handler) wait until
-    the block is done: a Python handler that runs inside torch's zip writer (between its write
-    callbacks) fails the write. Each signal that came is then handed to its own handler, once."""
+    """A dying loader worker's SIGCHLD (torch raises from its handler) waits until the block is done: a
+    Python handler that raises inside torch's zip writer (between its write callbacks) fails the write.
+    Each signal that came is then handed to its own handler, in order."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -73,7 +76,7 @@ def _held_signals() -> Iterator[None]:
     finally:
         for s, handler in before.items():
             signal.signal(s, handler)
-        for s in dict.fromkeys(held):
+        for s in held:
             handler = before[s]
             if callable(handler):
                 handler(s, None)
