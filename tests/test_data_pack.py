@@ -205,7 +205,7 @@ def test_pack_killed_mid_shard_resumes_to_the_same_pack(synth_roots, tmp_path) -
     root = tmp_path / "nyu"
     write_dataset("nyu", root, 60, split="train", progress=False)
     args = [sys.executable, "-m", "a2j", "data", "pack", "--dataset", "nyu", "--data-root", str(root),
-            "--config", "nyu", "--shard-frames", "10", "--no-progress"]
+            "--config", "nyu", "--shard-frames", "10", "--no-progress", "data.val_fraction=0.1"]
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     assert subprocess.run([*args, "--out", str(whole)], capture_output=True, timeout=300).returncode == 0
     proc = subprocess.Popen([*args, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

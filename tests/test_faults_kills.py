@@ -60,7 +60,7 @@ def base(tmp_path_factory) -> dict:
     synth_argv = ["synth", "--dataset", "nyu", "--frames", "24", "--split", "train", "--workers", "1", "--no-progress"]
     subprocess.run(_a2j(*synth_argv, "--out", str(root / "synth")), env=ENV, check=True, capture_output=True)
     pack_argv = ["data", "pack", "--dataset", "nyu", "--data-root", str(root / "synth"), "--shard-frames", "4",
-                 "--no-progress"]
+                 "--no-progress", "data.val_fraction=0.2"]
     subprocess.run(_a2j(*pack_argv, "--out", str(root / "pack")), env=ENV, check=True, capture_output=True)
     spec = get_spec("nyu")
     torch.manual_seed(0)

@@ -205,7 +205,8 @@ def test_int8_files_run_in_predict_test_and_live(tiny, tmp_path, capsys):
     assert report["calibration"] == f"2 frames of {tmp_path / 'nyu'} train" and report["judged"]["p95_error_mm"] > 0
     assert main(["test", "--dataset", "nyu", "--data-root", str(tmp_path / "nyu"), "--checkpoint", str(out),
                  "--out", str(tmp_path / "p.txt"), "--workers", "0"]) == 0
-    assert len((tmp_path / "p.txt").read_text().splitlines()) == 4
+    lines = (tmp_path / "p.txt").read_text().splitlines()
+    assert lines[0].startswith("# ") and len(lines) == 1 + 4  # a2j test's header, one line per frame
     f = synth_frame(preset("nyu"), 0, "test", 1)
     np.save(tmp_path / "hand.npy", f.depth)
     assert main(["predict", str(out), str(tmp_path / "hand.npy"), "--center", ",".join(f"{v:.3f}" for v in f.center),

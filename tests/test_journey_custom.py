@@ -69,7 +69,8 @@ def test_custom_data_journey(tmp_path: Path) -> None:
     assert metrics["num_frames"] == 4 and np.isfinite(metrics["mean_error_mm"])
     per_joint = list(metrics["per_joint_error_mm"].values())
     assert per_joint[-1] is None and all(np.isfinite(v) for v in per_joint[:-1])
-    assert len((tmp_path / "test.txt").read_text().splitlines()) == 4
+    lines = (tmp_path / "test.txt").read_text().splitlines()
+    assert lines[0].startswith("# ") and len(lines) == 1 + 4  # a2j test's header, one line per frame
 
     a2j("predict", str(ckpt), "data/depth", "--out", "pred", cwd=tmp_path)
     header, torch_uvd = _table(tmp_path / "pred" / "predictions.csv")
