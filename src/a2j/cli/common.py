@@ -30,10 +30,10 @@ from typing import TYPE_CHECKING
 from a2j.runtime.registry import CHOICES
 
 if TYPE_CHECKING:
-    from a2j.data.specs import DatasetSpec
+    pass
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
-           "progress", "strict", "unit_check", "meta", "protocol_dataset", "positive_int", "positive_float",
+           "progress", "strict", "meta", "positive_int", "positive_float",
            "non_negative_float",
            "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
            "flag_or_positional", "merge_either", "usage_formatter", "is_override"]
@@ -151,38 +151,6 @@ def meta() -> argparse.ArgumentParser:
     p = _parent()
     p.add_argument("--meta", metavar="FILE", help="--dataset custom: your dataset's meta.json (default: the "
                    "meta.json beside the ground-truth file)")
-    return p
-
-
-def protocol_dataset(name: str, meta_file: str | None, ground_truth: str | os.PathLike,
-                     gt_coords: str) -> tuple[str | DatasetSpec, str]:
-    """``--dataset`` and ``--gt-coords`` for scoring: a dataset name, or for ``custom`` the spec from
-    ``--meta`` or from the meta.json beside ``ground_truth`` (a custom split file
-    ``ROOT/<split>.txt``: its frames also give the image size that meta.json may leave out), whose
-    label lines are u, v, d ("auto" reads them so; they look like HANDS2017's camera-space lines)."""
-    if name != "custom":
-        if meta_file:
-            raise ValueError(f"--meta belongs to --dataset custom; {name} has its own protocol")
-        return name, gt_coords
-    gt_coords = "uvd" if gt_coords == "auto" else gt_coords
-    from a2j.data.readers.custom import CustomReader, load_meta
-
-    gt = Path(ground_truth)
-    meta_path = Path(meta_file) if meta_file else gt.parent / "meta.json"
-    if not meta_path.is_file():
-        raise ValueError(f"--dataset custom: {meta_path}: file not found; pass --meta FILE, your dataset's "
-                         "meta.json (docs/custom_data.md)")
-    if meta_path.name == "meta.json" and gt.parent.resolve() == meta_path.parent.resolve() and gt.suffix == ".txt":
-        return CustomReader(gt.parent, gt.stem, label_priors=False).spec, gt_coords
-    return load_meta(meta_path.parent), gt_coords
-
-
-def unit_check() -> argparse.ArgumentParser:
-    """``--no-unit-check``: score predictions whatever their depth values look like."""
-    p = _parent()
-    p.add_argument("--no-unit-check", dest="check_units", action="store_false",
-                   help="score the predictions as they are, without the check that their depths are in the "
-                        "dataset's unit (files a2j wrote are never checked: a model's output is what it is)")
     return p
 
 

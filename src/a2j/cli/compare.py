@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 
 from a2j.cli import common
+from a2j.cli.evaluate import protocol_dataset, unit_check
 
 HELP = "compare several methods' predictions: markdown tables, success-rate and per-joint figures"
 
 
-PARENTS = (common.dataset, common.meta, lambda: common.overwrite("an earlier report in --out"), common.unit_check)
+PARENTS = (common.dataset, common.meta, lambda: common.overwrite("an earlier report in --out"), unit_check)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     common.check_out_dir(args.out)
     common.refuse_earlier(args.out, args.overwrite)
-    dataset, gt_coords = common.protocol_dataset(args.dataset, args.meta, args.ground_truth, args.gt_coords)
+    dataset, gt_coords = protocol_dataset(args.dataset, args.meta, args.ground_truth, args.gt_coords)
     paths = compare(dataset, args.ground_truth, parse_methods(args.methods), args.out,
                     gt_coords=gt_coords, highlight=args.highlight, check_units=args.check_units)
     for kind, path in paths.items():
