@@ -40,15 +40,21 @@ def _ctrl_c_after(args: list[str], wait_for: str, seconds: float = 0.5,
     return subprocess.CompletedProcess(args, proc.returncode, "".join(seen) + rest, "")
 
 
-def test_ctrl_c_in_live_loop_prints_the_summary_and_exits_130(tmp_path) -> None:
+def _live_inputs(tmp_path, n: int):
+    """A tiny NYU checkpoint and a folder of ``n`` rendered frames for a2j live."""
     spec = get_spec("nyu")
     torch.manual_seed(0)
     model = a2j_resnet18(num_joints=spec.num_joints, depth=True, input_size=32)
     ckpt = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for(spec, "resnet18", input_size=32))
     frames = tmp_path / "frames"
     frames.mkdir()
-    for i in range(2):
+    for i in range(n):
         np.save(frames / f"f{i}.npy", synth_frame(preset("nyu"), 0, "test", i).depth)
+    return ckpt, frames
+
+
+def test_ctrl_c_in_live_loop_prints_the_summary_and_exits_130(tmp_path) -> None:
+    ckpt, frames = _live_inputs(tmp_path, 2)
     done = _ctrl_c_after(["live", str(ckpt), "--source", "folder", "--path", str(frames), "--loop",
                           "--threads", "1"], "FPS")
     assert done.returncode == 130, done.stdout[-3000:]
@@ -57,13 +63,7 @@ def test_ctrl_c_in_live_loop_prints_the_summary_and_exits_130(tmp_path) -> None:
 
 
 def test_sigterm_in_live_is_143_after_the_summary(tmp_path) -> None:
-    spec = get_spec("nyu")
-    torch.manual_seed(0)
-    model = a2j_resnet18(num_joints=spec.num_joints, depth=True, input_size=32)
-    ckpt = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for(spec, "resnet18", input_size=32))
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    np.save(frames / "f0.npy", synth_frame(preset("nyu"), 0, "test", 0).depth)
+    ckpt, frames = _live_inputs(tmp_path, 1)
     done = _ctrl_c_after(["live", str(ckpt), "--source", "folder", str(frames), "--loop", "--threads", "1",
                           "--jsonl", str(tmp_path / "poses.jsonl")], "FPS", sig=signal.SIGTERM)
     assert done.returncode == 143, done.stdout[-3000:]

@@ -253,7 +253,8 @@ def test_rerun_replaces_its_own_files_and_refuses_foreign_folders(tmp_path):
     assert (foreign / "joint_data.mat").read_bytes() == b"user data"
 
 
-def test_an_interrupted_run_is_cleaned_up_by_the_next(tmp_path, monkeypatch):
+def _interrupted_icvl(tmp_path, monkeypatch):
+    """An ICVL train split whose a2j synth was interrupted (Ctrl-C) at its third frame; its folder."""
     import a2j.data.synth.writers.common as common
 
     root = tmp_path / "icvl"
@@ -268,6 +269,11 @@ def test_an_interrupted_run_is_cleaned_up_by_the_next(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         write_dataset("icvl", root, 4, split="train", progress=False)
     monkeypatch.setattr(common, "synth_frame", real)
+    return root
+
+
+def test_an_interrupted_run_is_cleaned_up_by_the_next(tmp_path, monkeypatch):
+    root = _interrupted_icvl(tmp_path, monkeypatch)
     assert len(list((root / "Training" / "Depth").rglob("*.png"))) == 2   # partial output
     write_dataset("icvl", root, 1, split="train", progress=False)
     assert len(list((root / "Training" / "Depth").rglob("*.png"))) == 1
@@ -277,20 +283,7 @@ def test_an_interrupted_run_is_cleaned_up_by_the_next(tmp_path, monkeypatch):
 def test_a_rerun_after_an_interrupt_keeps_the_files_a_user_added(tmp_path, monkeypatch):
     """Only what the interrupted run wrote (its journal) is removed: a note and a predict output saved in
     the folder since stay, byte for byte."""
-    import a2j.data.synth.writers.common as common
-
-    root = tmp_path / "icvl"
-    real = common.synth_frame
-
-    def failing(p, seed, split, index, **hints):
-        if index == 2:
-            raise KeyboardInterrupt
-        return real(p, seed, split, index, **hints)
-
-    monkeypatch.setattr(common, "synth_frame", failing)
-    with pytest.raises(KeyboardInterrupt):
-        write_dataset("icvl", root, 4, split="train", progress=False)
-    monkeypatch.setattr(common, "synth_frame", real)
+    root = _interrupted_icvl(tmp_path, monkeypatch)
     (root / "NOTES.txt").write_text("mine\n")
     (root / "Training" / "Depth" / "predicted").mkdir(parents=True)
     (root / "Training" / "Depth" / "predicted" / "f.json").write_text("{}\n")
