@@ -266,8 +266,9 @@ def read_hands2017(path: str | Path, num_joints: int | Sequence[int] | None = No
         if name in first_line:
             raise ValueError(f"{path}: line {no}: frame {name!r} is listed twice (also line {first_line[name]})")
         first_line[name] = no
-    return Keypoints(values.reshape(len(nos), width // 3, 3), stated_coords(path) or "xyz", path, frames=names,
-                     lines=np.asarray(nos), metadata={"named_lines": True})
+    stated = stated_coords(path)
+    return Keypoints(values.reshape(len(nos), width // 3, 3), stated or "xyz", path, frames=names,
+                     lines=np.asarray(nos), metadata={"named_lines": True, "stated_coords": stated})
 
 
 def stated_coords(path: str | Path) -> str | None:

@@ -19,7 +19,7 @@ import numpy as np
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.evaluation import metrics
-from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints, stated_coords, written_by_a2j
+from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints, written_by_a2j
 
 __all__ = ["evaluate", "evaluate_files", "load_uvd", "align", "check_plausible"]
 
@@ -193,7 +193,7 @@ def load_uvd(dataset: str | DatasetSpec, path: str | Path, coords: str = "auto",
         if coords not in ("uvd", "xyz", "uv"):
             raise ValueError(f"coordinates must be auto, uvd, xyz or uv, got {coords!r}")
         kp.coords = coords
-    elif kp.metadata.get("named_lines") and stated_coords(kp.path) is None:
+    elif kp.metadata.get("named_lines") and kp.metadata.get("stated_coords") is None:
         # "frame name + 3 numbers per joint" is HANDS2017's camera-space format, and the label format of
         # ICVL and the custom layout (u, v, d): one way per dataset, for predictions and labels alike
         kp.coords = "xyz" if spec.name in _NAMED_LINES_XYZ else "uvd"
