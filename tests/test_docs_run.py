@@ -62,6 +62,8 @@ EDIT: dict[str, dict] = {
     "a2j benchmark model --backbones resnet50 --sizes 176 --batches 1": {
         "append": "--iters 1 --warmup 1 --eval-crops 2 --backends torch,onnxruntime"},
     "a2j benchmark data --dataset nyu": {"append": "--frames 6 --repeats 1"},
+    # nine tiny trainings take a minute: one fold here (tests/test_crossval_msra.py runs all nine)
+    "a2j folds --config msra --data-root /data/msra --out runs/msra-folds": {"append": "--folds 0"},
     "a2j evaluate --dataset nyu ICCV19_NYU_A2J.txt nyu_keypointsUVD_test.mat --json nyu.json": {"expect": "8.610 mm"},
     "a2j evaluate --dataset itop-side predictions_A2J_resultUVD.mat itop_side_keypoints3D_test.mat": {
         "expect": "88.02"},
@@ -77,7 +79,7 @@ REFERENCE = ("ICCV19_NYU_A2J.txt", "predictions_A2J_resultUVD.mat", "groundtruth
 # Paths of the docs that name a user's dataset folder: here the rendered stand-ins.
 PATHS = [("/data/nyu_hand_dataset_v2", "nyu"), ("/data/nyu-pack", "nyu-pack"), ("/data/nyu", "nyu"),
          ("/data/my_hands", "my_hands"), ("/data/icvl", "icvl"), ("/data/itop", "itop"), ("/data/k2hpd", "k2hpd"),
-         ("/data/hands2017", "hands2017")]
+         ("/data/hands2017", "hands2017"), ("/data/msra", "msra")]
 
 
 @dataclass
@@ -102,7 +104,7 @@ def plan(command: Command) -> Plan:
     for a, b in [*PATHS, *edit.get("replace", [])]:
         line = line.replace(a, b)
     argv = command.a2j_argv() or []
-    if argv[:1] == ["train"] and "--list-presets" not in argv and "--print-config" not in argv:
+    if argv[:1] in (["train"], ["folds"]) and "--list-presets" not in argv and "--print-config" not in argv:
         line += " " + TINY_TRAIN
     if argv[:1] == ["synth"]:  # fewer frames of the same layout
         line = re.sub(r"--frames \d+", "--frames 3", re.sub(r"--test-frames \d+", "--test-frames 2", line))
@@ -131,6 +133,7 @@ def inputs(tmp_path_factory):
     root = tmp_path_factory.mktemp("docs-inputs")
     for name in ("nyu", "icvl", "itop-side", "itop-top", "k2hpd", "hands2017"):
         write_dataset(name, root / name, frames=4, test_frames=2, seed=0, progress=False)
+    write_dataset("msra", root / "msra", frames=16, test_frames=2, seed=0, progress=False)  # 2 frames a subject
     write_dataset("custom", root / "my_hands", frames=6, test_frames=2, seed=0, progress=False)
     itop = root / "itop"  # one ITOP folder holds both views, as the dataset ships
     shutil.copytree(root / "itop-side", itop)
@@ -165,7 +168,7 @@ def _link(src: Path, dst: Path) -> None:
 def workspace(inputs: Path, folder: Path, reference: Path | None, doc: str = "") -> dict[str, str]:
     """``folder`` with what the docs name (for ``doc``); returns the environment the commands run in."""
     folder.mkdir()
-    for name in ("nyu", "icvl", "itop", "k2hpd", "hands2017", "my_hands", "my_frames"):
+    for name in ("nyu", "icvl", "itop", "k2hpd", "hands2017", "msra", "my_hands", "my_frames"):
         _link(inputs / name, folder / name)
     _link(inputs / "my_frames", folder / "recordings")
     c = inputs / "ckpt"

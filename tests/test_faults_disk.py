@@ -52,7 +52,7 @@ def test_pack_on_a_full_disk_stops_in_one_line_then_continues(tmp_path, tiny_dis
     root = write_hand_dataset(tmp_path / "hand", n=40)
     out = disk / "pack"
     cmd = ["data", "pack", "--dataset", "custom", "--data-root", str(root), "--out", str(out), "--no-progress",
-           "-o", "label_priors=true", "--depth-dtype", "float32"]
+           "--option", "label_priors=true", "--depth-dtype", "float32"]
     full = _a2j(*cmd)  # the timeout is the hang this guards against
     assert full.returncode == 1
     line = _one_error_line(full)

@@ -69,7 +69,7 @@ def _argv(command: str, out, inputs) -> list[str]:
         "synth": ["synth", "--dataset", "nyu", "--frames", "2", "--split", "test", "--quiet", str(out)],
         "predict": ["predict", str(inputs["ckpt"]), str(inputs["frame"]), "--out", str(out)],
         "data pack": ["data", "pack", "--dataset", "custom", "--data-root", str(inputs["hand"]), "--out", str(out),
-                      "--no-progress", "-o", "label_priors=true"],
+                      "--no-progress", "--option", "label_priors=true"],
         "train": ["train", "--config", "synth-hand",
                   *tiny_overrides(inputs["hand"], out, **{"optim.epochs": 1, "trainer.export": "false"})],
     }[command]

@@ -67,7 +67,7 @@ def test_folds_and_joint_projection(msra_root):
 
 def test_fold_needs_test_subject(msra_root):
     root, _ = msra_root
-    with pytest.raises(ValueError, match=r"needs the option test_subject=0..8 .* -o test_subject=N.*split 'all'"):
+    with pytest.raises(ValueError, match=r"needs the option test_subject=0..8 .* --option test_subject=N.*split 'all'"):
         open_dataset("msra", root, "test")
 
 

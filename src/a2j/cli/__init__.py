@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "data": "data",
     "train": "train",
     "test": "test",
+    "folds": "folds",
     "evaluate": "evaluate",
     "compare": "compare",
     "predict": "predict",

@@ -100,7 +100,8 @@ def reader(split: str = "test") -> argparse.ArgumentParser:
     p = _parent()
     p.add_argument("--split", default=split, help=f"split to read (default: {split})")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                   help="reader option, e.g. --option test_subject=3 (msra), --option kinect=2 (nyu); repeatable")
+                   help="reader option, e.g. --option test_subject=3 (msra's fold), --option kinect=2 (nyu); "
+                        "repeatable")
     return p
 
 

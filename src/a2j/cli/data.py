@@ -63,8 +63,8 @@ def _pack_arguments(sub) -> None:
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="overrides of the config, as for a2j train")
     p.add_argument("--centers", help="centre prior file (.mat centre_pixel, .txt 'u v d' lines, .npy)")
     p.add_argument("--boxes", help="box prior file (.mat FRbndbox_test/bndbox, .txt 'x0 y0 x1 y1' lines, .npy)")
-    p.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
-                   help="reader option, e.g. -o test_subject=3 (msra)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="reader option, e.g. --option test_subject=3 (msra's fold); repeatable")
     p.add_argument("--depth-dtype", default="auto", choices=("auto", "uint16", "float16", "float32", "uint8"),
                    help="raw storage type (default: uint16 for mm, float16 for metres; checked lossless)")
     p.add_argument("--compression", choices=("none", "zstd"), default="none",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from a2j.cli import common
 
@@ -40,11 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from a2j.data.readers import open_dataset
-    from a2j.evaluation.protocol import evaluate
     from a2j.evaluation.tables import format_summary
     from a2j.fileio import write_json_atomic
     from a2j.inference.predictor import Predictor
-    from a2j.inference.split import predict_split, resolve_format, write_predictions
+    from a2j.inference.split import predict_split, resolve_format, score_split, write_predictions
 
     common.check_out_file(args.out)
     common.refuse_earlier(args.out, args.overwrite)
@@ -58,13 +58,18 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     device = common.resolve_device(args.device)
     options = common.parse_options(args.option, args.centers, args.boxes)
+
+    def open_predictor(data):
+        # Any checkpoint kind (a2j, Lightning, authors' .pth, exported ONNX/TorchScript); the frames'
+        # facts come from the reader, the crop and normalisation from the checkpoint.
+        return Predictor(args.checkpoint, device=device, backend=args.backend, dataset=args.dataset,
+                         batch_size=args.batch_size, data=data, threads=args.threads)
+
+    predictor = fold_from_checkpoint(args, options, open_predictor)
     reader = open_dataset(args.dataset, args.data_root, split=args.split, **options)
     if len(reader) == 0:
         raise ValueError(f"{args.data_root}: the {args.split!r} split of {args.dataset} has no frames")
-    # Any checkpoint kind (a2j, Lightning, authors' .pth, exported ONNX/TorchScript); the frames'
-    # facts come from the reader, the crop and normalisation from the checkpoint.
-    predictor = Predictor(args.checkpoint, device=device, backend=args.backend, dataset=args.dataset,
-                          batch_size=args.batch_size, data=reader.spec, threads=args.threads)
+    predictor = predictor or open_predictor(reader.spec)
     meta = predictor.metadata
     prior = getattr(reader, "prior_source", "unknown")
     print(f"a2j test: {len(reader)} frames of {args.dataset}/{args.split}; {meta.get('architecture')} checkpoint, "
@@ -76,24 +81,42 @@ def run(args: argparse.Namespace) -> int:
                           source=args.checkpoint, spec=predictor.spec)
     write_predictions(args.out, preds, fmt)
     print(f"a2j test: predictions ({fmt}) written to {args.out}")
-    gt = getattr(reader, "joints_uvd", None)
-    if gt is None:
+    scored = score_split(preds, reader)
+    if scored is None:
         print("a2j test: this split has no labels; no metrics (submit the file to the benchmark)")
         return 0
-    import numpy as np
-
-    gt = np.asarray(gt, dtype=np.float64)[..., : preds.uvd.shape[-1]]
-    # Unlabelled joints (nan in a custom label file) are left out of every average (mask=).
-    mask = np.isfinite(gt).all(axis=-1)
-    gt = np.where(mask[..., None], gt, 0.0)
-    # a2j's own predictions: an implausible array is the model's failure, shown by the baseline, not a unit error
-    result = evaluate(preds.spec, preds.uvd, gt, mask=None if mask.all() else mask, check_units=False)
+    result, gt, mask = scored
     print(format_summary(result))
     _baseline(args, options, reader, preds.spec, result, gt, mask)
     if args.json:
         write_json_atomic(args.json, result, undefined_as_null=True)  # unlabelled joint: null
         print(f"a2j test: metrics written to {args.json}")
     return 0
+
+
+def fold_from_checkpoint(args: argparse.Namespace, options: dict, open_predictor):
+    """For a dataset tested fold by fold (MSRA's ``test_subject``): the fold the checkpoint's training
+    held out, put into ``options`` when ``--option`` names none; a different one is said. Returns the
+    predictor opened to read it (None when the dataset has no folds)."""
+    from a2j.data.specs import DATASETS
+
+    spec = DATASETS.get(args.dataset.strip().lower().replace("_", "-"))
+    if spec is None or spec.folds is None or args.split == "all":
+        return None
+    key = spec.folds[0]
+    predictor = open_predictor(spec)
+    config = predictor.metadata.get("config") or {}
+    stored = ((config.get("data") or {}).get("reader_options") or {}).get(key)
+    if key not in options:
+        if stored is None:
+            raise ValueError(f"--checkpoint {args.checkpoint}: records no {key} (it was not trained by a2j train on "
+                             f"one {args.dataset} fold); pass --option {key}=N")
+        options[key] = stored
+        print(f"a2j test: fold {key}={stored}, the one the checkpoint's training held out")
+    elif stored is not None and str(stored) != str(options[key]):
+        print(f"a2j test: warning: the checkpoint's training held out {key}={stored}; the frames of --option "
+              f"{key}={options[key]} were among its training frames, so these numbers are no test", file=sys.stderr)
+    return predictor
 
 
 def _baseline(args, options, reader, spec, result: dict, gt, mask) -> None:

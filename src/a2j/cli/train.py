@@ -17,6 +17,7 @@ examples:
   a2j train --config nyu data.root=/data/nyu_hand_dataset_v2
   a2j train --config itop-side data.root=/data/itop trainer.devices=4 trainer.strategy=ddp
   a2j train --config my.yaml optim.lr=1e-4 trainer.run_dir=runs/exp2
+  a2j train --config msra --data-root /data/msra --option test_subject=3   # one fold; all nine: a2j folds
   a2j train --config nyu data.root=/data/nyu --resume        # continue runs/nyu after a crash
   a2j train --resume runs/nyu                                 # the same, config from runs/nyu/config.json
   a2j train --list-presets
@@ -32,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="dotted overrides, e.g. optim.lr=1e-3 data.root=/data/nyu (unknown keys are errors)")
     parser.add_argument("--data-root", metavar="DIR", help="the dataset folder: shorthand for data.root=DIR")
+    parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                        help="reader option, as for a2j test, e.g. --option test_subject=3 (msra's fold): shorthand "
+                             "for data.reader_options.KEY=VALUE; stored in the checkpoint; repeatable")
     parser.add_argument("--resume", nargs="?", const=True, default=False, metavar="RUN_DIR",
                         help="continue from the run folder's checkpoints/last.ckpt (the config's "
                              "trainer.run_dir, or RUN_DIR with its saved config.json)")
@@ -96,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.data_root:
         args.overrides = [*args.overrides, f"data.root={args.data_root}"]
+    args.overrides = [*args.overrides, *option_overrides(args.option)]
     config = _resolve(args)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=2))
@@ -130,6 +135,14 @@ def run(args: argparse.Namespace) -> int:
     for kind, path in result.exported.items():
         print(f"a2j train: {kind} weights: {path}")
     return 0
+
+
+def option_overrides(items: list[str]) -> list[str]:
+    """``--option KEY=VALUE`` as the config overrides ``data.reader_options.KEY=VALUE``."""
+    from a2j.training.loading import parse_override
+
+    return [f"data.reader_options.{k}={v}" for k, v in (parse_override(i, "--option", "test_subject=1")
+                                                         for i in items)]
 
 
 def print_presets(name: str | None = None) -> None:

@@ -53,6 +53,12 @@ class DatasetSpec:
     all_joint_names: tuple[str, ...] = ()
     all_skeleton: tuple[tuple[int, int], ...] = ()
     joint_subset: tuple[int, ...] = ()
+    # False where ``mean``/``std`` are placeholders (no published crop statistics): training then
+    # computes them from its own training frames and stores them (``a2j.training.normalise``).
+    stats_published: bool = True
+    # Cross-validation protocol: the reader option that names the held-out fold, and the number of
+    # folds (MSRA: leave one of 9 subjects out, ``test_subject=0..8``); None: one fixed test split.
+    folds: tuple[str, int] | None = None
 
     @property
     def num_joints(self) -> int:
@@ -145,8 +151,9 @@ DATASETS: dict[str, DatasetSpec] = {
         name="msra", kind="hand", joint_names=_MSRA_JOINTS, skeleton=_MSRA_EDGES,
         image_size=(320, 240), intrinsics=Intrinsics(241.42, -241.42, 160.0, 120.0),
         depth_unit="mm", input_size=176, mean=0.0, std=25.0,
-        cube_xy=100.0, cube_depth=150.0,
-        notes="Not in the paper: crop and mean/std are not published; recompute with `a2j data stats`.",
+        cube_xy=100.0, cube_depth=150.0, stats_published=False, folds=("test_subject", 9),
+        notes="Not in the paper: mean/std are not published (training computes them from its training "
+              "subjects); the cube is a2j's choice (100 mm, about ICVL's 95 mm: same sensor, similar hands).",
     ),
     "hands2017": DatasetSpec(
         name="hands2017", kind="hand", joint_names=_HANDS17_JOINTS, skeleton=_HANDS17_EDGES,

@@ -47,9 +47,13 @@ def frame_selection(count: int, limit: int | None, seed: int = 0) -> np.ndarray:
 
 
 def crop_stats(
-    reader: Reader, *, mode: Mode = "a2j", limit: int | None = None, seed: int = 0, progress: bool = False
+    reader: Reader, *, mode: Mode = "a2j", limit: int | None = None, seed: int = 0, progress: bool = False,
+    indices: np.ndarray | None = None,
 ) -> CropStats:
     """Crop every selected frame at its prior (file, labels, or found in the frame) and pool the pixels.
+
+    ``indices``: the frames to draw from (default all of ``reader``), e.g. a run's training frames;
+    ``limit`` of them are drawn at random (``seed``).
 
     Frames that cannot be read or have no usable prior are left out and listed in ``failed``;
     if none is left, a ValueError says why.
@@ -58,7 +62,8 @@ def crop_stats(
     n = mean = m2 = 0.0
     frames = 0
     failed: list[str] = []
-    for i in tqdm(frame_selection(len(reader), limit, seed), desc=f"stats {spec.name}", disable=not progress):
+    pool = np.arange(len(reader)) if indices is None else np.asarray(indices)
+    for i in tqdm(pool[frame_selection(len(pool), limit, seed)], desc=f"stats {spec.name}", disable=not progress):
         sample = reader[int(i)]
         try:
             depth = sample.load_depth()

@@ -29,7 +29,7 @@ from a2j.evaluation import predictions as P
 from a2j.models.a2j import A2J
 from a2j.runtime.runners import build_runner
 
-__all__ = ["SplitPredictions", "predict_split", "write_predictions", "resolve_format", "FORMATS"]
+__all__ = ["SplitPredictions", "predict_split", "score_split", "write_predictions", "resolve_format", "FORMATS"]
 
 # --format name -> what the file holds
 FORMATS = {
@@ -87,6 +87,23 @@ def predict_split(
     uvd = np.concatenate(preds)
     names = list(getattr(reader, "names", [getattr(reader[i], "name", str(i)) for i in range(len(reader))]))
     return SplitPredictions(uvd, np.concatenate(weights) if weights else None, np.concatenate(crops), spec, names)
+
+
+def score_split(preds: SplitPredictions, reader: Any) -> tuple[dict[str, Any], np.ndarray, np.ndarray] | None:
+    """The protocol metrics of ``preds`` against ``reader``'s labels, and the labels (N, K, C) and
+    their mask (N, K) used; None when the split has no labels. Unlabelled joints (nan in a custom
+    label file) are left out of every average."""
+    from a2j.evaluation.protocol import evaluate
+
+    gt = getattr(reader, "joints_uvd", None)
+    if gt is None:
+        return None
+    gt = np.asarray(gt, dtype=np.float64)[..., : preds.uvd.shape[-1]]
+    mask = np.isfinite(gt).all(axis=-1)
+    gt = np.where(mask[..., None], gt, 0.0)
+    # a2j's own predictions: an implausible array is the model's failure, shown by the baseline, not a unit error
+    result = evaluate(preds.spec, preds.uvd, gt, mask=None if mask.all() else mask, check_units=False)
+    return result, gt, mask
 
 
 def resolve_format(path: str | Path, fmt: str = "auto") -> str:

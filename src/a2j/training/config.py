@@ -97,6 +97,9 @@ class DataConfig(BaseModel):
     std: Positive | None = None
     cube_xy: Positive | None = None     # hands: half-size of the crop cube in mm, in-plane
     cube_depth: Positive | None = None  # hands: half-depth of the cube in mm
+    # Where the dataset publishes no mean/std (MSRA; a custom meta.json without them) and none is
+    # given, training computes them on this many of its training frames (seeded; 0 = all).
+    stats_frames: Annotated[int, Field(ge=0)] = 2000
     preprocessing: Literal["a2j", "authors"] = "a2j"  # crop mode of a2j.data.crop / a2j.data.augment
     batch_size: Annotated[int, Field(ge=1, le=65536)] = 64  # per process: DDP's global batch is this x world size
     shuffle: bool = True                # False: fixed frame order (reproducibility checks)

@@ -26,6 +26,7 @@ from a2j.data.synth.generate import check_synth_complete
 from a2j.data.views import FrameView, split_indices
 from a2j.training.config import TrainConfig
 from a2j.training.module import resolve_spec
+from a2j.training.normalise import fill_crop_stats
 
 __all__ = [
     "A2JDataModule", "EpochSampler", "open_training_reader",
@@ -168,6 +169,9 @@ class PackedData:
                                  f"{key!r}), but data.{key}={getattr(d, key)}: set data.{key}={meta[key]} or re-pack")
         if d.max_frames > 0:
             raise ValueError("data.max_frames does not apply to a packed set; use trainer.limit_train_batches")
+        if not base.stats_published and (d.mean is None or d.std is None):
+            raise ValueError(f"data.packed={d.packed}: {base.name} publishes no crop mean/std and a pack cannot "
+                             f"measure them; pass data.mean= data.std= (from `a2j data stats` on the training frames)")
         self.spec = resolve_spec(base, config)
         self.augment = augment_config(config)
         check_reach(d.packed, meta, reach_for(self.augment, d.preprocessing), self.spec)
@@ -202,6 +206,7 @@ class A2JDataModule(L.LightningDataModule):
         self.cfg = config
         d = config.data
         self.packed = None
+        self.stats_note = ""
         if d.packed:  # a pack of `a2j data pack`: LitData streaming (a2j.data.packed)
             self.packed = PackedData(config)
             self.spec, self.train_indices, self.val_indices = (
@@ -214,11 +219,13 @@ class A2JDataModule(L.LightningDataModule):
             raise ValueError(f"{d.root}: the {d.split!r} split of {d.dataset} has no joint labels; cannot train on it")
         self.reader = reader
         self.prior_source = reader.prior_source
-        self.spec = resolve_spec(reader.spec, config)
         n = len(reader) if d.max_frames <= 0 else min(len(reader), d.max_frames)
         self.train_indices, self.val_indices = split_indices(n, d.val_fraction, d.val_seed)
         if len(self.train_indices) == 0:
             raise ValueError(f"{d.root}: no training frames left after holding out data.val_fraction={d.val_fraction}")
+        # the config the run records: with measured mean/std where the dataset publishes none
+        self.cfg, self.stats_note = fill_crop_stats(config, reader, self.train_indices)
+        self.spec = resolve_spec(reader.spec, self.cfg)
         self.train_sampler: EpochSampler | None = None
 
     def _dataset(self, indices: np.ndarray, train: bool):

@@ -211,8 +211,8 @@ def _synth(dataset: str, root: str, size: int, batch: int, rotation: float, jitt
 _HANDS_NOTE = ("the paper's count for this dataset; recipe otherwise the NYU code's (the nearest released), its "
                "x0.2 decay included: a2j's choice, so that these presets differ from the NYU recipe only where the "
                "paper gives a figure (the -paper presets decay x0.1 every 7 epochs, as the paper says)")
-_PLACEHOLDER = ("a placeholder of a2j.data.specs: MSRA's crop statistics are not published; run `a2j data stats "
-                "--dataset msra` and pass data.mean= data.std=")
+_PLACEHOLDER = ("not published: measured on the run's training subjects when it starts (data.stats_frames frames, "
+                "seeded), printed and stored in the checkpoint; pass data.mean= data.std= to fix them")
 
 
 def _with(settings: list[Setting], *changed: Setting) -> list[Setting]:
@@ -226,7 +226,8 @@ def _msra(settings: list[Setting]) -> list[Setting]:
     # MSRA ships no centre file (docs/datasets.md): its centres come from the labels.
     return _with(settings, S("data.label_priors", True, "spec", "MSRA ships no centre file: centres from the labels"),
                  S("data.mean", None, "spec", _PLACEHOLDER), S("data.std", None, "spec", _PLACEHOLDER),
-                 S("data.cube_xy", None, "spec", "a placeholder of a2j.data.specs (100 mm, NYU's): not published"))
+                 S("data.cube_xy", None, "spec", "not published: a2j.data.specs holds a2j's choice, 100 mm (ICVL, "
+                   "the same sensor, has 95 mm)"))
 
 PRESETS: dict[str, list[Setting]] = {
     "nyu": _authors_nyu("nyu", 35, 10, "§4.1", "epoch indices 0-34"),

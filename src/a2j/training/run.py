@@ -43,7 +43,7 @@ from a2j.training.module import A2JModule, checkpoint_metadata
 
 __all__ = [
     "TrainResult", "build_trainer", "train", "config_from_checkpoint",
-    "last_checkpoint_path", "cpu_precision",
+    "last_checkpoint_path", "cpu_precision", "config_changes",
 ]
 
 
@@ -174,12 +174,13 @@ def _clean_partial_files(ckpt_dir: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _config_changes(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> list[str]:
+def config_changes(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> list[str]:
+    """``"key: old -> new"`` for every dotted key whose value differs between two config dicts."""
     out = []
     for key in sorted(set(saved) | set(current)):
         a, b = saved.get(key), current.get(key)
         if isinstance(a, dict) and isinstance(b, dict) and key != "reader_options":
-            out += _config_changes(a, b, f"{prefix}{key}.")
+            out += config_changes(a, b, f"{prefix}{key}.")
         elif a != b:
             out.append(f"{prefix}{key}: {a!r} -> {b!r}")
     return out
@@ -266,7 +267,7 @@ def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Ca
 
     L.seed_everything(config.trainer.seed, workers=True, verbose=False)
     data = A2JDataModule(config)
-    config = config.model_copy(update={"resolved": {
+    config = data.cfg.model_copy(update={"resolved": {
         "prior_source": data.prior_source, "train_frames": int(len(data.train_indices)),
         "val_frames": int(len(data.val_indices)), "input_size": int(data.spec.input_size),
     }})
@@ -276,7 +277,7 @@ def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Ca
         saved = run_dir / "config.json"
         if saved.is_file():
             try:
-                changes = _config_changes(json.loads(saved.read_text()), config.to_dict())
+                changes = config_changes(json.loads(saved.read_text()), config.to_dict())
             except (ValueError, UnicodeDecodeError):
                 changes = [f"{saved} was unreadable"]
             if changes:
@@ -291,6 +292,8 @@ def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Ca
             f"{len(data.val_indices)} validation frames, {config.model.backbone} at "
             f"{data.spec.input_size}x{data.spec.input_size}, run dir {run_dir}")
         log(f"a2j train: priors from {data.prior_source}")
+        if data.stats_note:
+            log(f"a2j train: {data.stats_note}")
     # weights_only: a2j checkpoints hold plain values only, so resuming never unpickles objects.
     with stop_on_sigint():
         trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume else None, weights_only=True)

@@ -128,7 +128,8 @@ def spec_from_meta(path: Path, meta: dict, image_size: tuple[int, int] | None = 
     if not isinstance(input_size, int) or input_size <= 0 or input_size % 16:
         raise _fail(path, "input_size", f"must be a positive multiple of 16, got {input_size!r}")
     hand = kind == "hand"
-    notes = "" if "mean" in meta and "std" in meta else "meta.json has no mean/std: run `a2j data stats`."
+    stated = "mean" in meta and "std" in meta
+    notes = "" if stated else "meta.json has no mean/std: training computes them; or run `a2j data stats`."
     return DatasetSpec(
         name=str(meta.get("name", "custom")), kind=kind, joint_names=tuple(names),
         skeleton=tuple((int(a), int(b)) for a, b in skeleton), image_size=(int(size[0]), int(size[1])),
@@ -137,7 +138,7 @@ def spec_from_meta(path: Path, meta: dict, image_size: tuple[int, int] | None = 
         std=_number(path, meta, "std", defaults["std"]),
         cube_xy=_cube(path, meta, "cube_xy", defaults["cube_xy"], unit) if hand else None,
         cube_depth=_cube(path, meta, "cube_depth", defaults["cube_depth"], unit) if hand else None,
-        depth_scale=1.0 if hand else _DEPTH_SCALE_BODY[unit],
+        depth_scale=1.0 if hand else _DEPTH_SCALE_BODY[unit], stats_published=stated,
         box_margin=None if hand else _number(path, meta, "box_margin", defaults["box_margin"], positive=False),
         notes=notes,
     )

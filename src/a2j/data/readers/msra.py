@@ -103,8 +103,8 @@ class MSRAReader(Reader):
         if split != "all":
             if test_subject is None or int(test_subject) not in range(9):
                 raise ValueError(f"msra: split {split!r} needs the option test_subject=0..8 (the left-out subject "
-                                 f"of the leave-one-subject-out fold; `a2j data`: -o test_subject=N), got "
-                                 f"{test_subject!r}; split 'all' reads every subject")
+                                 f"of the leave-one-subject-out fold; on the command line --option "
+                                 f"test_subject=N), got {test_subject!r}; split 'all' reads every subject")
             held_out = f"P{int(test_subject)}"
             subjects = (held_out,) if split == "test" else tuple(s for s in subjects if s != held_out)
         self.test_subject = test_subject
