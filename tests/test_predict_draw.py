@@ -14,6 +14,26 @@ def test_near_is_brighter_and_missing_is_black():
     assert brightness[0] == 0 and brightness[1] > brightness[2] > 0
 
 
+def test_colours_follow_matplotlibs_bone_map_within_one_level():
+    """The table lookup against the colormap evaluated per pixel in float64 (the independent truth)."""
+    from matplotlib import colormaps
+
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(400.0, 900.0, (60, 80)).astype(np.float32)
+    image = colorize_depth(depth, (450.0, 850.0)).astype(int)
+    level = np.clip((850.0 - depth.astype(np.float64)) / 400.0, 0.0, 1.0)
+    expected = colormaps["bone"](0.15 + 0.7 * level)[..., :3][..., ::-1] * 255
+    # matplotlib's map is itself a 256-entry table (a channel moves up to 1.4 a step): one step of it
+    # and one of ours apart at most
+    assert np.abs(image - expected).max() <= 3
+    # the default range: the 1st-99th percentile of the valid pixels, from a sample on large frames
+    big = rng.uniform(400.0, 900.0, (480, 640)).astype(np.float32)
+    near, far = np.percentile(big, [1, 99])
+    level = np.clip((far - big.astype(np.float64)) / (far - near), 0.0, 1.0)
+    expected = colormaps["bone"](0.15 + 0.7 * level)[..., :3][..., ::-1] * 255
+    assert np.abs(colorize_depth(big).astype(int) - expected).max() <= 4
+
+
 def test_zoomed_region_places_joint_and_anchor():
     depth = np.zeros((100, 200), dtype=np.float32)
     # region 40 px wide shown at 400 px: scale 10; image point (70, 30) -> output ((70.5 - 60)·10 - 0.5) = 104.5

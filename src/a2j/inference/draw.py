@@ -4,6 +4,7 @@ drawn as in the paper's Fig. 1 / Fig. 5: the anchor grid as grey dots, the infor
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import cv2
@@ -18,20 +19,36 @@ _FAR = 1 << 20  # output pixels; far beyond any image, well inside int32 after O
 def colorize_depth(depth: np.ndarray, depth_range: tuple[float, float] | None = None) -> np.ndarray:
     """(H, W) depth -> (H, W, 3) uint8 BGR; near is bright, missing (0) is black.
 
-    ``depth_range`` (near, far) defaults to the 1st-99th percentile of the valid pixels.
+    ``depth_range`` (near, far) defaults to the 1st-99th percentile of the valid pixels (of every
+    ``step``-th one on large frames: a display range, not a measurement).
     """
     depth = np.asarray(depth, dtype=np.float32)
     valid = depth > 0
     if not valid.any():
         return np.zeros((*depth.shape, 3), dtype=np.uint8)
-    near, far = depth_range or tuple(np.percentile(depth[valid], [1, 99]))
+    if depth_range is None:
+        values = depth[valid]
+        step = max(1, len(values) // _RANGE_SAMPLES)
+        depth_range = tuple(np.percentile(values[::step], [1, 99]))
+    near, far = depth_range
     far = max(far, near + 1e-6)
-    # Invert so that the object in front is bright, as depth figures usually show it.
-    level = np.clip((far - depth) / (far - near), 0.0, 1.0)
-    rgb = colormaps["bone"](0.15 + 0.7 * level)[..., :3]  # stop short of white: dots stay visible on the object
-    image = (rgb[..., ::-1] * 255).astype(np.uint8)
+    # Invert so that the object in front is bright, as depth figures usually show it; 256 levels
+    # through a table are what a uint8 image holds anyway, at a fraction of the colormap's cost.
+    level = np.clip((far - depth) * np.float32(255.0 / (far - near)), 0.0, 255.0)
+    image = _depth_lut()[(level + 0.5).astype(np.uint8)]
     image[~valid] = 0
     return image
+
+
+_RANGE_SAMPLES = 65536
+
+
+@functools.cache
+def _depth_lut() -> np.ndarray:
+    """(256, 3) uint8 BGR: matplotlib's "bone" from 0.15 to 0.85 (stop short of white: dots stay
+    visible on the object)."""
+    rgb = colormaps["bone"](0.15 + 0.7 * np.linspace(0.0, 1.0, 256))[:, :3]
+    return (rgb[:, ::-1] * 255).astype(np.uint8)
 
 
 def draw_overlay(
