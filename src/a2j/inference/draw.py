@@ -11,7 +11,11 @@ import cv2
 import numpy as np
 from matplotlib import colormaps
 
-__all__ = ["colorize_depth", "draw_overlay"]
+__all__ = ["colorize_depth", "draw_overlay", "OVERLAY_PNG_COMPRESSION"]
+
+# zlib level of overlay PNGs: on a 640x480 overlay level 1 encodes in about two thirds of level 3's
+# time (OpenCV's default) for a file 14 % larger (docs/benchmarks.md, "Outputs")
+OVERLAY_PNG_COMPRESSION = 1
 
 _FAR = 1 << 20  # output pixels; far beyond any image, well inside int32 after OpenCV's sub-pixel shift
 
@@ -35,7 +39,7 @@ def colorize_depth(depth: np.ndarray, depth_range: tuple[float, float] | None = 
     # Invert so that the object in front is bright, as depth figures usually show it; 256 levels
     # through a table are what a uint8 image holds anyway, at a fraction of the colormap's cost.
     level = np.clip((far - depth) * np.float32(255.0 / (far - near)), 0.0, 255.0)
-    image = _depth_lut()[(level + 0.5).astype(np.uint8)]
+    image = cv2.applyColorMap((level + 0.5).astype(np.uint8), _depth_lut())
     image[~valid] = 0
     return image
 
@@ -45,10 +49,10 @@ _RANGE_SAMPLES = 65536
 
 @functools.cache
 def _depth_lut() -> np.ndarray:
-    """(256, 3) uint8 BGR: matplotlib's "bone" from 0.15 to 0.85 (stop short of white: dots stay
-    visible on the object)."""
+    """(256, 1, 3) uint8 BGR, OpenCV's user colormap: matplotlib's "bone" from 0.15 to 0.85 (stop
+    short of white: dots stay visible on the object)."""
     rgb = colormaps["bone"](0.15 + 0.7 * np.linspace(0.0, 1.0, 256))[:, :3]
-    return (rgb[:, ::-1] * 255).astype(np.uint8)
+    return np.ascontiguousarray((rgb[:, ::-1] * 255).astype(np.uint8).reshape(256, 1, 3))
 
 
 def draw_overlay(

@@ -25,6 +25,7 @@ import numpy as np
 from a2j.camera import Intrinsics
 from a2j.data.frames import list_frames
 from a2j.fileio import atomic_write, write_png
+from a2j.inference.draw import OVERLAY_PNG_COMPRESSION
 from a2j.inference.outputs import check_finite, check_plausible, overlay_image, result_names, safe_name
 from a2j.inference.predictor import Predictor
 from a2j.inference.tracker import Tracker, TrackFrame
@@ -277,7 +278,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
                 if shown is not None and (out or show):
                     image = overlay_image(depth, shown, predictor.spec, joint)
                     if out:
-                        write_png(out / f"{safe_name(name)}.png", image)
+                        write_png(out / f"{safe_name(name)}.png", image, compression=OVERLAY_PNG_COMPRESSION)
                     if show:
                         cv2.imshow("a2j live", image)
                         if cv2.waitKey(1) & 0xFF in (27, ord("q")):

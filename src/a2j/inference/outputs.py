@@ -17,7 +17,7 @@ import numpy as np
 from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import pid_alive, write_bytes, write_json, write_npz, write_png
-from a2j.inference.draw import draw_overlay
+from a2j.inference.draw import OVERLAY_PNG_COMPRESSION, draw_overlay
 from a2j.inference.predictor import Prediction
 
 __all__ = ["TABLES", "earlier_results", "write_table", "overlay_image",
@@ -93,7 +93,7 @@ def write_frame(out: Path, stem: str, record: dict, image: np.ndarray | None) ->
     if image is None:
         return
     try:
-        write_png(out / f"{stem}.png", image)
+        write_png(out / f"{stem}.png", image, compression=OVERLAY_PNG_COMPRESSION)
     except BaseException:
         target.unlink(missing_ok=True)
         raise
