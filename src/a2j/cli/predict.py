@@ -156,10 +156,19 @@ def run(args: argparse.Namespace) -> int:
 def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
                 viewer=None, tracker=None) -> None:
     """Predict ``refs`` chunk by chunk (with ``tracker``: frame by frame, in order); write each frame's
-    JSON and overlay; collect results / failures."""
+    JSON and overlay (on a writer thread); collect results / failures."""
+    from a2j.inference.outputs import FrameWriter
+
+    with FrameWriter(out, predictor.spec, joint, overlay=not args.no_overlay) as writer:
+        _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names, results, failures, viewer,
+                tracker)
+
+
+def _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names, results, failures, viewer,
+            tracker) -> None:
     import numpy as np
 
-    from a2j.inference.outputs import check_finite, check_plausible, overlay_image, write_frame
+    from a2j.inference.outputs import check_finite, check_plausible
     from a2j.inference.tracker import TrackedHand
 
     spec = predictor.spec
@@ -203,8 +212,7 @@ def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar
             result.extra["dataset"] = spec.name
             result.extra["depth_unit"] = spec.depth_unit
             result.extra.setdefault("hands", [TrackedHand.of(result).to_record(spec.depth_unit)])
-            image = None if args.no_overlay else overlay_image(depth, result, spec, joint)
-            write_frame(out, stem, result.to_dict(spec.joint_names), image)
+            writer.submit(stem, result.to_dict(spec.joint_names), depth, result)
             if viewer is not None:
                 viewer.log(depth, result, intrinsics, index=len(results))
             results.append(result)

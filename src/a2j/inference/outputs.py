@@ -8,7 +8,9 @@ import io
 import os
 import re
 import shutil
+from collections import deque
 from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -21,7 +23,8 @@ from a2j.inference.draw import OVERLAY_PNG_COMPRESSION, draw_overlay
 from a2j.inference.predictor import Prediction
 
 __all__ = ["TABLES", "earlier_results", "write_table", "overlay_image",
-           "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame"]
+           "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame",
+           "FrameWriter"]
 
 
 def safe_name(name: str) -> str:
@@ -97,6 +100,52 @@ def write_frame(out: Path, stem: str, record: dict, image: np.ndarray | None) ->
     except BaseException:
         target.unlink(missing_ok=True)
         raise
+
+
+class FrameWriter:
+    """Each frame's JSON and overlay PNG, drawn and written on one thread beside the caller's, so that
+    drawing and PNG encoding (OpenCV, outside the GIL) overlap the next frames' network. At most
+    ``pending`` frames wait; the first error of a write is raised by the next :meth:`submit` or by
+    :meth:`close` (a full disk stops the run as it would without the thread)."""
+
+    def __init__(self, out: Path, spec: DatasetSpec, joint: int, *, overlay: bool = True, pending: int = 8) -> None:
+        self.out, self.spec, self.joint, self.overlay, self.pending = out, spec, joint, overlay, pending
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="a2j-writer")
+        self._futures: deque[Future] = deque()
+
+    def _write(self, stem: str, record: dict, depth: np.ndarray, result: Prediction) -> None:
+        image = overlay_image(depth, result, self.spec, self.joint) if self.overlay else None
+        write_frame(self.out, stem, record, image)
+
+    def submit(self, stem: str, record: dict, depth: np.ndarray, result: Prediction) -> None:
+        """Write ``out/stem.json`` (``record``) and, with overlays, ``out/stem.png`` of ``depth`` (H, W)."""
+        while len(self._futures) >= self.pending:
+            self._futures.popleft().result()
+        self._futures.append(self._pool.submit(self._write, stem, record, depth, result))
+
+    def close(self) -> None:
+        """Wait for every frame submitted; raises the first write's error."""
+        try:
+            while self._futures:
+                self._futures.popleft().result()
+        finally:
+            self.abandon()
+
+    def abandon(self) -> None:
+        """Drop what has not started (the run failed or was interrupted) and stop the thread."""
+        for future in self._futures:
+            future.cancel()
+        self._futures.clear()
+        self._pool.shutdown(wait=True)
+
+    def __enter__(self) -> FrameWriter:
+        return self
+
+    def __exit__(self, kind, error, trace) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abandon()
 
 
 def write_table(path: str | Path, results: Sequence[Prediction], joint_names: Sequence[str]) -> Path:

@@ -3,8 +3,10 @@
 Per row: the paper's latency split — reading + cropping one frame (file read from disk, crop
 around the given prior, normalisation) and forward + decoding (network and anchor
 aggregation) — frames per second, GFLOP per frame (counted by ``FlopCounterMode``: a
-multiply-add is 2 FLOP) and the achieved GFLOP/s next to a large float32 matrix product timed
-in the same run as the machine's ceiling. Each backend's joints are compared with eager
+multiply-add is 2 FLOP) and the achieved GFLOP/s next to the machine's float32 ceiling timed in
+the same run: the faster of a large matrix product (MKL) and a ResNet-sized 3x3 convolution
+(oneDNN, the library the CPU runtimes convolve with), as a matrix product alone understates CPUs
+whose convolution kernels outrun their sgemm. Each backend's joints are compared with eager
 float32 on the same crops (``max_abs_diff_px``) and with a float64 evaluation of the same
 network (``max_abs_diff_fp64_px``; eager float32's own distance from it is the float32 noise
 floor), and on a labelled synthetic test set (frames
@@ -44,7 +46,7 @@ from a2j.runtime.registry import BACKENDS, CUDA_BACKENDS, RULE_FRAMES
 from a2j.runtime.runner import interleaved_ms, run_batched, time_call
 from a2j.runtime.runners import available_cpu_backends, build_runner
 
-__all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops",
+__all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops", "conv_gflops",
            "format_table", "float64_joints"]
 
 
@@ -87,6 +89,29 @@ def matmul_gflops(n: int = 2048, *, device: str = "cpu", iters: int = 5) -> floa
 
     seconds = time_call(run, warmup=2, iters=iters)
     return 2.0 * n**3 / seconds / 1e9
+
+
+def conv_gflops(*, channels: int = 256, size: int = 28, batch: int = 4, device: str = "cpu", iters: int = 5) -> float:
+    """Achieved GFLOP/s of a float32 3x3 convolution, ``channels`` in and out, stride 1, on a
+    (``batch``, ``channels``, ``size``, ``size``) tensor: 2 x 9 C² H W B FLOP (the work of a ResNet
+    stage); on the CPU, torch runs it through oneDNN."""
+    conv = torch.nn.Conv2d(channels, channels, 3, padding=1, bias=False).to(device).eval()
+    x = torch.randn(batch, channels, size, size, device=device)
+
+    def run() -> None:
+        with torch.no_grad():
+            conv(x)
+        if device == "cuda":
+            torch.cuda.synchronize()
+
+    seconds = time_call(run, warmup=2, iters=iters)
+    return 2.0 * 9 * channels**2 * size**2 * batch / seconds / 1e9
+
+
+def float32_ceiling(device: str = "cpu") -> tuple[float, str]:
+    """The faster of :func:`matmul_gflops` and :func:`conv_gflops` on ``device``, and which it was."""
+    matmul, conv = matmul_gflops(device=device), conv_gflops(device=device)
+    return (conv, "3x3 convolution") if conv > matmul else (matmul, "2048^3 matmul")
 
 
 def count_gflop(model: torch.nn.Module, input_size: int) -> float:
@@ -191,10 +216,10 @@ def benchmark_rows(settings: ModelBenchmarkSettings, log: Callable[[str], None] 
         backends = [b for b in backends if b not in CUDA_BACKENDS]
     batches = list(settings.batches)
     grid = [(None, None)] if settings.checkpoint else [(b, s) for b in settings.backbones for s in settings.sizes]
-    ceiling = matmul_gflops()
-    gpu_ceiling = matmul_gflops(device="cuda") if any(b in CUDA_BACKENDS for b in backends) else None
-    log(f"threads={settings.threads}  float32 matmul 2048^3 ceiling: {ceiling:.1f} GFLOP/s (CPU)"
-        + (f", {gpu_ceiling:.1f} GFLOP/s (CUDA)" if gpu_ceiling else ""))
+    ceiling, by = float32_ceiling()
+    gpu_ceiling, gpu_by = float32_ceiling("cuda") if any(b in CUDA_BACKENDS for b in backends) else (None, "")
+    log(f"threads={settings.threads}  float32 ceiling: {ceiling:.1f} GFLOP/s (CPU, {by})"
+        + (f", {gpu_ceiling:.1f} GFLOP/s (CUDA, {gpu_by})" if gpu_ceiling else ""))
     if settings.eval_crops < RULE_FRAMES:
         log(f"note: the rule column is judged on --eval-crops {settings.eval_crops} frames; the rule's p95 wants "
             f"{RULE_FRAMES} (a2j export and a2j benchmark accuracy judge on {RULE_FRAMES})")
@@ -269,11 +294,11 @@ _COLUMNS = (("backbone", "backbone", "{}"), ("input_size", "S", "{}"), ("batch",
             ("forward_decode_ms", "fwd+dec ms", "{:.2f}"), ("fps", "FPS", "{:.1f}"),
             ("model_fps", "model FPS", "{:.1f}"), ("speedup_vs_eager", "x eager", "{:.2f}"),
             ("gflop_per_frame", "GFLOP/frame", "{:.2f}"), ("achieved_gflops", "GFLOP/s", "{:.1f}"),
-            ("ceiling_gflops", "matmul GFLOP/s", "{:.1f}"), ("max_abs_diff_px", "max|d| px", "{:.2e}"),
+            ("ceiling_gflops", "f32 peak GFLOP/s", "{:.1f}"), ("max_abs_diff_px", "max|d| px", "{:.2e}"),
             ("max_abs_diff_fp64_px", "vs fp64 px", "{:.2e}"),
             ("mean_error_mm", "err mm", "{:.2f}"), ("mean_error_delta_mm", "d err mm", "{:+.4f}"),
             ("p95_error_delta_mm", "d p95 mm", "{:+.3f}"), ("rule", "rule", "{}"))
-_WIDTHS = (18, 4, 3, 20, 12, 10, 7, 9, 7, 11, 8, 14, 9, 10, 8, 9, 8, 0)
+_WIDTHS = (18, 4, 3, 20, 12, 10, 7, 9, 7, 11, 8, 16, 9, 10, 8, 9, 8, 0)
 
 
 def format_table(rows: Sequence[dict], header: bool = True) -> str:
