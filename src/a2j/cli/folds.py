@@ -45,8 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from a2j.crossval import run_folds
-    from a2j.training.callbacks import TrainingInterrupted
+    from a2j.data.specs import get_spec
     from a2j.training.loading import load_config
 
     if args.data_root:
@@ -54,6 +53,16 @@ def run(args: argparse.Namespace) -> int:
     common.check_out_dir(args.out)
     config = load_config(args.config, args.overrides)
     device = common.resolve_device(args.device)
+    if config.data.dataset != "custom":  # refused before the training stack loads
+        from a2j.crossval import fold_plan
+
+        fold_plan(get_spec(config.data.dataset), args.folds)
+    if not config.data.root:
+        raise ValueError("data.root is not set: pass --data-root DIR (the dataset folder in its native layout)")
+    common.check_input_dir(config.data.root, "--data-root")
+
+    from a2j.crossval import run_folds
+    from a2j.training.callbacks import TrainingInterrupted
     try:
         summary = run_folds(config, args.out, folds=args.folds, device=device, batch_size=args.batch_size,
                             workers=args.workers)
