@@ -165,3 +165,42 @@ def test_nine_folds_train_test_and_resume_fold_by_fold(msra, tmp_path, capsys):
         assert f["mean_error_mm"] == pytest.approx(err, rel=1e-4)
         errors.append(err)
     assert summary["mean_error_mm"] == pytest.approx(np.mean(errors), rel=1e-4)
+
+
+@pytest.mark.slow
+def test_sigterm_inside_a_fold_resumes_to_the_uninterrupted_result(msra, tmp_path):
+    """SIGTERM while fold 1 trains (as Slurm sends it): exit 143 with the step saved; the same command
+    then finishes, and every fold's figure equals that of a run that was never stopped (exact resume)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    tiny = [t for t in TINY if not t.startswith("trainer.max_steps")] + [
+        "trainer.max_steps=4", "trainer.checkpoint_every_n_steps=1", "data.batch_size=4"]
+    straight = tmp_path / "straight"
+    assert main(["folds", "--config", "msra", "--data-root", str(msra), "--out", str(straight), "--device", "cpu",
+                 "--folds", "0,1", *tiny]) == 0
+    out = tmp_path / "stopped"
+    argv = [sys.executable, "-m", "a2j", "folds", "--config", "msra", "--data-root", str(msra), "--out", str(out),
+            "--device", "cpu", "--folds", "0,1", *tiny]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    last = out / "fold-1" / "checkpoints" / "last.ckpt"
+    deadline = time.monotonic() + 240
+    while not last.is_file() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert last.is_file(), "fold 1 never saved a checkpoint"
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert proc.returncode == 143, err[-2000:]
+    assert "Traceback" not in err and "run the same command to continue" in err
+    assert not (out / "fold-1" / "test.json").exists() and (out / "fold-0" / "test.json").is_file()
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "fold-1: resuming" in again.stdout
+    a = json.loads((straight / "folds.json").read_text())
+    b = json.loads((out / "folds.json").read_text())
+    assert [f["mean_error_mm"] for f in a["folds"]] == [f["mean_error_mm"] for f in b["folds"]]
