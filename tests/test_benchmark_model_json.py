@@ -41,7 +41,7 @@ def test_json_rows_have_required_keys(tmp_path, capsys):
     # eager against itself: no error growth, within the accuracy rule
     assert all(r["p95_error_delta_mm"] == 0.0 and r["rule"] == "ok" for r in rows if r["backend"] == "torch")
     printed = capsys.readouterr().out
-    assert "matmul" in printed and "torchscript" in printed
+    assert "float32 ceiling" in printed and "torchscript" in printed
     if not torch.cuda.is_available():
         assert "skipping cuda-fp16" in printed
 

@@ -125,7 +125,7 @@ def test_huge_batchnorm_weight_never_crashes_the_drawing(tmp_path, capsys):
 def test_a_frame_gets_both_files_or_neither(tmp_path, monkeypatch, capsys):
     import a2j.inference.outputs as outputs
 
-    def full_disk(path, image):
+    def full_disk(path, image, **options):
         raise OSError(28, "No space left on device", str(path))
 
     monkeypatch.setattr(outputs, "write_png", full_disk)
