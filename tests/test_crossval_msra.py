@@ -204,3 +204,17 @@ def test_sigterm_inside_a_fold_resumes_to_the_uninterrupted_result(msra, tmp_pat
     a = json.loads((straight / "folds.json").read_text())
     b = json.loads((out / "folds.json").read_text())
     assert [f["mean_error_mm"] for f in a["folds"]] == [f["mean_error_mm"] for f in b["folds"]]
+
+
+def test_an_msra_pack_keeps_its_float_depth_and_asks_for_mean_and_std(msra, tmp_path, capsys):
+    """MSRA's .bin depth is float32 mm: a pack keeps it so (16-bit would refuse every frame), and training
+    from the pack, which cannot measure mean/std, names the two keys it needs."""
+    pack = tmp_path / "pack"
+    assert main(["data", "pack", "--dataset", "msra", "--data-root", str(msra), "--out", str(pack), "--config",
+                 "msra", "--option", "test_subject=1", "--no-progress"]) == 0
+    meta = json.loads((pack / "a2j-pack.json").read_text())
+    held_out = open_dataset("msra", msra, "test", test_subject=1)
+    assert meta["depth_dtype"] == "float32" and meta["frames"]["train"] == 72 - len(held_out)
+    capsys.readouterr()
+    assert main(["train", "--config", "msra", f"data.packed={pack}", f"trainer.run_dir={tmp_path / 'run'}"]) == 2
+    assert "publishes no crop mean/std" in capsys.readouterr().err and not (tmp_path / "run").exists()

@@ -54,9 +54,10 @@ _DTYPES = ("uint16", "float16", "float32", "uint8")
 
 
 def depth_dtype_for(spec: DatasetSpec) -> str:
-    """The raw storage type of a dataset's depth: 16-bit PNG millimetres -> uint16, ITOP's float16
-    metres -> float16, 8-bit levels -> uint8. Each frame is checked to convert losslessly."""
-    return {"mm": "uint16", "m": "float16", "uint8": "uint8"}[spec.depth_unit]
+    """The raw storage type of a dataset's depth: the spec's ``depth_storage`` (MSRA's float32 .bin),
+    else 16-bit PNG millimetres -> uint16, ITOP's float16 metres -> float16, 8-bit levels -> uint8.
+    Each frame is checked to convert losslessly."""
+    return spec.depth_storage or {"mm": "uint16", "m": "float16", "uint8": "uint8"}[spec.depth_unit]
 
 
 def pack_item(reader, index: int, reach: Reach, dtype: str) -> dict[str, Any]:

@@ -59,6 +59,9 @@ class DatasetSpec:
     # Cross-validation protocol: the reader option that names the held-out fold, and the number of
     # folds (MSRA: leave one of 9 subjects out, ``test_subject=0..8``); None: one fixed test split.
     folds: tuple[str, int] | None = None
+    # How the dataset's files store depth where the unit does not say it (MSRA's .bin: float32 mm);
+    # None: 16-bit PNG millimetres, ITOP's float16 metres, 8-bit levels. Packs keep this type.
+    depth_storage: Literal["uint16", "float16", "float32", "uint8"] | None = None
 
     @property
     def num_joints(self) -> int:
@@ -151,7 +154,7 @@ DATASETS: dict[str, DatasetSpec] = {
         name="msra", kind="hand", joint_names=_MSRA_JOINTS, skeleton=_MSRA_EDGES,
         image_size=(320, 240), intrinsics=Intrinsics(241.42, -241.42, 160.0, 120.0),
         depth_unit="mm", input_size=176, mean=0.0, std=25.0,
-        cube_xy=100.0, cube_depth=150.0, stats_published=False, folds=("test_subject", 9),
+        cube_xy=100.0, cube_depth=150.0, stats_published=False, folds=("test_subject", 9), depth_storage="float32",
         notes="Not in the paper: mean/std are not published (training computes them from its training "
               "subjects); the cube is a2j's choice (100 mm, about ICVL's 95 mm: same sensor, similar hands).",
     ),
