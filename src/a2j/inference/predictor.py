@@ -40,6 +40,7 @@ __all__ = ["Predictor", "Prediction", "backend_for", "check_depth_units"]
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
 _UNIT_HINT = {"mm": "millimetres", "m": "metres", "uint8": "8-bit depth (0-255)"}
 _UNIT_MAX = {"mm": 1e6, "m": 1e3, "uint8": 255.0}  # no single pixel of a frame in that unit exceeds this
+_UNIT_SAMPLES = 5000
 # Fraction of the crop that must hold the object (valid depth, within the cube for hands).
 _MIN_OBJECT_FRACTION = 0.005
 
@@ -113,11 +114,13 @@ def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame")
     if not valid.any():
         raise ValueError(f"{name}: the frame holds no depth (all pixels 0 or invalid)")
     lo, hi = _UNIT_RANGE[spec.depth_unit]
-    # the median of every 4th pixel in each direction: the unit is told apart at a sixteenth of the cost
-    sample = depth[::4, ::4][valid[::4, ::4]]
+    # the median of a regular sample of about 5,000 pixels: units lie orders of magnitude apart, so
+    # the sample tells them apart at a small part of the cost (every 7th pixel of a 640x480 frame)
+    step = max(1, int(np.sqrt(depth.size / _UNIT_SAMPLES)))
+    sample = depth[::step, ::step][valid[::step, ::step]]
     median = float(np.median(sample if sample.size else depth[valid]))
     unit = _UNIT_HINT[spec.depth_unit]
-    largest = float(depth[valid].max())
+    largest = float(np.max(depth, where=valid, initial=-np.inf))
     if lo <= median <= hi and largest > _UNIT_MAX[spec.depth_unit]:  # name what is wrong: the maximum
         raise ValueError(f"{name}: maximum depth {largest:g} is implausible in {unit} (at most "
                          f"{_UNIT_MAX[spec.depth_unit]:g}; median {median:g}); the frame holds values no sensor gives")
