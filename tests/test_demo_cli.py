@@ -138,6 +138,9 @@ def test_demo_trains_narrow_heads_channels_last_without_mid_epoch_checkpoints(tm
     assert model.offset_head.conv1.weight.shape == (64, 512, 3, 3)
     assert model.offset_head.output.weight.shape == (14 * 16 * 2, 64, 3, 3)
     assert model.offset_head.conv1.weight.is_contiguous(memory_format=torch.channels_last)
+    # channels-last only in float32: with bf16 autocast it measured slower (issue 39, point 5)
+    bf16 = demo_config(DemoSettings(precision="bf16-mixed"), tmp_path / "data", tmp_path / "run")
+    assert bf16.trainer.precision == "bf16-mixed" and not bf16.trainer.channels_last
 
 
 def test_training_benchmark_refuses_a_head_width_that_is_not_a_number(capsys) -> None:

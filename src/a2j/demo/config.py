@@ -43,9 +43,10 @@ def demo_values(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> d
         "trainer.run_dir": run_dir, "trainer.accelerator": "cpu", "trainer.devices": 1, "trainer.seed": s.seed,
         "trainer.progress_bar": False, "trainer.log_every_n_steps": 10, "trainer.precision": precision,
         "trainer.tensorboard": False,
-        # channels-last convolutions are 5-10 % faster on these small maps (docs/benchmarks.md); no
+        # channels-last by precision, as measured: float32 steps 3-5 % faster on an AVX2 EPYC
+        # (docs/benchmarks.md), bf16-mixed ones 15 % slower on a Zen 5 with native bf16 (issue 39). No
         # checkpoint inside an epoch: the demo always trains afresh, so it would never be resumed from
-        "trainer.channels_last": True, "trainer.checkpoint_every_n_steps": 0,
+        "trainer.channels_last": precision == "32-true", "trainer.checkpoint_every_n_steps": 0,
     }
 
 
