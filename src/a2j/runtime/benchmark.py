@@ -47,6 +47,7 @@ from a2j.runtime.runner import interleaved_ms, run_batched, time_call
 from a2j.runtime.runners import available_cpu_backends, build_runner
 
 __all__ = ["ModelBenchmarkSettings", "benchmark_rows", "write_json", "count_gflop", "matmul_gflops", "conv_gflops",
+           "float32_ceiling",
            "format_table", "float64_joints"]
 
 
