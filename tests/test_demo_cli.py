@@ -130,7 +130,8 @@ def test_demo_trains_narrow_heads_channels_last_without_mid_epoch_checkpoints(tm
     from a2j.demo.config import demo_config
     from a2j.training.module import A2JModule
 
-    config = demo_config(DemoSettings(), tmp_path / "data", tmp_path / "run")
+    # float32 named: "auto" is bf16 on a CPU that computes it natively, and then not channels-last
+    config = demo_config(DemoSettings(precision="32-true"), tmp_path / "data", tmp_path / "run")
     assert (config.model.head_channels, config.model.input_size) == (64, 48)
     assert config.trainer.channels_last and config.trainer.checkpoint_every_n_steps == 0
     model = A2JModule(config, get_spec("nyu")).model

@@ -32,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "order, for tracking")
     parser.add_argument("--sequence-frames", type=common.positive_int, default=100,
                         help="with --motion: frames per sequence (default 100)")
+    parser.add_argument("--empty-frames", type=float, default=0.0, metavar="F",
+                        help="render this share of the frames (0 <= F < 1) without the hand or person: the scene "
+                             "and a forearm, ball or box where it would be; named in a2j_empty_<split>.txt, which "
+                             "every reader reads (the negatives a presence score learns from; default 0)")
     # the shared --no-progress comes from PARENTS; --quiet is its older spelling, kept, hidden
     parser.add_argument("--quiet", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
 
@@ -47,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
     summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
                             test_frames=args.test_frames, kind=args.kind, progress=not args.no_progress,
                             workers=default_workers() if args.workers is None else args.workers,
-                            sequence_frames=args.sequence_frames if args.motion else 0)
+                            sequence_frames=args.sequence_frames if args.motion else 0,
+                            empty_fraction=args.empty_frames)
     print(summary.line())
     return 0

@@ -148,6 +148,10 @@ def check_reader(reader: Reader, *, limit: int | None = None, progress: bool = T
                          labelled=reader.joints_uvd is not None, prior_source=reader.prior_source,
                          depth_unit=spec.depth_unit)
     report.notes += reader.skipped
+    empty = int((~np.asarray(getattr(reader, "present", True), dtype=bool)).sum())
+    if empty:
+        report.notes.append(f"{empty} frames without a hand or person ({reader.empty_source}): left out of "
+                            "training, of the error and of the statistics")
     where = [f"{reader.names[i]}" for i in range(len(reader))]
     if reader.joints_uvd is not None:
         report.problems += _label_problems(reader, where)

@@ -191,9 +191,13 @@ def pack_dataset(
         if shard_frames < 1:
             raise ValueError(f"shard_frames must be >= 1, got {shard_frames}")
         train_idx, val_idx = split_indices(len(reader), val_fraction, val_seed)
+        # as in training: frames without a hand (person) have no pose to learn
+        present = np.asarray(getattr(reader, "present", np.ones(len(reader), dtype=bool)), dtype=bool)
+        train_idx, val_idx = train_idx[present[train_idx]], val_idx[present[val_idx]]
         settings = {
             "format": PACK_FORMAT, "dataset": spec.name, "split": split, "root": str(Path(root).resolve()),
             "reader_options": {k: str(v) for k, v in options.items()}, "frames_in_split": len(reader),
+            **({"empty_frames_left_out": int((~present).sum())} if not present.all() else {}),
             "val_fraction": float(val_fraction), "val_seed": int(val_seed), "reach": reach.to_dict(),
             "recipe": recipe, "depth_dtype": dtype, "shard_frames": int(shard_frames),
             "compression": compression, "spec": spec_to_dict(spec),

@@ -63,6 +63,9 @@ def crop_stats(
     frames = 0
     failed: list[str] = []
     pool = np.arange(len(reader)) if indices is None else np.asarray(indices)
+    present = getattr(reader, "present", None)
+    if present is not None:  # frames without a hand (person): no crop around one to measure
+        pool = pool[np.asarray(present, dtype=bool)[pool]]
     for i in tqdm(pool[frame_selection(len(pool), limit, seed)], desc=f"stats {spec.name}", disable=not progress):
         sample = reader[int(i)]
         try:

@@ -30,6 +30,7 @@ class Sample:
     center: np.ndarray | None = None           # (3,) u, v, d: hand prior
     box: np.ndarray | None = None              # (4,) x0, y0, x1, y1: body prior
     extra: dict = field(default_factory=dict)  # reader-specific fields (e.g. ITOP visible_joints)
+    present: bool = True                       # False: an empty frame, no hand (person) in view
 
     def load_depth(self) -> np.ndarray:
         """(H, W) float32 depth in ``spec.depth_unit``; 0 marks a missing measurement."""

@@ -92,7 +92,8 @@ def predict_split(
 def score_split(preds: SplitPredictions, reader: Any) -> tuple[dict[str, Any], np.ndarray, np.ndarray] | None:
     """The protocol metrics of ``preds`` against ``reader``'s labels, and the labels (N, K, C) and
     their mask (N, K) used; None when the split has no labels. Unlabelled joints (nan in a custom
-    label file) are left out of every average."""
+    label file) and the frames without a hand or person (``reader.present``) are left out of every
+    average; ``empty_frames`` counts the latter."""
     from a2j.evaluation.protocol import evaluate
 
     gt = getattr(reader, "joints_uvd", None)
@@ -100,9 +101,15 @@ def score_split(preds: SplitPredictions, reader: Any) -> tuple[dict[str, Any], n
         return None
     gt = np.asarray(gt, dtype=np.float64)[..., : preds.uvd.shape[-1]]
     mask = np.isfinite(gt).all(axis=-1)
+    present = np.asarray(getattr(reader, "present", np.ones(len(gt), dtype=bool)), dtype=bool)
+    if not present.any():
+        return None
+    mask &= present[:, None]
     gt = np.where(mask[..., None], gt, 0.0)
     # a2j's own predictions: an implausible array is the model's failure, shown by the baseline, not a unit error
     result = evaluate(preds.spec, preds.uvd, gt, mask=None if mask.all() else mask, check_units=False)
+    if not present.all():
+        result["empty_frames"] = int((~present).sum())
     return result, gt, mask
 
 

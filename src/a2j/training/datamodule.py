@@ -206,7 +206,7 @@ class A2JDataModule(L.LightningDataModule):
         self.cfg = config
         d = config.data
         self.packed = None
-        self.stats_note = ""
+        self.stats_note = self.empty_note = ""
         if d.packed:  # a pack of `a2j data pack`: LitData streaming (a2j.data.packed)
             self.packed = PackedData(config)
             self.spec, self.train_indices, self.val_indices = (
@@ -221,8 +221,18 @@ class A2JDataModule(L.LightningDataModule):
         self.prior_source = reader.prior_source
         n = len(reader) if d.max_frames <= 0 else min(len(reader), d.max_frames)
         self.train_indices, self.val_indices = split_indices(n, d.val_fraction, d.val_seed)
+        # Frames without a hand (person) have no pose to learn: left out of both halves. The split
+        # itself does not depend on them, so a set with and without its empty-frames file trains alike.
+        present = np.asarray(getattr(reader, "present", np.ones(len(reader), dtype=bool)), dtype=bool)
+        dropped = int((~present[:n]).sum())
+        if dropped:
+            self.train_indices = self.train_indices[present[self.train_indices]]
+            self.val_indices = self.val_indices[present[self.val_indices]]
+            self.empty_note = (f"{dropped} frames without a hand or person ({reader.empty_source}) are left out: "
+                               "the pose losses have no target on them")
         if len(self.train_indices) == 0:
-            raise ValueError(f"{d.root}: no training frames left after holding out data.val_fraction={d.val_fraction}")
+            raise ValueError(f"{d.root}: no training frames left after holding out data.val_fraction={d.val_fraction}"
+                             + (f" and leaving out the {dropped} empty frames" if dropped else ""))
         # the config the run records: with measured mean/std where the dataset publishes none
         self.cfg, self.stats_note = fill_crop_stats(config, reader, self.train_indices)
         self.spec = resolve_spec(reader.spec, self.cfg)

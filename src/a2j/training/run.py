@@ -292,8 +292,9 @@ def _train(config: TrainConfig, run_dir: Path, resume: bool, callbacks: tuple[Ca
             f"{len(data.val_indices)} validation frames, {config.model.backbone} at "
             f"{data.spec.input_size}x{data.spec.input_size}, run dir {run_dir}")
         log(f"a2j train: priors from {data.prior_source}")
-        if data.stats_note:
-            log(f"a2j train: {data.stats_note}")
+        for note in (data.stats_note, data.empty_note):
+            if note:
+                log(f"a2j train: {note}")
     # weights_only: a2j checkpoints hold plain values only, so resuming never unpickles objects.
     with stop_on_sigint():
         trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume else None, weights_only=True)

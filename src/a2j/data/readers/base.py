@@ -20,9 +20,14 @@ from a2j.data.readers.prior_files import read_boxes, read_centers
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
-__all__ = ["Reader", "PathLike"]
+__all__ = ["Reader", "PathLike", "EMPTY_FILE", "EMPTY_FILE_ALL"]
 
 PathLike = str | Path
+#: The frames of a split that show no hand (person), by frame name, one per line ("#" comments):
+#: in the dataset's root, per split, or one file for a layout whose splits are selections (MSRA's
+#: folds), whose names of other splits are then passed over. ``a2j synth --empty-frames`` writes them.
+EMPTY_FILE = "a2j_empty_{split}.txt"
+EMPTY_FILE_ALL = "a2j_empty.txt"
 
 
 class Reader(Sequence[Sample]):
@@ -36,6 +41,9 @@ class Reader(Sequence[Sample]):
         joints_xyz: (N, K, 3) camera coordinates in depth units, or None
         centers: (N, 3) u, v, d hand priors, or None;  boxes: (N, 4) x0, y0, x1, y1 body priors, or None
         prior_source: where the priors came from: a file path, ``"labels"`` or ``"none"``
+        present: (N,) bool, False for the frames an empty-frames file (``EMPTY_FILE``) names: they show
+            no hand (person), and their labels are not a pose to learn or score
+        empty_source: that file, or None
         skipped: messages about label lines left out at open (e.g. ICVL lines without a file)
     """
 
@@ -75,6 +83,9 @@ class Reader(Sequence[Sample]):
         self.boxes: np.ndarray | None = None
         self.prior_source = "none"
         self._attach_priors(centers, boxes, label_priors)
+        self.present = np.ones(len(self.names), dtype=bool)
+        self.empty_source: Path | None = None
+        self._read_empty()
 
     # ------------------------------------------------------------------ per dataset
     def path(self, index: int) -> Path:
@@ -116,11 +127,34 @@ class Reader(Sequence[Sample]):
             center=row(self.centers),
             box=row(self.boxes),
             extra=self.extra(i),
+            present=bool(self.present[i]),
         )
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(root={str(self.root)!r}, split={self.split!r}, frames={len(self)}, "
                 f"priors={self.prior_source!r})")
+
+    # ------------------------------------------------------------------ empty frames
+    def _read_empty(self) -> None:
+        split_file, pooled = self.root / EMPTY_FILE.format(split=self.split), self.root / EMPTY_FILE_ALL
+        path = split_file if split_file.is_file() else pooled if pooled.is_file() else None
+        if path is None:
+            return
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as err:
+            raise ValueError(f"{path}: unreadable empty-frames file ({err})") from None
+        row = {name: i for i, name in enumerate(self.names)}
+        for number, line in enumerate(lines, start=1):
+            name = line.strip()
+            if not name or name.startswith("#"):
+                continue
+            if name in row:
+                self.present[row[name]] = False
+            elif path == split_file:  # a per-split file names frames of its split only
+                raise ValueError(f"{path}, line {number}: {name!r} is not a frame of {self.spec.name} "
+                                 f"'{self.split}' (the names are those a2j data check lists)")
+        self.empty_source = path
 
     # ------------------------------------------------------------------ priors
     def _attach_priors(self, centers: PathLike | None, boxes: PathLike | None, label_priors: bool) -> None:

@@ -10,18 +10,24 @@ import numpy as np
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import DatasetSpec
 from a2j.data.synth import body, hand
+from a2j.data.synth.geometry import Capsules, random_rotation
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.motion import place_hand_in_sequence, sequence_plan
-from a2j.data.synth.placement import SceneGeometry, place_body, place_hand
+from a2j.data.synth.placement import LABEL_BACKGROUND, LABEL_DISTRACTOR, SceneGeometry, place_body, place_hand
 from a2j.data.synth.render import DepthCanvas
 from a2j.data.synth.scene import ScenePreset, preset, preset_for_spec
 from a2j.data.synth.sensor import apply_sensor
 
 __all__ = ["SynthFrame", "render_frame", "synth_frame", "render_hand_frame", "render_body_frame",
-           "frame_rng", "SPLIT_CODES"]
+           "frame_rng", "is_empty_frame", "SPLIT_CODES", "EMPTY_SCENES"]
 
 SPLIT_CODES = {"train": 0, "test": 1}
 _VISIBLE_TOLERANCE_MM = {"hand": 10.0, "body": 60.0}
+_EMPTY_STREAM = 4_801  # keeps the empty-frame draw apart from the frames' own generators
+#: What an empty frame shows where the hand (person) would be, and how often: the confusers a
+#: depth hand detector meets (a forearm whose hand is out of view, a ball, a box), or the scene alone.
+EMPTY_SCENES = {"hand": {"forearm": 0.3, "ball": 0.25, "box": 0.25, "scene": 0.2},
+                "body": {"box": 0.5, "scene": 0.5}}
 
 
 @dataclass
@@ -37,7 +43,9 @@ class SynthFrame:
     - ``visible`` (K,) bool: inside the image and not hidden behind another surface;
     - ``center`` (3,) u, v, d of the hand pixels' centre of mass (hands); ``box`` (4,)
       x0, y0, x1, y1 (end-exclusive) of the person's pixels (bodies);
-    - ``valid``: False for frames flagged invalid (their labels are deliberately wrong)."""
+    - ``valid``: False for frames flagged invalid (their labels are deliberately wrong);
+    - ``present``: False for an empty frame (``a2j synth --empty-frames``): the hand (person) was placed
+      but not drawn, so its labels are those of an unseen model, and ``visible`` is all False."""
 
     depth: np.ndarray
     surface: np.ndarray
@@ -49,6 +57,7 @@ class SynthFrame:
     center: np.ndarray | None
     box: np.ndarray | None
     valid: bool = True
+    present: bool = True
 
 
 def _unit_scale(p: ScenePreset) -> float:
@@ -70,12 +79,50 @@ def frame_rng(seed: int, split: str, index: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), SPLIT_CODES[split], int(index)])
 
 
+def is_empty_frame(p: ScenePreset, seed: int, split: str, index: int) -> bool:
+    """Whether frame ``index`` of ``split`` is an empty frame: a draw of its own, so the other frames
+    keep their bytes, and a larger ``p.empty_fraction`` only adds empty frames."""
+    if p.empty_fraction <= 0.0:
+        return False
+    draw = np.random.default_rng([int(seed), SPLIT_CODES[split], _EMPTY_STREAM, int(index)]).random()
+    return bool(draw < p.empty_fraction)
+
+
+def _confuser(p: ScenePreset, geo: SceneGeometry, rng: np.random.Generator) -> Capsules:
+    """What an empty frame draws in place of the model (``EMPTY_SCENES``), in OpenCV camera mm."""
+    kinds = EMPTY_SCENES[p.kind]
+    what = str(rng.choice(list(kinds), p=list(kinds.values())))
+    if p.kind == "hand":
+        at = geo.points[hand.point_index("palm")]
+        size, label = 1.0, LABEL_DISTRACTOR
+    else:  # where the person would stand, at hip height
+        at = geo.points.mean(axis=0)
+        size, label = 4.0, LABEL_BACKGROUND
+    if what == "forearm":  # the arm alone: its hand is hidden or out of view
+        keep = geo.model.label == hand.LABEL_FOREARM
+        return Capsules(geo.model.a[keep], geo.model.b[keep], geo.model.radius[keep], geo.model.label[keep])
+    if what == "ball":
+        return Capsules.build([(at, at, float(rng.uniform(35.0, 70.0)), label)])
+    if what == "box":  # a rounded block of parallel bars, 120-200 mm wide (x4 for a body scene)
+        width, radius = rng.uniform(120.0, 200.0) * size, rng.uniform(25.0, 40.0) * size
+        axis = random_rotation(rng)
+        bars = []
+        for k in range(4):
+            offset = axis @ np.array([0.0, (k - 1.5) * radius * 1.2, 0.0])
+            half = axis @ np.array([width / 2, 0.0, 0.0])
+            bars.append((at + offset - half, at + offset + half, radius, label))
+        return Capsules.build(bars)
+    return Capsules.empty()
+
+
 def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bool, ...] | None = None,
-                 full_rotation: bool = False, cull: bool = True, geometry: SceneGeometry | None = None) -> SynthFrame:
+                 full_rotation: bool = False, cull: bool = True, geometry: SceneGeometry | None = None,
+                 empty: bool = False) -> SynthFrame:
     """Render one random frame of preset ``p``. ``extended`` (5 bools, thumb first) fixes which
     fingers are open; ``full_rotation`` lets a hand take any orientation; ``cull=False`` renders
     without bounding boxes (same frame, slower; the benchmark's baseline); ``geometry``: the scene
-    to render instead of a random one (a frame of a sequence)."""
+    to render instead of a random one (a frame of a sequence); ``empty``: the model is placed but
+    not drawn, and a confuser (``EMPTY_SCENES``) takes its place."""
     if geometry is not None:
         geo = geometry
         radii = (hand.POINT_RADII * 1.15) if p.kind == "hand" else (body.POINT_RADII * 1.2)
@@ -91,7 +138,7 @@ def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bo
     for point, normal, lab in geo.planes:
         canvas.draw_plane(point * flip, normal * flip, lab, max_depth=2.0 * p.sensor.max_range_mm)
     canvas.draw_capsules(geo.others.scaled_axes(flip), cull)
-    canvas.draw_capsules(geo.model.scaled_axes(flip), cull)
+    canvas.draw_capsules((_confuser(p, geo, rng) if empty else geo.model).scaled_axes(flip), cull)
     noisy_mm = apply_sensor(canvas.depth, p.sensor, rng)
 
     points = geo.points * flip
@@ -102,7 +149,7 @@ def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bo
     ui, vi = np.round(uvd[:, 0]).astype(int), np.round(uvd[:, 1]).astype(int)
     inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
     surf = canvas.depth[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)]
-    visible = inside & (surf >= uvd[:, 2] - js.weights @ radii - _VISIBLE_TOLERANCE_MM[p.kind])
+    visible = inside & (surf >= uvd[:, 2] - js.weights @ radii - _VISIBLE_TOLERANCE_MM[p.kind]) & (not empty)
 
     center = box = None
     if p.kind == "hand":
@@ -130,7 +177,7 @@ def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bo
     return SynthFrame(
         depth=_encode_depth(noisy_mm, p), surface=_encode_depth(canvas.depth, p), label=canvas.label,
         joints_uvd=joints_uvd, joints_xyz=joints * s, points_xyz=points * s, visible=visible,
-        center=center, box=box,
+        center=center, box=box, present=not empty,
     )
 
 
@@ -140,6 +187,8 @@ def synth_frame(p: ScenePreset, seed: int, split: str, index: int, **hints) -> S
     With ``p.invalid_every = n``, frames ``index % n == 1`` are flagged invalid and their labels
     are displaced by ~0.3 m, as badly annotated frames are in ITOP."""
     rng = frame_rng(seed, split, index)
+    if is_empty_frame(p, seed, split, index):
+        hints = {**hints, "empty": True}
     if p.sequence_frames:
         sequence, t = divmod(int(index), int(p.sequence_frames))
         plan = sequence_plan(p, int(seed), SPLIT_CODES[split], sequence, int(p.sequence_frames))

@@ -8,9 +8,10 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from a2j.data.readers.base import EMPTY_FILE, EMPTY_FILE_ALL
 from a2j.data.synth.scene import preset
 from a2j.data.synth.writers import WRITERS
-from a2j.data.synth.writers.common import Rendering, journal, write_bytes
+from a2j.data.synth.writers.common import Rendering, empty_frames, journal, write_bytes, write_text
 from a2j.fileio import is_lock_file, lock_folder
 
 __all__ = ["SynthSummary", "write_dataset", "default_workers", "check_synth_complete", "DATASET_NAMES", "MARKER"]
@@ -61,7 +62,7 @@ def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
 
 def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split: str = "both", *,
                   test_frames: int | None = None, kind: str = "hand", progress: bool = True,
-                  workers: int = 1, sequence_frames: int = 0) -> SynthSummary:
+                  workers: int = 1, sequence_frames: int = 0, empty_fraction: float = 0.0) -> SynthSummary:
     """Generate ``frames`` synthetic frames per split and write them under ``out`` in the native
     layout of dataset ``name`` (``nyu icvl msra hands2017 itop-side itop-top k2hpd custom``).
 
@@ -74,7 +75,11 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     ``out`` must be new, empty, or an earlier output of this function (whose files are replaced);
     the folder also gets ``a2j-synth.json`` listing what was written. ``sequence_frames`` > 0: each
     split is rendered as continuous hand sequences of that many frames, in frame order
-    (:mod:`a2j.data.synth.motion`; hand layouts only)."""
+    (:mod:`a2j.data.synth.motion`; hand layouts only). ``empty_fraction`` in [0, 1): that share of
+    the frames (each drawn on its own) shows no hand (person), only the scene and a confuser
+    (:data:`a2j.data.synth.frames.EMPTY_SCENES`); their labels are those of the unseen model, and
+    their names go into ``a2j_empty_<split>.txt`` in ``out`` (``a2j_empty.txt`` for MSRA), the file
+    every reader reads to mark them (``Reader.present``)."""
     key = name.strip().lower().replace("_", "-")
     if key not in WRITERS:
         raise ValueError(f"a2j synth: unknown dataset {name!r}; known: {', '.join(WRITERS)}")
@@ -91,6 +96,12 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
         if scene.kind != "hand":
             raise ValueError(f"a2j synth --motion renders hand sequences; {key} is a body layout")
         scene = replace(scene, sequence_frames=int(sequence_frames))
+    if not 0.0 <= float(empty_fraction) < 1.0:
+        raise ValueError(f"--empty-frames must be a fraction in [0, 1), got {empty_fraction}")
+    if empty_fraction and sequence_frames:
+        raise ValueError("--empty-frames renders independent frames; a --motion sequence already has frames "
+                         "without the hand (it leaves the image and comes back)")
+    scene = replace(scene, empty_fraction=float(empty_fraction))
     root = Path(out)
     if root.exists() and not root.is_dir():
         raise ValueError(f"output {root} exists and is not a folder")
@@ -102,13 +113,26 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
         _write_marker(root, {"complete": False})
         run = Rendering(progress=progress, workers=int(workers))
         with journal(root, root / JOURNAL):
-            written = writer(root, scene, int(seed), splits, run)
+            with empty_frames() as empty:
+                written = writer(root, scene, int(seed), splits, run)
+            if empty_fraction:
+                _write_empty_lists(root, empty, written)
         _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
                              "sequence_frames": int(sequence_frames) or None,
+                             "empty_fraction": float(empty_fraction) or None,
                              "kind": kind if preset_name.startswith("custom") else None,
                              "files": _journaled(root)})
         (root / JOURNAL).unlink(missing_ok=True)
     return SynthSummary(key, root, written, time.perf_counter() - start)
+
+
+def _write_empty_lists(root: Path, empty: dict[str, list[str]], splits: dict[str, int]) -> None:
+    """One file per split (even when no frame of it came out empty), naming its empty frames."""
+    for split in splits:
+        name = EMPTY_FILE_ALL if split == "all" else EMPTY_FILE.format(split=split)
+        names = empty.get(split, [])
+        write_text(root / name, [f"# {len(names)} frames without a hand or person, written by a2j synth "
+                                 "--empty-frames: one reader frame name per line", *names])
 
 
 def check_synth_complete(root: str | Path) -> None:

@@ -39,6 +39,7 @@ class ScenePreset:
     require_all_joints: bool = False            # bodies: keep every labelled joint inside the image
     spec_name: str | None = None                # the a2j.data.specs record, where there is one
     sequence_frames: int = 0                    # > 0: continuous sequences of this many frames (a2j.data.synth.motion)
+    empty_fraction: float = 0.0                 # share of frames without the hand / person (a2j.data.synth.frames)
 
 
 _HAND_SENSOR = SensorModel(min_range_mm=150.0, max_range_mm=3000.0, noise_mm=0.6, noise_quad=1.5)

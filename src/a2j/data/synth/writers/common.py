@@ -20,7 +20,7 @@ from a2j.data.synth.frames import SynthFrame, synth_frame
 from a2j.data.synth.scene import ScenePreset
 
 __all__ = ["Rendering", "frames", "journal", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16",
-           "fmt_row"]
+           "fmt_row", "empty_frames", "note_empty"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +80,28 @@ def journal(root: Path, path: Path) -> Iterator[None]:
             yield
         finally:
             _JOURNAL[0] = None
+
+
+# The empty frames the layout writers have written so far: split -> the readers' frame names; or None.
+_EMPTY: list[dict[str, list[str]] | None] = [None]
+
+
+@contextmanager
+def empty_frames() -> Iterator[dict[str, list[str]]]:
+    """While the block runs, the layout writers add the reader's name of every empty frame they write
+    (:func:`note_empty`) to the dict this yields, by split ("all" for a layout without splits)."""
+    names: dict[str, list[str]] = {}
+    _EMPTY[0] = names
+    try:
+        yield names
+    finally:
+        _EMPTY[0] = None
+
+
+def note_empty(frame: SynthFrame, split: str, name: str) -> None:
+    """Record ``name`` (the frame's name as the layout's reader gives it) when ``frame`` is empty."""
+    if not frame.present and _EMPTY[0] is not None:
+        _EMPTY[0].setdefault(split, []).append(name)
 
 
 def _note(path: Path) -> None:

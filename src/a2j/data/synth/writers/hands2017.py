@@ -11,7 +11,16 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import Rendering, depth_to_uint16, fmt_row, frames, save_mat, write_png, write_text
+from a2j.data.synth.writers.common import (
+    Rendering,
+    depth_to_uint16,
+    fmt_row,
+    frames,
+    note_empty,
+    save_mat,
+    write_png,
+    write_text,
+)
 
 __all__ = ["write_hands2017"]
 
@@ -28,6 +37,7 @@ def write_hands2017(out: Path, p: ScenePreset, seed: int, splits: dict[str, int]
         for i, f in frames(p, seed, split, n, f"hands2017 {split}", run):
             name = f"image_D{i + 1:08d}.png"
             write_png(out / folder / "images" / name, depth_to_uint16(f.depth))
+            note_empty(f, split, f"{folder}/images/{name}")
             lines.append(f"{name} {fmt_row(f.joints_xyz)}")
             centres[i, 0] = f.center
         write_text(out / folder / annotation, lines)

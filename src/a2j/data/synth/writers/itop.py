@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import Rendering, frames, save_mat, write_bytes
+from a2j.data.synth.writers.common import Rendering, frames, note_empty, save_mat, write_bytes
 
 __all__ = ["write_itop", "itop_ids"]
 
@@ -50,7 +50,9 @@ def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
         image = np.zeros((n, 15, 2), dtype=np.int32)
         world = np.zeros((n, 15, 3), dtype=np.float16)
         boxes = []
+        ids = itop_ids(n)
         for i, f in frames(p, seed, split, n, f"itop-{p.view} {split}", run):
+            note_empty(f, split, ids[i].decode())
             depth[i] = f.depth.astype(np.float16)
             seg[i] = f.label
             valid[i] = int(f.valid)
@@ -59,7 +61,6 @@ def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
             world[i] = f.joints_xyz.astype(np.float16)
             if f.valid:
                 boxes.append(f.box)
-        ids = itop_ids(n)
         stem = f"ITOP_{p.view}_{split}"
         write_bytes(out / f"{stem}_depth_map.h5", _h5_bytes({"id": ids, "data": depth}))
         write_bytes(out / f"{stem}_labels.h5", _h5_bytes({
