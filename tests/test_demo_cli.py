@@ -110,6 +110,7 @@ def test_demo_pretrained_builds_its_trunk_from_the_imagenet_file(tmp_path, offli
      {"frames": 3000, "epochs": 30, "input_size": 64, "head_channels": 256, "lr": 5e-4}),
     (["--head-channels", "256", "--input-size", "64", "--frames", "900"],
      {"frames": 900, "epochs": 16, "input_size": 64, "head_channels": 256}),
+    (["--presence"], {"frames": 3000, "presence": True}),
 ])
 def test_demo_recipe_and_flags_beside_it(argv, expected, tmp_path, monkeypatch) -> None:
     import a2j.demo.run
@@ -150,3 +151,15 @@ def test_training_benchmark_refuses_a_head_width_that_is_not_a_number(capsys) ->
     with pytest.raises(SystemExit) as stop:
         benchmark_main(["--head-channels", "256,wide"])
     assert stop.value.code == 2 and "--head-channels" in capsys.readouterr().err
+
+
+def test_the_presence_demo_renders_a_quarter_more_frames_without_a_hand_and_trains_the_head(tmp_path) -> None:
+    from a2j.demo import DemoSettings
+    from a2j.demo.config import demo_config
+
+    s = DemoSettings(presence=True)
+    # 3,000 hand frames wanted: 4,000 rendered, a quarter of them empty (test: 200 -> 267)
+    assert (s.rendered(s.frames), s.rendered(s.test_frames), s.empty_fraction) == (4000, 267, 0.25)
+    assert demo_config(s, tmp_path / "d", tmp_path / "r").model.presence
+    plain = DemoSettings()
+    assert plain.rendered(3000) == 3000 and not demo_config(plain, tmp_path / "d", tmp_path / "r").model.presence

@@ -224,6 +224,9 @@ def test_cpu_determinism() -> None:
     with torch.no_grad():
         o1, o2, o3 = m1(x), m1(x), m2(x)
     for t1, t2, t3 in zip(o1, o2, o3, strict=True):
+        if t1 is None:  # no presence head
+            assert t2 is None and t3 is None
+            continue
         assert torch.equal(t1, t2) and torch.equal(t1, t3)
 
 
@@ -234,7 +237,7 @@ def test_autocast_keeps_aggregation_in_float32() -> None:
         ref = model(x)
         with torch.autocast("cpu", dtype=torch.bfloat16):
             out = model(x)
-    assert all(t.dtype == torch.float32 for t in out)
+    assert all(t.dtype == torch.float32 for t in out if t is not None)
     torch.testing.assert_close(out.joints, ref.joints, rtol=0, atol=1.0)  # bf16 convs, fp32 sums
 
 
@@ -309,7 +312,7 @@ def test_builders_are_keyword_only_and_return_a2j() -> None:
     assert isinstance(model, A2J)
     assert model.config.to_dict() == {"backbone": "resnet18", "num_joints": 3, "depth": True, "input_size": 32,
                                       "anchor_proposal": True, "shared_regression": False, "head_channels": 256,
-                                      "pretrained": False}
+                                      "presence": False, "pretrained": False}
     # The config rebuilds the same network: same tensors, same shapes.
     rebuilt = A2J(model.config)
     assert {k: v.shape for k, v in rebuilt.state_dict().items()} == {k: v.shape for k, v in model.state_dict().items()}

@@ -52,10 +52,13 @@ def oracle(tmp_path_factory):
         state["crop"] = out[1]
         return out
 
-    def run(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def run(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         joints = predictor.codec.encode(state["truth"][None], state["crop"].to_array()[None]).astype(np.float32)
         k = joints.shape[1]
-        return joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32)
+        # presence: NaN (a model without the head) unless a test sets state["presence"]
+        presence = np.full(len(crops), state.get("presence", np.nan), np.float32)
+        return (joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32),
+                presence)
 
     predictor.prepare, predictor._run = spy, run
     return predictor, state
@@ -66,14 +69,43 @@ def _inside(uvd: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return (uvd[:, 0] >= 0) & (uvd[:, 0] < size[0]) & (uvd[:, 1] >= 0) & (uvd[:, 1] < size[1])
 
 
-def _follow(reader, oracle, **options):
+def _follow(reader, oracle, presence=None, **options):
     predictor, state = oracle
     tracker = Tracker(predictor, **options)
     frames = []
-    for i in range(len(reader)):
-        state["truth"] = reader.joints_uvd[i]
-        frames.append(tracker.update(reader.load_depth(i), name=reader.names[i]))
+    try:
+        for i in range(len(reader)):
+            state["truth"] = reader.joints_uvd[i]
+            if presence is not None:  # the presence head's score of this frame's crops
+                state["presence"] = presence[i]
+            frames.append(tracker.update(reader.load_depth(i), name=reader.names[i]))
+    finally:
+        state.pop("presence", None)
     return tracker, frames
+
+
+def test_a_presence_score_under_the_threshold_gives_no_hand_and_is_the_record_s_score(sequences, oracle):
+    size = sequences.spec.image_size
+    view = np.array([_inside(u, size).all() for u in sequences.joints_uvd])
+    gone = np.array([not _inside(u, size).any() for u in sequences.joints_uvd])
+    # a presence head that is right: high with the whole hand in view, low with none of it
+    presence = np.where(view, 0.9, np.where(gone, 0.1, 0.6)).astype(np.float32)
+    tracker, frames = _follow(sequences, oracle, presence=presence)
+    assert all(frames[i].hands == [] for i in np.flatnonzero(gone))  # not "plausible: true" on the wall
+    assert all(frames[i].hands for i in np.flatnonzero(view))
+    hand = json.loads(json.dumps(frames[int(np.argmax(view))].to_record("mm")))["hands"][0]
+    assert hand["score"] == pytest.approx(0.9)
+    # found again within 2 frames of coming back
+    back = next(i for i in range(N + 1, 2 * N) if view[i] and not view[i - 1])
+    assert frames[back].hands or frames[back + 1].hands
+    # and a presence threshold above every score: no hand anywhere
+    predictor, _ = oracle
+    predictor.presence_threshold = 0.95
+    try:
+        _, none = _follow(sequences, oracle, presence=presence)
+    finally:
+        predictor.presence_threshold = 0.5
+    assert not any(f.hands for f in none)
 
 
 def test_sequences_render_byte_identically_and_frame_by_frame(tmp_path, sequences):

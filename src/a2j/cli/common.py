@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     pass
 
 __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_out", "reader", "priors",
-           "progress", "strict", "meta", "positive_int", "positive_float",
+           "progress", "strict", "presence", "meta", "positive_int", "positive_float",
            "non_negative_float",
            "resolve_device", "parse_options", "check_out_dir", "check_out_file", "check_input_dir",
            "flag_or_positional", "merge_either", "usage_formatter", "is_override"]
@@ -152,6 +152,16 @@ def meta() -> argparse.ArgumentParser:
     p = _parent()
     p.add_argument("--meta", metavar="FILE", help="--dataset custom: your dataset's meta.json (default: the "
                    "meta.json beside the ground-truth file)")
+    return p
+
+
+def presence() -> argparse.ArgumentParser:
+    """``--presence-threshold``: where a model with a presence head says a hand (person) is in the crop."""
+    p = _parent()
+    p.add_argument("--presence-threshold", type=float, default=0.5, metavar="P",
+                   help="for a model with a presence head (model.presence): a crop whose presence score is under P "
+                        "holds no hand (person): \"hands\": [] for the frame, and a tracker detects again "
+                        "(default 0.5; models without the head are not affected)")
     return p
 
 

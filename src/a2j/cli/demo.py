@@ -52,6 +52,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int,
                         help=f"seed of the rendering, the split, the initialisation and the augmentation "
                              f"({default('seed')})")
+    parser.add_argument("--presence", action="store_true", default=None,
+                        help="also render a quarter more frames without a hand (a forearm, a ball, a box or the "
+                             "scene alone), train the presence head on them, and report its ROC AUC and false "
+                             "positives on the test frames (about a third longer)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (logs only)")
 
 

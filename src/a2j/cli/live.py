@@ -17,7 +17,8 @@ HELP = ("live prediction from a RealSense or Azure Kinect / Orbbec Femto camera 
 
 
 PARENTS = (lambda: common.dataset(required=False, help="dataset of an authors' .pth checkpoint"),
-           common.device, common.threads, common.backend, common.strict, lambda: common.bad_frames(skip=True),
+           common.device, common.threads, common.backend, common.strict, common.presence,
+           lambda: common.bad_frames(skip=True),
            lambda: common.tracking(default=True),
            lambda: common.overwrite("an existing --jsonl or --rerun file, or the overlays in --out"))
 
@@ -91,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     predictor = Predictor(args.checkpoint, device=common.resolve_device(args.device), backend=args.backend,
-                          dataset=args.dataset, strict_camera=args.strict, threads=args.threads)
+                          dataset=args.dataset, strict_camera=args.strict, threads=args.threads,
+                          presence_threshold=args.presence_threshold)
     unit = predictor.spec.depth_unit
     joint = resolve_joint(args.anchor_joint, predictor.spec.joint_names)
     if args.source == "folder":

@@ -30,7 +30,8 @@ def _numbers(text: str, n: int, what: str):
     return values
 
 
-PARENTS = (common.device, common.threads, common.backend, common.strict, lambda: common.bad_frames(skip=False),
+PARENTS = (common.device, common.threads, common.backend, common.strict, common.presence,
+           lambda: common.bad_frames(skip=False),
            lambda: common.tracking(default=False))
 
 
@@ -86,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     out = common.check_out_dir(args.out)
     predictor = Predictor(args.checkpoint, device=common.resolve_device(args.device), backend=args.backend,
                           dataset=args.dataset, strict_camera=args.strict, batch_size=args.batch_size,
-                          threads=args.threads)
+                          threads=args.threads, presence_threshold=args.presence_threshold)
     spec = predictor.spec
     # --intrinsics, else the checkpoint's camera (its metadata; an authors' file: --dataset's)
     intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics else None
@@ -211,7 +212,9 @@ def _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names,
             result.extra["source"] = {"path": str(refs[i].path), "index": refs[i].index}
             result.extra["dataset"] = spec.name
             result.extra["depth_unit"] = spec.depth_unit
-            result.extra.setdefault("hands", [TrackedHand.of(result).to_record(spec.depth_unit)])
+            # a presence head that says no hand: the pose stays in the record, the hand list is empty
+            gone = result.presence is not None and not result.present
+            result.extra.setdefault("hands", [] if gone else [TrackedHand.of(result).to_record(spec.depth_unit)])
             writer.submit(stem, result.to_dict(spec.joint_names), depth, result)
             if viewer is not None:
                 viewer.log(depth, result, intrinsics, index=len(results))

@@ -103,7 +103,8 @@ class A2JDataset(Dataset):
         if j.ndim != 2 or j.shape[0] != K or j.shape[1] < C:
             raise ValueError(f"{sample.name}: joints_uvd has shape {j.shape}, expected ({K}, {C})")
         j = j[:, :C]
-        return j, np.isfinite(j).all(axis=1)
+        # a frame without a hand (person): its labels are no pose, every joint is unlabelled
+        return j, np.isfinite(j).all(axis=1) & bool(sample.present)
 
     def _prior(self, sample: Sample, depth: np.ndarray, joints: np.ndarray | None, valid: np.ndarray) -> np.ndarray:
         """The crop's prior: from the labels (training) or the frame's own (``prior_for``)."""
@@ -158,4 +159,5 @@ class A2JDataset(Dataset):
             "affine": torch.from_numpy(matrix.astype(np.float32)),
             "joints_uvd": torch.from_numpy(filled.astype(np.float32)),
             "index": int(index),
+            "present": torch.tensor(bool(sample.present)),
         }

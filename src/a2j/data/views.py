@@ -9,7 +9,7 @@ from functools import partial
 import numpy as np
 
 from a2j.data.crop import compute_crop
-from a2j.data.priors import prior_for
+from a2j.data.priors import NoPriorError, auto_box, auto_center, detection_step, prior_for
 from a2j.data.reach import Reach
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
@@ -22,7 +22,8 @@ class FrameView(Sequence[Sample]):
 
     ``A2JDataset`` crops with ``view.spec``; the reader is left untouched. With ``reach`` (see
     ``a2j.data.reach``) each frame's depth is decoded once: the part any crop of the recipe can
-    read is kept in memory and later loads return the frame with zeros elsewhere.
+    read is kept in memory and later loads return the frame with zeros elsewhere. A frame without a
+    hand (person) is cropped where the automatic detector finds something (``_where_detected``).
     """
 
     def __init__(self, reader: Sequence[Sample], indices: np.ndarray, spec: DatasetSpec, *,
@@ -33,15 +34,38 @@ class FrameView(Sequence[Sample]):
         self.reach = reach
         # frame -> (region x0, y0, x1, y1, frame shape, kept pixels); per process (DataLoader worker)
         self._cache: dict[int, tuple[tuple[int, int, int, int], tuple[int, int], np.ndarray]] = {}
+        self._detected: dict[int, np.ndarray | None] = {}  # frames without a hand: the detector's prior
 
     def __len__(self) -> int:
         return len(self.indices)
 
     def __getitem__(self, i):  # type: ignore[override]
         sample = self.reader[int(self.indices[i])]
+        if not sample.present:
+            sample = self._where_detected(int(i), sample)
         if self.reach is None:
             return sample
         return replace(sample, _loader=partial(self._depth, int(i), sample))
+
+    def _where_detected(self, i: int, sample: Sample) -> Sample:
+        """A frame without a hand (person) gets the prior the automatic detector finds in it (found once,
+        on the whole frame): its crop is the one ``a2j predict`` would show a presence head. Its own
+        prior stays where the detector finds nothing."""
+        if i not in self._detected:
+            depth = sample.load_depth()
+            try:
+                if self.spec.kind == "hand":
+                    found = auto_center(depth, self.spec, sample.intrinsics or self.spec.intrinsics,
+                                        name=sample.name, step=detection_step(depth.shape))
+                else:
+                    found = auto_box(depth, self.spec, name=sample.name)
+            except NoPriorError:
+                found = None
+            self._detected[i] = found
+        found = self._detected[i]
+        if found is None:
+            return sample
+        return replace(sample, center=found) if self.spec.kind == "hand" else replace(sample, box=found)
 
     def _depth(self, i: int, sample: Sample) -> np.ndarray:
         if i in self._cache:

@@ -47,6 +47,7 @@ def demo_values(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> d
         # (docs/benchmarks.md), bf16-mixed ones 15 % slower on a Zen 5 with native bf16 (issue 39). No
         # checkpoint inside an epoch: the demo always trains afresh, so it would never be resumed from
         "trainer.channels_last": precision == "32-true", "trainer.checkpoint_every_n_steps": 0,
+        "model.presence": s.presence,
     }
 
 

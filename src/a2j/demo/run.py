@@ -22,9 +22,9 @@ from a2j.demo.cpuload import cores_in_use, load_average
 from a2j.demo.figures import write_figures
 from a2j.demo.settings import DemoSettings
 from a2j.evaluation.baseline import mean_pose_baseline
-from a2j.evaluation.protocol import evaluate
 from a2j.fileio import atomic_write, lock_folder, write_json_atomic
-from a2j.inference.split import predict_split, write_predictions
+from a2j.inference.predictor import Predictor
+from a2j.inference.split import SplitPredictions, predict_split, score_presence, score_split, write_predictions
 from a2j.models.backbone import fetch_imagenet
 from a2j.training.run import train
 
@@ -37,7 +37,8 @@ def _say(message: str) -> None:
 
 def _generate(s: DemoSettings, root: Path) -> float:
     marker = root.parent / "a2j-demo-data.json"  # beside, not inside, the synth output folder
-    wanted = {"frames": s.frames, "test_frames": s.test_frames, "seed": s.seed}
+    wanted = {"frames": s.frames, "test_frames": s.test_frames, "seed": s.seed,
+              **({"empty_fraction": s.empty_fraction} if s.presence else {})}
     try:
         reuse = json.loads(marker.read_text()) == wanted
     except (OSError, ValueError):  # absent, or unreadable: render again
@@ -45,13 +46,15 @@ def _generate(s: DemoSettings, root: Path) -> float:
     if reuse:
         _say(f"1/5 synthetic data: reusing {root} ({s.frames} training + {s.test_frames} test frames)")
         return 0.0
-    _say(f"1/5 synthetic data: rendering {s.frames} training + {s.test_frames} test hand frames in the NYU "
+    frames, test_frames = s.rendered(s.frames), s.rendered(s.test_frames)
+    empty = ", a quarter of them without a hand (for the presence head)" if s.presence else ""
+    _say(f"1/5 synthetic data: rendering {frames} training + {test_frames} test hand frames{empty} in the NYU "
          f"layout (640x480 depth PNGs, joint_data.mat, centre files) into {root} ...")
     start = time.perf_counter()
     # Remove the marker first, so that a render interrupted half-way is never taken for a finished one.
     marker.unlink(missing_ok=True)
-    summary = write_dataset("nyu", root, frames=s.frames, test_frames=s.test_frames, seed=s.seed,
-                            progress=s.progress, workers=default_workers())
+    summary = write_dataset("nyu", root, frames=frames, test_frames=test_frames, seed=s.seed,
+                            progress=s.progress, workers=default_workers(), empty_fraction=s.empty_fraction)
     write_json_atomic(marker, wanted)
     _say(summary.line())
     return time.perf_counter() - start
@@ -110,8 +113,13 @@ def _run(s: DemoSettings, out: Path) -> dict[str, Any]:
     train_reader = open_dataset("nyu", root, split="train")
     preds = predict_split(model, meta, test_reader, batch_size=32, keep_anchors=6, progress=s.progress)
     write_predictions(out / "predictions_test.txt", preds, "uvd-txt")
-    a2j = evaluate(preds.spec, preds.uvd, test_reader.joints_uvd)
-    base = evaluate(preds.spec, mean_pose_baseline(train_reader, test_reader, preds.spec), test_reader.joints_uvd)
+    a2j = score_split(preds, test_reader)[0]
+    baseline = SplitPredictions(mean_pose_baseline(train_reader, test_reader, preds.spec), None, preds.crops,
+                                preds.spec, preds.frames)
+    base = score_split(baseline, test_reader)[0]
+    presence = None
+    if s.presence:
+        presence = score_presence(Predictor(checkpoint, device="cpu"), test_reader, progress=s.progress)
 
     _say("4/5 figures: success-rate curve and predictions with informative anchors ...")
     write_figures(out, preds.spec, {"A2J (demo)": a2j, "mean training pose": base}, preds, test_reader, 4)
@@ -134,12 +142,19 @@ def _run(s: DemoSettings, out: Path) -> dict[str, Any]:
         "load_average_1min": load_average(),
         "settings": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
         "checkpoint": checkpoint.name,
+        **({"presence": presence} if presence else {}),
     }
     write_json_atomic(out / "metrics.json", metrics)
     _say(f"5/5 results: mean error {metrics['mean_error_mm']:.2f} mm, mean-pose baseline "
          f"{metrics['baseline_mean_error_mm']:.1f} mm ({metrics['improvement_factor']:.1f}x better), after "
          f"{s.epochs} epochs in {total / 60:.1f} min (the figure depends on the settings and seed only, the time "
          f"on the machine's load: 1-minute load average now {metrics['load_average_1min']})")
+    if presence:
+        _say(f"presence: ROC AUC {presence['roc_auc']:.4f}, false positives at 99 % recall "
+             f"{100 * presence['fpr_at_99_recall']:.1f} %, at the threshold {presence['threshold']:g} "
+             f"{100 * presence['fpr_at_threshold']:.1f} % with {100 * presence['recall_at_threshold']:.1f} % of the "
+             f"hands kept ({presence['frames_without_hand']} test frames without a hand, each cropped where the "
+             "automatic detector looks)")
     _say(f"wrote {out}/metrics.json, success_rate.png, predictions.png, predictions_test.txt, {checkpoint.name}")
     _say(f"next: a2j test --dataset nyu --data-root {root} --checkpoint {checkpoint} --out {out}/test.txt")
     return metrics

@@ -6,7 +6,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DemoSettings"]
+__all__ = ["DemoSettings", "PRESENCE_EMPTY"]
+
+PRESENCE_EMPTY = 0.25
 
 
 @dataclass
@@ -39,6 +41,19 @@ class DemoSettings:
     precision: str = "auto"
     seed: int = 0
     progress: bool = True
+    # True (--presence): a quarter more frames, rendered without a hand (a2j synth --empty-frames), and
+    # the presence head trained on them; the test then reports its ROC AUC and false positives.
+    presence: bool = False
+
+    @property
+    def empty_fraction(self) -> float:
+        """The share of rendered frames without a hand: with ``presence``, 1/4, so that about ``frames``
+        of them still hold one."""
+        return PRESENCE_EMPTY if self.presence else 0.0
+
+    def rendered(self, frames: int) -> int:
+        """How many frames to render for ``frames`` with a hand."""
+        return round(frames / (1.0 - self.empty_fraction))
 
     @classmethod
     def long(cls, **changes: Any) -> DemoSettings:

@@ -38,6 +38,7 @@ def mean_pose_baseline(train_reader: Any, test_reader: Any, spec: DatasetSpec) -
     priors: the readers' ``centers`` (hands) or ``boxes`` (bodies)."""
     codec = A2JCodec(spec.input_size)
     joints = np.asarray(train_reader.joints_uvd, np.float64)
-    mean = np.nanmean(codec.encode(joints, _crops(train_reader, spec)), axis=0)  # (K, C)
+    present = np.asarray(getattr(train_reader, "present", np.ones(len(joints), bool)), bool)  # no pose: no part
+    mean = np.nanmean(codec.encode(joints, _crops(train_reader, spec))[present], axis=0)  # (K, C)
     test_crops = _crops(test_reader, spec)
     return codec.decode(np.broadcast_to(mean, (len(test_crops), *mean.shape)), test_crops)

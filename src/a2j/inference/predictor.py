@@ -43,6 +43,8 @@ _UNIT_MAX = {"mm": 1e6, "m": 1e3, "uint8": 255.0}  # no single pixel of a frame 
 _UNIT_SAMPLES = 5000
 # Fraction of the crop that must hold the object (valid depth, within the cube for hands).
 _MIN_OBJECT_FRACTION = 0.005
+#: The presence score at or above which a crop holds a hand (person); ``--presence-threshold``.
+PRESENCE_THRESHOLD = 0.5
 
 
 @dataclass
@@ -55,7 +57,10 @@ class Prediction:
     crop: the image box fed to the network; prior: the centre (3,) or box (4,) it came from;
     anchor_joint (M,), anchor_uv (M, 2) image px, anchor_weight (M,): the informative anchors of
     all joints (weight > threshold), M <= K / threshold; implausible: why the pose cannot be a
-    hand/body in its crop (:mod:`a2j.inference.plausible`), None when it is plausible.
+    hand/body in its crop (:mod:`a2j.inference.plausible`), None when it is plausible;
+    presence: the presence head's probability that the crop holds a hand (person), None for a model
+    without one (the authors' checkpoints: no score, never a made-up one); ``present`` compares it
+    with ``presence_threshold``.
     """
 
     name: str
@@ -70,10 +75,18 @@ class Prediction:
     threshold: float = 0.02
     implausible: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    presence: float | None = None
+    presence_threshold: float = PRESENCE_THRESHOLD
 
     @property
     def plausible(self) -> bool:
         return self.implausible is None
+
+    @property
+    def present(self) -> bool:
+        """Whether a hand (person) is in the crop: the presence score at or above its threshold; True for
+        a model without a presence head, which cannot tell (its pose's ``plausible`` is a separate check)."""
+        return self.presence is None or self.presence >= self.presence_threshold
 
     def anchors_of(self, joint: int) -> tuple[np.ndarray, np.ndarray]:
         """Informative anchors of ``joint``: positions (M, 2) image px and weights (M,)."""
@@ -100,6 +113,7 @@ class Prediction:
             "informative_anchors": {"threshold": self.threshold, "joints": anchors},
             "plausible": self.plausible,
             **({} if self.plausible else {"implausible": self.implausible}),
+            "presence": None if self.presence is None else round(float(self.presence), 6),
             **self.extra,
         }
 
@@ -146,12 +160,14 @@ class Predictor:
     ``data``: the spec of the frames to come (e.g. a reader's, at test time): joints and camera
     from it, crop and normalisation from the checkpoint; default: all from the checkpoint.
     ``device``: "auto" (CUDA when available), "cpu", "cuda:1", ...
+    ``presence_threshold``: the presence score at or above which a crop holds a hand (person), for a
+    model with a presence head (``Prediction.present``).
     """
 
     def __init__(self, checkpoint: str | Path, device: str = "auto", backend: str = "native", *,
                  dataset: str | None = None, threshold: float = 0.02, batch_size: int = 16,
                  threads: int | None = None, data: DatasetSpec | None = None, strict_camera: bool = False,
-                 warn: Callable[[str], None] | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, presence_threshold: float = PRESENCE_THRESHOLD) -> None:
         file = open_model_file(checkpoint)
         # a frame of another size than the training camera's, without its intrinsics: warned once
         # (``warn``, default standard error), or refused under ``strict_camera``
@@ -163,6 +179,9 @@ class Predictor:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
         self.threshold = threshold
+        if not 0.0 <= presence_threshold <= 1.0:
+            raise ValueError(f"--presence-threshold must lie in [0, 1], got {presence_threshold}")
+        self.presence_threshold = float(presence_threshold)
         self.batch_size = max(1, int(batch_size))
         self.last_timing: dict[str, float] = {}
         self._find_s = 0.0
@@ -193,13 +212,14 @@ class Predictor:
         return self.codec.anchors
 
     # ------------------------------------------------------------------ network
-    def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Network + decoding on normalised crops (B, 1, S, S) -> joints (B, K, 3|2) crop coords, weights (B, A, K)."""
-        joints, weights = run_batched(self._run, crops, self.batch_size)
-        self._check_outputs(joints, weights)
-        return joints, weights
+    def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Network + decoding on normalised crops (B, 1, S, S) -> joints (B, K, 3|2) crop coords, weights
+        (B, A, K), presence (B,) (NaN without a presence head)."""
+        joints, weights, presence = run_batched(self._run, crops, self.batch_size)
+        self._check_outputs(joints, weights, presence)
+        return joints, weights, presence
 
-    def _check_outputs(self, joints: np.ndarray, weights: np.ndarray) -> None:
+    def _check_outputs(self, joints: np.ndarray, weights: np.ndarray, presence: np.ndarray) -> None:
         """The network must give what its metadata describes (an exported file's graph and its JSON
         could disagree): K joints with 3 (3D) or 2 (2D) coordinates, A = len(anchors) weights."""
         k, c = self.spec.num_joints, 2 if self.spec.is_2d else 3
@@ -213,6 +233,9 @@ class Predictor:
         # are not checked when read) are corrupt; the blank warm-up crop catches it at load time.
         if not (np.isfinite(joints).all() and np.isfinite(weights).all()):
             raise ValueError(f"{self.path}: the network gives NaN or infinite outputs; its weights are corrupt")
+        has_head = bool((self.metadata.get("model") or {}).get("presence"))
+        if has_head and not (np.isfinite(presence).all() and ((presence >= 0) & (presence <= 1)).all()):
+            raise ValueError(f"{self.path}: the presence head gives scores outside [0, 1]; its weights are corrupt")
 
     # ------------------------------------------------------------------ frames
     def prepare(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
@@ -311,17 +334,18 @@ class Predictor:
                                  box=None if boxes is None else boxes[i]) for i, d in enumerate(depths)]
         t1 = time.perf_counter()
         crops = np.stack([p[0] for p in prepared])[:, None]
-        joints_crop, weights = self.run_crops(crops)
+        joints_crop, weights, presence = self.run_crops(crops)
         t2 = time.perf_counter()
         # per-frame means of this call: prior + crop, and network + decoding
         self.last_timing = {"find_ms": 1000 * self._find_s / max(n, 1),
                             "crop_ms": 1000 * (t1 - t0 - self._find_s) / max(n, 1),
                             "forward_decode_ms": 1000 * (t2 - t1) / max(n, 1)}
-        return self._results(names, prepared, joints_crop, weights, intrinsics)
+        return self._results(names, prepared, joints_crop, weights, presence, intrinsics)
 
     def _results(self, names: Sequence[str], prepared: Sequence[tuple[np.ndarray, CropInfo, np.ndarray]],
-                 joints_crop: np.ndarray, weights: np.ndarray, intrinsics: Intrinsics | None) -> list[Prediction]:
-        """Network outputs joints_crop (B, K, 3|2), weights (B, A, K) -> one Prediction per frame."""
+                 joints_crop: np.ndarray, weights: np.ndarray, presence: np.ndarray,
+                 intrinsics: Intrinsics | None) -> list[Prediction]:
+        """Network outputs joints_crop (B, K, 3|2), weights (B, A, K), presence (B,) -> one Prediction per frame."""
         rows = np.stack([p[1].to_array() for p in prepared])                         # (B, 6)
         joints_uvd = self.codec.decode(joints_crop, rows)                            # (B, K, C)
         intr = intrinsics or self.spec.intrinsics
@@ -332,4 +356,5 @@ class Predictor:
             joints_crop=joints_crop[b], crop=prepared[b][1], prior=prepared[b][2], anchor_joint=anchors[b].joint,
             anchor_uv=anchors[b].uv, anchor_weight=anchors[b].weight, threshold=self.threshold,
             implausible=implausibility(joints_crop[b], joints_uvd[b], prepared[b][1], self.spec),
+            presence=None if np.isnan(presence[b]) else float(presence[b]), presence_threshold=self.presence_threshold,
         ) for b, name in enumerate(names)]

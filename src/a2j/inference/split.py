@@ -29,7 +29,8 @@ from a2j.evaluation import predictions as P
 from a2j.models.a2j import A2J
 from a2j.runtime.runners import build_runner
 
-__all__ = ["SplitPredictions", "predict_split", "score_split", "write_predictions", "resolve_format", "FORMATS"]
+__all__ = ["SplitPredictions", "predict_split", "score_split", "score_presence", "write_predictions",
+           "resolve_format", "FORMATS"]
 
 # --format name -> what the file holds
 FORMATS = {
@@ -65,7 +66,7 @@ def predict_split(
 ) -> SplitPredictions:
     """Predict every frame of ``reader`` (crops from the reader's priors) with ``model``: an ``A2J``
     (run by the "torch" backend on ``device``) or an object with ``run_crops(crops (B, 1, S, S)) ->
-    (joints (B, K, C), weights (B, A, K))`` (an ``a2j.Predictor``). ``spec``: the one the caller already
+    (joints (B, K, C), weights (B, A, K), presence (B,))`` (an ``a2j.Predictor``). ``spec``: the one the caller already
     made from ``meta`` and the reader's (``Predictor(..., data=reader.spec).spec``); default: made here."""
     spec = spec or spec_from_metadata(meta, data=reader.spec, source=source)
     view = FrameView(reader, np.arange(len(reader)), spec)
@@ -76,7 +77,7 @@ def predict_split(
     preds, crops, weights = [], [], []
     kept = 0
     for batch in tqdm(loader, desc="predict", unit="batch", disable=not progress):
-        joints, w = run(batch["image"].numpy())
+        joints, w = run(batch["image"].numpy())[:2]
         rows = batch["crop"].numpy()  # float64, as Predictor's
         preds.append(codec.decode(joints, rows))
         crops.append(rows)
@@ -111,6 +112,33 @@ def score_split(preds: SplitPredictions, reader: Any) -> tuple[dict[str, Any], n
     if not present.all():
         result["empty_frames"] = int((~present).sum())
     return result, gt, mask
+
+
+def score_presence(predictor: Any, reader: Any, *, progress: bool = False) -> dict[str, Any]:
+    """The presence figures of ``predictor`` (an ``a2j.Predictor`` of a model with a presence head) on a
+    split with frames without a hand (``reader.present``), each frame cropped where the automatic
+    detector looks, as ``a2j predict`` crops it (a frame where it finds nothing scores 0: no hand is
+    reported): ROC AUC, the false-positive rate at 99 % and 95 % recall, and at the predictor's
+    threshold with the recall there."""
+    from a2j.data.priors import NoPriorError
+    from a2j.evaluation.presence import fpr_at_recall, roc_auc
+
+    present = np.asarray(reader.present, dtype=bool)
+    scores = np.zeros(len(reader))
+    for i in tqdm(range(len(reader)), desc="presence", unit="frame", disable=not progress):
+        try:
+            result = predictor.predict(reader.load_depth(i), name=reader.names[i])
+        except NoPriorError:
+            continue
+        if result.presence is None:
+            raise ValueError(f"{predictor.path}: the model has no presence head (model.presence); no score to judge")
+        scores[i] = result.presence
+    t = predictor.presence_threshold
+    return {"frames_with_hand": int(present.sum()), "frames_without_hand": int((~present).sum()),
+            "roc_auc": roc_auc(scores, present), "fpr_at_99_recall": fpr_at_recall(scores, present, 0.99),
+            "fpr_at_95_recall": fpr_at_recall(scores, present, 0.95), "threshold": t,
+            "fpr_at_threshold": float((scores[~present] >= t).mean()),
+            "recall_at_threshold": float((scores[present] >= t).mean())}
 
 
 def resolve_format(path: str | Path, fmt: str = "auto") -> str:

@@ -10,12 +10,14 @@ previous landmarks), a hand is found once and then followed:
   on by its last step (constant velocity), then moved to the centre of the surface around it in this
   frame (:func:`a2j.data.priors.track_center`: the kind of centre the model was trained around).
   Bodies: the box of its joints, grown by the spec's margin;
-- **lost:** nothing within reach of the previous pose, or an implausible pose
-  (:mod:`a2j.inference.plausible`): the same frame is detected again from scratch;
+- **lost:** nothing within reach of the previous pose, an implausible pose
+  (:mod:`a2j.inference.plausible`), or — for a model with a presence head — a presence score under
+  the threshold (``Prediction.present``): the same frame is detected again from scratch, and a
+  detection that is not present either gives no hand;
 - **checked:** every ``check_every`` tracked frames (default 10; every 2 in a track's first 30) the
   detector searches the whole frame again; where it finds the object elsewhere than the track, the
-  track moves there (a2j has no presence score yet, so a track that went to the torso when the
-  hand left the image would otherwise stay there);
+  track moves there (a track that went to the torso when the hand left the image would otherwise
+  stay there where no presence score says it is not a hand);
 - **smoothing:** a One Euro filter (:mod:`a2j.inference.smoothing`) on the 3D joints (image joints
   for 2D models or without intrinsics), reset with each new track.
 
@@ -51,8 +53,9 @@ YOUNG = 30
 class TrackedHand:
     """One hand (or body) of a frame. ``joints_uvd`` (K, 3|2) image px + depth unit and ``joints_xyz``
     (K, 3) camera coordinates (None without intrinsics / in 2D) are the smoothed joints;
-    ``prediction`` the network's own, unsmoothed. ``score``: 1.0 for a plausible pose, 0.0 otherwise
-    (a2j has no presence score yet). ``redetected``: its crop came from detection on the whole frame."""
+    ``prediction`` the network's own, unsmoothed. ``score``: the presence head's probability of a hand
+    in the crop; for a model without that head 1.0 for a plausible pose, 0.0 otherwise.
+    ``redetected``: its crop came from detection on the whole frame."""
 
     id: int
     prediction: Prediction
@@ -71,7 +74,8 @@ class TrackedHand:
 
     @property
     def score(self) -> float:
-        return 1.0 if self.plausible else 0.0
+        presence = self.prediction.presence
+        return (1.0 if self.plausible else 0.0) if presence is None else round(float(presence), 6)
 
     def to_record(self, depth_unit: str) -> dict[str, Any]:
         """JSON-ready: ``id``, ``score``, ``joints_uvd``, ``joints_xyz`` (mm where the unit is metric), ``plausible``,
@@ -174,6 +178,8 @@ class Tracker:
             except NoPriorError:  # nothing to see: no hand in this frame
                 prediction = None
                 self._prior = None  # the next hand is a new track
+            if prediction is not None and not prediction.present:  # the presence head: no hand there
+                prediction, self._prior = None, None
             redetected = prediction is not None
             self.redetections += redetected
             self._since_check = 0
@@ -202,7 +208,7 @@ class Tracker:
                 prediction = self.predictor.predict(depth, intrinsics=intrinsics, box=self._prior, name=name)
         except NoPriorError:
             prediction = None
-        if prediction is not None and prediction.plausible:
+        if prediction is not None and prediction.plausible and prediction.present:
             return prediction, 0.0
         self._track_ms = 0.0
         return None, 1000 * (time.perf_counter() - t0)

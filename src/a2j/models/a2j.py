@@ -20,6 +20,7 @@ from a2j.models.backbone import build_trunk
 from a2j.models.config import A2JConfig
 from a2j.models.heads import A2JHead
 from a2j.models.official import read_official
+from a2j.models.presence import PresenceHead
 from a2j.models.state import load_state
 from a2j.models.weights import resolve_a2j_weights
 
@@ -48,12 +49,14 @@ class A2JOutput(NamedTuple):
     anchor_logits: (B, A, K) anchor-proposal logits P_j(a) (zeros without the proposal branch).
     offsets: (B, A, K, 2) in-plane offsets O_j(a) as (u, v) crop pixels.
     depths: (B, A, K) per-anchor depth D_j(a), or None in 2D mode.
+    presence_logit: (B,) logit that the crop holds a hand (person), or None without the presence head.
     """
 
     joints: torch.Tensor
     anchor_logits: torch.Tensor
     offsets: torch.Tensor
     depths: torch.Tensor | None
+    presence_logit: torch.Tensor | None = None
 
 
 class A2J(nn.Module):
@@ -66,6 +69,7 @@ class A2J(nn.Module):
     Ablation switches (paper Table 6, fields of ``A2JConfig``): ``anchor_proposal=False`` drops the
     proposal branch (uniform anchor weights); ``shared_regression=True`` predicts offsets and depth
     with one head (ignored in 2D mode). The "no surrounding loss" switch lives in ``a2j.losses.A2JLoss``.
+    ``presence=True`` (a2j's, not the paper's) adds :class:`a2j.models.presence.PresenceHead`.
     """
 
     anchors: torch.Tensor
@@ -92,6 +96,7 @@ class A2J(nn.Module):
         self.depth_head = (A2JHead(c4, num_joints, 1, mid_channels=mid)
                            if config.depth and not config.shared_regression else None)
         self.proposal_head = A2JHead(c3, num_joints, 1, mid_channels=mid) if config.anchor_proposal else None
+        self.presence_head = PresenceHead(c4) if config.presence else None
         self.register_buffer("anchors", anchor_grid(config.input_size, config.input_size), persistent=False)
 
     @property
@@ -167,7 +172,8 @@ class A2J(nn.Module):
             offsets = offsets.to(dtype)
             depths = None if depths is None else depths.to(dtype)
             joints = aggregate(anchors, logits, offsets, depths)
-        return A2JOutput(joints, logits, offsets, depths)
+            presence = None if self.presence_head is None else self.presence_head(c4.to(dtype))
+        return A2JOutput(joints, logits, offsets, depths, presence)
 
 
 def from_state(config: A2JConfig, state: dict[str, torch.Tensor], source: str) -> A2J:

@@ -42,6 +42,9 @@ class A2JConfig:
     # Channels of the four 3×3 convolutions of each head: the paper's 256. Narrower heads are
     # a2j's CPU option (128: 1.4x cheaper training step for R-18 at 64², `a2j demo`).
     head_channels: int = 256
+    # a2j's presence head (not in the paper; a2j.models.presence): one more output, the logit that
+    # the crop holds a hand (person), trained on frames with and without one (a2j synth --empty-frames).
+    presence: bool = False
     # Start the trunk from torchvision's ImageNet weights when built fresh (the paper does;
     # Table 8 compares without). Irrelevant when weights are loaded from a checkpoint.
     pretrained: bool = False
@@ -70,7 +73,7 @@ class A2JConfig:
         hc = self.head_channels
         if isinstance(hc, bool) or not isinstance(hc, int) or not 1 <= hc <= 4096:
             raise bad("head_channels", f"must be an integer in 1..4096, got {hc!r}")
-        for name in ("anchor_proposal", "shared_regression", "pretrained"):
+        for name in ("anchor_proposal", "shared_regression", "presence", "pretrained"):
             if not isinstance(getattr(self, name), bool):
                 raise bad(name, f"must be true or false, got {getattr(self, name)!r}")
 

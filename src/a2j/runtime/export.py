@@ -4,17 +4,30 @@ The exported graph maps a normalised crop ``crop`` (B, 1, S, S) to
 
 - ``joints`` (B, K, 3) u, v crop pixels and d in depth-target units ((B, K, 2) in 2D mode),
 - ``anchor_weights`` (B, A, K): softmax of the anchor responses over the anchors,
+- ``presence`` (B,): the presence head's probability that the crop holds a hand (person), only for
+  a model with that head (:mod:`a2j.models.presence`),
 
-with a dynamic batch dimension B. The a2j checkpoint metadata (dataset, input size,
-normalisation, preprocessing mode) travels with the file under the names of
-:mod:`a2j.checkpoint.exported`, which reads it back, so that :class:`a2j.Predictor` can run it alone.
+with a dynamic batch dimension B. A graph without ``presence`` (no head, or a file from before it)
+gets a NaN presence from :func:`with_presence`, so every runner returns the three.
+The a2j checkpoint metadata (dataset, input size, normalisation, preprocessing mode) travels
+with the file under the names of :mod:`a2j.checkpoint.exported`, which reads it back, so that
+:class:`a2j.Predictor` can run it alone.
 OpenVINO IR files are written by :mod:`a2j.runtime.openvino` from this module's ONNX graph.
 
 Int8 ONNX (:func:`quantize_onnx`): ONNX Runtime static quantisation (QDQ format), calibrated on
 crops. Only the convolutions are quantised (per-channel int8 weights, uint8 activations: the pair
-ONNX Runtime's x86 VNNI/AMX kernels run fastest); the decoding (softmax, weighted sums) stays in
-float32, because its inputs are a few thousand values per joint and rounding the anchor weights
-would move every joint.
+ONNX Runtime's x86 VNNI/AMX kernels run fastest; int8 activations ran 2.6x slower); the decoding
+(softmax, weighted sums) stays in float32, because its inputs are a few thousand values per joint
+and rounding the anchor weights would move every joint. The activation ranges are the 99.999th
+percentile of the calibration values, not their min/max: a few extreme values (the depth crop's
+background, mostly at the stem) otherwise stretch the scale for everything else. Measured on the
+demo's checkpoint (docs/benchmarks.md): mean joint change 1.11 mm against 3.77 with min/max, at the
+same speed; keeping the stem in float instead gave 1.84 mm at 10 % less speed.
+
+Sessions (:func:`onnx_session`) do not spin-wait: ONNX Runtime's idle intra-op threads otherwise
+keep their cores busy after each run, which slowed the runtime timed next to it by up to 2.5x and
+takes the cores from a2j's own frame work (reading, finding, cropping) in ``predict`` and ``live``;
+alone, it costs ONNX Runtime 2-10 % of its own latency at 2 threads.
 
 ONNX path: ``torch.onnx.export(..., dynamo=True)`` (the default exporter of torch 2.x; it
 traces with ``torch.export`` and handles the dynamic batch through ``dynamic_shapes``). The
@@ -25,11 +38,12 @@ faster to run; both give the same graph outputs within float32 rounding (checked
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import tempfile
 import warnings
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -44,22 +58,41 @@ from a2j.fileio import atomic_write
 if TYPE_CHECKING:
     import onnxruntime
 
-__all__ = ["DeployedA2J", "export_onnx", "export_torchscript", "check_export", "onnx_session", "quantize_onnx",
-           "OUTPUT_NAMES"]
+__all__ = ["DeployedA2J", "export_onnx", "export_torchscript", "check_export", "onnx_session", "onnx_outputs",
+           "quantize_onnx", "no_presence", "with_presence", "OUTPUT_NAMES"]
 
-OUTPUT_NAMES = ("joints", "anchor_weights")
+OUTPUT_NAMES = ("joints", "anchor_weights", "presence")
+
+
+def no_presence(batch: int) -> np.ndarray:
+    """The presence (B,) of a graph without a presence head (or an older file): NaN, no score."""
+    return np.full(batch, np.nan, dtype=np.float32)
+
+
+def with_presence(outputs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(joints, anchor_weights[, presence]) -> the three, NaN presence where the graph has none."""
+    outputs = tuple(outputs)
+    return outputs if len(outputs) == 3 else (*outputs, no_presence(len(outputs[0])))
 
 
 class DeployedA2J(nn.Module):
-    """``crop`` (B, 1, S, S) -> (joints (B, K, 3|2), anchor_weights (B, A, K)): forward + decoding."""
+    """``crop`` (B, 1, S, S) -> (joints (B, K, 3|2), anchor_weights (B, A, K)[, presence (B,)]): forward +
+    decoding; presence, the sigmoid of the presence head's logit, only for a model with that head
+    (a constant NaN output would be a NaN tensor in the file, which the readers refuse as corrupt)."""
 
     def __init__(self, model: nn.Module) -> None:
         super().__init__()
         self.model = model
 
-    def forward(self, crop: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return OUTPUT_NAMES if getattr(self.model, "presence_head", None) is not None else OUTPUT_NAMES[:2]
+
+    def forward(self, crop: torch.Tensor) -> tuple[torch.Tensor, ...]:
         out = self.model(crop)
-        return out.joints, anchor_weights(out.anchor_logits)
+        if out.presence_logit is None:
+            return out.joints, anchor_weights(out.anchor_logits)
+        return out.joints, anchor_weights(out.anchor_logits), torch.sigmoid(out.presence_logit.to(out.joints.dtype))
 
 
 def _example(input_size: int, batch: int = 2) -> torch.Tensor:
@@ -79,7 +112,7 @@ def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int
         warnings.simplefilter("ignore")  # exporter chatter (deprecations, onnxscript notes)
         if dynamo:
             program = torch.onnx.export(
-                wrapper, (example,), dynamo=True, input_names=["crop"], output_names=list(OUTPUT_NAMES),
+                wrapper, (example,), dynamo=True, input_names=["crop"], output_names=list(wrapper.output_names),
                 dynamic_shapes=({0: torch.export.Dim("batch", min=1, max=4096)},), opset_version=opset,
                 verbose=False,
             )
@@ -88,8 +121,8 @@ def export_onnx(model: nn.Module, metadata: dict, out: str | Path, *, opset: int
             buffer = io.BytesIO()
             torch.onnx.export(
                 wrapper, (example,), buffer, dynamo=False, input_names=["crop"],
-                output_names=list(OUTPUT_NAMES), opset_version=opset or 17,
-                dynamic_axes={"crop": {0: "batch"}, "joints": {0: "batch"}, "anchor_weights": {0: "batch"}},
+                output_names=list(wrapper.output_names), opset_version=opset or 17,
+                dynamic_axes={"crop": {0: "batch"}, **{name: {0: "batch"} for name in wrapper.output_names}},
             )
             proto = onnx.load_from_string(buffer.getvalue())
     entry = proto.metadata_props.add()
@@ -123,11 +156,24 @@ def onnx_session(path: str | Path, *, threads: int | None = None,
     if threads:
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")  # see the module docstring
     try:
         return ort.InferenceSession(str(path), options, providers=list(providers or ["CPUExecutionProvider"]))
     except (ort.capi.onnxruntime_pybind11_state.InvalidProtobuf, ort.capi.onnxruntime_pybind11_state.InvalidGraph,
             ort.capi.onnxruntime_pybind11_state.Fail) as err:  # a damaged file, not a bug of ours
         raise ValueError(f"{path}: ONNX Runtime cannot load the model ({' '.join(str(err).split())[:200]})") from None
+
+
+def onnx_outputs(session: onnxruntime.InferenceSession) -> Callable[[np.ndarray], tuple[np.ndarray, ...]]:
+    """``run(crops) -> (joints, anchor_weights, presence)`` of an a2j ONNX session; a file without the
+    ``presence`` output (exported before it existed) gives NaN presence."""
+    names = [o.name for o in session.get_outputs()]
+    wanted = [n for n in OUTPUT_NAMES if n in names]
+
+    def run(crops: np.ndarray) -> tuple[np.ndarray, ...]:
+        return with_presence(session.run(wanted, {"crop": crops}))
+
+    return run
 
 
 def check_export(path: str | Path, model: nn.Module, fmt: Literal["onnx", "torchscript"], input_size: int,
@@ -170,11 +216,21 @@ class _Reader:
         return next(self._iter, None)
 
 
+#: Activation ranges: this percentile of the calibration values (module docstring).
+CALIBRATION_PERCENTILE = 99.999
+
+
 def quantize_onnx(fp32_path: str | Path, out: str | Path, calibration: np.ndarray, *,
                   per_channel: bool = True, float_nodes: Collection[str] = ()) -> Path:
     """Write a static-QDQ int8 copy of an exported A2J ``.onnx`` calibrated on ``calibration`` (N, 1, S, S);
     the nodes named in ``float_nodes`` stay in float (the mixed recipe of :mod:`a2j.runtime.mixed`)."""
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization import (
+        CalibrationDataReader,
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     class Reader(_Reader, CalibrationDataReader):
@@ -186,12 +242,15 @@ def quantize_onnx(fp32_path: str | Path, out: str | Path, calibration: np.ndarra
         # Shape inference + graph cleanup first, as ONNX Runtime's quantisation guide recommends.
         # (without ONNX Runtime's graph rewrite, which renames nodes: ``float_nodes`` name the export's)
         quant_pre_process(str(fp32_path), str(prepared), skip_symbolic_shape=True, skip_optimization=True)
-        quantize_static(
-            str(prepared), str(out), Reader(calibration.astype(np.float32), "crop"),
-            quant_format=QuantFormat.QDQ, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-            per_channel=per_channel, op_types_to_quantize=["Conv"], nodes_to_exclude=sorted(float_nodes),
-            extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
-        )
+        with contextlib.redirect_stdout(io.StringIO()):  # the histogram calibrator prints its progress
+            quantize_static(
+                str(prepared), str(out), Reader(calibration.astype(np.float32), "crop"),
+                quant_format=QuantFormat.QDQ, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                per_channel=per_channel, op_types_to_quantize=["Conv"], nodes_to_exclude=sorted(float_nodes),
+                calibrate_method=CalibrationMethod.Percentile,
+                extra_options={"ActivationSymmetric": False, "WeightSymmetric": True,
+                               "CalibPercentile": CALIBRATION_PERCENTILE},
+            )
     _copy_metadata(Path(fp32_path), out)
     return out
 

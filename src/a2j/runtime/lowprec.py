@@ -34,7 +34,7 @@ from a2j.checkpoint.metadata import spec_from_metadata
 from a2j.fileio import atomic_write
 from a2j.runtime.accuracy import AccuracyRule, AccuracyRuleError, JointChange, joint_change
 from a2j.runtime.evalset import EvalSet
-from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session, quantize_onnx
+from a2j.runtime.export import DeployedA2J, export_onnx, onnx_outputs, onnx_session, quantize_onnx
 from a2j.runtime.mixed import RESIDUAL_ADDS, layer_groups, mixed_precision
 from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16, openvino_module, quantize_int8, save_ir
 from a2j.runtime.registry import INT8_SCHEMES
@@ -101,9 +101,7 @@ class _OnnxRuntime:
         self.count = 0
 
     def _candidate(self, path: Path) -> Runner:
-        session = onnx_session(path, threads=self.threads)
-        return Runner("onnxruntime", lambda crops: tuple(session.run(["joints", "anchor_weights"], {"crop": crops})),
-                      artifact=path)
+        return Runner("onnxruntime", onnx_outputs(onnx_session(path, threads=self.threads)), artifact=path)
 
     def floating(self, precision: str) -> Runner:
         return self._candidate(self.onnx)

@@ -34,6 +34,7 @@ from a2j.data.specs import DatasetSpec
 from a2j.fileio import atomic_write
 from a2j.runtime.accuracy import camera_mm
 from a2j.runtime.evalset import EvalSet
+from a2j.runtime.export import no_presence
 
 __all__ = ["save_ir", "openvino_session", "OpenVINORunner", "quantize_int8", "cpu_has_bf16",
            "nncf_module", "PRECISIONS"]
@@ -99,17 +100,23 @@ def openvino_session(model: Any, *, precision: str = "f32", threads: int | None 
 
 
 class OpenVINORunner:
-    """``runner(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights (B, A, K))``."""
+    """``runner(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights (B, A, K), presence (B,))``;
+    an IR without the ``presence`` output (exported before it existed) gives NaN presence."""
 
     def __init__(self, model: Any, *, precision: str = "f32", threads: int | None = None) -> None:
         self.compiled = openvino_session(model, precision=precision, threads=threads)
         self.request = self.compiled.create_infer_request()
         self._joints = self.compiled.output("joints")
         self._weights = self.compiled.output("anchor_weights")
+        names = {name for port in self.compiled.outputs for name in port.get_names()}
+        self._presence = self.compiled.output("presence") if "presence" in names else None
 
-    def __call__(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         result = self.request.infer({0: np.ascontiguousarray(crops, dtype=np.float32)})
-        return np.array(result[self._joints], dtype=np.float32), np.array(result[self._weights], dtype=np.float32)
+        presence = (no_presence(len(crops)) if self._presence is None
+                    else np.array(result[self._presence], dtype=np.float32))
+        return (np.array(result[self._joints], dtype=np.float32), np.array(result[self._weights], dtype=np.float32),
+                presence)
 
     def joints(self, crops: np.ndarray) -> np.ndarray:
         return self(crops)[0]

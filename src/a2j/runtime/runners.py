@@ -38,7 +38,7 @@ from a2j.checkpoint.metadata import Metadata, preprocessing_of, spec_from_metada
 from a2j.data.specs import DATASETS, DatasetSpec
 from a2j.runtime.accuracy import AccuracyRule, joint_change
 from a2j.runtime.evalset import EvalSet, synthetic_crops, synthetic_eval_set
-from a2j.runtime.export import DeployedA2J, export_onnx, onnx_session, quantize_onnx
+from a2j.runtime.export import DeployedA2J, export_onnx, onnx_outputs, onnx_session, quantize_onnx, with_presence
 from a2j.runtime.lowprec import export_checked
 from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16, nncf_module, quantize_int8
 from a2j.runtime.registry import CHOICES, CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, PROBED, RULE_FRAMES, backend_info
@@ -74,11 +74,11 @@ def _eager(model: nn.Module, channels_last: bool = False, threads: int | None = 
             torch.set_num_threads(threads)
         try:
             with torch.inference_mode():
-                joints, weights = wrapper(torch.from_numpy(crops).to(device).contiguous(memory_format=fmt))
+                outs = wrapper(torch.from_numpy(crops).to(device).contiguous(memory_format=fmt))
         finally:
             if switch:
                 torch.set_num_threads(before)
-        return joints.float().cpu().numpy(), weights.float().cpu().numpy()
+        return with_presence([t.float().cpu().numpy() for t in outs])
 
     return run
 
@@ -94,34 +94,28 @@ def _torchscript(model: nn.Module, input_size: int) -> Callable[[np.ndarray], Ou
 
     def run(crops: np.ndarray) -> Outputs:
         with torch.no_grad():
-            joints, weights = module(torch.from_numpy(crops))
-        return joints.numpy(), weights.numpy()
+            outs = module(torch.from_numpy(crops))
+        return with_presence([t.numpy() for t in outs])
 
     return run
 
 
 def _onnxruntime(path: Path, threads: int | None, device: str = "cpu") -> Callable[[np.ndarray], Outputs]:
     providers = ["CUDAExecutionProvider", "CPUExecutionProvider"] if device == "cuda" else None
-    session = onnx_session(path, threads=threads, providers=providers)
-
-    def run(crops: np.ndarray) -> Outputs:
-        joints, weights = session.run(["joints", "anchor_weights"], {"crop": crops})
-        return joints, weights
-
-    return run
+    return onnx_outputs(onnx_session(path, threads=threads, providers=providers))
 
 
 def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable[[np.ndarray], Outputs]:
     device = torch.device("cuda")
     wrapper = DeployedA2J(copy.deepcopy(model)).eval().to(device)
 
-    def forward(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         with torch.autocast("cuda", dtype=dtype, enabled=dtype is not None):
-            joints, weights = wrapper(x)
-        return joints.float(), weights.float()
+            outs = wrapper(x)
+        return tuple(t.float() for t in outs)
 
-    def to_numpy(out: tuple[torch.Tensor, torch.Tensor]) -> Outputs:
-        return out[0].cpu().numpy(), out[1].cpu().numpy()  # .cpu() synchronises
+    def to_numpy(out: tuple[torch.Tensor, ...]) -> Outputs:
+        return with_presence([t.cpu().numpy() for t in out])  # .cpu() synchronises
 
     if not graphs:
         def run(crops: np.ndarray) -> Outputs:
@@ -260,8 +254,8 @@ def file_runner(file: ModelFile, *, threads: int | None = None,
 
         def run(crops: np.ndarray) -> Outputs:
             with torch.inference_mode():
-                joints, weights = module(torch.from_numpy(crops).to(device))
-            return joints.float().cpu().numpy(), weights.float().cpu().numpy()
+                outs = [t.float().cpu().numpy() for t in module(torch.from_numpy(crops).to(device))]
+            return with_presence(outs)
 
         return Runner(backend, run, device=device.type, from_file=True), meta
     if backend == "onnxruntime":

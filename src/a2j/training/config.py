@@ -125,6 +125,8 @@ class LossConfig(BaseModel):
     lam: NonNeg = 3.0                   # lambda: joint loss weight against the surrounding loss
     tau1: Positive = 1.0
     tau2: Positive = 3.0
+    # With model.presence: weight of the presence head's binary cross-entropy (hand or not) in the total.
+    presence_weight: NonNeg = 1.0
 
 
 class OptimConfig(BaseModel):

@@ -207,6 +207,9 @@ class A2JDataModule(L.LightningDataModule):
         d = config.data
         self.packed = None
         self.stats_note = self.empty_note = ""
+        if d.packed and config.model.presence:
+            raise ValueError(f"data.packed={d.packed}: a pack holds no frames without a hand, which model.presence "
+                             "learns from; train it from the dataset's folder")
         if d.packed:  # a pack of `a2j data pack`: LitData streaming (a2j.data.packed)
             self.packed = PackedData(config)
             self.spec, self.train_indices, self.val_indices = (
@@ -221,11 +224,21 @@ class A2JDataModule(L.LightningDataModule):
         self.prior_source = reader.prior_source
         n = len(reader) if d.max_frames <= 0 else min(len(reader), d.max_frames)
         self.train_indices, self.val_indices = split_indices(n, d.val_fraction, d.val_seed)
-        # Frames without a hand (person) have no pose to learn: left out of both halves. The split
-        # itself does not depend on them, so a set with and without its empty-frames file trains alike.
+        # Frames without a hand (person) have no pose to learn: left out of both halves, unless the
+        # presence head learns from them (their joints are then all unlabelled). The split itself
+        # does not depend on them, so a set with and without its empty-frames file splits alike.
         present = np.asarray(getattr(reader, "present", np.ones(len(reader), dtype=bool)), dtype=bool)
-        dropped = int((~present[:n]).sum())
-        if dropped:
+        empty = int((~present[:n]).sum())
+        dropped = 0
+        if config.model.presence:
+            if not empty or not present[self.train_indices].any():
+                raise ValueError(f"{d.root}: model.presence=true learns from frames with and without a hand; "
+                                 f"this split has {empty} without one (render some with a2j synth --empty-frames, "
+                                 "or list them in a2j_empty_<split>.txt)")
+            self.empty_note = (f"{empty} frames without a hand or person ({reader.empty_source}) train the "
+                               "presence head")
+        elif empty:
+            dropped = empty
             self.train_indices = self.train_indices[present[self.train_indices]]
             self.val_indices = self.val_indices[present[self.val_indices]]
             self.empty_note = (f"{dropped} frames without a hand or person ({reader.empty_source}) are left out: "

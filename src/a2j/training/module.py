@@ -14,11 +14,13 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from a2j.checkpoint import metadata_for, spec_from_metadata
 from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
+from a2j.evaluation.presence import fpr_at_recall, roc_auc
 from a2j.evaluation.protocol import evaluate
 from a2j.losses import A2JLoss
 from a2j.models.a2j import A2J
@@ -108,6 +110,7 @@ class A2JModule(L.LightningModule):
                                  tau1=lc.tau1, tau2=lc.tau2)
         self.monitor, self.monitor_mode = monitor_for(spec, self.cfg.trainer.monitor, self.cfg.trainer.monitor_mode)
         self._val: list[tuple[torch.Tensor, ...]] = []
+        self._presence: list[tuple[torch.Tensor, ...]] = []
         self.resume_position: dict[str, int] | None = None  # from a checkpoint: {"epoch", "batches"}
 
     # ------------------------------------------------------------------ train
@@ -133,9 +136,15 @@ class A2JModule(L.LightningModule):
         return self.model(x)
 
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """The loss terms of one batch (``A2JLoss`` with the batch's ``valid`` mask)."""
+        """The loss terms of one batch (``A2JLoss`` with the batch's ``valid`` mask; with the presence
+        head, ``presence``: its binary cross-entropy against the batch's ``present``, weighted into ``total``)."""
         out = self.model(batch["image"].contiguous(memory_format=self._layout))
-        return self.criterion(out, batch["target"], self.model.anchors, mask=batch.get("valid"))
+        terms = self.criterion(out, batch["target"], self.model.anchors, mask=batch.get("valid"))
+        if out.presence_logit is not None:
+            present = batch["present"].to(device=out.presence_logit.device, dtype=out.presence_logit.dtype)
+            terms["presence"] = F.binary_cross_entropy_with_logits(out.presence_logit, present)
+            terms["total"] = terms["total"] + self.cfg.loss.presence_weight * terms["presence"]
+        return terms
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         terms = self.compute_loss(batch)
@@ -182,13 +191,16 @@ class A2JModule(L.LightningModule):
 
     # ------------------------------------------------------------------ validation
     def on_validation_epoch_start(self) -> None:
-        self._val = []
+        self._val, self._presence = [], []
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         out = self.model(batch["image"].contiguous(memory_format=self._layout))
         pred = self.codec.decode(out.joints.float(), batch["crop"].float())
         valid = batch.get("valid", torch.ones(pred.shape[:2], dtype=torch.bool, device=pred.device))
         self._val.append((batch["index"].detach(), pred.detach(), batch["joints_uvd"].detach().float(), valid))
+        if out.presence_logit is not None:
+            self._presence.append((batch["index"].detach(), out.presence_logit.detach().float(),
+                                   batch["present"].detach()))
 
     def on_validation_epoch_end(self) -> None:
         if not self._val:
@@ -204,8 +216,24 @@ class A2JModule(L.LightningModule):
         order = np.unique(index.cpu().numpy(), return_index=True)[1]
         metrics = self.validation_metrics(pred.cpu().numpy()[order], gt.cpu().numpy()[order],
                                           valid.cpu().numpy()[order].astype(bool))
+        metrics.update(self._presence_metrics())
         for key, value in metrics.items():
             self.log(key, value, prog_bar=key == self.monitor, sync_dist=False)
+
+    def _presence_metrics(self) -> dict[str, float]:
+        """``val/presence_auc`` and ``val/presence_fpr@99recall`` of the presence head, when the
+        validation frames hold both kinds (a2j.evaluation.presence)."""
+        if not self._presence:
+            return {}
+        index, logit, present = (torch.cat([v[k] for v in self._presence]) for k in range(3))
+        self._presence = []
+        if self.trainer.world_size > 1:
+            index, logit, present = (t.reshape(-1) for t in self.all_gather((index, logit, present)))
+        order = np.unique(index.cpu().numpy(), return_index=True)[1]
+        score, label = logit.cpu().numpy()[order], present.cpu().numpy()[order].astype(bool)
+        if label.all() or not label.any():
+            return {}
+        return {"val/presence_auc": roc_auc(score, label), "val/presence_fpr@99recall": fpr_at_recall(score, label)}
 
     def validation_metrics(self, pred_uvd: np.ndarray, gt_uvd: np.ndarray,
                            mask: np.ndarray | None = None) -> dict[str, float]:
