@@ -47,6 +47,10 @@ def test_the_head_is_a_switch_and_its_output_is_float32_under_autocast() -> None
         out = model(x)
     assert out.presence_logit.shape == (2,) and out.presence_logit.dtype == torch.float32
     assert a2j_resnet18(num_joints=3, input_size=S).eval()(x).presence_logit is None
+    # a model with the head traces too: five tensors
+    with torch.no_grad(), pytest.warns(torch.jit.TracerWarning):
+        traced = torch.jit.trace(model, x)
+    torch.testing.assert_close(traced(x)[4], model(x).presence_logit, rtol=0, atol=0)
 
 
 def test_the_presence_loss_is_the_binary_cross_entropy_weighted_into_the_total() -> None:

@@ -14,6 +14,7 @@ from a2j.codec import anchor_grid
 from a2j.models.a2j import (
     A2J,
     A2JOutput,
+    A2JPresenceOutput,
     a2j_mobilenet_v3_large,
     a2j_resnet18,
     a2j_resnet34,
@@ -32,6 +33,7 @@ __all__ = [
     "A2J_ResNet50_Weights",
     "A2JConfig",
     "A2JOutput",
+    "A2JPresenceOutput",
     "a2j_resnet18",
     "a2j_resnet34",
     "a2j_resnet50",

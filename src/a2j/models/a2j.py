@@ -28,6 +28,7 @@ __all__ = [
     "A2J",
     "A2JConfig",
     "A2JOutput",
+    "A2JPresenceOutput",
     "aggregate",
     "informative_anchors",
     "build_a2j",
@@ -49,14 +50,29 @@ class A2JOutput(NamedTuple):
     anchor_logits: (B, A, K) anchor-proposal logits P_j(a) (zeros without the proposal branch).
     offsets: (B, A, K, 2) in-plane offsets O_j(a) as (u, v) crop pixels.
     depths: (B, A, K) per-anchor depth D_j(a), or None in 2D mode.
-    presence_logit: (B,) logit that the crop holds a hand (person), or None without the presence head.
+    ``presence_logit`` is None: a model with the presence head returns :class:`A2JPresenceOutput`.
     """
 
     joints: torch.Tensor
     anchor_logits: torch.Tensor
     offsets: torch.Tensor
     depths: torch.Tensor | None
-    presence_logit: torch.Tensor | None = None
+
+    @property
+    def presence_logit(self) -> None:
+        return None
+
+
+class A2JPresenceOutput(NamedTuple):
+    """``A2JOutput``'s fields and ``presence_logit`` (B,): the logit that the crop holds a hand (person).
+    A record of its own, so that a model without the head returns exactly the four tensors it always
+    did (``torch.jit.trace`` takes tensors only)."""
+
+    joints: torch.Tensor
+    anchor_logits: torch.Tensor
+    offsets: torch.Tensor
+    depths: torch.Tensor | None
+    presence_logit: torch.Tensor
 
 
 class A2J(nn.Module):
@@ -136,7 +152,7 @@ class A2J(nn.Module):
             return self.anchors
         return anchor_grid(height, width, device=self.anchors.device)
 
-    def forward(self, x: torch.Tensor) -> A2JOutput:
+    def forward(self, x: torch.Tensor) -> A2JOutput | A2JPresenceOutput:
         if x.dim() != 4 or x.shape[1] != 1:
             raise ValueError(f"A2J expects a depth crop batch (B, 1, H, W); got shape {tuple(x.shape)}")
         h, w = int(x.shape[2]), int(x.shape[3])
@@ -172,8 +188,9 @@ class A2J(nn.Module):
             offsets = offsets.to(dtype)
             depths = None if depths is None else depths.to(dtype)
             joints = aggregate(anchors, logits, offsets, depths)
-            presence = None if self.presence_head is None else self.presence_head(c4.to(dtype))
-        return A2JOutput(joints, logits, offsets, depths, presence)
+            if self.presence_head is not None:
+                return A2JPresenceOutput(joints, logits, offsets, depths, self.presence_head(c4.to(dtype)))
+        return A2JOutput(joints, logits, offsets, depths)
 
 
 def from_state(config: A2JConfig, state: dict[str, torch.Tensor], source: str) -> A2J:
