@@ -150,3 +150,15 @@ def test_bad_empty_fractions_are_one_line_exit_2(tmp_path, flags) -> None:
     assert proc.returncode == 2, proc.stderr
     assert "--empty-frames" in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_data_check_names_the_empty_frames_file(tmp_path, capsys) -> None:
+    from a2j.cli import main
+
+    root = tmp_path / "nyu"
+    write_dataset("nyu", root, 10, split="test", progress=False, empty_fraction=0.4)
+    count = int((~open_dataset("nyu", root, split="test").present).sum())
+    assert count
+    assert main(["data", "check", "--dataset", "nyu", "--split", "test", "--data-root", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert f"{count} frames without a hand or person" in out and "a2j_empty_test.txt" in out

@@ -243,6 +243,8 @@ class Tracker:
                                                 **({"center": found} if spec.kind == "hand" else {"box": found}))
         except NoPriorError:
             return None
+        if not prediction.present:  # the presence head says what it found there is no hand: keep the track
+            return None
         self.reset()  # a new track: new id, the filter starts again
         return prediction
 
