@@ -107,9 +107,11 @@ def _run(s: DemoSettings, out: Path) -> dict[str, Any]:
     _say(f"training done in {train_seconds_used / 60:.1f} min ({train_seconds_used / s.epochs:.1f} s per epoch), "
          f"{result.global_step} steps; best validation {result.monitor} = {best:.2f}")
 
-    _say(f"3/5 testing on the {s.test_frames} held-out synthetic test frames ...")
     model, meta = load_checkpoint(checkpoint)
     test_reader = open_dataset("nyu", root, split="test")
+    hands = int(test_reader.present.sum())
+    empty = "" if hands == len(test_reader) else f" ({hands} with a hand, {len(test_reader) - hands} without)"
+    _say(f"3/5 testing on the {len(test_reader)} held-out synthetic test frames{empty} ...")
     train_reader = open_dataset("nyu", root, split="train")
     preds = predict_split(model, meta, test_reader, batch_size=32, keep_anchors=6, progress=s.progress)
     write_predictions(out / "predictions_test.txt", preds, "uvd-txt")
