@@ -44,6 +44,10 @@ def _run_with_kills(argv: list[str], kills: list[float], between=None) -> None:
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=120)
+        if proc.returncode == 0:
+            # it finished before the kill came (a fast machine): nothing was interrupted, and running it
+            # again would meet its own results (a2j predict then asks for --overwrite)
+            return
         if between is not None:
             between(i)
     done = subprocess.run(argv, env=ENV, capture_output=True, text=True, timeout=300)
