@@ -32,6 +32,7 @@ __all__ = [
     "auto_box",
     "track_center",
     "detection_step",
+    "detect_prior",
     "prior_for",
 ]
 
@@ -331,6 +332,16 @@ def _otsu_foreground(depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
     scaled[valid] = np.round((depth[valid] - lo) / (hi - lo) * 254 + 1).astype(np.uint8)
     level, _ = cv2.threshold(scaled[valid].reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     return valid & (scaled <= level)
+
+
+def detect_prior(depth: np.ndarray, spec: DatasetSpec, intrinsics: Intrinsics | None = None, *,
+                 name: str = "frame") -> np.ndarray:
+    """The automatic detector of a whole frame (H, W), as ``a2j predict`` runs it: hands the centre (3,)
+    of the nearest hand, searched on every :func:`detection_step`-th pixel; bodies the foreground box
+    (4,). ``NoPriorError`` when there is none."""
+    if spec.kind == "hand":
+        return auto_center(depth, spec, intrinsics or spec.intrinsics, name=name, step=detection_step(depth.shape))
+    return auto_box(depth, spec, name=name)
 
 
 def prior_for(sample: Sample, depth: np.ndarray | None = None) -> np.ndarray:

@@ -9,7 +9,7 @@ from functools import partial
 import numpy as np
 
 from a2j.data.crop import compute_crop
-from a2j.data.priors import NoPriorError, auto_box, auto_center, detection_step, prior_for
+from a2j.data.priors import NoPriorError, detect_prior, prior_for
 from a2j.data.reach import Reach
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
@@ -52,13 +52,8 @@ class FrameView(Sequence[Sample]):
         on the whole frame): its crop is the one ``a2j predict`` would show a presence head. Its own
         prior stays where the detector finds nothing."""
         if i not in self._detected:
-            depth = sample.load_depth()
             try:
-                if self.spec.kind == "hand":
-                    found = auto_center(depth, self.spec, sample.intrinsics or self.spec.intrinsics,
-                                        name=sample.name, step=detection_step(depth.shape))
-                else:
-                    found = auto_box(depth, self.spec, name=sample.name)
+                found = detect_prior(sample.load_depth(), self.spec, sample.intrinsics, name=sample.name)
             except NoPriorError:
                 found = None
             self._detected[i] = found

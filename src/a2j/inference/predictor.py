@@ -27,7 +27,7 @@ from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint import open_model_file, preprocessing_of
 from a2j.codec import A2JCodec
 from a2j.data.crop import CropInfo, crop_matrix, prepare_input, warp_depth
-from a2j.data.priors import NoPriorError, auto_box, auto_center, detection_step
+from a2j.data.priors import NoPriorError, detect_prior
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.plausible import implausibility
@@ -287,10 +287,7 @@ class Predictor:
             check_depth_units(depth, spec, name)
         t0 = time.perf_counter()
         try:
-            if spec.kind == "hand":
-                return auto_center(depth, spec, intrinsics or spec.intrinsics, name=name,
-                                   step=detection_step(depth.shape))
-            return auto_box(depth, spec, name=name)
+            return detect_prior(depth, spec, intrinsics, name=name)
         finally:
             self._find_s += time.perf_counter() - t0
 
