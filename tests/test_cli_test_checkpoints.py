@@ -113,6 +113,26 @@ def test_wrong_dataset_for_checkpoint(nyu_root, tmp_path, capsys) -> None:
                  "--out", str(tmp_path / "p.csv")]) == 2
 
 
+def test_dataset_defaults_to_the_checkpoints(nyu_root, tmp_path, capsys) -> None:
+    """Without --dataset, a2j test reads the split of the dataset the checkpoint was made for; a file that
+    names none (a renamed authors' .pth) is a usage error naming --dataset."""
+    torch.manual_seed(0)
+    model = a2j_resnet18(num_joints=14, input_size=64).eval()
+    ckpt = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for("nyu", "resnet18", input_size=64))
+    named, inferred = tmp_path / "named.txt", tmp_path / "inferred.txt"
+    for out, extra in ((named, ["--dataset", "nyu"]), (inferred, [])):
+        assert main(["test", *extra, "--data-root", str(nyu_root), "--checkpoint", str(ckpt), "--out", str(out),
+                     "--workers", "0"]) == 0
+    assert "frames of nyu/test" in capsys.readouterr().out
+    assert inferred.read_text() == named.read_text()
+    official = pytest.importorskip("test_official_checkpoint")
+    renamed = tmp_path / "mine.pth"
+    torch.save(official.official_state_dict(14, True, seed=3), renamed)
+    assert main(["test", "--data-root", str(nyu_root), "--checkpoint", str(renamed),
+                 "--out", str(tmp_path / "x.txt")]) == 2
+    assert "--dataset: required, since" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("dataset", "suffix"), [("nyu", ".txt"), ("nyu", ".npz"), ("itop-side", ".txt"),
                                                  ("itop-side", ".mat"), ("itop-side", ".npz"), ("icvl", ".txt"),
                                                  ("k2hpd", ".txt")])

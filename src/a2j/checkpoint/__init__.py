@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 from a2j.checkpoint.exported import read_exported
-from a2j.checkpoint.files import load_checkpoint, read_metadata, save_checkpoint
+from a2j.checkpoint.files import load_checkpoint, read_metadata, save_checkpoint, stored_dataset
 from a2j.checkpoint.kinds import ModelFile, file_kind, open_model_file
 from a2j.checkpoint.metadata import (
     FORMAT_VERSION,
@@ -23,5 +23,6 @@ from a2j.checkpoint.metadata import (
 
 __all__ = [
     "FORMAT_VERSION", "ModelFile", "metadata_for", "save_checkpoint", "load_checkpoint", "read_metadata",
-    "file_kind", "open_model_file", "validate_metadata", "spec_from_metadata", "preprocessing_of", "read_exported",
+    "stored_dataset", "file_kind", "open_model_file", "validate_metadata", "spec_from_metadata", "preprocessing_of",
+    "read_exported",
 ]

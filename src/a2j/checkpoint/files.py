@@ -20,6 +20,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save as safetensors_bytes
 
+from a2j.checkpoint.exported import read_exported
 from a2j.checkpoint.kinds import EXPORTED_KINDS, ModelFile, authors_dataset, open_model_file
 from a2j.checkpoint.metadata import (
     FORMAT_VERSION,
@@ -31,14 +32,14 @@ from a2j.checkpoint.metadata import (
     metadata_for,
     validate_metadata,
 )
-from a2j.data.specs import get_spec
+from a2j.data.specs import DATASETS, get_spec
 from a2j.fileio import atomic_write
 from a2j.models.a2j import A2J, from_state
 from a2j.models.config import A2JConfig
 from a2j.models.official import is_official_state_dict, read_official
 from a2j.models.state import module_state, read_state_dict
 
-__all__ = ["save_checkpoint", "load_checkpoint", "read_metadata"]
+__all__ = ["save_checkpoint", "load_checkpoint", "read_metadata", "stored_dataset"]
 
 
 def save_checkpoint(path: str | Path, model: A2J, metadata: dict[str, Any]) -> Path:
@@ -87,6 +88,29 @@ def read_metadata(path: str | Path | ModelFile) -> dict[str, Any]:
     except (TypeError, json.JSONDecodeError) as err:
         raise ValueError(f"{file.path}: header field 'a2j_metadata' is not valid JSON: {err}") from err
     return check_metadata(meta, file.path)
+
+
+def stored_dataset(path: str | Path) -> str | None:
+    """The dataset a model file was made for, read without loading a network where the file allows:
+    an authors' file by its published name (``NYU.pth``, ``A2J_ResNet50_Weights.NYU``), an a2j
+    ``.safetensors`` or an exported file by its metadata, as a reader's name (``"custom"`` for a
+    dataset of the custom layout, which the metadata names by its own name); None for a file that
+    names none (a Lightning ``.ckpt``, read whole only by the loader; an authors' ``.pth`` renamed)."""
+    named = authors_dataset(path)
+    if named is not None:
+        return named
+    file = open_model_file(path)
+    if file.kind == "safetensors":
+        meta = read_metadata(file)
+    elif file.kind in EXPORTED_KINDS:
+        meta = read_exported(file, file.kind)[1]
+    else:
+        return None
+    dataset = meta.get("dataset")
+    if not dataset:
+        return None
+    key = str(dataset).strip().lower().replace("_", "-")
+    return key if key in DATASETS else "custom"
 
 
 def load_checkpoint(

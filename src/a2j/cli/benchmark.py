@@ -119,7 +119,7 @@ def _add_live(sub) -> None:
                     "memory first: FPS of the whole loop next to the network alone, mean error, error on fast "
                     "frames, jitter, crops off the hand, re-acquisition, detections and latency, for per-frame "
                     "detection, tracking, and tracking with the One Euro filter.",
-        parents=[common.dataset(), common.data_root(), common.backend()])
+        parents=[common.dataset(required=False, help=common.DATASET_OF_HELP), common.data_root(), common.backend()])
     common.flag_or_positional(v, "--checkpoint", metavar="CHECKPOINT", help=common.CHECKPOINT_HELP)
     v.add_argument("--split", default="test", help="split to replay (default: test)")
     v.add_argument("--frames", type=common.positive_int, default=None, help="the first N frames only (default: all)")
@@ -135,7 +135,8 @@ def _run_live(args: argparse.Namespace) -> int:
 
     if args.json_out:
         common.check_out_file(args.json_out, "--json", overwrite=args.overwrite)
-    settings = LiveBenchmarkSettings(checkpoint=args.checkpoint, data_root=args.data_root, dataset=args.dataset,
+    dataset = common.dataset_of(args)
+    settings = LiveBenchmarkSettings(checkpoint=args.checkpoint, data_root=args.data_root, dataset=dataset,
                                      split=args.split, backend=args.backend, threads=args.threads,
                                      frames=args.frames, rate=args.rate)
     rows = live_benchmark(settings)

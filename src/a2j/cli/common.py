@@ -39,6 +39,7 @@ __all__ = ["DATASETS_HELP", "dataset", "data_root", "device", "threads", "json_o
            "flag_or_positional", "merge_either", "usage_formatter", "is_override"]
 
 DATASETS_HELP = "nyu, icvl, msra, hands2017, itop-side, itop-top, k2hpd or custom"
+DATASET_OF_HELP = f"{DATASETS_HELP} (default: the one the checkpoint was made for)"
 
 
 def _parent() -> argparse.ArgumentParser:
@@ -50,6 +51,17 @@ def dataset(*, required: bool = True, help: str | None = None) -> argparse.Argum
     p = _parent()
     p.add_argument("--dataset", required=required, metavar="NAME", help=help or DATASETS_HELP)
     return p
+
+
+def dataset_of(args: argparse.Namespace) -> str:
+    """``--dataset``, or where it is left out the one ``--checkpoint`` was made for (its metadata, an
+    authors' file name); a usage error when neither names one."""
+    from a2j.checkpoint import stored_dataset
+
+    args.dataset = args.dataset or stored_dataset(args.checkpoint)
+    if not args.dataset:
+        raise ValueError(f"--dataset: required, since {args.checkpoint} names no dataset ({DATASETS_HELP})")
+    return args.dataset
 
 
 def data_root(*, required: bool = True) -> argparse.ArgumentParser:

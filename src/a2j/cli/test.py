@@ -24,7 +24,8 @@ Formats (--format, default from the suffix: .txt uvd-txt, .mat result-mat, .npz 
 """
 
 
-PARENTS = (common.dataset, common.data_root, common.reader, common.priors, common.device, common.threads,
+PARENTS = (lambda: common.dataset(required=False, help=common.DATASET_OF_HELP), common.data_root, common.reader,
+           common.priors, common.device, common.threads,
            common.backend, lambda: common.json_out("also write the metrics as JSON to FILE"),
            lambda: common.overwrite("an existing --out or --json file"))
 
@@ -52,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         common.check_out_file(args.json, "--json", overwrite=args.overwrite)
     common.check_input_dir(args.data_root)
+    common.dataset_of(args)
     if args.threads:
         import torch
 
