@@ -76,6 +76,35 @@ def test_the_presence_loss_is_the_binary_cross_entropy_weighted_into_the_total()
     assert float(terms["total"].detach()) == pytest.approx(float(pose["total"].detach()) + 2.0 * float(bce), rel=1e-5)
 
 
+def test_mirror_negatives_flip_a_share_of_the_hands_into_no_hand() -> None:
+    """loss.mirror_negatives: that share of a batch's hands is seen mirrored (columns reversed) and counts
+    as no hand with no pose to learn; frames without a hand stay as they are; the draw depends on the
+    seed and the step only (a resumed run draws the same)."""
+    from a2j.training.loading import load_config, with_values
+    from a2j.training.module import A2JModule
+
+    spec = get_spec("nyu")
+    cfg = with_values(load_config("synth-hand"), {"model.presence": True, "model.input_size": 48,
+                                                    "model.backbone": "resnet18", "loss.mirror_negatives": 0.5})
+    module = A2JModule(cfg, spec)
+    n = 64
+    torch.manual_seed(2)
+    present = torch.arange(n) % 4 != 0
+    batch = {"image": torch.randn(n, 1, 48, 48), "target": torch.zeros(n, 14, 3),
+             "valid": present[:, None].repeat(1, 14), "present": present.clone()}
+    out = module._mirror_negatives(batch)
+    picked = present & ~out["present"]
+    assert 0.3 < float(picked.sum()) / float(present.sum()) < 0.7
+    assert not (out["present"] & ~present).any()  # an empty frame is never made a hand
+    torch.testing.assert_close(out["image"][picked], torch.flip(batch["image"][picked], dims=[-1]))
+    torch.testing.assert_close(out["image"][~picked], batch["image"][~picked])
+    assert not out["valid"][picked].any() and out["valid"][~picked].equal(batch["valid"][~picked])
+    again = module._mirror_negatives(batch)
+    assert again["present"].equal(out["present"])
+    off = A2JModule(with_values(cfg, {"loss.mirror_negatives": 0.0}), spec)._mirror_negatives(batch)
+    assert off is batch
+
+
 def test_every_runtime_gives_the_sigmoid_or_nan(tmp_path) -> None:
     torch.manual_seed(0)
     spec = get_spec("nyu")
@@ -134,7 +163,7 @@ def test_predict_writes_no_hand_under_the_threshold_and_the_score_otherwise(tmp_
     # a sigmoid never reaches 1: at threshold 1 no frame holds a hand; at 0 every one does
     for threshold, hands in (("1", 0), ("0", 1)):
         out = tmp_path / f"out{threshold}"
-        assert main(["predict", str(ckpt), str(frames), "--out", str(out), "--no-overlay",
+        assert main(["predict", str(ckpt), str(frames), "--out", str(out), "--no-overlay", "--max-hands", "1",
                      "--presence-threshold", threshold]) == 0
         record = json.loads((out / "f0.json").read_text())
         assert len(record["hands"]) == hands and record["presence"] == pytest.approx(expected, abs=1e-5)
@@ -142,6 +171,20 @@ def test_predict_writes_no_hand_under_the_threshold_and_the_score_otherwise(tmp_
             assert record["hands"][0]["score"] == pytest.approx(expected, abs=1e-5)
     assert main(["predict", str(ckpt), str(frames), "--out", str(tmp_path / "bad"), "--presence-threshold",
                  "1.5"]) == 2
+    # several hands (the default with a head): a head taught mirrored hands as no hand (the training
+    # config's loss.mirror_negatives) sees each candidate mirrored too and keeps the view it scores
+    # higher (a left hand is a right one in a mirror); one that was not taught sees the crop as it is
+    with torch.no_grad():
+        flipped = torch.from_numpy(np.ascontiguousarray(crop[:, ::-1]))[None, None]
+        mirrored = float(torch.sigmoid(model(flipped).presence_logit)[0])
+    taught = save_checkpoint(tmp_path / "m.safetensors", model, metadata_for(
+        spec, "resnet18", input_size=S, config={"loss": {"mirror_negatives": 0.25}}))
+    for path, score in ((ckpt, expected), (taught, max(expected, mirrored))):
+        out = tmp_path / f"two-{path.stem}"
+        assert main(["predict", str(path), str(frames), "--out", str(out), "--no-overlay",
+                     "--presence-threshold", "0"]) == 0
+        record = json.loads((out / "f0.json").read_text())
+        assert record["presence"] == pytest.approx(score, abs=1e-5) and mirrored != expected
 
 
 def test_a_model_without_the_head_has_no_score_and_keeps_its_hands(tmp_path) -> None:

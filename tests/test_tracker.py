@@ -166,7 +166,7 @@ def test_without_tracking_every_frame_is_detected_and_records_parse_back(sequenc
     assert record["frame"] == sequences.names[5] and record["index"] == 5
     assert record["timestamp"] == pytest.approx(5 / 30, abs=1e-6)
     hand = record["hands"][0]
-    assert set(hand) == {"id", "score", "joints_uvd", "joints_xyz", "plausible", "redetected"}
+    assert set(hand) == {"id", "score", "handedness", "joints_uvd", "joints_xyz", "plausible", "redetected"}
     assert np.allclose(hand["joints_uvd"], sequences.joints_uvd[5], atol=1e-3)  # the oracle, unsmoothed
     assert np.allclose(hand["joints_xyz"], uvd_to_xyz(sequences.joints_uvd[5], sequences.spec.intrinsics), atol=1e-2)
 

@@ -126,6 +126,9 @@ def _add_live(sub) -> None:
     v.add_argument("--rate", type=common.positive_float, default=30.0,
                    help="frames per second of the sequence: the filter's clock (default: 30)")
     v.add_argument("--threads", type=common.positive_int, default=1, help="CPU threads (default: 1)")
+    v.add_argument("--max-hands", type=common.positive_int, default=None, metavar="N",
+                   help="hands followed at once (default: as a2j live: 2 for a model with a presence head, else 1); "
+                        "a split of a2j synth --two-hands adds the pair's columns")
     _json_out(v, "also write the rows to this JSON file")
     v.set_defaults(_bench=_run_live)
 
@@ -138,7 +141,7 @@ def _run_live(args: argparse.Namespace) -> int:
     dataset = common.dataset_of(args)
     settings = LiveBenchmarkSettings(checkpoint=args.checkpoint, data_root=args.data_root, dataset=dataset,
                                      split=args.split, backend=args.backend, threads=args.threads,
-                                     frames=args.frames, rate=args.rate)
+                                     frames=args.frames, rate=args.rate, max_hands=args.max_hands)
     rows = live_benchmark(settings)
     if args.json_out:
         write_json(args.json_out, rows, settings)

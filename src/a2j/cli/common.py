@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from a2j.cli.argtypes import non_negative_float, positive_float, positive_int
 from a2j.runtime.registry import CHOICES
 
 if TYPE_CHECKING:
@@ -211,6 +212,9 @@ def tracking(default: bool) -> argparse.ArgumentParser:
                    help=f"One Euro filter: cutoff rise per unit of speed, 1 / the depth unit (mm: hands) (default "
                         f"{SMOOTH_BETA:g}; higher: "
                         "less lag on fast moves)")
+    p.add_argument("--max-hands", type=positive_int, default=None, metavar="N",
+                   help="hands found at once, each with its own crop and id (default: 2 for a hand model with a "
+                        "presence head, which tells a hand from a forearm or a ball, else 1)")
     return p
 
 
@@ -228,10 +232,10 @@ def bad_frames(skip: bool) -> argparse.ArgumentParser:
 
 def make_tracker(args: argparse.Namespace, predictor):
     """The Tracker of the options of :func:`tracking`."""
-    from a2j.inference.tracker import Tracker
+    from a2j.inference.tracker import Tracker, default_max_hands
 
     return Tracker(predictor, track=args.track, smooth=args.smooth, min_cutoff=args.smooth_min_cutoff,
-                   beta=args.smooth_beta)
+                   beta=args.smooth_beta, max_hands=args.max_hands or default_max_hands(predictor))
 
 
 #: What ``--checkpoint`` (or the positional checkpoint) takes, in every command.
@@ -317,37 +321,6 @@ def merge_either(args: argparse.Namespace, extra: Sequence[str] = ()) -> None:
 
 
 # ---------------------------------------------------------------------------------------- values
-def positive_int(text: str) -> int:
-    """argparse ``type=``: an integer >= 1 (argparse names the option in its exit-2 line)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _finite(text: str, *, zero: bool) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not ((value >= 0 if zero else value > 0) and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a finite number {'>=' if zero else '>'} 0, got {text}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """argparse ``type=``: a finite number > 0."""
-    return _finite(text, zero=False)
-
-
-def non_negative_float(text: str) -> float:
-    """argparse ``type=``: a finite number >= 0."""
-    return _finite(text, zero=True)
-
-
 def resolve_device(name: str, flag: str = "--device") -> str:
     """``auto`` -> ``cuda`` when a GPU is usable, else ``cpu``; anything else checked: a name torch does
     not know is a ValueError (exit 2), a CUDA device this machine lacks an OSError (exit 1)."""

@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from a2j.fileio import lock_folder
     from a2j.inference.outputs import earlier_results, publish, resolve_joint, result_names, staging, write_table
     from a2j.inference.predictor import Predictor
+    from a2j.inference.tracker import default_max_hands
 
     if args.threads:
         import torch
@@ -114,6 +115,11 @@ def run(args: argparse.Namespace) -> int:
     if args.track and any(v is not None for v in (args.center, args.box, args.centers, args.boxes)):
         raise ValueError("--track finds the hand and follows it from frame to frame; it takes no --center, --box, "
                          "--centers or --boxes (use --no-track with them)")
+    given = any(v is not None for v in (args.center, args.box, args.centers, args.boxes))
+    if given and (args.max_hands or 1) > 1:
+        raise ValueError("--max-hands finds the hands itself; it takes no --center, --box, --centers or --boxes")
+    # several hands without --track: each frame's hands on their own (ids 0, 1, ... from the nearest)
+    args.hands = 1 if given else args.max_hands or default_max_hands(predictor)
     tracker = common.make_tracker(args, predictor) if args.track else None
     results, failures = [], []
     with lock_folder(out, "predict"):  # one writer; a folder that gets no result is removed again
@@ -189,6 +195,8 @@ def _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names,
         try:
             if tracker is not None:
                 chunk_results = _track(tracker, depths, frame_names, intrinsics, args.skip_bad, failures)
+            elif args.hands > 1:
+                chunk_results = _hands(predictor, depths, frame_names, intrinsics, args.hands, args.skip_bad, failures)
             else:
                 chunk_results = (_predict(predictor, depths, per_frame, frame_names, intrinsics, args.skip_bad,
                                           failures) if chunk else [])
@@ -214,7 +222,7 @@ def _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names,
             result.extra["depth_unit"] = spec.depth_unit
             # a presence head that says no hand: the pose stays in the record, the hand list is empty
             gone = result.presence is not None and not result.present
-            result.extra.setdefault("hands", [] if gone else [TrackedHand.of(result).to_record(spec.depth_unit)])
+            result.extra.setdefault("hands", [] if gone else [TrackedHand.of(result, spec).to_record(spec.depth_unit)])
             writer.submit(stem, result.to_dict(spec.joint_names), depth, result)
             if viewer is not None:
                 viewer.log(depth, result, intrinsics, index=len(results))
@@ -244,6 +252,31 @@ def _track(tracker, depths, names, intrinsics, skip_bad, failures):
         else:
             pose.extra["hands"] = [h.to_record(tracker.predictor.spec.depth_unit) for h in frame.hands]
         results.append(pose)
+    return results
+
+
+def _hands(predictor, depths, names, intrinsics, max_hands, skip_bad, failures):
+    """Each frame's hands on their own (``--max-hands`` without ``--track``): the nearest as the frame's
+    pose, every one in its ``"hands"``; a frame where none is kept gets the nearest candidate's pose, whose
+    presence score says why (``"hands": []``)."""
+    from a2j.inference.tracker import TrackedHand, side_of
+
+    spec, results = predictor.spec, []
+    for depth, name in zip(depths, names, strict=True):
+        try:
+            found = predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=max_hands, name=name)
+            result = found[0] if found else predictor.predict(depth, intrinsics=intrinsics, name=name)
+        except ValueError as err:
+            if not skip_bad:
+                raise
+            failures.append((name, str(err)))
+            results.append(None)
+            continue
+        if found:
+            result.extra["hands"] = [TrackedHand(k, p, p.joints_uvd, p.joints_xyz, True,
+                                                 side_of(p.joints_xyz, spec)).to_record(spec.depth_unit)
+                                     for k, p in enumerate(found)]
+        results.append(result)
     return results
 
 

@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "order, for tracking")
     parser.add_argument("--sequence-frames", type=common.positive_int, default=100,
                         help="with --motion: frames per sequence (default 100)")
+    parser.add_argument("--two-hands", type=float, default=0.0, metavar="F",
+                        help="share F of the frames (with --motion: of the sequences) that show a left hand beside the "
+                             "right one, labelled in a2j_hands_<split>.json (hand layouts; default: 0)")
     parser.add_argument("--empty-frames", type=float, default=0.0, metavar="F",
                         help="render this share of the frames (0 <= F < 1) without the hand or person: the scene "
                              "and a forearm, ball or box where it would be; named in a2j_empty_<split>.txt, which "
@@ -52,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
                             test_frames=args.test_frames, kind=args.kind, progress=not args.no_progress,
                             workers=default_workers() if args.workers is None else args.workers,
                             sequence_frames=args.sequence_frames if args.motion else 0,
-                            empty_fraction=args.empty_frames)
+                            empty_fraction=args.empty_frames,
+                            two_hand_fraction=args.two_hands)
     print(summary.line())
     return 0

@@ -15,11 +15,12 @@ A frame without a usable prior raises ``NoPriorError`` (a ValueError): a2j never
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
 
-from a2j.camera import Intrinsics, uvd_to_xyz
+from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
 from a2j.data.planes import background_mask, smooth_depth
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
@@ -29,10 +30,12 @@ __all__ = [
     "center_from_joints",
     "box_from_joints",
     "auto_center",
+    "auto_centers",
     "auto_box",
     "track_center",
     "detection_step",
     "detect_prior",
+    "detect_priors",
     "prior_for",
 ]
 
@@ -175,30 +178,92 @@ def auto_center(
        current centre, repeated (at most ``iterations`` times) until it settles. The result is the
        mean (u, v, d) of those pixels.
     """
+    return auto_centers(depth, spec, intrinsics, name=name, iterations=iterations, step=step)[0]
+
+
+#: A further hand's region (auto_centers) covers at least / at most these shares of the crop cube's
+#: face, (2 cube_xy)², in camera space: a hand seen edge-on is larger than the first, a torso or what a
+#: removed wall leaves is larger than the second.
+_OTHER_AREA = (0.02, 1.0)
+#: ... and pixels within this many cube_xy (3D) of a hand found are no further hand (what its region left).
+_CLEAR_RADIUS = 0.6
+
+
+def auto_centers(
+    depth: np.ndarray,
+    spec: DatasetSpec,
+    intrinsics: Intrinsics | None = None,
+    *,
+    max_hands: int = 1,
+    name: str = "frame",
+    iterations: int = 10,
+    step: int = 1,
+) -> list[np.ndarray]:
+    """(H, W) depth -> up to ``max_hands`` centres (3,) u, v, d, nearest hand first (:func:`auto_center`
+    is the first of them).
+
+    Each next hand is looked for as the first one was, among the pixels that are neither the regions
+    found before nor within ``cube_xy`` (3D) of their centres; a region whose camera-space area is not
+    that of a hand with its forearm (``_OTHER_AREA``: a torso, a wall's remains, specks) ends the search.
+    Telling a hand from a hand-sized object is the presence head's job (``Predictor.find_all``)."""
     intr = intrinsics or spec.intrinsics
     if intr is None or spec.cube_xy is None or spec.cube_depth is None:
         raise ValueError(f"{spec.name}: automatic hand centres need intrinsics and the crop cube in the spec")
     depth = np.asarray(depth, dtype=np.float32)
     if step > 1:
         small = Intrinsics(intr.fx / step, intr.fy / step, intr.cx / step, intr.cy / step)
-        u, v, d = auto_center(depth[::step, ::step], spec, small, name=name, iterations=iterations)
-        return np.array([u * step, v * step, d])  # small pixel (i, j) is the frame's (i·step, j·step)
+        found = auto_centers(depth[::step, ::step], spec, small, max_hands=max_hands, name=name,
+                             iterations=iterations)
+        return [np.array([u * step, v * step, d]) for u, v, d in found]  # small (i, j) is the frame's (i·step, j·step)
     valid = _valid(depth)
     _usable_frame(depth, valid, name, "hand", "give a centre file")
     smooth = smooth_depth(depth, valid)
     background, planes = background_mask(depth, valid, smooth=smooth)
     usable = valid & ~background if planes and (valid & ~background).any() else valid
-    region = _nearest_region(depth, smooth, usable, spec.cube_depth, name)
-
-    vs, us = np.nonzero(region)
-    ds = depth[vs, us].astype(np.float64)
-    xyz = uvd_to_xyz(np.stack([us, vs, ds], axis=1).astype(np.float64), intr)  # (N, 3)
     cube = spec.cube_xy
-    center = _hand_mode(xyz, us, vs, ds, cube, abs(intr.fx))
-    inside = _settle(xyz, center, _FINAL_RADIUS * cube, iterations)
-    if inside is None:
-        inside = np.ones(len(ds), dtype=bool)
-    return np.array([us[inside].mean(), vs[inside].mean(), ds[inside].mean()])
+    centers: list[np.ndarray] = []
+    for k in range(max(int(max_hands), 1)):
+        if k and not usable.any():
+            break
+        try:
+            region = _nearest_region(depth, smooth, usable, spec.cube_depth, name)
+        except NoPriorError:
+            if k:
+                break
+            raise
+        vs, us = np.nonzero(region)
+        ds = depth[vs, us].astype(np.float64)
+        if k:
+            area = float((ds * ds).sum()) / abs(intr.fx * intr.fy) / (2.0 * cube) ** 2
+            if not _OTHER_AREA[0] <= area <= _OTHER_AREA[1]:
+                break
+        xyz = uvd_to_xyz(np.stack([us, vs, ds], axis=1).astype(np.float64), intr)  # (N, 3)
+        center = _hand_mode(xyz, us, vs, ds, cube, abs(intr.fx))
+        inside = _settle(xyz, center, _FINAL_RADIUS * cube, iterations)
+        if inside is None:
+            inside = np.ones(len(ds), dtype=bool)
+        centers.append(np.array([us[inside].mean(), vs[inside].mean(), ds[inside].mean()]))
+        if k + 1 < max_hands:  # set this hand aside: its region, and whatever lies within a cube of it
+            usable = usable & ~region
+            _clear_around(usable, depth, xyz[inside].mean(axis=0), _CLEAR_RADIUS * cube, intr)
+    return centers
+
+
+def _clear_around(usable: np.ndarray, depth: np.ndarray, center: np.ndarray, radius: float, intr: Intrinsics) -> None:
+    """Set ``usable`` (H, W) False, in place, at the pixels within ``radius`` (3D) of ``center`` (3,):
+    only the window the sphere can project into is looked at."""
+    u, v, d = (float(x) for x in xyz_to_uvd(center, intr))
+    reach = radius * max(abs(intr.fx), abs(intr.fy)) / max(d - radius, 1e-6 * radius)
+    H, W = usable.shape
+    u0, u1 = max(int(u - reach), 0), min(int(u + reach) + 1, W)
+    v0, v1 = max(int(v - reach), 0), min(int(v + reach) + 1, H)
+    if u0 >= u1 or v0 >= v1:
+        return
+    vv, uu = np.nonzero(usable[v0:v1, u0:u1])
+    vv, uu = vv + v0, uu + u0
+    pts = uvd_to_xyz(np.stack([uu, vv, depth[vv, uu]], axis=1).astype(np.float64), intr)
+    near = np.einsum("ij,ij->i", pts - center, pts - center) < radius * radius
+    usable[vv[near], uu[near]] = False
 
 
 def _settle(xyz: np.ndarray, center: np.ndarray, radius: float, iterations: int) -> np.ndarray | None:
@@ -252,14 +317,16 @@ _TRACK_SAMPLES = 6000
 
 
 def track_center(depth: np.ndarray, start: np.ndarray, spec: DatasetSpec, intrinsics: Intrinsics | None = None, *,
-                 name: str = "frame", iterations: int = 3) -> np.ndarray:
+                 name: str = "frame", iterations: int = 3, others: Sequence[np.ndarray] = ()) -> np.ndarray:
     """(H, W) depth, (3,) a centre (u, v, d) near the hand (the previous frame's pose) -> (3,) the centre
     a crop of this frame takes: step 4 of :func:`auto_center` started at ``start``.
 
     The pixels with depth in a window around ``start`` (the cube's reach, a regular sample of at most
     about 6,000) are lifted to camera space once; the centre is then moved to the mean of those within
     ``0.8 cube_xy`` of it until it settles, at most ``iterations`` times (few: a forearm beside the hand
-    would pull it along, frame after frame). ``NoPriorError`` when nothing lies within reach: the track is lost.
+    would pull it along, frame after frame). ``others``: the centres (u, v, d) of other hands followed in
+    this frame; a pixel nearer (3D) to one of them than to ``start`` is theirs, so that a hand beside
+    another does not pull its crop over. ``NoPriorError`` when nothing lies within reach: the track is lost.
     """
     intr = intrinsics or spec.intrinsics
     if intr is None or spec.cube_xy is None or spec.cube_depth is None:
@@ -281,7 +348,15 @@ def track_center(depth: np.ndarray, start: np.ndarray, spec: DatasetSpec, intrin
     if not len(vs):
         raise NoPriorError(f"{name}: nothing within reach of the tracked centre ({u0:.0f}, {v0:.0f}, {d0:.0f})")
     uvd = np.stack([us * step + x0, vs * step + y0, patch[vs, us]], axis=1).astype(np.float64)
-    inside = _settle(uvd_to_xyz(uvd, intr), uvd_to_xyz(np.array([u0, v0, d0]), intr), radius, iterations)
+    xyz, here = uvd_to_xyz(uvd, intr), uvd_to_xyz(np.array([u0, v0, d0]), intr)
+    if len(others):
+        near = np.einsum("ij,ij->i", xyz - here, xyz - here)
+        mine = np.ones(len(xyz), dtype=bool)
+        for other in others:
+            there = uvd_to_xyz(np.asarray(other, np.float64)[:3], intr)
+            mine &= near <= np.einsum("ij,ij->i", xyz - there, xyz - there)
+        uvd, xyz = uvd[mine], xyz[mine]
+    inside = _settle(xyz, here, radius, iterations)
     if inside is None:
         raise NoPriorError(f"{name}: nothing within {radius:g} of the tracked centre ({u0:.0f}, {v0:.0f}, {d0:.0f})")
     return uvd[inside].mean(axis=0)
@@ -332,6 +407,16 @@ def _otsu_foreground(depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
     scaled[valid] = np.round((depth[valid] - lo) / (hi - lo) * 254 + 1).astype(np.uint8)
     level, _ = cv2.threshold(scaled[valid].reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     return valid & (scaled <= level)
+
+
+def detect_priors(depth: np.ndarray, spec: DatasetSpec, intrinsics: Intrinsics | None = None, *,
+                  max_objects: int = 1, name: str = "frame") -> list[np.ndarray]:
+    """:func:`detect_prior` for up to ``max_objects`` hands (:func:`auto_centers`, nearest first); a
+    body model finds its one foreground box."""
+    if spec.kind == "hand":
+        return auto_centers(depth, spec, intrinsics or spec.intrinsics, max_hands=max_objects, name=name,
+                            step=detection_step(depth.shape))
+    return [auto_box(depth, spec, name=name)]
 
 
 def detect_prior(depth: np.ndarray, spec: DatasetSpec, intrinsics: Intrinsics | None = None, *,

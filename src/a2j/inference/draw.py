@@ -70,6 +70,7 @@ def draw_overlay(
     region: Sequence[float] | None = None,
     out_size: int | None = None,
     label: str | Sequence[str] | None = None,
+    more_hands: Sequence[np.ndarray] = (),
 ) -> np.ndarray:
     """Draw one frame's result; returns an (H', W', 3) uint8 BGR image.
 
@@ -81,7 +82,8 @@ def draw_overlay(
     half-transparent so the anchors stay readable; ``crop_box`` (x0, y0, x1, y1).
     ``region`` (x0, y0, x1, y1) is the part of the frame to show (default: all of it), scaled so
     that its long side is ``out_size`` pixels (default: the frame at an integer scale >= 640 px).
-    ``label``: one line or several, written top-left on a dark band.
+    ``label``: one line or several, written top-left on a dark band. ``more_hands``: the joints (K, >=2)
+    of the frame's other hands, drawn in cyan.
     """
     h, w = depth.shape
     rx0, ry0, rx1, ry1 = (0.0, 0.0, float(w), float(h)) if region is None else (float(v) for v in region)
@@ -113,6 +115,13 @@ def draw_overlay(
             cv2.line(layer, pt(joints_uv[a]), pt(joints_uv[b]), (60, 220, 60), unit, cv2.LINE_AA)
     for j in range(k):
         cv2.circle(layer, pt(joints_uv[j]), 2 + unit, tuple(float(c) for c in palette[j]), -1, cv2.LINE_AA)
+    for other in more_hands:
+        other = np.asarray(other, dtype=np.float64)
+        for a, b in skeleton:
+            if a < len(other) and b < len(other):
+                cv2.line(layer, pt(other[a]), pt(other[b]), (230, 200, 40), unit, cv2.LINE_AA)
+        for j in range(len(other)):
+            cv2.circle(layer, pt(other[j]), 1 + unit, (255, 230, 80), -1, cv2.LINE_AA)
     if faint_skeleton:
         cv2.addWeighted(layer, 0.4, image, 0.6, 0.0, dst=image)
     if anchors_uv is not None and anchor_weights is not None and len(anchor_weights):

@@ -19,6 +19,12 @@ frame-to-frame noise that the hand's own motion does not explain; ``center_off``
 the frames on the hand whose crop centre lies more than half a cube from the labelled centre;
 ``reacquire``, the most frames after the hand comes back into view until a pose is on it again;
 ``detections`` and the mean ``latency_ms`` from a frame's arrival to its pose written.
+
+On a split with a second hand (``a2j synth --two-hands``) the columns above are the labelled (right)
+hand's, and four more are the pair's, on the frames where both lie wholly in the image and the left
+one is not mostly hidden: ``both_found`` (the share with a pose on each), ``id_swaps`` (an id that was
+one hand's later on the other), ``left_error_mm`` and ``handedness`` (the share of the poses on a
+hand that name its side). ``max_hands`` follows the checkpoint (``default_max_hands``) unless given.
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ from a2j.data.specs import MM_PER_UNIT
 from a2j.fileio import write_json_atomic
 from a2j.inference.live import run_live
 from a2j.inference.predictor import Predictor
-from a2j.inference.tracker import Tracker, TrackFrame
+from a2j.inference.tracker import Tracker, TrackFrame, default_max_hands
 from a2j.runtime.runner import batch1_ms
 
 __all__ = ["LiveBenchmarkSettings", "MODES", "live_benchmark", "format_live", "write_json"]
@@ -60,6 +66,7 @@ class LiveBenchmarkSettings:
     threads: int = 1
     frames: int | None = None   # the first N frames of the split (None: all)
     rate: float = 30.0          # frames per second of the sequence (the filter's clock)
+    max_hands: int | None = None  # hands followed at once (None: the checkpoint's default)
 
 
 @dataclass
@@ -69,6 +76,8 @@ class _Truth:
     centers_mm: np.ndarray   # (N, 3) labelled crop centres in camera mm
     in_view: np.ndarray      # (N,) every joint inside the image
     fast: np.ndarray         # (N,) palm faster than 300 mm/s
+    left_mm: np.ndarray | None = None  # (N, K, 3) the second (left) hand's joints, NaN where there is none
+    both: np.ndarray | None = None     # (N,) both hands wholly in the image, the left one mostly visible
 
 
 def _truth(reader: Any, n: int, rate: float) -> _Truth:
@@ -85,8 +94,20 @@ def _truth(reader: Any, n: int, rate: float) -> _Truth:
     in_view = ((uvd[..., 0] >= 0) & (uvd[..., 0] < w) & (uvd[..., 1] >= 0) & (uvd[..., 1] < h)).all(axis=1)
     palm = xyz.mean(axis=1)
     speed = np.r_[0.0, np.linalg.norm(np.diff(palm, axis=0), axis=-1) * rate]
-    return _Truth(uvd, xyz, uvd_to_xyz(np.asarray(reader.centers[:n], np.float64), spec.intrinsics) * scale,
-                  in_view, speed > _FAST_MM_PER_S)
+    truth = _Truth(uvd, xyz, uvd_to_xyz(np.asarray(reader.centers[:n], np.float64), spec.intrinsics) * scale,
+                   in_view, speed > _FAST_MM_PER_S)
+    others = getattr(reader, "other_hands", [[]] * n)[:n]
+    if any(others):
+        left = np.full_like(xyz, np.nan)
+        both = np.zeros(n, dtype=bool)
+        for i, hands in enumerate(others):
+            if hands:
+                luvd = np.asarray(hands[0].joints_uvd, np.float64)
+                left[i] = uvd_to_xyz(luvd, spec.intrinsics) * scale
+                inside = ((luvd[:, 0] >= 0) & (luvd[:, 0] < w) & (luvd[:, 1] >= 0) & (luvd[:, 1] < h)).all()
+                both[i] = in_view[i] and inside and hands[0].visible.mean() >= 0.6
+        truth.left_mm, truth.both = left, both
+    return truth
 
 
 def _row(name: str, frames: Sequence[TrackFrame], stats: dict, truth: _Truth, predictor: Predictor) -> dict:
@@ -98,10 +119,12 @@ def _row(name: str, frames: Sequence[TrackFrame], stats: dict, truth: _Truth, pr
     ids = np.full(n, -1)
     for f in frames:
         found = [h for h in f.hands if h.plausible and h.joints_xyz is not None]
-        if found:
-            pose[f.index] = found[0].joints_xyz * scale
-            ids[f.index] = found[0].id
-            prior = uvd_to_xyz(found[0].prediction.prior, spec.intrinsics) * scale
+        if found:  # the hand nearest to the labelled one
+            near = min(found, key=lambda h: float(np.linalg.norm(h.joints_xyz * scale - truth.xyz_mm[f.index],
+                                                                 axis=-1).mean()))
+            pose[f.index] = near.joints_xyz * scale
+            ids[f.index] = near.id
+            prior = uvd_to_xyz(near.prediction.prior, spec.intrinsics) * scale
             off[f.index] = np.linalg.norm(prior - truth.centers_mm[f.index])
     error = np.linalg.norm(pose - truth.xyz_mm, axis=-1).mean(axis=1)         # (N,) NaN where not found
     view = truth.in_view
@@ -124,7 +147,35 @@ def _row(name: str, frames: Sequence[TrackFrame], stats: dict, truth: _Truth, pr
         "reacquire_frames": max(reacquire) if reacquire else None, "detections": int(stats["redetections"]),
         "latency_ms": round(stats["latency_ms"], 2),
         **{k: round(stats[k], 3) for k in ("read_ms", "find_ms", "crop_ms", "forward_decode_ms", "output_ms")},
+        **(_pair(frames, truth, spec) if truth.both is not None else {}),
     }
+
+
+def _pair(frames: Sequence[TrackFrame], truth: _Truth, spec: Any) -> dict:
+    """The two-hand columns (module docstring)."""
+    scale = MM_PER_UNIT[spec.depth_unit]
+    both = found = swaps = 0
+    left_errors, sides, last = [], [], {}
+    for f in frames:
+        labelled = {"right": truth.xyz_mm[f.index], "left": truth.left_mm[f.index]}
+        on: dict[str, int] = {}
+        for hand in (h for h in f.hands if h.plausible and h.joints_xyz is not None):
+            for side, joints in labelled.items():
+                error = float(np.linalg.norm(hand.joints_xyz * scale - joints, axis=-1).mean())
+                if np.isfinite(error) and error < spec.cube_xy:
+                    on[side] = hand.id
+                    sides.append(hand.handedness == side)
+                    if side == "left" and truth.both[f.index]:
+                        left_errors.append(error)
+        for side, ident in on.items():
+            swaps += last.get("left" if side == "right" else "right") == ident
+            last[side] = ident
+        if truth.both[f.index]:
+            both += 1
+            found += len(on) == 2
+    return {"both_found": _round(found / both if both else None, 4), "id_swaps": int(swaps),
+            "left_error_mm": _round(float(np.mean(left_errors)) if left_errors else None),
+            "handedness": _round(float(np.mean(sides)) if sides else None, 4), "both_in_view": int(both)}
 
 
 def _round(value: float | None, digits: int = 3) -> float | None:
@@ -146,17 +197,19 @@ def live_benchmark(settings: LiveBenchmarkSettings, log: Callable[[str], None] =
     log(f"{n} frames of {settings.data_root} ({settings.dataset} {settings.split}), {int(truth.in_view.sum())} "
         f"with the hand wholly in view; {predictor.backend} at batch 1, {settings.threads} thread(s)")
     rows = [{"mode": "network only", "fps": round(1000.0 / ms, 2), "forward_decode_ms": round(ms, 3)}]
-    log(format_live(rows))
+    pair = truth.both is not None
+    log(format_live(rows, pair=pair))
 
     def source() -> Iterator[tuple[str, np.ndarray, None]]:
         yield from ((name, depth, None) for name, depth in zip(names, depths, strict=True))
 
     for name, (track, smooth) in MODES.items():
         frames: list[TrackFrame] = []
-        tracker = Tracker(predictor, track=track, smooth=smooth, rate=settings.rate)
+        tracker = Tracker(predictor, track=track, smooth=smooth, rate=settings.rate,
+                          max_hands=settings.max_hands or default_max_hands(predictor))
         stats = run_live(predictor, source(), tracker=tracker, log=lambda _: None, on_frame=frames.append)
         rows.append(_row(name, frames, stats, truth, predictor))
-        log(format_live(rows[-1:], header=False))
+        log(format_live(rows[-1:], header=False, pair=pair))
     return rows
 
 
@@ -166,13 +219,18 @@ _COLUMNS = (("mode", "mode", "{}", 20), ("fps", "FPS", "{:.1f}", 7), ("mean_erro
             ("reacquire_frames", "reacq", "{}", 5), ("detections", "detect", "{}", 6),
             ("latency_ms", "lat ms", "{:.1f}", 7), ("find_ms", "find", "{:.2f}", 6), ("crop_ms", "crop", "{:.2f}", 6),
             ("forward_decode_ms", "net", "{:.2f}", 6), ("output_ms", "out", "{:.2f}", 6))
+_PAIR_COLUMNS = (("both_found", "both", "{:.1%}", 6), ("id_swaps", "swaps", "{}", 5),
+                 ("left_error_mm", "left mm", "{:.2f}", 7), ("handedness", "side", "{:.1%}", 6))
 
 
-def format_live(rows: Sequence[dict], header: bool = True) -> str:
-    """Fixed-width text table of :func:`live_benchmark` rows."""
-    lines = [" ".join(f"{title:>{w}}" for _, title, _, w in _COLUMNS)] if header else []
+def format_live(rows: Sequence[dict], header: bool = True, pair: bool | None = None) -> str:
+    """Fixed-width text table of :func:`live_benchmark` rows; ``pair``: with the two-hand columns
+    (default: when a row has them)."""
+    pair = any("both_found" in r for r in rows) if pair is None else pair
+    columns = _COLUMNS + (_PAIR_COLUMNS if pair else ())
+    lines = [" ".join(f"{title:>{w}}" for _, title, _, w in columns)] if header else []
     for row in rows:
-        lines.append(" ".join(f"{'-' if row.get(k) is None else fmt.format(row[k]):>{w}}" for k, _, fmt, w in _COLUMNS))
+        lines.append(" ".join(f"{'-' if row.get(k) is None else fmt.format(row[k]):>{w}}" for k, _, fmt, w in columns))
     return "\n".join(lines)
 
 

@@ -20,7 +20,7 @@ from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import pid_alive, write_bytes, write_json, write_npz, write_png
 from a2j.inference.draw import OVERLAY_PNG_COMPRESSION, draw_overlay
-from a2j.inference.predictor import Prediction
+from a2j.inference.prediction import Prediction
 
 __all__ = ["TABLES", "earlier_results", "write_table", "overlay_image",
            "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame",
@@ -261,7 +261,8 @@ def overlay_image(depth: np.ndarray, result: Prediction, spec: DatasetSpec, join
     """BGR overlay of ``depth`` (H, W): the whole frame (skeleton, crop box) and, to its right, the
     crop enlarged as the paper's Fig. 1 shows anchors: the anchor grid in grey, the informative
     anchors of ``joint`` as red dots sized and shaded by weight, the joint a yellow square, the
-    rest of the skeleton faint."""
+    rest of the skeleton faint. The frame's other hands (``result.extra["hands"]`` after the first) are
+    drawn in the whole frame too."""
     uv, w = result.anchors_of(joint)
     depth_range = None
     if spec.kind == "hand" and spec.cube_depth:
@@ -273,8 +274,10 @@ def overlay_image(depth: np.ndarray, result: Prediction, spec: DatasetSpec, join
             depth_range = (float(near), float(far + max(10.0, 0.3 * (far - near))))
     crop = result.crop
     box = (crop.x0, crop.y0, crop.x1, crop.y1)
+    # the frame's other hands (--max-hands): every record after the first, which is this pose
+    others = [np.asarray(h["joints_uvd"], np.float64) for h in result.extra.get("hands", [])[1:]]
     full = draw_overlay(depth, result.joints_uvd, spec.skeleton, crop_box=box, depth_range=depth_range,
-                        label=result.name)
+                        label=result.name, more_hands=others)
     grid = A2JCodec(crop.size).anchors_in_image(crop.to_array())[0]                  # (A, 2) image px
     largest = f", max {w.max():.2f}" if len(w) else ""
     legend = [f"{spec.joint_names[joint]}: {len(w)} informative anchors (w > {result.threshold:g}{largest})",

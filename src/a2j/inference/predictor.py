@@ -13,12 +13,11 @@ pixels, then camera coordinates, and picks the informative anchors (weight > 0.0
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -27,14 +26,15 @@ from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint import open_model_file, preprocessing_of
 from a2j.codec import A2JCodec
 from a2j.data.crop import CropInfo, crop_matrix, prepare_input, warp_depth
-from a2j.data.priors import NoPriorError, detect_prior
+from a2j.data.priors import NoPriorError, center_from_joints, detect_prior, detect_priors
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.plausible import implausibility
+from a2j.inference.prediction import PRESENCE_THRESHOLD, Prediction
 from a2j.runtime.runner import run_batched
 from a2j.runtime.runners import backend_for, open_runner
 
-__all__ = ["Predictor", "Prediction", "backend_for", "check_depth_units"]
+__all__ = ["Predictor", "Prediction", "PRESENCE_THRESHOLD", "backend_for", "check_depth_units"]
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -43,81 +43,6 @@ _UNIT_MAX = {"mm": 1e6, "m": 1e3, "uint8": 255.0}  # no single pixel of a frame 
 _UNIT_SAMPLES = 5000
 # Fraction of the crop that must hold the object (valid depth, within the cube for hands).
 _MIN_OBJECT_FRACTION = 0.005
-#: The presence score at or above which a crop holds a hand (person); ``--presence-threshold``.
-PRESENCE_THRESHOLD = 0.5
-
-
-@dataclass
-class Prediction:
-    """One frame's result.
-
-    joints_uvd (K, 3): u, v image pixels + d in the model's depth unit ((K, 2) for 2D models);
-    joints_xyz (K, 3) camera coordinates in the depth unit, None without intrinsics / in 2D;
-    joints_crop (K, 3|2): the network's output in crop pixels + depth target;
-    crop: the image box fed to the network; prior: the centre (3,) or box (4,) it came from;
-    anchor_joint (M,), anchor_uv (M, 2) image px, anchor_weight (M,): the informative anchors of
-    all joints (weight > threshold), M <= K / threshold; implausible: why the pose cannot be a
-    hand/body in its crop (:mod:`a2j.inference.plausible`), None when it is plausible;
-    presence: the presence head's probability that the crop holds a hand (person), None for a model
-    without one (the authors' checkpoints: no score, never a made-up one); ``present`` compares it
-    with ``presence_threshold``.
-    """
-
-    name: str
-    joints_uvd: np.ndarray
-    joints_xyz: np.ndarray | None
-    joints_crop: np.ndarray
-    crop: CropInfo
-    prior: np.ndarray
-    anchor_joint: np.ndarray
-    anchor_uv: np.ndarray
-    anchor_weight: np.ndarray
-    threshold: float = 0.02
-    implausible: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-    presence: float | None = None
-    presence_threshold: float = PRESENCE_THRESHOLD
-
-    @property
-    def plausible(self) -> bool:
-        return self.implausible is None
-
-    @property
-    def present(self) -> bool:
-        """Whether a hand (person) is in the crop: the presence score at or above its threshold; True for
-        a model without a presence head, which cannot tell (its pose's ``plausible`` is a separate check)."""
-        return self.presence is None or self.presence >= self.presence_threshold
-
-    def anchors_of(self, joint: int) -> tuple[np.ndarray, np.ndarray]:
-        """Informative anchors of ``joint``: positions (M, 2) image px and weights (M,)."""
-        keep = self.anchor_joint == joint
-        return self.anchor_uv[keep], self.anchor_weight[keep]
-
-    def to_dict(self, joint_names: Sequence[str] | None = None) -> dict[str, Any]:
-        """JSON-ready record (lists of floats)."""
-        k = len(self.joints_uvd)
-        names = list(joint_names) if joint_names is not None else [str(j) for j in range(k)]
-        anchors = []
-        for j in range(k):
-            uv, w = self.anchors_of(j)
-            anchors.append({"joint": names[j], "anchors_uvw": np.column_stack([uv, w]).round(4).tolist()})
-        prior_key = "center" if len(self.prior) == 3 else "box"
-        return {
-            "name": self.name,
-            "joint_names": names,
-            "joints_uvd": self.joints_uvd.round(4).tolist(),
-            "joints_xyz": None if self.joints_xyz is None else self.joints_xyz.round(4).tolist(),
-            "crop": {"box": [self.crop.x0, self.crop.y0, self.crop.x1, self.crop.y1], "size": self.crop.size,
-                     "center_depth": self.crop.center_depth, "depth_scale": self.crop.depth_scale},
-            "prior": {prior_key: self.prior.tolist()},
-            "informative_anchors": {"threshold": self.threshold, "joints": anchors},
-            "plausible": self.plausible,
-            **({} if self.plausible else {"implausible": self.implausible}),
-            "presence": None if self.presence is None else round(float(self.presence), 6),
-            **self.extra,
-        }
-
-
 def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame") -> np.ndarray:
     """Raise ValueError when ``depth`` (H, W) is empty or not in ``spec.depth_unit``; returns the valid mask."""
     if depth.ndim != 2:
@@ -146,6 +71,10 @@ def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame")
             f"looks like {guess}. The {spec.name} model expects {unit}: rescale it (CLI: --depth-scale)"
         )
     return valid
+
+
+#: Candidates beyond ``max_hands`` that :meth:`Predictor.predict_hands` runs the network on.
+SPARE_CANDIDATES = 2
 
 
 class Predictor:
@@ -207,6 +136,19 @@ class Predictor:
         self._check_outputs(*outputs)
 
     @property
+    def has_presence(self) -> bool:
+        """Whether the model has a presence head (``model.presence`` in its metadata)."""
+        return bool((self.metadata.get("model") or {}).get("presence"))
+
+    @property
+    def knows_left_hands(self) -> bool:
+        """Whether the presence head was taught mirrored hands as no hand (``loss.mirror_negatives`` > 0
+        in the training config the checkpoint carries): only then can it tell which view of a crop, as
+        it is or mirrored, shows a right hand, and :meth:`predict_hands` looks at both."""
+        loss = ((self.metadata.get("config") or {}).get("loss") or {})
+        return self.has_presence and self.spec.kind == "hand" and float(loss.get("mirror_negatives") or 0) > 0
+
+    @property
     def anchors(self) -> np.ndarray:
         """The anchors (A, 2) as (u, v) crop pixels."""
         return self.codec.anchors
@@ -233,8 +175,7 @@ class Predictor:
         # are not checked when read) are corrupt; the blank warm-up crop catches it at load time.
         if not (np.isfinite(joints).all() and np.isfinite(weights).all()):
             raise ValueError(f"{self.path}: the network gives NaN or infinite outputs; its weights are corrupt")
-        has_head = bool((self.metadata.get("model") or {}).get("presence"))
-        if has_head and not (np.isfinite(presence).all() and ((presence >= 0) & (presence <= 1)).all()):
+        if self.has_presence and not (np.isfinite(presence).all() and ((presence >= 0) & (presence <= 1)).all()):
             raise ValueError(f"{self.path}: the presence head gives scores outside [0, 1]; its weights are corrupt")
 
     # ------------------------------------------------------------------ frames
@@ -291,6 +232,62 @@ class Predictor:
         finally:
             self._find_s += time.perf_counter() - t0
 
+    def find_all(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, max_hands: int = 1,
+                 name: str = "frame") -> list[np.ndarray]:
+        """Up to ``max_hands`` automatic priors of a frame (H, W), nearest hand first
+        (:func:`a2j.data.priors.auto_centers`); a body model gives its one box. [] when there is none."""
+        depth = finite_depth(depth)
+        check_depth_units(depth, self.spec, name)
+        t0 = time.perf_counter()
+        try:
+            return detect_priors(depth, self.spec, intrinsics, max_objects=max_hands, name=name)
+        except NoPriorError:
+            return []
+        finally:
+            self._find_s += time.perf_counter() - t0
+
+    def predict_hands(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, max_hands: int = 2,
+                      name: str = "frame", priors: Sequence[np.ndarray] | None = None) -> list[Prediction]:
+        """Every hand of a frame (H, W), up to ``max_hands``, nearest first: the candidates of
+        :meth:`find_all` (``SPARE_CANDIDATES`` more than ``max_hands`` when there are several, since a
+        forearm or a ball nearer than a hand takes a candidate; or ``priors``), run as one batch. With a
+        presence head taught mirrored hands (:attr:`knows_left_hands`) each candidate also runs mirrored
+        left to right, and keeps the view the head scores higher: the datasets label right hands, and a
+        left hand seen in a mirror is one (its joints are mapped back, ``Prediction.mirrored``). A
+        candidate is kept when the presence head (if the model has one) says it is a hand, and -- after
+        the first -- when its pose is plausible and its joints' midpoint is more than half a cube (3D)
+        from every hand kept before it."""
+        self._find_s = 0.0
+        wanted = max_hands + SPARE_CANDIDATES if max_hands > 1 else 1
+        found = list(priors) if priors is not None else self.find_all(depth, intrinsics=intrinsics,
+                                                                     max_hands=wanted, name=name)
+        if not found:
+            return []
+        key = "centers" if self.spec.kind == "hand" else "boxes"
+        find_s = self._find_s
+        views = 2 if self.knows_left_hands else 1
+        results = self.predict_batch([depth] * len(found) * views, intrinsics=intrinsics,
+                                     names=[name] * len(found) * views, mirror=[False] * len(found) + [True] * (
+                                         len(found) * (views - 1)), **{key: found * views})
+        if views == 2:  # per candidate the view the presence head scores higher
+            n = len(found)
+            results = [max(results[k], results[k + n], key=lambda r: r.presence) for k in range(n)]
+        # one frame: its timing is the sum over its crops, and the search that found them
+        self.last_timing = {k: v * len(found) * views for k, v in self.last_timing.items()}
+        self.last_timing["find_ms"] += 1000 * find_s
+        intr = intrinsics or self.spec.intrinsics
+        kept: list[Prediction] = []
+        for k, result in enumerate(results):
+            if not result.present or (k and not result.plausible):
+                continue
+            if kept and self.spec.kind == "hand" and intr is not None:
+                here = uvd_to_xyz(center_from_joints(result.joints_uvd), intr)
+                if min(float(np.linalg.norm(here - uvd_to_xyz(center_from_joints(h.joints_uvd), intr)))
+                       for h in kept) <= self.spec.cube_xy / 2:
+                    continue
+            kept.append(result)
+        return kept[:max_hands]
+
     def _check_object(self, depth: np.ndarray, crop: CropInfo, name: str) -> None:
         """A crop with (almost) nothing in range would give a pose of noise: refuse it."""
         raw = warp_depth(depth, crop_matrix(crop), crop.size)
@@ -305,20 +302,24 @@ class Predictor:
                              f"{[round(v, 1) for v in (crop.x0, crop.y0, crop.x1, crop.y1)]} is {where}")
 
     def predict(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
-                box: np.ndarray | None = None, name: str = "frame") -> Prediction | list[Prediction]:
-        """(H, W) depth -> Prediction; (N, H, W) -> list (then ``center`` (N, 3) / ``box`` (N, 4))."""
+                box: np.ndarray | None = None, name: str = "frame",
+                mirror: bool = False) -> Prediction | list[Prediction]:
+        """(H, W) depth -> Prediction; (N, H, W) -> list (then ``center`` (N, 3) / ``box`` (N, 4));
+        ``mirror``: the network sees the crop mirrored left to right (a left hand for a right-hand model)."""
         depth = np.asarray(depth)
         if depth.ndim == 3:
             n = len(depth)
             return self.predict_batch(list(depth), intrinsics=intrinsics, centers=center, boxes=box,
-                                      names=[f"{name}_{i:06d}" for i in range(n)])
+                                      names=[f"{name}_{i:06d}" for i in range(n)], mirror=[mirror] * n)
         return self.predict_batch([depth], intrinsics=intrinsics, centers=None if center is None else [center],
-                                  boxes=None if box is None else [box], names=[name])[0]
+                                  boxes=None if box is None else [box], names=[name], mirror=[mirror])[0]
 
     def predict_batch(self, depths: Sequence[np.ndarray], *, intrinsics: Intrinsics | None = None,
                       centers: Sequence | np.ndarray | None = None, boxes: Sequence | np.ndarray | None = None,
-                      names: Sequence[str] | None = None) -> list[Prediction]:
-        """Many frames (each (H, W)); priors per frame or found automatically; the network runs batched."""
+                      names: Sequence[str] | None = None, mirror: Sequence[bool] | None = None) -> list[Prediction]:
+        """Many frames (each (H, W)); priors per frame or found automatically; the network runs batched.
+        ``mirror`` (per frame): the crop goes through the network mirrored left to right, and its joints
+        (crop u -> S - 1 - u, as the columns flip) and anchor weights are mapped back."""
         n = len(depths)
         names = list(names) if names is not None else [f"frame_{i:06d}" for i in range(n)]
         for what, given in (("centers", centers), ("boxes", boxes)):
@@ -331,13 +332,31 @@ class Predictor:
                                  box=None if boxes is None else boxes[i]) for i, d in enumerate(depths)]
         t1 = time.perf_counter()
         crops = np.stack([p[0] for p in prepared])[:, None]
+        flip = np.zeros(n, dtype=bool) if mirror is None else np.asarray(mirror, dtype=bool)
+        if flip.any():
+            crops[flip] = crops[flip][..., ::-1]
         joints_crop, weights, presence = self.run_crops(crops)
+        if flip.any():
+            joints_crop, weights = joints_crop.copy(), weights.copy()
+            joints_crop[flip, :, 0] = (self.spec.input_size - 1) - joints_crop[flip, :, 0]
+            weights[flip] = weights[flip][:, self._mirror_anchors]
         t2 = time.perf_counter()
         # per-frame means of this call: prior + crop, and network + decoding
         self.last_timing = {"find_ms": 1000 * self._find_s / max(n, 1),
                             "crop_ms": 1000 * (t1 - t0 - self._find_s) / max(n, 1),
                             "forward_decode_ms": 1000 * (t2 - t1) / max(n, 1)}
-        return self._results(names, prepared, joints_crop, weights, presence, intrinsics)
+        results = self._results(names, prepared, joints_crop, weights, presence, intrinsics)
+        for result, flipped in zip(results, flip, strict=True):
+            result.mirrored = bool(flipped)
+        return results
+
+    @functools.cached_property
+    def _mirror_anchors(self) -> np.ndarray:
+        """(A,) the anchor each anchor is mirrored onto (crop u -> S - 1 - u): weights of a mirrored crop
+        taken in this order are the crop's own."""
+        a = self.anchors
+        mirror = np.stack([(self.spec.input_size - 1) - a[:, 0], a[:, 1]], axis=1)
+        return np.argmin(((mirror[:, None] - a[None]) ** 2).sum(-1), axis=1)
 
     def _results(self, names: Sequence[str], prepared: Sequence[tuple[np.ndarray, CropInfo, np.ndarray]],
                  joints_crop: np.ndarray, weights: np.ndarray, presence: np.ndarray,

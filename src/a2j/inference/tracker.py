@@ -36,17 +36,38 @@ import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
 from a2j.data.priors import NoPriorError, box_from_joints, center_from_joints, track_center
-from a2j.data.specs import MM_PER_UNIT
-from a2j.inference.predictor import Prediction, Predictor
+from a2j.data.specs import MM_PER_UNIT, DatasetSpec
+from a2j.inference.handedness import handedness
+from a2j.inference.prediction import Prediction
+from a2j.inference.predictor import SPARE_CANDIDATES, Predictor
 from a2j.inference.smoothing import SMOOTH_BETA, SMOOTH_MIN_CUTOFF, OneEuroFilter
 
-__all__ = ["Tracker", "TrackedHand", "TrackFrame", "CHECK_EVERY"]
+__all__ = ["Tracker", "TrackedHand", "TrackFrame", "CHECK_EVERY", "default_max_hands", "side_of"]
 
 #: Tracked frames between two searches of the whole frame (the detector alone): a track that took the
 #: wrong object comes back to the hand within this many frames.
 CHECK_EVERY = 10
 #: A track this many frames old or younger is checked every 2 frames.
 YOUNG = 30
+#: A tracked crop whose centre moved more than this many cube_xy (beyond the pose's own last step)
+#: from the last one left its hand: the track is lost.
+_JUMP = 0.5
+
+
+def side_of(joints_xyz: np.ndarray | None, spec: DatasetSpec) -> str | None:
+    """The handedness of a pose (:func:`a2j.inference.handedness.handedness`), None for bodies and 2D."""
+    if joints_xyz is None or spec.kind != "hand" or spec.intrinsics is None:
+        return None
+    return handedness(joints_xyz, spec.joint_names, mm_per_unit=MM_PER_UNIT.get(spec.depth_unit, 1.0),
+                      mirrored=spec.intrinsics.fx * spec.intrinsics.fy < 0)
+
+
+def default_max_hands(predictor: Predictor) -> int:
+    """Hands a tracker follows unless told: 2 for a hand model with a presence head, else 1. Without the
+    head a second candidate cannot be told from a forearm, a ball or a box (the detector offers one in
+    about a quarter of rendered one-hand frames: docs/benchmarks.md); bodies: 1."""
+    has_head = bool((predictor.metadata.get("model") or {}).get("presence"))
+    return 2 if predictor.spec.kind == "hand" and has_head else 1
 
 
 @dataclass
@@ -62,11 +83,14 @@ class TrackedHand:
     joints_uvd: np.ndarray
     joints_xyz: np.ndarray | None
     redetected: bool
+    handedness: str | None = None
 
     @classmethod
-    def of(cls, prediction: Prediction) -> TrackedHand:
-        """A per-frame prediction as a hand of its frame (id 0, detected, unsmoothed)."""
-        return cls(0, prediction, prediction.joints_uvd, prediction.joints_xyz, True)
+    def of(cls, prediction: Prediction, spec: DatasetSpec | None = None) -> TrackedHand:
+        """A per-frame prediction as a hand of its frame (id 0, detected, unsmoothed; its handedness
+        from the pose when ``spec`` is given)."""
+        side = None if spec is None else side_of(prediction.joints_xyz, spec)
+        return cls(0, prediction, prediction.joints_uvd, prediction.joints_xyz, True, side)
 
     @property
     def plausible(self) -> bool:
@@ -78,12 +102,13 @@ class TrackedHand:
         return (1.0 if self.plausible else 0.0) if presence is None else round(float(presence), 6)
 
     def to_record(self, depth_unit: str) -> dict[str, Any]:
-        """JSON-ready: ``id``, ``score``, ``joints_uvd``, ``joints_xyz`` (mm where the unit is metric), ``plausible``,
-        ``redetected``."""
+        """JSON-ready: ``id``, ``score``, ``handedness`` ("left", "right" or null), ``joints_uvd``, ``joints_xyz`` (mm
+        where the unit is metric), ``plausible``, ``redetected``."""
         xyz = self.joints_xyz
         if xyz is not None and depth_unit in MM_PER_UNIT:
             xyz = xyz * MM_PER_UNIT[depth_unit]
-        return {"id": self.id, "score": self.score, "joints_uvd": np.round(self.joints_uvd, 4).tolist(),
+        return {"id": self.id, "score": self.score, "handedness": self.handedness,
+                "joints_uvd": np.round(self.joints_uvd, 4).tolist(),
                 "joints_xyz": None if xyz is None else np.round(xyz, 3).tolist(), "plausible": self.plausible,
                 "redetected": self.redetected}
 
@@ -99,11 +124,14 @@ class TrackFrame:
 
     def pose(self) -> Prediction | None:
         """The first hand as a :class:`Prediction` holding its smoothed joints (what is drawn, logged and
-        written as the frame's pose), or None when the frame has no hand."""
+        written as the frame's pose), or None when the frame has no hand. Its ``extra["hands"]`` holds
+        every hand's ``id`` and ``joints_uvd`` (the overlay draws them)."""
         if not self.hands:
             return None
         hand = self.hands[0]
-        return dataclasses.replace(hand.prediction, joints_uvd=hand.joints_uvd, joints_xyz=hand.joints_xyz)
+        extra = {**hand.prediction.extra, "hands": [{"id": h.id, "joints_uvd": h.joints_uvd} for h in self.hands]}
+        return dataclasses.replace(hand.prediction, joints_uvd=hand.joints_uvd, joints_xyz=hand.joints_xyz,
+                                   extra=extra)
 
     def to_record(self, depth_unit: str) -> dict[str, Any]:
         """The JSON line of ``a2j live --jsonl``: ``frame``, ``index``, ``timestamp``, ``hands``."""
@@ -111,40 +139,62 @@ class TrackFrame:
                 "hands": [h.to_record(depth_unit) for h in self.hands]}
 
 
+@dataclass
+class _Track:
+    """One followed hand: its ``id``, the next crop's ``prior``, the previous pose's centre ``last``
+    (camera coordinates), frames followed (``age``) and since the last whole-frame search, its filter,
+    and where its last crop was and how far its pose moved then (a crop that jumps is a loss)."""
+
+    id: int
+    filter: OneEuroFilter | None
+    prior: np.ndarray | None = None
+    last: np.ndarray | None = None
+    age: int = 0
+    since_check: int = 0
+    crop: np.ndarray | None = None       # the centre (u, v, d) its last crop took
+    sides: dict[str, int] = dataclasses.field(default_factory=dict)  # handedness votes of its poses
+    mirror: bool = False                 # its crops go through the network mirrored (a left hand)
+    step: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # the pose's last move (camera)
+
+
 class Tracker:
-    """Follow one hand (or body) through a stream of depth frames (module docstring).
+    """Follow up to ``max_hands`` hands (or one body) through a stream of depth frames (module docstring).
 
     ``track``: take each crop from the previous pose (False: detect on every frame); ``smooth``:
     One Euro filter with ``min_cutoff`` (Hz) and ``beta`` (1 / depth unit); ``rate``: frames per
-    second assumed when :meth:`update` gets no timestamp (a folder replay).
+    second assumed when :meth:`update` gets no timestamp (a folder replay); ``max_hands``: hands
+    followed at once, each with its own crop, id and filter (further hands are looked for at the
+    whole-frame searches).
     """
 
     def __init__(self, predictor: Predictor, *, track: bool = True, smooth: bool = True,
                  min_cutoff: float = SMOOTH_MIN_CUTOFF, beta: float = SMOOTH_BETA, rate: float = 30.0,
-                 check_every: int = CHECK_EVERY) -> None:
+                 check_every: int = CHECK_EVERY, max_hands: int = 1) -> None:
         if not rate > 0:
             raise ValueError(f"Tracker: rate must be > 0 frames per second, got {rate}")
         if check_every < 0:
             raise ValueError(f"Tracker: check_every must be >= 0 frames, got {check_every}")
+        if int(max_hands) < 1:
+            raise ValueError(f"Tracker: max_hands must be >= 1, got {max_hands}")
         self.predictor, self.track, self.rate = predictor, bool(track), float(rate)
         self.check_every = int(check_every)
-        self._since_check = 0
-        self.filter = OneEuroFilter(min_cutoff, beta) if smooth else None
+        self.max_hands = 1 if predictor.spec.kind != "hand" else int(max_hands)
+        self._smooth = (float(min_cutoff), float(beta)) if smooth else None
         self.frames = self.redetections = 0
         self.last_timing: dict[str, float] = {}
         self._track_ms = 0.0
         self._next_id = 0  # ids are never reused within a stream
         self._size: tuple[int, int] | None = None
-        self.reset()
+        self.tracks: list[_Track] = []
 
     def reset(self) -> None:
-        """Forget the track: the next frame is detected from scratch."""
-        self._prior: np.ndarray | None = None
-        self._last: np.ndarray | None = None  # the previous pose's centre (camera coordinates)
-        self._age = 0                         # frames followed since the track began
-        self._id = -1
-        if self.filter is not None:
-            self.filter.reset()
+        """Forget every track: the next frame is detected from scratch."""
+        self.tracks = []
+
+    def _new_track(self) -> _Track:
+        track = _Track(self._next_id, OneEuroFilter(*self._smooth) if self._smooth else None)
+        self._next_id += 1
+        return track
 
     def update(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, name: str | None = None,
                timestamp: float | None = None) -> TrackFrame:
@@ -156,36 +206,48 @@ class Tracker:
         self.frames += 1
         self._size = (int(np.shape(depth)[1]), int(np.shape(depth)[0])) if np.ndim(depth) == 2 else None
         t0 = time.perf_counter()
-        prediction, redetected, lost_ms = None, False, 0.0
+        lost_ms, timing = 0.0, {}
         self._track_ms = 0.0
-        if self.track and self._prior is not None:
-            prediction, lost_ms = self._follow(depth, intrinsics, name)
-            self._since_check += 1
-            self._age += 1
-            # a young track (just found, perhaps on the wrong object while the hand is away) is checked
-            # more often, so that a hand coming back is found within two frames
-            every = min(2, self.check_every) if self._age < YOUNG else self.check_every
-            if prediction is not None and every and self._since_check >= every:
-                switched = self._check(depth, intrinsics, name, prediction)
-                if switched is not None:
-                    prediction, redetected = switched, True
-                    self.redetections += 1
-        if prediction is None:  # (re)detect on the whole frame
-            if self.track or self._prior is None:  # a lost track (without tracking: a frame without a hand before)
-                self.reset()
+        found: list[tuple[_Track, Prediction, bool]] = []
+        if self.track and self.tracks:
+            for track in list(self.tracks):
+                others = [t.prior for t in self.tracks if t is not track and t.prior is not None]
+                prediction, ms = self._follow(track, depth, intrinsics, name, others)
+                lost_ms += ms
+                if prediction is None:
+                    self.tracks.remove(track)
+                    continue
+                timing = _added(timing, self.predictor.last_timing)
+                track.since_check += 1
+                track.age += 1
+                found.append((track, prediction, False))
+            found = self._distinct(found, intrinsics)
+            if found:
+                lead = found[0][0]
+                # a young track (just found, perhaps on the wrong object while the hand is away) is checked
+                # more often, so that a hand coming back is found within two frames
+                # so is a frame with fewer hands than asked for: a second hand coming into view is found soon
+                young = lead.age < YOUNG or len(found) < self.max_hands
+                every = min(2, self.check_every) if young else self.check_every
+                if every and lead.since_check >= every:
+                    found, checked = self._check(depth, intrinsics, name, found)
+                    timing = _added(timing, checked)
+        if not found:  # (re)detect on the whole frame
+            previous = [] if self.track else self.tracks
+            self.tracks = []
             try:
-                prediction = self.predictor.predict(depth, intrinsics=intrinsics, name=name)
+                predictions = self.predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=self.max_hands,
+                                                           name=name)
             except NoPriorError:  # nothing to see: no hand in this frame
-                prediction = None
-                self._prior = None  # the next hand is a new track
-            if prediction is not None and not prediction.present:  # the presence head: no hand there
-                prediction, self._prior = None, None
-            redetected = prediction is not None
-            self.redetections += redetected
-            self._since_check = 0
+                predictions = []
+            timing = _added(timing, self.predictor.last_timing) if predictions else timing
+            for track, prediction in self._assign(previous, predictions, intrinsics):
+                track.since_check = 0
+                found.append((track, prediction, True))
+            self.redetections += bool(found)
         t1 = time.perf_counter()
-        hands = [] if prediction is None else [self._hand(prediction, intrinsics, t, redetected)]
-        timing = self.predictor.last_timing if prediction is not None else {}
+        hands = [self._hand(track, prediction, intrinsics, t, redetected) for track, prediction, redetected in found]
+        self.tracks = [track for track, prediction, _ in found if prediction.plausible]
         self.last_timing = {"find_ms": lost_ms + self._track_ms + timing.get("find_ms", 0.0),
                             "crop_ms": timing.get("crop_ms", 0.0),
                             "forward_decode_ms": timing.get("forward_decode_ms", 0.0),
@@ -193,87 +255,159 @@ class Tracker:
                             "total_ms": 1000 * (time.perf_counter() - t0)}
         return TrackFrame(name, index, t, hands)
 
-    def _follow(self, depth: np.ndarray, intrinsics: Intrinsics | None, name: str) -> tuple[Prediction | None, float]:
-        """The pose from a crop at the previous pose, else None (the track is lost: then also the ms
-        spent finding that out, which the detection's own time does not count)."""
+    def _centre(self, prediction: Prediction, intrinsics: Intrinsics | None) -> np.ndarray:
+        """Where a hand's pose is (camera coordinates): the midpoint of its joints."""
+        return uvd_to_xyz(center_from_joints(prediction.joints_uvd), intrinsics or self.predictor.spec.intrinsics)
+
+    def _distinct(self, found: list, intrinsics: Intrinsics | None) -> list:
+        """Two tracks that came onto one hand (crops within half a cube): the older one stays."""
+        spec = self.predictor.spec
+        if len(found) < 2 or spec.kind != "hand":
+            return found
+        kept: list = []
+        for item in sorted(found, key=lambda f: f[0].id):
+            here = self._centre(item[1], intrinsics)
+            if all(np.linalg.norm(here - self._centre(k[1], intrinsics)) > spec.cube_xy / 2 for k in kept):
+                kept.append(item)
+        return kept
+
+    def _assign(self, previous: list[_Track], predictions: list[Prediction],
+                intrinsics: Intrinsics | None) -> list[tuple[_Track, Prediction]]:
+        """Detections of a frame to tracks: without tracking, a hand found where one was (within a cube;
+        for one hand anywhere) keeps its id and filter; every other detection is a new track."""
+        spec = self.predictor.spec
+        pairs, free = [], list(previous)
+        for prediction in predictions:
+            match = None
+            if free and (self.max_hands == 1 or spec.kind != "hand"):
+                match = free[0]
+            elif free:
+                here = self._centre(prediction, intrinsics)
+                apart = [np.linalg.norm(here - (t.last if t.last is not None else here + np.inf)) for t in free]
+                if min(apart) <= spec.cube_xy:
+                    match = free[int(np.argmin(apart))]
+            if match is not None:
+                free.remove(match)
+            pairs.append((match or self._new_track(), prediction))
+        return pairs
+
+    def _follow(self, track: _Track, depth: np.ndarray, intrinsics: Intrinsics | None, name: str,
+                others: list[np.ndarray]) -> tuple[Prediction | None, float]:
+        """The pose from a crop at ``track``'s previous pose (the pixels nearer to the ``others``' priors
+        left to them), else None (the track is lost: then also the ms spent finding that out, which the
+        detection's own time does not count)."""
         spec = self.predictor.spec
         t0 = time.perf_counter()
-        self._track_ms = 0.0
+        centre_ms = 0.0
         try:
             if spec.kind == "hand":
-                center = track_center(depth, self._prior, spec, intrinsics, name=name)
-                self._track_ms = 1000 * (time.perf_counter() - t0)
-                prediction = self.predictor.predict(depth, intrinsics=intrinsics, center=center, name=name)
+                center = track_center(depth, track.prior, spec, intrinsics, name=name, others=others)
+                centre_ms = 1000 * (time.perf_counter() - t0)
+                prediction = self.predictor.predict(depth, intrinsics=intrinsics, center=center, name=name,
+                                                    mirror=track.mirror)
             else:
-                prediction = self.predictor.predict(depth, intrinsics=intrinsics, box=self._prior, name=name)
+                prediction = self.predictor.predict(depth, intrinsics=intrinsics, box=track.prior, name=name)
         except NoPriorError:
             prediction = None
+        if prediction is not None and spec.kind == "hand" and track.crop is not None:
+            # a crop that jumped (it left a hand going out of view for the hand beside it) is a loss
+            intr = intrinsics or spec.intrinsics
+            moved = np.linalg.norm(uvd_to_xyz(np.asarray(prediction.prior), intr) - uvd_to_xyz(track.crop, intr))
+            if moved > _JUMP * spec.cube_xy + np.linalg.norm(track.step):
+                prediction = None
         if prediction is not None and prediction.plausible and prediction.present:
+            self._track_ms += centre_ms
             return prediction, 0.0
-        self._track_ms = 0.0
         return None, 1000 * (time.perf_counter() - t0)
 
     def _check(self, depth: np.ndarray, intrinsics: Intrinsics | None, name: str,
-               tracked: Prediction) -> Prediction | None:
-        """Every ``check_every`` tracked frames the whole frame is searched again (the detector alone, no
-        network): where it finds the object more than half a cube (bodies: half the box) from the one
-        followed, the track moves there — a track that went to the torso or the wall when the hand left
-        the image comes back to the hand. Returns the new pose, or None to go on as before."""
-        spec = self.predictor.spec
-        self._since_check = 0
+               found: list) -> tuple[list, dict[str, float]]:
+        """Every ``check_every`` tracked frames the whole frame is searched again (the detector alone): a
+        hand found more than half a cube (bodies: half the box) from every track is run through the
+        network; it becomes a new track while fewer than ``max_hands`` are followed, else it takes the
+        place of a track that the search did not find again -- a track that went to the torso or the wall
+        when the hand left the image comes back to the hand. Returns the frame's hands and the timing of
+        the poses it added."""
+        for track, _, _ in found:
+            track.since_check = 0
         t0 = time.perf_counter()
-        try:
-            found = self.predictor.find(depth, intrinsics=intrinsics, name=name)
-        except NoPriorError:
-            return None
-        finally:
-            self._track_ms += 1000 * (time.perf_counter() - t0)
+        wanted = self.max_hands + SPARE_CANDIDATES if self.max_hands > 1 else 1
+        priors = self.predictor.find_all(depth, intrinsics=intrinsics, max_hands=wanted, name=name)
+        self._track_ms += 1000 * (time.perf_counter() - t0)
+        unseen = [item for item in found if not any(self._near(p, item[1], intrinsics) for p in priors)]
+        new = [p for p in priors if not any(self._near(p, item[1], intrinsics) for item in found)]
+        timing: dict[str, float] = {}
+        for prior in new:
+            if len(found) >= self.max_hands and not unseen:
+                break
+            try:  # as a detection: both views with a presence head, kept only where it says a hand is
+                kept = self.predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=1, name=name,
+                                                    priors=[prior])
+            except NoPriorError:
+                continue
+            timing = _added(timing, self.predictor.last_timing)
+            if not kept:  # the presence head says what it found there is no hand
+                continue
+            prediction = kept[0]
+            if len(found) >= self.max_hands:  # the place of a track the search did not see
+                gone = unseen.pop(0)
+                found.remove(gone)
+            elif found and not prediction.plausible:
+                continue
+            found.append((self._new_track(), prediction, True))
+            self.redetections += 1
+        return self._distinct(found, intrinsics), timing
+
+    def _near(self, prior: np.ndarray, prediction: Prediction, intrinsics: Intrinsics | None) -> bool:
+        """Whether a whole-frame prior is the object ``prediction`` follows: hands within half a cube (3D),
+        bodies within half the box."""
+        spec = self.predictor.spec
         if spec.kind == "hand":
             intr = intrinsics or spec.intrinsics
-            apart = float(np.linalg.norm(uvd_to_xyz(found, intr) - uvd_to_xyz(tracked.prior, intr)))
-            if apart <= spec.cube_xy / 2:
-                return None
-        else:
-            box = np.asarray(tracked.prior, np.float64)
-            middle = lambda b: np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2])  # noqa: E731
-            if np.linalg.norm(middle(found) - middle(box)) <= max(box[2] - box[0], box[3] - box[1]) / 2:
-                return None
-        try:
-            prediction = self.predictor.predict(depth, intrinsics=intrinsics, name=name,
-                                                **({"center": found} if spec.kind == "hand" else {"box": found}))
-        except NoPriorError:
-            return None
-        if not prediction.present:  # the presence head says what it found there is no hand: keep the track
-            return None
-        self.reset()  # a new track: new id, the filter starts again
-        return prediction
+            # like with like: the detector's centre and the centre the track's crop took (both of the surface)
+            apart = float(np.linalg.norm(uvd_to_xyz(prior, intr) - uvd_to_xyz(np.asarray(prediction.prior), intr)))
+            return apart <= spec.cube_xy / 2
+        box = np.asarray(prediction.prior, np.float64)
+        middle = lambda b: np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2])  # noqa: E731
+        return bool(np.linalg.norm(middle(prior) - middle(box)) <= max(box[2] - box[0], box[3] - box[1]) / 2)
 
-    def _hand(self, prediction: Prediction, intrinsics: Intrinsics | None, t: float, redetected: bool) -> TrackedHand:
+    def _hand(self, track: _Track, prediction: Prediction, intrinsics: Intrinsics | None, t: float,
+              redetected: bool) -> TrackedHand:
         spec = self.predictor.spec
-        if self._id < 0:
-            self._id, self._next_id = self._next_id, self._next_id + 1
         # the next crop: from this pose, unsmoothed (the filter lags; the crop should not)
         if not prediction.plausible:
-            self._prior = None
+            track.prior = None
         elif spec.kind == "hand":
             # where the hand will be: this pose's centre moved on by its last step (constant velocity), so
             # that a fast hand is not cropped where it was
             intr = intrinsics or spec.intrinsics
             here = uvd_to_xyz(center_from_joints(prediction.joints_uvd), intr)
-            ahead = here if self._last is None else 2.0 * here - self._last
-            self._last = here
-            self._prior = xyz_to_uvd(ahead, intr)
+            ahead = here if track.last is None else 2.0 * here - track.last
+            track.step = np.zeros(3) if track.last is None else here - track.last
+            track.last, track.crop = here, np.asarray(prediction.prior, np.float64)
+            track.prior = xyz_to_uvd(ahead, intr)
         else:
-            self._prior = box_from_joints(prediction.joints_uvd, spec.box_margin or 0.0, image_size=self._size)
+            track.prior = box_from_joints(prediction.joints_uvd, spec.box_margin or 0.0, image_size=self._size)
         uvd, xyz = prediction.joints_uvd, prediction.joints_xyz
-        if self.filter is not None:
+        if track.filter is not None:
             if xyz is not None:
-                xyz = self.filter(xyz, t)
-                intr = intrinsics or spec.intrinsics
-                uvd = xyz_to_uvd(xyz, intr)
+                xyz = track.filter(xyz, t)
+                uvd = xyz_to_uvd(xyz, intrinsics or spec.intrinsics)
             else:
-                uvd = self.filter(uvd, t)
+                uvd = track.filter(uvd, t)
         elif xyz is None and uvd.shape[-1] == 3 and (intrinsics or spec.intrinsics) is not None:
             xyz = uvd_to_xyz(uvd, intrinsics or spec.intrinsics)
-        return TrackedHand(self._id, prediction, np.asarray(uvd), None if xyz is None else np.asarray(xyz),
-                           redetected)
+        track.mirror = prediction.mirrored
+        # one hand stays one hand: the side most of its poses so far show (ties: the latest)
+        side = side_of(prediction.joints_xyz, spec)
+        if side is not None:
+            track.sides[side] = track.sides.get(side, 0) + 1
+        if track.sides:
+            side = max(track.sides, key=lambda k: (track.sides[k], k == side))
+        return TrackedHand(track.id, prediction, np.asarray(uvd), None if xyz is None else np.asarray(xyz),
+                           redetected, side)
+
+
+def _added(total: dict[str, float], more: dict[str, float]) -> dict[str, float]:
+    """Per-stage ms of two pieces of one frame's work, summed."""
+    return {k: total.get(k, 0.0) + more.get(k, 0.0) for k in set(total) | set(more)}

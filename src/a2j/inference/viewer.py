@@ -29,7 +29,7 @@ from a2j.data.specs import MM_PER_UNIT
 
 if TYPE_CHECKING:
     from a2j.data.specs import DatasetSpec
-    from a2j.inference.predictor import Prediction
+    from a2j.inference.prediction import Prediction
 
 __all__ = ["RerunViewer", "MAX_POINTS", "can_spawn_viewer", "check_target"]
 

@@ -9,7 +9,9 @@ in the depth frame).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
@@ -20,7 +22,7 @@ from a2j.data.readers.prior_files import read_boxes, read_centers
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
-__all__ = ["Reader", "PathLike", "EMPTY_FILE", "EMPTY_FILE_ALL"]
+__all__ = ["Reader", "PathLike", "EMPTY_FILE", "EMPTY_FILE_ALL", "HANDS_FILE", "HANDS_FILE_ALL", "OtherHand"]
 
 PathLike = str | Path
 #: The frames of a split that show no hand (person), by frame name, one per line ("#" comments):
@@ -28,6 +30,23 @@ PathLike = str | Path
 #: folds), whose names of other splits are then passed over. ``a2j synth --empty-frames`` writes them.
 EMPTY_FILE = "a2j_empty_{split}.txt"
 EMPTY_FILE_ALL = "a2j_empty.txt"
+#: The other hands of a split's frames (the label file holds one hand per frame), by frame name, as
+#: JSON: ``{"labelled_hand": "right", "frames": {NAME: [{"handedness", "center", "joints_uvd",
+#: "visible"}, ...]}}`` in the label file's units; per split, or one file as above. ``a2j synth
+#: --two-hands`` writes them.
+HANDS_FILE = "a2j_hands_{split}.json"
+HANDS_FILE_ALL = "a2j_hands.json"
+
+
+@dataclass(frozen=True)
+class OtherHand:
+    """Another hand of a frame: ``joints_uvd`` (K, C) and ``visible`` (K,) as the labels, ``center``
+    (3,) u, v, d of its pixels, ``handedness`` "left" or "right"."""
+
+    joints_uvd: np.ndarray
+    visible: np.ndarray
+    center: np.ndarray
+    handedness: str
 
 
 class Reader(Sequence[Sample]):
@@ -44,6 +63,8 @@ class Reader(Sequence[Sample]):
         present: (N,) bool, False for the frames an empty-frames file (``EMPTY_FILE``) names: they show
             no hand (person), and their labels are not a pose to learn or score
         empty_source: that file, or None
+        other_hands: (N,) lists of :class:`OtherHand`, from a hands file (``HANDS_FILE``); all empty without one
+        labelled_hand: the handedness of the labels' hand that file states ("right"), or None
         skipped: messages about label lines left out at open (e.g. ICVL lines without a file)
     """
 
@@ -86,6 +107,9 @@ class Reader(Sequence[Sample]):
         self.present = np.ones(len(self.names), dtype=bool)
         self.empty_source: Path | None = None
         self._read_empty()
+        self.other_hands: list[list[OtherHand]] = [[] for _ in self.names]
+        self.labelled_hand: str | None = None
+        self._read_hands()
 
     # ------------------------------------------------------------------ per dataset
     def path(self, index: int) -> Path:
@@ -155,6 +179,43 @@ class Reader(Sequence[Sample]):
                 raise ValueError(f"{path}, line {number}: {name!r} is not a frame of {self.spec.name} "
                                  f"'{self.split}' (the names are those a2j data check lists)")
         self.empty_source = path
+
+    def _read_hands(self) -> None:
+        split_file, pooled = self.root / HANDS_FILE.format(split=self.split), self.root / HANDS_FILE_ALL
+        path = split_file if split_file.is_file() else pooled if pooled.is_file() else None
+        if path is None:
+            return
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+            frames = record["frames"]
+            if not isinstance(frames, dict):
+                raise TypeError("'frames' is not an object")
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{path}: unreadable hands file ({err})") from None
+        row = {name: i for i, name in enumerate(self.names)}
+        C = 2 if self.spec.is_2d else 3
+        for name, hands in frames.items():
+            if name not in row:
+                if path == split_file:
+                    raise ValueError(f"{path}: {name!r} is not a frame of {self.spec.name} '{self.split}'")
+                continue
+            for k, h in enumerate(hands):
+                where = f"{path}: frames[{name!r}][{k}]"
+                try:
+                    joints = np.asarray(h["joints_uvd"], dtype=np.float64)
+                    center = np.asarray(h["center"], dtype=np.float64)
+                    visible = np.asarray(h.get("visible", [True] * len(joints)), dtype=bool)
+                    side = str(h["handedness"])
+                except (KeyError, TypeError, ValueError) as err:
+                    raise ValueError(f"{where}: {err}") from None
+                if joints.shape != (self.spec.num_joints, C) or center.shape != (3,) or visible.shape != (len(joints),):
+                    raise ValueError(f"{where}: joints_uvd must be ({self.spec.num_joints}, {C}), center (3,), "
+                                     f"visible ({self.spec.num_joints},); got {joints.shape}, {center.shape}, "
+                                     f"{visible.shape}")
+                if side not in ("left", "right"):
+                    raise ValueError(f"{where}: handedness must be 'left' or 'right', got {side!r}")
+                self.other_hands[row[name]].append(OtherHand(joints, visible, center, side))
+        self.labelled_hand = record.get("labelled_hand")
 
     # ------------------------------------------------------------------ priors
     def _attach_priors(self, centers: PathLike | None, boxes: PathLike | None, label_priors: bool) -> None:

@@ -16,9 +16,10 @@ from a2j.data.synth.motion import place_hand_in_sequence, sequence_plan
 from a2j.data.synth.placement import LABEL_BACKGROUND, LABEL_DISTRACTOR, SceneGeometry, place_body, place_hand
 from a2j.data.synth.render import DepthCanvas
 from a2j.data.synth.scene import ScenePreset, preset, preset_for_spec
+from a2j.data.synth.second import LABEL_LEFT_HAND, has_second_hand, second_hand, second_in_sequence
 from a2j.data.synth.sensor import apply_sensor
 
-__all__ = ["SynthFrame", "render_frame", "synth_frame", "render_hand_frame", "render_body_frame",
+__all__ = ["SynthFrame", "HandLabels", "render_frame", "synth_frame", "render_hand_frame", "render_body_frame",
            "frame_rng", "is_empty_frame", "SPLIT_CODES", "EMPTY_SCENES"]
 
 SPLIT_CODES = {"train": 0, "test": 1}
@@ -28,6 +29,18 @@ _EMPTY_STREAM = 4_801  # keeps the empty-frame draw apart from the frames' own g
 #: depth hand detector meets (a forearm whose hand is out of view, a ball, a box), or the scene alone.
 EMPTY_SCENES = {"hand": {"forearm": 0.3, "ball": 0.25, "box": 0.25, "scene": 0.2},
                 "body": {"box": 0.5, "scene": 0.5}}
+
+
+@dataclass
+class HandLabels:
+    """Another hand of a frame (``a2j synth --two-hands``), in the frame's label units: ``joints_uvd``
+    (K, 3), ``joints_xyz`` (K, 3), ``visible`` (K,), ``center`` (3,) u, v, d of its pixels, ``handedness``."""
+
+    joints_uvd: np.ndarray
+    joints_xyz: np.ndarray
+    visible: np.ndarray
+    center: np.ndarray
+    handedness: str = "left"
 
 
 @dataclass
@@ -45,7 +58,9 @@ class SynthFrame:
       x0, y0, x1, y1 (end-exclusive) of the person's pixels (bodies);
     - ``valid``: False for frames flagged invalid (their labels are deliberately wrong);
     - ``present``: False for an empty frame (``a2j synth --empty-frames``): the hand (person) was placed
-      but not drawn, so its labels are those of an unseen model, and ``visible`` is all False."""
+      but not drawn, so its labels are those of an unseen model, and ``visible`` is all False;
+    - ``second``: the left hand's labels in a frame that shows one (``a2j synth --two-hands``); the
+      labels above are the right hand's."""
 
     depth: np.ndarray
     surface: np.ndarray
@@ -58,6 +73,7 @@ class SynthFrame:
     box: np.ndarray | None
     valid: bool = True
     present: bool = True
+    second: HandLabels | None = None
 
 
 def _unit_scale(p: ScenePreset) -> float:
@@ -117,12 +133,13 @@ def _confuser(p: ScenePreset, geo: SceneGeometry, rng: np.random.Generator) -> C
 
 def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bool, ...] | None = None,
                  full_rotation: bool = False, cull: bool = True, geometry: SceneGeometry | None = None,
-                 empty: bool = False) -> SynthFrame:
+                 empty: bool = False, second: tuple[np.ndarray, Capsules] | None = None) -> SynthFrame:
     """Render one random frame of preset ``p``. ``extended`` (5 bools, thumb first) fixes which
     fingers are open; ``full_rotation`` lets a hand take any orientation; ``cull=False`` renders
     without bounding boxes (same frame, slower; the benchmark's baseline); ``geometry``: the scene
     to render instead of a random one (a frame of a sequence); ``empty``: the model is placed but
-    not drawn, and a confuser (``EMPTY_SCENES``) takes its place."""
+    not drawn, and a confuser (``EMPTY_SCENES``) takes its place; ``second``: the left hand's points
+    and capsules (:mod:`a2j.data.synth.second`), drawn beside the model and labelled in ``.second``."""
     if geometry is not None:
         geo = geometry
         radii = (hand.POINT_RADII * 1.15) if p.kind == "hand" else (body.POINT_RADII * 1.2)
@@ -139,34 +156,45 @@ def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bo
         canvas.draw_plane(point * flip, normal * flip, lab, max_depth=2.0 * p.sensor.max_range_mm)
     canvas.draw_capsules(geo.others.scaled_axes(flip), cull)
     canvas.draw_capsules((_confuser(p, geo, rng) if empty else geo.model).scaled_axes(flip), cull)
+    if second is not None:
+        canvas.draw_capsules(second[1].scaled_axes(flip), cull)
     noisy_mm = apply_sensor(canvas.depth, p.sensor, rng)
 
     points = geo.points * flip
     js = joint_set(p.joint_set)
-    joints = js.apply(points)
-    uvd = xyz_to_uvd(joints, intr)
     w, h = p.image_size
-    ui, vi = np.round(uvd[:, 0]).astype(int), np.round(uvd[:, 1]).astype(int)
-    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    surf = canvas.depth[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)]
-    visible = inside & (surf >= uvd[:, 2] - js.weights @ radii - _VISIBLE_TOLERANCE_MM[p.kind]) & (not empty)
 
-    center = box = None
-    if p.kind == "hand":
-        rows, cols = np.nonzero((canvas.label == hand.LABEL_HAND) & (noisy_mm > 0))
+    def labels(points: np.ndarray, label: int) -> tuple[np.ndarray, ...]:
+        joints = js.apply(points)
+        uvd = xyz_to_uvd(joints, intr)
+        ui, vi = np.round(uvd[:, 0]).astype(int), np.round(uvd[:, 1]).astype(int)
+        inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+        surf = canvas.depth[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)]
+        visible = inside & (surf >= uvd[:, 2] - js.weights @ radii - _VISIBLE_TOLERANCE_MM[p.kind])
+        if p.kind != "hand":
+            return joints, uvd, visible, None
+        rows, cols = np.nonzero((canvas.label == label) & (noisy_mm > 0))
         if len(rows):
             pix = np.stack([cols, rows, noisy_mm[rows, cols]], axis=1)
-            center = xyz_to_uvd(uvd_to_xyz(pix, intr).mean(axis=0), intr)
-        else:
-            center = xyz_to_uvd(points[hand.point_index("palm")], intr)
-    else:
+            return joints, uvd, visible, xyz_to_uvd(uvd_to_xyz(pix, intr).mean(axis=0), intr)
+        return joints, uvd, visible, xyz_to_uvd(points[hand.point_index("palm")], intr)
+
+    joints, uvd, visible, center = labels(points, hand.LABEL_HAND)
+    visible &= not empty
+    box = None
+    s = _unit_scale(p)
+    scaled = np.array([1.0, 1.0, s])
+    other = None
+    if second is not None:
+        j2, uvd2, visible2, center2 = labels(second[0] * flip, LABEL_LEFT_HAND)
+        other = HandLabels(joints_uvd=uvd2 * scaled, joints_xyz=j2 * s, visible=visible2, center=center2 * scaled)
+    if p.kind != "hand":
         rows, cols = np.nonzero((canvas.label >= 0) & (noisy_mm > 0))
         if len(rows):
             box = np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], dtype=np.float64)
         else:
             box = np.array([0.0, 0.0, w, h])
 
-    s = _unit_scale(p)
     joints_uvd = uvd.copy()
     if p.depth_unit == "uint8":
         joints_uvd = uvd[:, :2].copy()   # 2D labels only
@@ -177,7 +205,7 @@ def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bo
     return SynthFrame(
         depth=_encode_depth(noisy_mm, p), surface=_encode_depth(canvas.depth, p), label=canvas.label,
         joints_uvd=joints_uvd, joints_xyz=joints * s, points_xyz=points * s, visible=visible,
-        center=center, box=box, present=not empty,
+        center=center, box=box, present=not empty, second=other,
     )
 
 
@@ -187,12 +215,20 @@ def synth_frame(p: ScenePreset, seed: int, split: str, index: int, **hints) -> S
     With ``p.invalid_every = n``, frames ``index % n == 1`` are flagged invalid and their labels
     are displaced by ~0.3 m, as badly annotated frames are in ITOP."""
     rng = frame_rng(seed, split, index)
-    if is_empty_frame(p, seed, split, index):
+    code = SPLIT_CODES[split]
+    empty = is_empty_frame(p, seed, split, index)
+    if empty:
         hints = {**hints, "empty": True}
     if p.sequence_frames:
         sequence, t = divmod(int(index), int(p.sequence_frames))
-        plan = sequence_plan(p, int(seed), SPLIT_CODES[split], sequence, int(p.sequence_frames))
+        plan = sequence_plan(p, int(seed), code, sequence, int(p.sequence_frames))
         hints = {**hints, "geometry": place_hand_in_sequence(p, plan, t)}
+        if has_second_hand(p, seed, code, sequence):
+            hints["second"] = second_in_sequence(p, hints["geometry"], seed, code, sequence, t, int(p.sequence_frames))
+    elif p.kind == "hand" and not empty and has_second_hand(p, seed, code, index):
+        # the first hand placed as render_frame would place it (same draws), then the left one beside it
+        geo = place_hand(p, rng, extended=hints.pop("extended", None), full_rotation=hints.pop("full_rotation", False))
+        hints = {**hints, "geometry": geo, "second": second_hand(p, geo, seed, code, index)}
     frame = render_frame(p, rng, **hints)
     if p.invalid_every and index % p.invalid_every == 1:
         frame.valid = False

@@ -8,10 +8,10 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from a2j.data.readers.base import EMPTY_FILE, EMPTY_FILE_ALL
+from a2j.data.readers.base import EMPTY_FILE, EMPTY_FILE_ALL, HANDS_FILE, HANDS_FILE_ALL
 from a2j.data.synth.scene import preset
 from a2j.data.synth.writers import WRITERS
-from a2j.data.synth.writers.common import Rendering, empty_frames, journal, write_bytes, write_text
+from a2j.data.synth.writers.common import Rendering, frame_notes, journal, write_bytes, write_text
 from a2j.fileio import is_lock_file, lock_folder
 
 __all__ = ["SynthSummary", "write_dataset", "default_workers", "check_synth_complete", "DATASET_NAMES", "MARKER"]
@@ -62,7 +62,8 @@ def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
 
 def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split: str = "both", *,
                   test_frames: int | None = None, kind: str = "hand", progress: bool = True,
-                  workers: int = 1, sequence_frames: int = 0, empty_fraction: float = 0.0) -> SynthSummary:
+                  workers: int = 1, sequence_frames: int = 0, empty_fraction: float = 0.0,
+                  two_hand_fraction: float = 0.0) -> SynthSummary:
     """Generate ``frames`` synthetic frames per split and write them under ``out`` in the native
     layout of dataset ``name`` (``nyu icvl msra hands2017 itop-side itop-top k2hpd custom``).
 
@@ -79,7 +80,9 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     the frames (each drawn on its own) shows no hand (person), only the scene and a confuser
     (:data:`a2j.data.synth.frames.EMPTY_SCENES`); their labels are those of the unseen model, and
     their names go into ``a2j_empty_<split>.txt`` in ``out`` (``a2j_empty.txt`` for MSRA), the file
-    every reader reads to mark them (``Reader.present``)."""
+    every reader reads to mark them (``Reader.present``). ``two_hand_fraction`` in [0, 1]: that share
+    of the frames (of the sequences, with ``sequence_frames``) shows a left hand beside the right one
+    (:mod:`a2j.data.synth.second`); its labels go into ``a2j_hands_<split>.json`` (``Reader.other_hands``)."""
     key = name.strip().lower().replace("_", "-")
     if key not in WRITERS:
         raise ValueError(f"a2j synth: unknown dataset {name!r}; known: {', '.join(WRITERS)}")
@@ -101,7 +104,11 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     if empty_fraction and sequence_frames:
         raise ValueError("--empty-frames renders independent frames; a --motion sequence already has frames "
                          "without the hand (it leaves the image and comes back)")
-    scene = replace(scene, empty_fraction=float(empty_fraction))
+    if not 0.0 <= float(two_hand_fraction) <= 1.0:
+        raise ValueError(f"--two-hands must be a fraction in [0, 1], got {two_hand_fraction}")
+    if two_hand_fraction and scene.kind != "hand":
+        raise ValueError(f"a2j synth --two-hands renders hands; {key} is a body layout")
+    scene = replace(scene, empty_fraction=float(empty_fraction), two_hand_fraction=float(two_hand_fraction))
     root = Path(out)
     if root.exists() and not root.is_dir():
         raise ValueError(f"output {root} exists and is not a folder")
@@ -113,13 +120,16 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
         _write_marker(root, {"complete": False})
         run = Rendering(progress=progress, workers=int(workers))
         with journal(root, root / JOURNAL):
-            with empty_frames() as empty:
+            with frame_notes() as notes:
                 written = writer(root, scene, int(seed), splits, run)
             if empty_fraction:
-                _write_empty_lists(root, empty, written)
+                _write_empty_lists(root, notes.empty, written)
+            if two_hand_fraction:
+                _write_hand_lists(root, notes.hands, written)
         _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
                              "sequence_frames": int(sequence_frames) or None,
                              "empty_fraction": float(empty_fraction) or None,
+                             "two_hand_fraction": float(two_hand_fraction) or None,
                              "kind": kind if preset_name.startswith("custom") else None,
                              "files": _journaled(root)})
         (root / JOURNAL).unlink(missing_ok=True)
@@ -133,6 +143,17 @@ def _write_empty_lists(root: Path, empty: dict[str, list[str]], splits: dict[str
         names = empty.get(split, [])
         write_text(root / name, [f"# {len(names)} frames without a hand or person, written by a2j synth "
                                  "--empty-frames: one reader frame name per line", *names])
+
+
+def _write_hand_lists(root: Path, hands: dict[str, dict[str, list[dict]]], splits: dict[str, int]) -> None:
+    """One file per split: the other hands of its frames (the label files hold the right hand)."""
+    for split in splits:
+        name = HANDS_FILE_ALL if split == "all" else HANDS_FILE.format(split=split)
+        frames = hands.get(split, {})
+        record = {"format": "a2j hands 1", "written_by": "a2j synth --two-hands",
+                  "units": "joints_uvd and center as the label file's: u, v px and d in the depth unit",
+                  "labelled_hand": "right", "frames": frames}
+        write_text(root / name, [json.dumps(record, indent=None, separators=(",", ":"))])
 
 
 def check_synth_complete(root: str | Path) -> None:

@@ -20,7 +20,7 @@ from a2j.data.synth.frames import SynthFrame, synth_frame
 from a2j.data.synth.scene import ScenePreset
 
 __all__ = ["Rendering", "frames", "journal", "write_bytes", "write_text", "save_mat", "write_png", "depth_to_uint16",
-           "fmt_row", "empty_frames", "note_empty"]
+           "fmt_row", "FrameNotes", "frame_notes", "note_frame"]
 
 
 @dataclass(frozen=True)
@@ -82,26 +82,44 @@ def journal(root: Path, path: Path) -> Iterator[None]:
             _JOURNAL[0] = None
 
 
-# The empty frames the layout writers have written so far: split -> the readers' frame names; or None.
-_EMPTY: list[dict[str, list[str]] | None] = [None]
+@dataclass
+class FrameNotes:
+    """What the layout writers note of the frames they write, by split ("all" for a layout without
+    splits), under the readers' frame names: ``empty`` the frames without a hand (person), ``hands``
+    the other hands of a frame (``a2j synth --two-hands``) as JSON-ready records."""
+
+    empty: dict[str, list[str]]
+    hands: dict[str, dict[str, list[dict]]]
+
+
+_NOTES: list[FrameNotes | None] = [None]
 
 
 @contextmanager
-def empty_frames() -> Iterator[dict[str, list[str]]]:
-    """While the block runs, the layout writers add the reader's name of every empty frame they write
-    (:func:`note_empty`) to the dict this yields, by split ("all" for a layout without splits)."""
-    names: dict[str, list[str]] = {}
-    _EMPTY[0] = names
+def frame_notes() -> Iterator[FrameNotes]:
+    """While the block runs, the layout writers note every frame they write (:func:`note_frame`) in
+    the :class:`FrameNotes` this yields."""
+    notes = FrameNotes({}, {})
+    _NOTES[0] = notes
     try:
-        yield names
+        yield notes
     finally:
-        _EMPTY[0] = None
+        _NOTES[0] = None
 
 
-def note_empty(frame: SynthFrame, split: str, name: str) -> None:
-    """Record ``name`` (the frame's name as the layout's reader gives it) when ``frame`` is empty."""
-    if not frame.present and _EMPTY[0] is not None:
-        _EMPTY[0].setdefault(split, []).append(name)
+def note_frame(frame: SynthFrame, split: str, name: str) -> None:
+    """Note ``name`` (the frame's name as the layout's reader gives it) when ``frame`` is empty or
+    shows another hand."""
+    notes = _NOTES[0]
+    if notes is None:
+        return
+    if not frame.present:
+        notes.empty.setdefault(split, []).append(name)
+    if frame.second is not None:
+        other = frame.second
+        notes.hands.setdefault(split, {})[name] = [{
+            "handedness": other.handedness, "center": [round(float(x), 4) for x in other.center],
+            "joints_uvd": np.round(other.joints_uvd, 4).tolist(), "visible": other.visible.astype(bool).tolist()}]
 
 
 def _note(path: Path) -> None:

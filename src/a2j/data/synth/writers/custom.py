@@ -15,7 +15,7 @@ from a2j.data.synth.writers.common import (
     depth_to_uint16,
     fmt_row,
     frames,
-    note_empty,
+    note_frame,
     write_bytes,
     write_png,
     write_text,
@@ -47,7 +47,7 @@ def write_custom(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
         for i, f in frames(p, seed, split, n, f"custom-{p.kind} {split}", run):
             rel = f"depth/{split}_{i + 1:06d}.png"
             write_png(out / rel, depth_to_uint16(f.depth))
-            note_empty(f, split, rel)
+            note_frame(f, split, rel)
             labels.append(f"{rel} {fmt_row(f.joints_uvd)}")
             priors.append(fmt_row(f.center if p.kind == "hand" else f.box))
         write_text(out / f"{split}.txt", labels)

@@ -16,7 +16,7 @@ from a2j.data.synth.writers.common import (
     depth_to_uint16,
     fmt_row,
     frames,
-    note_empty,
+    note_frame,
     save_mat,
     write_png,
     write_text,
@@ -37,7 +37,7 @@ def write_hands2017(out: Path, p: ScenePreset, seed: int, splits: dict[str, int]
         for i, f in frames(p, seed, split, n, f"hands2017 {split}", run):
             name = f"image_D{i + 1:08d}.png"
             write_png(out / folder / "images" / name, depth_to_uint16(f.depth))
-            note_empty(f, split, f"{folder}/images/{name}")
+            note_frame(f, split, f"{folder}/images/{name}")
             lines.append(f"{name} {fmt_row(f.joints_xyz)}")
             centres[i, 0] = f.center
         write_text(out / folder / annotation, lines)

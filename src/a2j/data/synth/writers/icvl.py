@@ -14,7 +14,7 @@ from a2j.data.synth.writers.common import (
     depth_to_uint16,
     fmt_row,
     frames,
-    note_empty,
+    note_frame,
     save_mat,
     write_png,
     write_text,
@@ -50,7 +50,7 @@ def write_icvl(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
         for i, f in frames(p, seed, split, n, f"icvl {split}", run):
             seq, rel = paths[i]
             write_png(top / "Depth" / rel, depth_to_uint16(f.depth))
-            note_empty(f, split, rel)
+            note_frame(f, split, rel)
             key = "labels" if split == "train" else seq
             lines.setdefault(key, []).append(f"{rel} {fmt_row(f.joints_uvd)}")
             centres[i, 0] = f.center

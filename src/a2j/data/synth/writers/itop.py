@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import Rendering, frames, note_empty, save_mat, write_bytes
+from a2j.data.synth.writers.common import Rendering, frames, note_frame, save_mat, write_bytes
 
 __all__ = ["write_itop", "itop_ids"]
 
@@ -52,7 +52,7 @@ def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
         boxes = []
         ids = itop_ids(n)
         for i, f in frames(p, seed, split, n, f"itop-{p.view} {split}", run):
-            note_empty(f, split, ids[i].decode())
+            note_frame(f, split, ids[i].decode())
             depth[i] = f.depth.astype(np.float16)
             seg[i] = f.label
             valid[i] = int(f.valid)

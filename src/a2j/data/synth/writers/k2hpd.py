@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import Rendering, fmt_row, frames, note_empty, save_mat, write_png, write_text
+from a2j.data.synth.writers.common import Rendering, fmt_row, frames, note_frame, save_mat, write_png, write_text
 
 __all__ = ["write_k2hpd", "k2hpd_name"]
 
@@ -43,7 +43,7 @@ def write_k2hpd(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
             name = k2hpd_name(split, i)
             img = f.depth.astype(np.uint8)
             write_png(out / "depth_data" / "depth_images" / name, np.repeat(img[:, :, None], 3, axis=2))
-            note_empty(f, split, name)
+            note_frame(f, split, name)
             keypoints[i] = np.clip(np.round(f.joints_uvd[:, :2]), 0, [w - 1, h - 1])
             if split == "train":
                 lo = np.maximum(keypoints[i].min(axis=0) - _TRAIN_BOX_MARGIN, 0.0)

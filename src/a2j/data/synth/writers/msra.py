@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import Rendering, fmt_row, frames, note_empty, write_bytes, write_text
+from a2j.data.synth.writers.common import Rendering, fmt_row, frames, note_frame, write_bytes, write_text
 
 __all__ = ["write_msra", "GESTURES", "msra_folders", "msra_hints", "msra_bin"]
 
@@ -65,7 +65,7 @@ def write_msra(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
     for i, f in frames(p, seed, "train", n, "msra", run, hints=hints):
         subject, gesture, k = folders[i]
         write_bytes(out / subject / gesture / f"{k:06d}_depth.bin", msra_bin(f.depth))
-        note_empty(f, "all", f"{subject}/{gesture}/{k:06d}_depth.bin")
+        note_frame(f, "all", f"{subject}/{gesture}/{k:06d}_depth.bin")
         stored = f.joints_xyz * np.array([1.0, 1.0, -1.0])
         labels.setdefault((subject, gesture), []).append(fmt_row(stored))
     for (subject, gesture), rows in labels.items():

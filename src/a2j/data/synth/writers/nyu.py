@@ -11,7 +11,7 @@ from a2j.camera import xyz_to_uvd
 from a2j.data.specs import get_spec
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.scene import ScenePreset
-from a2j.data.synth.writers.common import Rendering, depth_to_uint16, frames, note_empty, save_mat, write_png
+from a2j.data.synth.writers.common import Rendering, depth_to_uint16, frames, note_frame, save_mat, write_png
 
 __all__ = ["write_nyu", "nyu_png"]
 
@@ -40,7 +40,7 @@ def write_nyu(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
         centres = np.zeros((n, 1, 3))
         for i, f in frames(p, seed, split, n, f"nyu {split}", run):
             write_png(out / split / f"depth_1_{i + 1:07d}.png", nyu_png(f.depth))
-            note_empty(f, split, f"{split}/depth_1_{i + 1:07d}.png")
+            note_frame(f, split, f"{split}/depth_1_{i + 1:07d}.png")
             xyz[i] = all36.apply(f.points_xyz)
             uvd[i] = xyz_to_uvd(xyz[i], p.intrinsics)
             centres[i, 0] = f.center
