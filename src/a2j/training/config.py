@@ -127,6 +127,10 @@ class LossConfig(BaseModel):
     tau2: Positive = 3.0
     # With model.presence: weight of the presence head's binary cross-entropy (hand or not) in the total.
     presence_weight: NonNeg = 1.0
+    # With model.presence: this share of each batch's hands is seen mirrored left to right and counts as
+    # no hand (the datasets label right hands: a left hand is then a right one in a mirror, which is
+    # how a2j finds left hands); its pose is not learned. 0: the head is not taught the difference.
+    mirror_negatives: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
 
 
 class OptimConfig(BaseModel):

@@ -146,8 +146,26 @@ class A2JModule(L.LightningModule):
             terms["total"] = terms["total"] + self.cfg.loss.presence_weight * terms["presence"]
         return terms
 
+    def _mirror_negatives(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """``loss.mirror_negatives`` of the batch's hands mirrored left to right, as no hand (config).
+        Drawn from (seed, step) alone, so a resumed run draws the same."""
+        share = self.cfg.loss.mirror_negatives
+        if not share or not self.model.config.presence or "present" not in batch:
+            return batch
+        g = torch.Generator().manual_seed(int(self.cfg.trainer.seed) * 1_000_003 + int(self.global_step))
+        pick = (torch.rand(len(batch["present"]), generator=g) < share).to(batch["present"].device)
+        pick &= batch["present"].bool()
+        if not pick.any():
+            return batch
+        batch = dict(batch)
+        image = batch["image"].clone()
+        image[pick] = torch.flip(image[pick], dims=[-1])
+        batch["image"], batch["present"] = image, batch["present"] & ~pick
+        batch["valid"] = batch["valid"] & ~pick[:, None]
+        return batch
+
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        terms = self.compute_loss(batch)
+        terms = self.compute_loss(self._mirror_negatives(batch))
         loss = terms["total"]
         self._check_finite(loss, terms)
         n = int(batch["image"].shape[0])
