@@ -55,3 +55,19 @@ def offline_torch_hub(tmp_path, monkeypatch) -> Path:
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
     monkeypatch.setattr(torch.hub, "download_url_to_file", no_network)
     return tmp_path / "torch" / "hub" / "checkpoints"
+
+
+def random_icvl_predictor(folder: Path):
+    """A Predictor of a random ICVL R-18 at 64² saved in ``folder`` (the oracle tests replace its network)."""
+    import torch
+
+    from a2j import Predictor
+    from a2j.checkpoint import metadata_for, save_checkpoint
+    from a2j.data.specs import get_spec
+    from a2j.models import a2j_resnet18
+
+    torch.manual_seed(0)
+    spec = get_spec("icvl")
+    ckpt = save_checkpoint(folder / "icvl.safetensors", a2j_resnet18(num_joints=spec.num_joints, input_size=64),
+                           metadata_for(spec, "resnet18", input_size=64))
+    return Predictor(ckpt, device="cpu")

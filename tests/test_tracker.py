@@ -13,16 +13,12 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
-from a2j import Predictor
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
-from a2j.checkpoint import metadata_for, save_checkpoint
 from a2j.data.readers import open_dataset
-from a2j.data.specs import get_spec
 from a2j.data.synth import write_dataset
 from a2j.inference.tracker import Tracker
-from a2j.models import a2j_resnet18
+from conftest import random_icvl_predictor
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -38,12 +34,7 @@ def sequences(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def oracle(tmp_path_factory):
-    torch.manual_seed(0)
-    spec = get_spec("icvl")
-    ckpt = save_checkpoint(tmp_path_factory.mktemp("oracle") / "icvl.safetensors",
-                           a2j_resnet18(num_joints=spec.num_joints, input_size=64),
-                           metadata_for(spec, "resnet18", input_size=64))
-    predictor = Predictor(ckpt, device="cpu")
+    predictor = random_icvl_predictor(tmp_path_factory.mktemp("oracle"))
     state: dict = {}
     prepare = predictor.prepare
 

@@ -234,25 +234,34 @@ def _frame_name(ref) -> str:
     return f"{ref.path}" + ("" if ref.index is None else f"[{ref.index}]")
 
 
-def _track(tracker, depths, names, intrinsics, skip_bad, failures):
-    """The frames through ``tracker`` in order: each one's pose (its first hand, smoothed), None where no hand is."""
+def _each(depths, names, skip_bad, failures, step):
+    """``step(depth, name)`` on every frame in order: its result, or (with ``skip_bad``) None where the
+    frame is unusable, which ``failures`` then names."""
     results = []
     for depth, name in zip(depths, names, strict=True):
         try:
-            frame = tracker.update(depth, intrinsics=intrinsics, name=name)
+            results.append(step(depth, name))
         except ValueError as err:
             if not skip_bad:
                 raise
             failures.append((name, str(err)))
             results.append(None)
-            continue
+    return results
+
+
+def _track(tracker, depths, names, intrinsics, skip_bad, failures):
+    """The frames through ``tracker`` in order: each one's pose (its first hand, smoothed), None where no hand is."""
+
+    def step(depth, name):
+        frame = tracker.update(depth, intrinsics=intrinsics, name=name)
         pose = frame.pose()
         if pose is None:
             failures.append((name, f"{name}: no hand (or body) found in the frame"))
         else:
             pose.extra["hands"] = [h.to_record(tracker.predictor.spec.depth_unit) for h in frame.hands]
-        results.append(pose)
-    return results
+        return pose
+
+    return _each(depths, names, skip_bad, failures, step)
 
 
 def _hands(predictor, depths, names, intrinsics, max_hands, skip_bad, failures):
@@ -261,23 +270,18 @@ def _hands(predictor, depths, names, intrinsics, max_hands, skip_bad, failures):
     presence score says why (``"hands": []``)."""
     from a2j.inference.tracker import TrackedHand, side_of
 
-    spec, results = predictor.spec, []
-    for depth, name in zip(depths, names, strict=True):
-        try:
-            found = predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=max_hands, name=name)
-            result = found[0] if found else predictor.predict(depth, intrinsics=intrinsics, name=name)
-        except ValueError as err:
-            if not skip_bad:
-                raise
-            failures.append((name, str(err)))
-            results.append(None)
-            continue
+    spec = predictor.spec
+
+    def step(depth, name):
+        found = predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=max_hands, name=name)
+        result = found[0] if found else predictor.predict(depth, intrinsics=intrinsics, name=name)
         if found:
             result.extra["hands"] = [TrackedHand(k, p, p.joints_uvd, p.joints_xyz, True,
                                                  side_of(p.joints_xyz, spec)).to_record(spec.depth_unit)
                                      for k, p in enumerate(found)]
-        results.append(result)
-    return results
+        return result
+
+    return _each(depths, names, skip_bad, failures, step)
 
 
 def _predict(predictor, depths, priors, names, intrinsics, skip_bad, failures):
@@ -289,12 +293,10 @@ def _predict(predictor, depths, priors, names, intrinsics, skip_bad, failures):
     except ValueError:
         if not skip_bad:
             raise
-    results = []
-    for i, depth in enumerate(depths):
-        try:
-            results.append(predictor.predict(depth, intrinsics=intrinsics, center=priors[i][0], box=priors[i][1],
-                                             name=names[i]))
-        except ValueError as err:
-            failures.append((names[i], str(err)))
-            results.append(None)
-    return results
+    given = iter(priors)  # frame by frame, in order (names may repeat)
+
+    def step(depth, name):
+        center, box = next(given)
+        return predictor.predict(depth, intrinsics=intrinsics, center=center, box=box, name=name)
+
+    return _each(depths, names, skip_bad, failures, step)

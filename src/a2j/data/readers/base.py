@@ -159,9 +159,14 @@ class Reader(Sequence[Sample]):
                 f"priors={self.prior_source!r})")
 
     # ------------------------------------------------------------------ empty frames
+    def _side_file(self, per_split: str, pooled: str) -> tuple[Path | None, Path]:
+        """The side file of this split (``per_split`` formatted), else the pooled one, else None; and the
+        per-split path (only it may name frames this split lacks as an error)."""
+        split_file, pooled_file = self.root / per_split.format(split=self.split), self.root / pooled
+        return (split_file if split_file.is_file() else pooled_file if pooled_file.is_file() else None), split_file
+
     def _read_empty(self) -> None:
-        split_file, pooled = self.root / EMPTY_FILE.format(split=self.split), self.root / EMPTY_FILE_ALL
-        path = split_file if split_file.is_file() else pooled if pooled.is_file() else None
+        path, split_file = self._side_file(EMPTY_FILE, EMPTY_FILE_ALL)
         if path is None:
             return
         try:
@@ -181,8 +186,7 @@ class Reader(Sequence[Sample]):
         self.empty_source = path
 
     def _read_hands(self) -> None:
-        split_file, pooled = self.root / HANDS_FILE.format(split=self.split), self.root / HANDS_FILE_ALL
-        path = split_file if split_file.is_file() else pooled if pooled.is_file() else None
+        path, split_file = self._side_file(HANDS_FILE, HANDS_FILE_ALL)
         if path is None:
             return
         try:
