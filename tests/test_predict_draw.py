@@ -76,3 +76,31 @@ def test_label_band_stays_readable_on_bright_depth():
     # dark band behind white text, whatever the depth colour (here the nearest, brightest one)
     assert (band.sum(axis=1) < 120).mean() > 0.5 and (band.min(axis=1) > 200).any()
     assert (image[29:45, 6:60].reshape(-1, 3).sum(axis=1) < 120).mean() > 0.5  # the second line's band
+
+
+def test_overlay_pngs_have_no_row_filter_and_decode_to_the_picture(tmp_path) -> None:
+    """Overlays are written without PNG row filters (every scanline's filter byte 0, read from the
+    file's own IDAT stream), losslessly."""
+    import struct
+    import zlib
+
+    import cv2
+
+    from a2j.inference.outputs import write_overlay
+
+    rng = np.random.default_rng(0)
+    image = np.zeros((60, 80, 3), np.uint8)
+    image[10:50, 20:70] = (40, 200, 90)
+    image[rng.random((60, 80)) < 0.05] = (255, 255, 255)
+    path = write_overlay(tmp_path / "o.png", image)
+    data = path.read_bytes()
+    assert np.array_equal(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), image)
+    at, idat = 8, b""
+    while at < len(data):
+        (length,) = struct.unpack(">I", data[at:at + 4])
+        if data[at + 4:at + 8] == b"IDAT":
+            idat += data[at + 8:at + 8 + length]
+        at += 12 + length
+    raw = zlib.decompress(idat)
+    row = 1 + 80 * 3
+    assert len(raw) == 60 * row and set(raw[::row]) == {0}

@@ -32,22 +32,26 @@ def write_text(path: str | Path, text: str) -> Path:
     return write_bytes(path, text.encode("utf-8"))
 
 
-def encode_png(image: np.ndarray, *, compression: int = 3, name: str | Path = "image") -> bytes:
+def encode_png(image: np.ndarray, *, compression: int = 3, name: str | Path = "image", filtered: bool = True) -> bytes:
     """PNG bytes of a uint8 / uint16 image (H, W) or (H, W, 3) in OpenCV's BGR order; ``compression``
-    0-9 (zlib level: 1 is several times faster than 9 for depth maps, a little larger)."""
+    0-9 (zlib level: 1 is several times faster than 9 for depth maps, a little larger); ``filtered=False``:
+    no row filter, for flat-colour pictures (overlays: about 3x faster to encode, and smaller)."""
     image = np.asarray(image)
     if image.dtype not in (np.uint8, np.uint16) or image.ndim not in (2, 3):
         raise ValueError(f"{name}: a PNG holds (H, W) or (H, W, 3) uint8/uint16 pixels, got {image.dtype} "
                          f"{image.shape}")
-    ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
+    params = [cv2.IMWRITE_PNG_COMPRESSION, int(compression)]
+    if not filtered and hasattr(cv2, "IMWRITE_PNG_FILTER"):  # OpenCV >= 4.11
+        params += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
+    ok, data = cv2.imencode(".png", image, params)
     if not ok:
         raise ValueError(f"{name}: could not encode an image of shape {image.shape} as PNG")
     return data.tobytes()
 
 
-def write_png(path: str | Path, image: np.ndarray, *, compression: int = 3) -> Path:
+def write_png(path: str | Path, image: np.ndarray, *, compression: int = 3, filtered: bool = True) -> Path:
     """``image`` (see :func:`encode_png`) as a PNG at ``path``, atomically."""
-    return write_bytes(path, encode_png(image, compression=compression, name=path))
+    return write_bytes(path, encode_png(image, compression=compression, name=path, filtered=filtered))
 
 
 def write_mat(path: str | Path, variables: Mapping[str, np.ndarray], *, oned_as: str = "column",

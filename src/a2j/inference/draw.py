@@ -11,11 +11,13 @@ import cv2
 import numpy as np
 from matplotlib import colormaps
 
-__all__ = ["colorize_depth", "draw_overlay", "OVERLAY_PNG_COMPRESSION"]
+__all__ = ["colorize_depth", "draw_overlay", "OVERLAY_PNG_COMPRESSION", "OVERLAY_PNG_FILTERED"]
 
 # zlib level of overlay PNGs: on a 640x480 overlay level 1 encodes in about two thirds of level 3's
-# time (OpenCV's default) for a file 14 % larger (docs/benchmarks.md, "Outputs")
+# time (OpenCV's default) for a file 14 % larger; and no row filter: an overlay's flat colours
+# encode 3x faster without one, into a smaller file (docs/benchmarks.md, "Outputs")
 OVERLAY_PNG_COMPRESSION = 1
+OVERLAY_PNG_FILTERED = False
 
 _FAR = 1 << 20  # output pixels; far beyond any image, well inside int32 after OpenCV's sub-pixel shift
 

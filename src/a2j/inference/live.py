@@ -24,9 +24,8 @@ import numpy as np
 
 from a2j.camera import Intrinsics
 from a2j.data.frames import list_frames
-from a2j.fileio import atomic_write, write_png
-from a2j.inference.draw import OVERLAY_PNG_COMPRESSION
-from a2j.inference.outputs import check_finite, check_plausible, overlay_image, result_names, safe_name
+from a2j.fileio import atomic_write
+from a2j.inference.outputs import check_finite, check_plausible, overlay_image, result_names, safe_name, write_overlay
 from a2j.inference.predictor import Predictor
 from a2j.inference.tracker import Tracker, TrackFrame
 
@@ -230,7 +229,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
             raise OSError("--show needs OpenCV with a GUI backend (opencv-python, not -headless); use --out DIR")
     tracker = tracker or Tracker(predictor)
     unit = predictor.spec.depth_unit
-    out = Path(save) if save else None  # created by the first overlay written (write_png)
+    out = Path(save) if save else None  # created by the first overlay written (write_overlay)
     done = skipped = window = hands = 0
     totals = dict.fromkeys(_STAGES, 0.0)
     capture = _Capture(frames, drop=realtime)
@@ -278,7 +277,7 @@ def run_live(predictor: Predictor, frames: Iterator[Frame], *, show: bool = Fals
                 if shown is not None and (out or show):
                     image = overlay_image(depth, shown, predictor.spec, joint)
                     if out:
-                        write_png(out / f"{safe_name(name)}.png", image, compression=OVERLAY_PNG_COMPRESSION)
+                        write_overlay(out / f"{safe_name(name)}.png", image)
                     if show:
                         cv2.imshow("a2j live", image)
                         if cv2.waitKey(1) & 0xFF in (27, ord("q")):

@@ -19,10 +19,10 @@ import numpy as np
 from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import pid_alive, write_bytes, write_json, write_npz, write_png
-from a2j.inference.draw import OVERLAY_PNG_COMPRESSION, draw_overlay
+from a2j.inference.draw import OVERLAY_PNG_COMPRESSION, OVERLAY_PNG_FILTERED, draw_overlay
 from a2j.inference.prediction import Prediction
 
-__all__ = ["TABLES", "earlier_results", "write_table", "overlay_image",
+__all__ = ["TABLES", "earlier_results", "write_table", "overlay_image", "write_overlay",
            "resolve_joint", "safe_name", "result_names", "check_finite", "check_plausible", "write_frame",
            "FrameWriter"]
 
@@ -90,13 +90,18 @@ def check_plausible(result: Prediction, where: str, strict: bool) -> str | None:
     return message
 
 
+def write_overlay(path: Path, image: np.ndarray) -> Path:
+    """An overlay picture as PNG, atomically, as fast as it encodes (``OVERLAY_PNG_*``)."""
+    return write_png(path, image, compression=OVERLAY_PNG_COMPRESSION, filtered=OVERLAY_PNG_FILTERED)
+
+
 def write_frame(out: Path, stem: str, record: dict, image: np.ndarray | None) -> None:
     """``out/stem.json`` and (``image`` given) ``out/stem.png``: both or neither."""
     target = write_json(out / f"{stem}.json", record, key_per_line=True)
     if image is None:
         return
     try:
-        write_png(out / f"{stem}.png", image, compression=OVERLAY_PNG_COMPRESSION)
+        write_overlay(out / f"{stem}.png", image)
     except BaseException:
         target.unlink(missing_ok=True)
         raise
