@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from a2j.data.specs import get_spec
-from a2j.demo.settings import PRESENCE_MIRRORED, DemoSettings
+from a2j.demo.settings import DemoSettings
 from a2j.training.config import LossConfig, TrainConfig
 from a2j.training.loading import load_config, with_values
 from a2j.training.run import cpu_precision
@@ -48,9 +48,6 @@ def demo_values(s: DemoSettings, root: Path, run_dir: Path, precision: str) -> d
         # checkpoint inside an epoch: the demo always trains afresh, so it would never be resumed from
         "trainer.channels_last": precision == "32-true", "trainer.checkpoint_every_n_steps": 0,
         "model.presence": s.presence,
-        # a quarter of the hands also seen mirrored, as no hand: the head then tells a left hand (found
-        # through a mirrored crop) from a right one
-        "loss.mirror_negatives": PRESENCE_MIRRORED if s.presence else 0.0,
     }
 
 

@@ -6,11 +6,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DemoSettings", "PRESENCE_EMPTY", "PRESENCE_MIRRORED"]
+__all__ = ["DemoSettings", "PRESENCE_EMPTY"]
 
 PRESENCE_EMPTY = 0.25
-#: With --presence: the share of each batch's hands seen mirrored as no hand (``loss.mirror_negatives``).
-PRESENCE_MIRRORED = 0.25
 
 
 @dataclass

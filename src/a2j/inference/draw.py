@@ -97,11 +97,15 @@ def draw_overlay(
     image = cv2.warpAffine(colorize_depth(depth, depth_range), matrix, (out_w, out_h), flags=cv2.INTER_NEAREST)
     unit = max(1, int(round(max(out_w, out_h) / 400)))  # line widths and dot sizes follow the image size
 
+    def pts(uv: np.ndarray) -> list[tuple[int, int]]:
+        """(N, >=2) image px -> N output points; finite but huge joints (an implausible pose) are
+        clipped: OpenCV needs int32 points. One array operation for all of them."""
+        uv = np.asarray(uv, np.float64).reshape(-1, np.shape(uv)[-1])[:, :2]
+        out = np.rint(np.clip((uv + 0.5 - (rx0, ry0)) * s - 0.5, -_FAR, _FAR)).astype(np.int64)
+        return [(int(x), int(y)) for x, y in out]
+
     def pt(uv) -> tuple[int, int]:
-        # finite but huge joints (an implausible pose) are clipped: OpenCV needs int32 points
-        x = np.clip((uv[0] + 0.5 - rx0) * s - 0.5, -_FAR, _FAR)
-        y = np.clip((uv[1] + 0.5 - ry0) * s - 0.5, -_FAR, _FAR)
-        return int(round(float(x))), int(round(float(y)))
+        return pts(np.asarray(uv, np.float64)[None])[0]
 
     if crop_box is not None:
         x0, y0, x1, y1 = crop_box
@@ -112,28 +116,30 @@ def draw_overlay(
     k = len(joints_uv)
     layer = image.copy() if faint_skeleton else image
     palette = colormaps["tab20"](np.arange(max(k, 1)) % 20)[:, :3][:, ::-1] * 255
+    at = pts(joints_uv) if k else []
     for a, b in skeleton:
         if a < k and b < k:
-            cv2.line(layer, pt(joints_uv[a]), pt(joints_uv[b]), (60, 220, 60), unit, cv2.LINE_AA)
+            cv2.line(layer, at[a], at[b], (60, 220, 60), unit, cv2.LINE_AA)
     for j in range(k):
-        cv2.circle(layer, pt(joints_uv[j]), 2 + unit, tuple(float(c) for c in palette[j]), -1, cv2.LINE_AA)
+        cv2.circle(layer, at[j], 2 + unit, tuple(float(c) for c in palette[j]), -1, cv2.LINE_AA)
     for other in more_hands:
-        other = np.asarray(other, dtype=np.float64)
+        there = pts(other) if len(other) else []
         for a, b in skeleton:
-            if a < len(other) and b < len(other):
-                cv2.line(layer, pt(other[a]), pt(other[b]), (230, 200, 40), unit, cv2.LINE_AA)
-        for j in range(len(other)):
-            cv2.circle(layer, pt(other[j]), 1 + unit, (255, 230, 80), -1, cv2.LINE_AA)
+            if a < len(there) and b < len(there):
+                cv2.line(layer, there[a], there[b], (230, 200, 40), unit, cv2.LINE_AA)
+        for point in there:
+            cv2.circle(layer, point, 1 + unit, (255, 230, 80), -1, cv2.LINE_AA)
     if faint_skeleton:
         cv2.addWeighted(layer, 0.4, image, 0.6, 0.0, dst=image)
     if anchors_uv is not None and anchor_weights is not None and len(anchor_weights):
         weights = np.asarray(anchor_weights, dtype=np.float64)
         rel = weights / weights.max()
         colours = colormaps["Reds"](0.4 + 0.4 * rel)[:, :3][:, ::-1] * 255  # salmon to strong red, never dark
+        where = pts(anchors_uv)
         for i in np.argsort(weights):  # heaviest anchors last so they stay on top
             radius = max(2, int(round(unit * (2.0 + 5.0 * np.sqrt(rel[i])))))
-            cv2.circle(image, pt(anchors_uv[i]), radius, tuple(float(c) for c in colours[i]), -1, cv2.LINE_AA)
-            cv2.circle(image, pt(anchors_uv[i]), radius, (0, 0, 0), 1, cv2.LINE_AA)
+            cv2.circle(image, where[i], radius, tuple(float(c) for c in colours[i]), -1, cv2.LINE_AA)
+            cv2.circle(image, where[i], radius, (0, 0, 0), 1, cv2.LINE_AA)
     if highlight is not None and 0 <= highlight < k:
         u, v = pt(joints_uv[highlight])
         half = 4 + 2 * unit
