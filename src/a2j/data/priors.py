@@ -182,8 +182,8 @@ def auto_center(
 
 
 #: A further hand's region (auto_centers) covers at least / at most these shares of the crop cube's
-#: face, (2 cube_xy)², in camera space: a hand seen edge-on is larger than the first, a torso or what a
-#: removed wall leaves is larger than the second.
+#: face, (2 cube_xy)², in camera space: a hand seen edge-on covers more than the first, a torso or
+#: what a removed wall leaves more than the second.
 _OTHER_AREA = (0.02, 1.0)
 #: ... and pixels within this many cube_xy (3D) of a hand found are no further hand (what its region left).
 _CLEAR_RADIUS = 0.6
@@ -203,7 +203,7 @@ def auto_centers(
     is the first of them).
 
     Each next hand is looked for as the first one was, among the pixels that are neither the regions
-    found before nor within ``cube_xy`` (3D) of their centres; a region whose camera-space area is not
+    found before nor within ``0.6 cube_xy`` (3D) of their centres; a region whose camera-space area is not
     that of a hand with its forearm (``_OTHER_AREA``: a torso, a wall's remains, specks) ends the search.
     Telling a hand from a hand-sized object is the presence head's job (``Predictor.find_all``)."""
     intr = intrinsics or spec.intrinsics
@@ -243,7 +243,7 @@ def auto_centers(
         if inside is None:
             inside = np.ones(len(ds), dtype=bool)
         centers.append(np.array([us[inside].mean(), vs[inside].mean(), ds[inside].mean()]))
-        if k + 1 < max_hands:  # set this hand aside: its region, and whatever lies within a cube of it
+        if k + 1 < max_hands:  # set this hand aside: its region, and what lies within 0.6 cube of it
             usable = usable & ~region
             _clear_around(usable, depth, xyz[inside].mean(axis=0), _CLEAR_RADIUS * cube, intr)
     return centers
