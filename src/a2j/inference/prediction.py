@@ -8,9 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.data.crop import CropInfo
+from a2j.data.priors import center_from_joints
+from a2j.data.specs import DatasetSpec
 
-__all__ = ["Prediction", "PRESENCE_THRESHOLD"]
+__all__ = ["Prediction", "PRESENCE_THRESHOLD", "pose_centre", "one_hand"]
 
 #: The presence score at or above which a crop holds a hand (person); ``--presence-threshold``.
 PRESENCE_THRESHOLD = 0.5
@@ -87,3 +90,16 @@ class Prediction:
             "presence": None if self.presence is None else round(float(self.presence), 6),
             **self.extra,
         }
+
+
+def pose_centre(prediction: Prediction, intrinsics: Intrinsics) -> np.ndarray:
+    """Where a hand's pose is: the midpoint of its joints (3,), camera coordinates in the depth unit."""
+    return uvd_to_xyz(center_from_joints(prediction.joints_uvd), intrinsics)
+
+
+def one_hand(a: Prediction, b: Prediction, spec: DatasetSpec, intrinsics: Intrinsics | None) -> bool:
+    """Whether two hand poses are of one hand: their midpoints lie within half a cube (3D). A hand
+    spans about half its cube, so two hands side by side are farther apart. False without intrinsics."""
+    if intrinsics is None:
+        return False
+    return float(np.linalg.norm(pose_centre(a, intrinsics) - pose_centre(b, intrinsics))) <= spec.cube_xy / 2

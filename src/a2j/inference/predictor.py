@@ -26,11 +26,11 @@ from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint import open_model_file, preprocessing_of
 from a2j.codec import A2JCodec
 from a2j.data.crop import CropInfo, crop_matrix, prepare_input, warp_depth
-from a2j.data.priors import NoPriorError, center_from_joints, detect_prior, detect_priors
+from a2j.data.priors import NoPriorError, detect_prior, detect_priors
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.plausible import implausibility
-from a2j.inference.prediction import PRESENCE_THRESHOLD, Prediction
+from a2j.inference.prediction import PRESENCE_THRESHOLD, Prediction, one_hand
 from a2j.runtime.runner import run_batched
 from a2j.runtime.runners import backend_for, open_runner
 
@@ -280,11 +280,8 @@ class Predictor:
         for k, result in enumerate(results):
             if not result.present or (k and not result.plausible):
                 continue
-            if kept and self.spec.kind == "hand" and intr is not None:
-                here = uvd_to_xyz(center_from_joints(result.joints_uvd), intr)
-                if min(float(np.linalg.norm(here - uvd_to_xyz(center_from_joints(h.joints_uvd), intr)))
-                       for h in kept) <= self.spec.cube_xy / 2:
-                    continue
+            if self.spec.kind == "hand" and any(one_hand(result, h, self.spec, intr) for h in kept):
+                continue
             kept.append(result)
         return kept[:max_hands]
 

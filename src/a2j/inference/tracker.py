@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
-from a2j.data.priors import NoPriorError, box_from_joints, center_from_joints, track_center
+from a2j.data.priors import NoPriorError, box_from_joints, track_center
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec
 from a2j.inference.handedness import handedness
-from a2j.inference.prediction import Prediction
+from a2j.inference.prediction import Prediction, one_hand, pose_centre
 from a2j.inference.predictor import SPARE_CANDIDATES, Predictor
 from a2j.inference.smoothing import SMOOTH_BETA, SMOOTH_MIN_CUTOFF, OneEuroFilter
 
@@ -255,19 +255,15 @@ class Tracker:
                             "total_ms": 1000 * (time.perf_counter() - t0)}
         return TrackFrame(name, index, t, hands)
 
-    def _centre(self, prediction: Prediction, intrinsics: Intrinsics | None) -> np.ndarray:
-        """Where a hand's pose is (camera coordinates): the midpoint of its joints."""
-        return uvd_to_xyz(center_from_joints(prediction.joints_uvd), intrinsics or self.predictor.spec.intrinsics)
-
     def _distinct(self, found: list, intrinsics: Intrinsics | None) -> list:
-        """Two tracks that came onto one hand (crops within half a cube): the older one stays."""
+        """Two tracks that came onto one hand (:func:`one_hand`): the older one stays."""
         spec = self.predictor.spec
         if len(found) < 2 or spec.kind != "hand":
             return found
+        intr = intrinsics or spec.intrinsics
         kept: list = []
         for item in sorted(found, key=lambda f: f[0].id):
-            here = self._centre(item[1], intrinsics)
-            if all(np.linalg.norm(here - self._centre(k[1], intrinsics)) > spec.cube_xy / 2 for k in kept):
+            if not any(one_hand(item[1], k[1], spec, intr) for k in kept):
                 kept.append(item)
         return kept
 
@@ -281,11 +277,11 @@ class Tracker:
             match = None
             if free and (self.max_hands == 1 or spec.kind != "hand"):
                 match = free[0]
-            elif free:
-                here = self._centre(prediction, intrinsics)
-                apart = [np.linalg.norm(here - (t.last if t.last is not None else here + np.inf)) for t in free]
+            elif placed := [t for t in free if t.last is not None]:
+                here = pose_centre(prediction, intrinsics or spec.intrinsics)
+                apart = [float(np.linalg.norm(here - t.last)) for t in placed]
                 if min(apart) <= spec.cube_xy:
-                    match = free[int(np.argmin(apart))]
+                    match = placed[int(np.argmin(apart))]
             if match is not None:
                 free.remove(match)
             pairs.append((match or self._new_track(), prediction))
@@ -381,7 +377,7 @@ class Tracker:
             # where the hand will be: this pose's centre moved on by its last step (constant velocity), so
             # that a fast hand is not cropped where it was
             intr = intrinsics or spec.intrinsics
-            here = uvd_to_xyz(center_from_joints(prediction.joints_uvd), intr)
+            here = pose_centre(prediction, intr)
             ahead = here if track.last is None else 2.0 * here - track.last
             track.step = np.zeros(3) if track.last is None else here - track.last
             track.last, track.crop = here, np.asarray(prediction.prior, np.float64)
