@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     if given and (args.max_hands or 1) > 1:
         raise ValueError("--max-hands finds the hands itself; it takes no --center, --box, --centers or --boxes")
     # several hands without --track: each frame's hands on their own (ids 0, 1, ... from the nearest)
-    args.hands = 1 if given else args.max_hands or default_max_hands(predictor)
+    hands = 1 if given else args.max_hands or default_max_hands(predictor)
     tracker = common.make_tracker(args, predictor) if args.track else None
     results, failures = [], []
     with lock_folder(out, "predict"):  # one writer; a folder that gets no result is removed again
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             bar = tqdm(total=len(refs), unit="frame", disable=len(refs) < 2, file=sys.stderr)
             try:
                 _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, stage, bar, names, results,
-                            failures, viewer, tracker)
+                            failures, viewer, tracker, hands)
             except BaseException:
                 bar.leave = False  # clear the bar, so that the error message stands on its own line
                 bar.close()
@@ -161,18 +161,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_frames(args, predictor, refs, priors, intrinsics, joint, unit, out, bar, names, results, failures,
-                viewer=None, tracker=None) -> None:
+                viewer=None, tracker=None, hands=1) -> None:
     """Predict ``refs`` chunk by chunk (with ``tracker``: frame by frame, in order); write each frame's
     JSON and overlay (on a writer thread); collect results / failures."""
     from a2j.inference.outputs import FrameWriter
 
     with FrameWriter(out, predictor.spec, joint, overlay=not args.no_overlay) as writer:
         _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names, results, failures, viewer,
-                tracker)
+                tracker, hands)
 
 
 def _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names, results, failures, viewer,
-            tracker) -> None:
+            tracker, hands) -> None:
     import numpy as np
 
     from a2j.inference.outputs import check_finite, check_plausible
@@ -195,8 +195,8 @@ def _frames(args, predictor, refs, priors, intrinsics, unit, writer, bar, names,
         try:
             if tracker is not None:
                 chunk_results = _track(tracker, depths, frame_names, intrinsics, args.skip_bad, failures)
-            elif args.hands > 1:
-                chunk_results = _hands(predictor, depths, frame_names, intrinsics, args.hands, args.skip_bad, failures)
+            elif hands > 1:
+                chunk_results = _hands(predictor, depths, frame_names, intrinsics, hands, args.skip_bad, failures)
             else:
                 chunk_results = (_predict(predictor, depths, per_frame, frame_names, intrinsics, args.skip_bad,
                                           failures) if chunk else [])
