@@ -179,14 +179,26 @@ class Predictor:
             raise ValueError(f"{self.path}: the presence head gives scores outside [0, 1]; its weights are corrupt")
 
     # ------------------------------------------------------------------ frames
-    def prepare(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
-                box: np.ndarray | None = None, name: str = "frame") -> tuple[np.ndarray, CropInfo, np.ndarray]:
-        """One frame -> (normalised crop (S, S) float32, CropInfo, prior used (3,) or (4,))."""
-        spec = self.spec
-        depth = finite_depth(depth)  # NaN/inf = no measurement, as in every reader
-        check_depth_units(depth, spec, name)
+    def check_frame(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None,
+                    name: str = "frame") -> np.ndarray:
+        """A frame (H, W) as every crop reads it: float32, each NaN/inf 0 (no measurement, as in every
+        reader). Raises ValueError naming ``name`` when it is not depth in the model's unit; without
+        ``intrinsics``, a frame of another size than the training camera's is warned about once. The
+        methods below take ``checked=True`` for a frame from here, so that a frame cropped many times
+        (several hands, a tracker's crops and searches) is checked once."""
+        depth = finite_depth(depth)
+        check_depth_units(depth, self.spec, name)
         if intrinsics is None:
             self._check_camera(depth.shape, name)
+        return depth
+
+    def prepare(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
+                box: np.ndarray | None = None, name: str = "frame",
+                checked: bool = False) -> tuple[np.ndarray, CropInfo, np.ndarray]:
+        """One frame -> (normalised crop (S, S) float32, CropInfo, prior used (3,) or (4,))."""
+        spec = self.spec
+        if not checked:
+            depth = self.check_frame(depth, intrinsics=intrinsics, name=name)
         intr = intrinsics or spec.intrinsics
         if spec.kind == "hand" and box is not None and center is None:
             raise ValueError(f"{name}: the {spec.name} model crops around a centre (u, v, d), not a box")
@@ -233,11 +245,11 @@ class Predictor:
             self._find_s += time.perf_counter() - t0
 
     def find_all(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, max_hands: int = 1,
-                 name: str = "frame") -> list[np.ndarray]:
+                 name: str = "frame", checked: bool = False) -> list[np.ndarray]:
         """Up to ``max_hands`` automatic priors of a frame (H, W), nearest hand first
         (:func:`a2j.data.priors.auto_centers`); a body model gives its one box. [] when there is none."""
-        depth = finite_depth(depth)
-        check_depth_units(depth, self.spec, name)
+        if not checked:
+            depth = self.check_frame(depth, intrinsics=intrinsics, name=name)
         t0 = time.perf_counter()
         try:
             return detect_priors(depth, self.spec, intrinsics, max_objects=max_hands, name=name)
@@ -247,7 +259,8 @@ class Predictor:
             self._find_s += time.perf_counter() - t0
 
     def predict_hands(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, max_hands: int = 2,
-                      name: str = "frame", priors: Sequence[np.ndarray] | None = None) -> list[Prediction]:
+                      name: str = "frame", priors: Sequence[np.ndarray] | None = None,
+                      checked: bool = False) -> list[Prediction]:
         """Every hand of a frame (H, W), up to ``max_hands``, nearest first: the candidates of
         :meth:`find_all` (``SPARE_CANDIDATES`` more than ``max_hands`` when there are several, since a
         forearm or a ball nearer than a hand takes a candidate; or ``priors``), run as one batch. With a
@@ -258,9 +271,11 @@ class Predictor:
         the first -- when its pose is plausible and its joints' midpoint is more than half a cube (3D)
         from every hand kept before it."""
         self._find_s = 0.0
+        if not checked:
+            depth = self.check_frame(depth, intrinsics=intrinsics, name=name)
         wanted = max_hands + SPARE_CANDIDATES if max_hands > 1 else 1
         found = list(priors) if priors is not None else self.find_all(depth, intrinsics=intrinsics,
-                                                                     max_hands=wanted, name=name)
+                                                                     max_hands=wanted, name=name, checked=True)
         if not found:
             return []
         key = "centers" if self.spec.kind == "hand" else "boxes"
@@ -268,7 +283,7 @@ class Predictor:
         views = 2 if self.knows_left_hands else 1
         results = self.predict_batch([depth] * len(found) * views, intrinsics=intrinsics,
                                      names=[name] * len(found) * views, mirror=[False] * len(found) + [True] * (
-                                         len(found) * (views - 1)), **{key: found * views})
+                                         len(found) * (views - 1)), checked=True, **{key: found * views})
         if views == 2:  # per candidate the view the presence head scores higher
             n = len(found)
             results = [max(results[k], results[k + n], key=lambda r: r.presence) for k in range(n)]
@@ -299,21 +314,25 @@ class Predictor:
                              f"{[round(v, 1) for v in (crop.x0, crop.y0, crop.x1, crop.y1)]} is {where}")
 
     def predict(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, center: np.ndarray | None = None,
-                box: np.ndarray | None = None, name: str = "frame",
-                mirror: bool = False) -> Prediction | list[Prediction]:
+                box: np.ndarray | None = None, name: str = "frame", mirror: bool = False,
+                checked: bool = False) -> Prediction | list[Prediction]:
         """(H, W) depth -> Prediction; (N, H, W) -> list (then ``center`` (N, 3) / ``box`` (N, 4));
-        ``mirror``: the network sees the crop mirrored left to right (a left hand for a right-hand model)."""
+        ``mirror``: the network sees the crop mirrored left to right (a left hand for a right-hand model);
+        ``checked``: the frame comes from :meth:`check_frame`."""
         depth = np.asarray(depth)
         if depth.ndim == 3:
             n = len(depth)
             return self.predict_batch(list(depth), intrinsics=intrinsics, centers=center, boxes=box,
-                                      names=[f"{name}_{i:06d}" for i in range(n)], mirror=[mirror] * n)
+                                      names=[f"{name}_{i:06d}" for i in range(n)], mirror=[mirror] * n,
+                                      checked=checked)
         return self.predict_batch([depth], intrinsics=intrinsics, centers=None if center is None else [center],
-                                  boxes=None if box is None else [box], names=[name], mirror=[mirror])[0]
+                                  boxes=None if box is None else [box], names=[name], mirror=[mirror],
+                                  checked=checked)[0]
 
     def predict_batch(self, depths: Sequence[np.ndarray], *, intrinsics: Intrinsics | None = None,
                       centers: Sequence | np.ndarray | None = None, boxes: Sequence | np.ndarray | None = None,
-                      names: Sequence[str] | None = None, mirror: Sequence[bool] | None = None) -> list[Prediction]:
+                      names: Sequence[str] | None = None, mirror: Sequence[bool] | None = None,
+                      checked: bool = False) -> list[Prediction]:
         """Many frames (each (H, W)); priors per frame or found automatically; the network runs batched.
         ``mirror`` (per frame): the crop goes through the network mirrored left to right, and its joints
         (crop u -> S - 1 - u, as the columns flip) and anchor weights are mapped back."""
@@ -326,7 +345,8 @@ class Predictor:
         self._find_s = 0.0
         prepared = [self.prepare(d, intrinsics=intrinsics, name=names[i],
                                  center=None if centers is None else centers[i],
-                                 box=None if boxes is None else boxes[i]) for i, d in enumerate(depths)]
+                                 box=None if boxes is None else boxes[i], checked=checked)
+                    for i, d in enumerate(depths)]
         t1 = time.perf_counter()
         crops = np.stack([p[0] for p in prepared])[:, None]
         flip = np.zeros(n, dtype=bool) if mirror is None else np.asarray(mirror, dtype=bool)

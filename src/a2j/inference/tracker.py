@@ -204,8 +204,10 @@ class Tracker:
         name = name if name is not None else f"frame_{index:06d}"
         t = float(timestamp) if timestamp is not None else index / self.rate
         self.frames += 1
-        self._size = (int(np.shape(depth)[1]), int(np.shape(depth)[0])) if np.ndim(depth) == 2 else None
         t0 = time.perf_counter()
+        depth = self.predictor.check_frame(depth, intrinsics=intrinsics, name=name)  # once for all its crops
+        check_ms = 1000 * (time.perf_counter() - t0)
+        self._size = (depth.shape[1], depth.shape[0])
         lost_ms, timing = 0.0, {}
         self._track_ms = 0.0
         found: list[tuple[_Track, Prediction, bool]] = []
@@ -237,7 +239,7 @@ class Tracker:
             self.tracks = []
             try:
                 predictions = self.predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=self.max_hands,
-                                                           name=name)
+                                                           name=name, checked=True)
             except NoPriorError:  # nothing to see: no hand in this frame
                 predictions = []
             timing = _added(timing, self.predictor.last_timing) if predictions else timing
@@ -249,7 +251,7 @@ class Tracker:
         hands = [self._hand(track, prediction, intrinsics, t, redetected) for track, prediction, redetected in found]
         self.tracks = [track for track, prediction, _ in found if prediction.plausible]
         self.last_timing = {"find_ms": lost_ms + self._track_ms + timing.get("find_ms", 0.0),
-                            "crop_ms": timing.get("crop_ms", 0.0),
+                            "crop_ms": check_ms + timing.get("crop_ms", 0.0),
                             "forward_decode_ms": timing.get("forward_decode_ms", 0.0),
                             "smooth_ms": 1000 * (time.perf_counter() - t1),
                             "total_ms": 1000 * (time.perf_counter() - t0)}
@@ -300,9 +302,10 @@ class Tracker:
                 center = track_center(depth, track.prior, spec, intrinsics, name=name, others=others)
                 centre_ms = 1000 * (time.perf_counter() - t0)
                 prediction = self.predictor.predict(depth, intrinsics=intrinsics, center=center, name=name,
-                                                    mirror=track.mirror)
+                                                    mirror=track.mirror, checked=True)
             else:
-                prediction = self.predictor.predict(depth, intrinsics=intrinsics, box=track.prior, name=name)
+                prediction = self.predictor.predict(depth, intrinsics=intrinsics, box=track.prior, name=name,
+                                                    checked=True)
         except NoPriorError:
             prediction = None
         if prediction is not None and spec.kind == "hand" and track.crop is not None:
@@ -328,7 +331,7 @@ class Tracker:
             track.since_check = 0
         t0 = time.perf_counter()
         wanted = self.max_hands + SPARE_CANDIDATES if self.max_hands > 1 else 1
-        priors = self.predictor.find_all(depth, intrinsics=intrinsics, max_hands=wanted, name=name)
+        priors = self.predictor.find_all(depth, intrinsics=intrinsics, max_hands=wanted, name=name, checked=True)
         self._track_ms += 1000 * (time.perf_counter() - t0)
         unseen = [item for item in found if not any(self._near(p, item[1], intrinsics) for p in priors)]
         new = [p for p in priors if not any(self._near(p, item[1], intrinsics) for item in found)]
@@ -338,7 +341,7 @@ class Tracker:
                 break
             try:  # as a detection: both views with a presence head, kept only where it says a hand is
                 kept = self.predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=1, name=name,
-                                                    priors=[prior])
+                                                    priors=[prior], checked=True)
             except NoPriorError:
                 continue
             timing = _added(timing, self.predictor.last_timing)
