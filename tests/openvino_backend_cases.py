@@ -84,7 +84,7 @@ def test_ir_round_trip_f32_matches_eager(trained, tmp_path):
     assert precision == "f32" and meta["dataset"] == "nyu" and meta["input_size"] == S and meta["cube_xy"] == 110.0
     crops = synthetic_eval_set(SPEC, 3, seed=11).crops
     for batch in (1, 3):  # dynamic batch survives the conversion
-        joints, weights, _ = OpenVINORunner(ov_model, threads=1)(crops[:batch])
+        joints, weights, _, _ = OpenVINORunner(ov_model, threads=1)(crops[:batch])
         assert joints.shape == (batch, 14, 3) and weights.shape == (batch, (S // 16) ** 2 * 16, 14)
         assert np.abs(joints - _eager(model, crops[:batch])).max() < 1e-3  # float32 rounding only
 
@@ -238,13 +238,14 @@ def test_every_float32_runner_gives_eager_joints_and_weights(trained, tmp_path):
     meta = metadata_for(get_spec("nyu"), "resnet18", input_size=S)
     crops = synthetic_eval_set(SPEC, 3, seed=13).crops
     with torch.no_grad():
-        joints, weights = (t.numpy() for t in DeployedA2J(model)(torch.from_numpy(crops)))
+        joints, weights, spread = (t.numpy() for t in DeployedA2J(model)(torch.from_numpy(crops)))
     for backend in ("torch", "channels_last", "torchscript", "onnxruntime", "openvino"):
         runner = build_runner(backend, model, meta, workdir=tmp_path, threads=1)
-        j, w, _ = runner.outputs(crops)
+        j, w, _, sp = runner.outputs(crops)
         assert w.shape == (3, (S // 16) ** 2 * 16, 14), backend
         np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-5, err_msg=backend)  # a softmax over anchors
         assert np.abs(w - weights).max() < 1e-4 and np.abs(j - joints).max() < 1e-3, backend
+        np.testing.assert_allclose(sp, spread, rtol=1e-3, atol=1e-3, err_msg=backend)  # the votes' spread
         assert np.array_equal(runner(crops), j), backend  # runner(crops): the joints alone
 
 

@@ -42,7 +42,7 @@ def exported(tmp_path_factory):
 
 def _eager(model, crops):
     with torch.no_grad():
-        joints, weights = DeployedA2J(model)(torch.from_numpy(crops))
+        joints, weights, _ = DeployedA2J(model)(torch.from_numpy(crops))
     return joints.numpy(), weights.numpy()
 
 
@@ -91,6 +91,11 @@ def test_onnx_metadata_and_predictor_backend(exported):
     a, b = torch_p.predict(f.depth, center=f.center), onnx_p.predict(f.depth, center=f.center)
     np.testing.assert_allclose(b.joints_uvd, a.joints_uvd, atol=1e-3)
     np.testing.assert_allclose(b.joints_xyz, a.joints_xyz, atol=1e-3)
+    # the per-joint confidence travels in the graph: the exported file gives the checkpoint's
+    assert a.joint_confidence.shape == (14,) and ((a.joint_confidence > 0) & (a.joint_confidence <= 1)).all()
+    np.testing.assert_allclose(b.joint_confidence, a.joint_confidence, atol=1e-5)
+    ts = Predictor(root / "tiny.pt").predict(f.depth, center=f.center)
+    np.testing.assert_allclose(ts.joint_confidence, a.joint_confidence, atol=1e-5)
 
 
 def test_backend_follows_the_file_by_default(exported, tmp_path, capsys):

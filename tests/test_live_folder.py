@@ -102,8 +102,10 @@ def test_cli_jsonl_writes_one_parsable_line_per_frame(setup, tmp_path, capsys):
     assert [r["timestamp"] for r in records] == pytest.approx([0, 1 / 30, 2 / 30, 4 / 30], abs=1e-6)
     for r in records:
         for hand in r["hands"]:
-            assert set(hand) == {"id", "score", "handedness", "joints_uvd", "joints_xyz", "plausible", "redetected"}
+            assert set(hand) == {"id", "score", "handedness", "joints_uvd", "joints_xyz", "joint_confidence",
+                                 "plausible", "redetected"}
             assert np.asarray(hand["joints_uvd"]).shape == (16, 3) and np.asarray(hand["joints_xyz"]).shape == (16, 3)
+            assert len(hand["joint_confidence"]) == 16 and all(0 < c <= 1 for c in hand["joint_confidence"])
     assert records[0]["hands"][0]["redetected"] is True
     capsys.readouterr()
     assert main(["live", str(ckpt), "--source", "folder", "--path", str(frames), "--jsonl", "-", "--no-track"]) == 0

@@ -55,6 +55,7 @@ def test_hand_folder_of_mixed_formats(tmp_path):
     for name in names:
         record = json.loads((out / f"{name}.json").read_text())
         assert len(record["joints_uvd"]) == 14 and len(record["joints_xyz"]) == 14
+        assert len(record["joint_confidence"]) == 14 and all(0 < c <= 1 for c in record["joint_confidence"])
         assert record["dataset"] == "nyu" and record["depth_unit"] == "mm"
         overlay = cv2.imread(str(out / f"{name}.png"))
         assert overlay.shape[2] == 3 and overlay.shape[1] >= 640

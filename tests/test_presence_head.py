@@ -114,22 +114,27 @@ def test_every_runtime_gives_the_sigmoid_or_nan(tmp_path) -> None:
     without = a2j_resnet18(num_joints=14, input_size=S).eval()
     with torch.no_grad():
         expected = torch.sigmoid(with_head(crops).presence_logit).numpy()
-        assert len(DeployedA2J(without)(crops)) == 2  # no presence output: no NaN tensor in its files
+        assert len(DeployedA2J(without)(crops)) == 3  # no presence output: no NaN tensor in its files
         np.testing.assert_allclose(DeployedA2J(with_head)(crops)[2].numpy(), expected, rtol=1e-6)
     path = export_onnx(with_head, {**meta, "model": with_head.config.to_dict()}, tmp_path / "p.onnx")
-    joints, weights, presence = onnx_outputs(onnx_session(path))(crops.numpy())
+    joints, weights, presence, spread = onnx_outputs(onnx_session(path))(crops.numpy())
+    assert spread.shape == (3, 14) and np.isfinite(spread).all()
     np.testing.assert_allclose(presence, expected, atol=1e-5)
-    # a file from before the presence output: the first two outputs, and NaN
+    # files from before the presence and the spread outputs: what they have, and NaN for the rest
     import onnx
 
-    proto = onnx.load(str(path))
-    keep = [o for o in proto.graph.output if o.name != "presence"]
-    del proto.graph.output[:]
-    proto.graph.output.extend(keep)
-    onnx.save(proto, str(tmp_path / "old.onnx"))
-    old = onnx_outputs(onnx_session(tmp_path / "old.onnx"))(crops.numpy())
-    assert len(old) == 3 and np.isnan(old[2]).all()
-    np.testing.assert_allclose(old[0], joints, atol=1e-6)
+    for gone in ("presence", "joint_spread"):
+        proto = onnx.load(str(path))
+        keep = [o for o in proto.graph.output if o.name != gone]
+        del proto.graph.output[:]
+        proto.graph.output.extend(keep)
+        onnx.save(proto, str(tmp_path / "old.onnx"))
+        old = onnx_outputs(onnx_session(tmp_path / "old.onnx"))(crops.numpy())
+        assert len(old) == 4
+        np.testing.assert_allclose(old[0], joints, atol=1e-6)
+        lost, kept = (old[2], old[3]) if gone == "presence" else (old[3], old[2])
+        assert np.isnan(lost).all() and np.isfinite(kept).all()
+        np.testing.assert_allclose(kept, spread if gone == "presence" else presence, atol=1e-5)
 
 
 def _frames(folder, n=2):

@@ -43,13 +43,13 @@ def oracle(tmp_path_factory):
         state["crop"] = out[1]
         return out
 
-    def run(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def run(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         joints = predictor.codec.encode(state["truth"][None], state["crop"].to_array()[None]).astype(np.float32)
         k = joints.shape[1]
         # presence: NaN (a model without the head) unless a test sets state["presence"]
         presence = np.full(len(crops), state.get("presence", np.nan), np.float32)
         return (joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32),
-                presence)
+                presence, np.zeros((len(crops), k), np.float32))
 
     predictor.prepare, predictor._run = spy, run
     return predictor, state
@@ -157,7 +157,9 @@ def test_without_tracking_every_frame_is_detected_and_records_parse_back(sequenc
     assert record["frame"] == sequences.names[5] and record["index"] == 5
     assert record["timestamp"] == pytest.approx(5 / 30, abs=1e-6)
     hand = record["hands"][0]
-    assert set(hand) == {"id", "score", "handedness", "joints_uvd", "joints_xyz", "plausible", "redetected"}
+    assert set(hand) == {"id", "score", "handedness", "joints_uvd", "joints_xyz", "joint_confidence", "plausible",
+                         "redetected"}
+    assert hand["joint_confidence"] == [1.0] * len(hand["joints_uvd"])  # the oracle's votes agree: spread 0
     assert np.allclose(hand["joints_uvd"], sequences.joints_uvd[5], atol=1e-3)  # the oracle, unsmoothed
     assert np.allclose(hand["joints_xyz"], uvd_to_xyz(sequences.joints_uvd[5], sequences.spec.intrinsics), atol=1e-2)
 

@@ -143,7 +143,7 @@ def oracle(tmp_path_factory):
         joints = np.stack(rows).astype(np.float32)
         k = joints.shape[1]
         return (joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32),
-                np.array(scores, np.float32))
+                np.array(scores, np.float32), np.zeros((len(crops), k), np.float32))
 
     predictor.prepare, predictor._run = spy, run
     return predictor, state

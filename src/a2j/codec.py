@@ -5,7 +5,8 @@ Two halves, as in mmpose's codecs:
 
 - inside the network (torch, also traced into every exported graph): :func:`aggregate` turns the
   heads' outputs into joints, :func:`anchor_weights` gives the softmax weights P̃_j(a) that the
-  informative anchors are read from;
+  informative anchors are read from, :func:`joint_spread` how much the anchors' votes disagree
+  (:func:`joint_confidence` turns it into a per-joint confidence);
 - around it (NumPy, for every runtime): :class:`A2JCodec` ``encode``s image joints into crop
   targets and ``decode``s a runtime's crop joints and anchor weights into image joints and the
   informative anchors.
@@ -44,7 +45,7 @@ import torch.nn.functional as F
 
 __all__ = ["joints_to_crop", "crop_to_image", "CELL", "ANCHORS_PER_CELL", "IN_CELL_OFFSETS", "anchor_grid",
            "check_input_size", "aggregate", "anchor_weights", "informative_anchors", "sum_dtype", "A2JCodec",
-           "Anchors"]
+           "Anchors", "joint_spread", "joint_confidence", "ANCHOR_STRIDE"]
 
 
 # A CropInfo (anything with to_array() and size) or crop rows (..., 6)
@@ -52,6 +53,7 @@ CropLike = Any  # noqa: UP007 - duck-typed: a2j.data.crop sits above the codec
 
 CELL = 16  # input pixels per feature-map cell (backbone output stride)
 IN_CELL_OFFSETS = (2, 6, 10, 14)
+ANCHOR_STRIDE = IN_CELL_OFFSETS[1] - IN_CELL_OFFSETS[0]  # 4 crop pixels between neighbouring anchors
 ANCHORS_PER_CELL = len(IN_CELL_OFFSETS) ** 2
 
 
@@ -122,6 +124,28 @@ def informative_anchors(anchor_logits: torch.Tensor, threshold: float = 0.02) ->
     anchor_logits (B, A, K) → bool (B, A, K).
     """
     return anchor_weights(anchor_logits) > threshold
+
+
+def joint_spread(anchors: torch.Tensor, anchor_logits: torch.Tensor, offsets: torch.Tensor,
+                 joints: torch.Tensor) -> torch.Tensor:
+    """How far the anchors' own estimates of each joint lie from the joint: σ_j = sqrt(Σ_a P̃_j(a)
+    |S(a) + O_j(a) − Ŝ_j|²), in crop pixels (in-plane; the weighted standard deviation of the votes).
+
+    anchors (A, 2), anchor_logits (B, A, K), offsets (B, A, K, 2), joints (B, K, C) (the aggregate)
+    → (B, K). Anchors that agree give a small σ, anchors that vote for different places a large one.
+    """
+    weights = anchor_weights(anchor_logits)
+    dtype = weights.dtype
+    votes = anchors.to(dtype)[None, :, None, :] + offsets.to(dtype)                 # (B, A, K, 2)
+    square = ((votes - joints[:, None, :, :2].to(dtype)) ** 2).sum(-1)              # (B, A, K)
+    return torch.sqrt((weights * square).sum(dim=1))
+
+
+def joint_confidence(spread: np.ndarray) -> np.ndarray:
+    """Each joint's confidence in (0, 1] from its :func:`joint_spread` σ (…, K) crop pixels:
+    ``s / (s + σ)``, s the anchor stride (4 px): 1 when every anchor votes for one place, 1/2 when
+    the votes spread over one stride. NaN stays NaN (a graph exported without the spread)."""
+    return ANCHOR_STRIDE / (ANCHOR_STRIDE + np.asarray(spread, dtype=np.float64))
 
 
 # --------------------------------------------------------------------------- point mapping

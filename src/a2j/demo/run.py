@@ -134,6 +134,7 @@ def _run(s: DemoSettings, out: Path) -> dict[str, Any]:
         "baseline": "mean training pose in crop coordinates (u, v crop px, d - centre depth), mapped back "
                     "through each test frame's crop",
         "per_joint_error_mm": a2j["per_joint_error_mm"],
+        "joint_confidence": a2j["joint_confidence"],
         "success_rate": a2j["success_rate"],
         "baseline_success_rate": base["success_rate"],
         "test_frames": a2j["num_frames"],
@@ -151,6 +152,9 @@ def _run(s: DemoSettings, out: Path) -> dict[str, Any]:
          f"{metrics['baseline_mean_error_mm']:.1f} mm ({metrics['improvement_factor']:.1f}x better), after "
          f"{s.epochs} epochs in {total / 60:.1f} min (the figure depends on the settings and seed only, the time "
          f"on the machine's load: 1-minute load average now {metrics['load_average_1min']})")
+    conf = metrics["joint_confidence"]
+    _say(f"joint confidence: Spearman {conf['spearman']:+.3f} with the joint's error; the {100 * conf['share']:.0f} % "
+         f"least confident joints err {conf['least_confident_error']:.1f} mm, the rest {conf['rest_error']:.1f} mm")
     if presence:
         _say(f"presence: ROC AUC {presence['roc_auc']:.4f}, false positives at 99 % recall "
              f"{100 * presence['fpr_at_99_recall']:.1f} %, at the threshold {presence['threshold']:g} "

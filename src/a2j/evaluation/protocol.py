@@ -19,6 +19,7 @@ import numpy as np
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec, get_spec
 from a2j.evaluation import metrics
+from a2j.evaluation.confidence import confidence_figures
 from a2j.evaluation.predictions import MAX_COORDINATE, Keypoints, read_keypoints, written_by_a2j
 
 __all__ = ["evaluate", "evaluate_files", "load_uvd", "align", "check_plausible"]
@@ -44,7 +45,7 @@ def _spec(dataset: str | DatasetSpec) -> DatasetSpec:
 
 def evaluate(
     dataset: str | DatasetSpec, pred_uvd: np.ndarray, gt_uvd: np.ndarray, *, check_units: bool = True,
-    mask: np.ndarray | None = None,
+    mask: np.ndarray | None = None, confidence: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Evaluate predictions against ground truth with the dataset's protocol.
 
@@ -57,6 +58,8 @@ def evaluate(
     an untrained model's validation) on depth in the wrong unit / u, v that are not pixels.
     ``mask`` (N, K) bool: joints without ground truth (False; their values are ignored, NaN
     allowed) are left out of every metric, frames without a valid joint are skipped.
+    ``confidence`` (N, K): a per-joint confidence, judged against the errors
+    (:func:`a2j.evaluation.confidence.confidence_figures`) as ``joint_confidence``.
     """
     spec = _spec(dataset)
     pred = _checked(spec, pred_uvd, "predictions")
@@ -67,6 +70,7 @@ def evaluate(
             raise ValueError(f"mask {mask.shape} / ground truth {gt_values.shape} do not fit predictions {pred.shape}")
         keep = mask.any(axis=1)  # frames without any valid joint are skipped
         pred, mask = pred[keep], mask[keep]
+        confidence = None if confidence is None else np.asarray(confidence)[keep]
         gt_uvd = np.where(mask[..., None], gt_values[keep], pred)  # masked entries: never counted
     gt = _checked(spec, gt_uvd, "ground truth")
     if len(pred) != len(gt):
@@ -81,6 +85,8 @@ def evaluate(
         result["mean_error_px"] = metrics.mean_error(errors, mask)
         result["per_joint_error_px"] = dict(zip(names, map(float, metrics.per_joint_error(errors, mask)),
                                                 strict=True))
+        if confidence is not None:
+            result["joint_confidence"] = confidence_figures(confidence, errors, mask=mask)
         if spec.pdj_torso is not None:
             torso = metrics.torso_diameter(gt[..., :2], *spec.pdj_torso)
             pmask = mask
@@ -96,6 +102,8 @@ def evaluate(
     errors = scale * metrics.joint_errors(uvd_to_xyz(pred, spec.intrinsics), uvd_to_xyz(gt, spec.intrinsics))
     result["mean_error_mm"] = metrics.mean_error(errors, mask)
     result["per_joint_error_mm"] = dict(zip(names, map(float, metrics.per_joint_error(errors, mask)), strict=True))
+    if confidence is not None:
+        result["joint_confidence"] = confidence_figures(confidence, errors, mask=mask)
     rates = metrics.success_rate(errors, metrics.SUCCESS_THRESHOLDS_MM, mask)
     result["success_rate"] = {
         _threshold_key(t): float(r) for t, r in zip(metrics.SUCCESS_THRESHOLDS_MM, rates, strict=True)

@@ -88,6 +88,10 @@ def format_summary(result: dict[str, Any]) -> str:
     if "success_rate" in result and "map" not in result:  # bodies: errors of 5-10 cm make 0-40 mm moot
         rates = "  ".join(f"<={t} mm: {pct(result['success_rate'][str(t)])}" for t in REPORT_THRESHOLDS_MM)
         lines.append(f"success rate (%)      {rates}   (frames whose maximum joint error is within)")
+    if conf := result.get("joint_confidence"):
+        lines.append(f"joint confidence      Spearman with the error {conf['spearman']:+.3f} (within a joint "
+                     f"{conf['spearman_within_joint']:+.3f}); least confident {100 * conf['share']:.0f} %: "
+                     f"{conf['least_confident_error']:.2f} {unit}, the rest {conf['rest_error']:.2f} {unit}")
     lines.append(f"error per joint ({unit}):")
     for name, v in result[f"per_joint_error_{unit}"].items():
         lines.append(f"  {name:<{width}}{v:>8.3f}")

@@ -33,7 +33,9 @@ class Prediction:
     presence: the presence head's probability that the crop holds a hand (person), None for a model
     without one (the authors' checkpoints: no score, never a made-up one); ``present`` compares it
     with ``presence_threshold``; mirrored: the network saw the crop mirrored left to right (a left
-    hand, for a model of right hands: :meth:`Predictor.predict_hands`), the joints are mapped back.
+    hand, for a model of right hands: :meth:`Predictor.predict_hands`), the joints are mapped back;
+    joint_confidence (K,): each joint's confidence in (0, 1], from how closely the anchors' votes for it
+    agree (:func:`a2j.codec.joint_confidence`); None for a file exported before a2j gave it.
     """
 
     name: str
@@ -51,6 +53,7 @@ class Prediction:
     presence: float | None = None
     presence_threshold: float = PRESENCE_THRESHOLD
     mirrored: bool = False
+    joint_confidence: np.ndarray | None = None
 
     @property
     def plausible(self) -> bool:
@@ -88,6 +91,7 @@ class Prediction:
             "plausible": self.plausible,
             **({} if self.plausible else {"implausible": self.implausible}),
             "presence": None if self.presence is None else round(float(self.presence), 6),
+            "joint_confidence": None if self.joint_confidence is None else self.joint_confidence.round(4).tolist(),
             **self.extra,
         }
 

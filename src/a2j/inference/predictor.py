@@ -24,7 +24,7 @@ import torch
 
 from a2j.camera import Intrinsics, uvd_to_xyz
 from a2j.checkpoint import open_model_file, preprocessing_of
-from a2j.codec import A2JCodec
+from a2j.codec import A2JCodec, joint_confidence
 from a2j.data.crop import CropInfo, crop_matrix, prepare_input, warp_depth
 from a2j.data.priors import NoPriorError, detect_prior, detect_priors
 from a2j.data.readers.files import finite_depth
@@ -154,14 +154,16 @@ class Predictor:
         return self.codec.anchors
 
     # ------------------------------------------------------------------ network
-    def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def run_crops(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Network + decoding on normalised crops (B, 1, S, S) -> joints (B, K, 3|2) crop coords, weights
-        (B, A, K), presence (B,) (NaN without a presence head)."""
-        joints, weights, presence = run_batched(self._run, crops, self.batch_size)
-        self._check_outputs(joints, weights, presence)
-        return joints, weights, presence
+        (B, A, K), presence (B,) (NaN without a presence head), joint spread (B, K) crop px (NaN for a
+        file exported before it; :func:`a2j.codec.joint_spread`)."""
+        outputs = run_batched(self._run, crops, self.batch_size)
+        self._check_outputs(*outputs)
+        return outputs
 
-    def _check_outputs(self, joints: np.ndarray, weights: np.ndarray, presence: np.ndarray) -> None:
+    def _check_outputs(self, joints: np.ndarray, weights: np.ndarray, presence: np.ndarray,
+                       spread: np.ndarray) -> None:
         """The network must give what its metadata describes (an exported file's graph and its JSON
         could disagree): K joints with 3 (3D) or 2 (2D) coordinates, A = len(anchors) weights."""
         k, c = self.spec.num_joints, 2 if self.spec.is_2d else 3
@@ -177,6 +179,9 @@ class Predictor:
             raise ValueError(f"{self.path}: the network gives NaN or infinite outputs; its weights are corrupt")
         if self.has_presence and not (np.isfinite(presence).all() and ((presence >= 0) & (presence <= 1)).all()):
             raise ValueError(f"{self.path}: the presence head gives scores outside [0, 1]; its weights are corrupt")
+        usable = np.isnan(spread).all() or (np.isfinite(spread) & (spread >= 0)).all()
+        if spread.shape != joints.shape[:2] or not usable:
+            raise ValueError(f"{self.path}: the joint spread output is not (B, K) distances; the graph is not a2j's")
 
     # ------------------------------------------------------------------ frames
     def check_frame(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None,
@@ -352,7 +357,7 @@ class Predictor:
         flip = np.zeros(n, dtype=bool) if mirror is None else np.asarray(mirror, dtype=bool)
         if flip.any():
             crops[flip] = crops[flip][..., ::-1]
-        joints_crop, weights, presence = self.run_crops(crops)
+        joints_crop, weights, presence, spread = self.run_crops(crops)
         if flip.any():
             joints_crop, weights = joints_crop.copy(), weights.copy()
             joints_crop[flip, :, 0] = (self.spec.input_size - 1) - joints_crop[flip, :, 0]
@@ -362,7 +367,7 @@ class Predictor:
         self.last_timing = {"find_ms": 1000 * self._find_s / max(n, 1),
                             "crop_ms": 1000 * (t1 - t0 - self._find_s) / max(n, 1),
                             "forward_decode_ms": 1000 * (t2 - t1) / max(n, 1)}
-        results = self._results(names, prepared, joints_crop, weights, presence, intrinsics)
+        results = self._results(names, prepared, joints_crop, weights, presence, spread, intrinsics)
         for result, flipped in zip(results, flip, strict=True):
             result.mirrored = bool(flipped)
         return results
@@ -376,18 +381,21 @@ class Predictor:
         return np.argmin(((mirror[:, None] - a[None]) ** 2).sum(-1), axis=1)
 
     def _results(self, names: Sequence[str], prepared: Sequence[tuple[np.ndarray, CropInfo, np.ndarray]],
-                 joints_crop: np.ndarray, weights: np.ndarray, presence: np.ndarray,
+                 joints_crop: np.ndarray, weights: np.ndarray, presence: np.ndarray, spread: np.ndarray,
                  intrinsics: Intrinsics | None) -> list[Prediction]:
-        """Network outputs joints_crop (B, K, 3|2), weights (B, A, K), presence (B,) -> one Prediction per frame."""
+        """Network outputs joints_crop (B, K, 3|2), weights (B, A, K), presence (B,), spread (B, K) -> one
+        Prediction per frame."""
         rows = np.stack([p[1].to_array() for p in prepared])                         # (B, 6)
         joints_uvd = self.codec.decode(joints_crop, rows)                            # (B, K, C)
         intr = intrinsics or self.spec.intrinsics
         xyz = uvd_to_xyz(joints_uvd, intr) if joints_uvd.shape[-1] == 3 and intr is not None else None
         anchors = self.codec.informative(weights, rows, self.threshold)
+        confidence = joint_confidence(spread)                                        # (B, K), NaN: none
         return [Prediction(
             name=name, joints_uvd=joints_uvd[b], joints_xyz=None if xyz is None else xyz[b],
             joints_crop=joints_crop[b], crop=prepared[b][1], prior=prepared[b][2], anchor_joint=anchors[b].joint,
             anchor_uv=anchors[b].uv, anchor_weight=anchors[b].weight, threshold=self.threshold,
             implausible=implausibility(joints_crop[b], joints_uvd[b], prepared[b][1], self.spec),
             presence=None if np.isnan(presence[b]) else float(presence[b]), presence_threshold=self.presence_threshold,
+            joint_confidence=None if np.isnan(confidence[b]).any() else confidence[b],
         ) for b, name in enumerate(names)]

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from a2j.camera import uvd_to_xyz
 from a2j.checkpoint.metadata import preprocessing_of, spec_from_metadata
-from a2j.codec import A2JCodec
+from a2j.codec import A2JCodec, joint_confidence
 from a2j.data.dataset import A2JDataset
 from a2j.data.specs import DatasetSpec
 from a2j.data.views import FrameView
@@ -49,6 +49,7 @@ class SplitPredictions:
     crops: np.ndarray            # (N, 6) crop rows
     spec: DatasetSpec
     frames: list[str]
+    confidence: np.ndarray | None = None  # (N, K) per-joint confidence (a2j.codec.joint_confidence)
 
 
 def predict_split(
@@ -66,28 +67,31 @@ def predict_split(
 ) -> SplitPredictions:
     """Predict every frame of ``reader`` (crops from the reader's priors) with ``model``: an ``A2J``
     (run by the "torch" backend on ``device``) or an object with ``run_crops(crops (B, 1, S, S)) ->
-    (joints (B, K, C), weights (B, A, K), presence (B,))`` (an ``a2j.Predictor``). ``spec``: the one the caller already
-    made from ``meta`` and the reader's (``Predictor(..., data=reader.spec).spec``); default: made here."""
+    (joints (B, K, C), weights (B, A, K), presence (B,), joint spread (B, K))`` (an ``a2j.Predictor``).
+    ``spec``: the one the caller already made from ``meta`` and the reader's
+    (``Predictor(..., data=reader.spec).spec``); default: made here."""
     spec = spec or spec_from_metadata(meta, data=reader.spec, source=source)
     view = FrameView(reader, np.arange(len(reader)), spec)
     dataset = A2JDataset(view, train=False, mode=preprocessing_of(meta), prior="sample")
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
     run = model.run_crops if hasattr(model, "run_crops") else build_runner("torch", model, meta, device=device).outputs
     codec = A2JCodec(spec.input_size)
-    preds, crops, weights = [], [], []
+    preds, crops, weights, confidence = [], [], [], []
     kept = 0
     for batch in tqdm(loader, desc="predict", unit="batch", disable=not progress):
-        joints, w = run(batch["image"].numpy())[:2]
+        joints, w, _, spread = run(batch["image"].numpy())
         rows = batch["crop"].numpy()  # float64, as Predictor's
         preds.append(codec.decode(joints, rows))
         crops.append(rows)
+        confidence.append(joint_confidence(spread))
         if kept < keep_anchors:
             take = min(keep_anchors - kept, len(w))
             weights.append(w[:take])
             kept += take
     uvd = np.concatenate(preds)
     names = list(getattr(reader, "names", [getattr(reader[i], "name", str(i)) for i in range(len(reader))]))
-    return SplitPredictions(uvd, np.concatenate(weights) if weights else None, np.concatenate(crops), spec, names)
+    return SplitPredictions(uvd, np.concatenate(weights) if weights else None, np.concatenate(crops), spec, names,
+                            None if np.isnan(confidence := np.concatenate(confidence)).any() else confidence)
 
 
 def score_split(preds: SplitPredictions, reader: Any) -> tuple[dict[str, Any], np.ndarray, np.ndarray] | None:
@@ -108,7 +112,8 @@ def score_split(preds: SplitPredictions, reader: Any) -> tuple[dict[str, Any], n
     mask &= present[:, None]
     gt = np.where(mask[..., None], gt, 0.0)
     # a2j's own predictions: an implausible array is the model's failure, shown by the baseline, not a unit error
-    result = evaluate(preds.spec, preds.uvd, gt, mask=None if mask.all() else mask, check_units=False)
+    result = evaluate(preds.spec, preds.uvd, gt, mask=None if mask.all() else mask, check_units=False,
+                      confidence=preds.confidence)
     if not present.all():
         result["empty_frames"] = int((~present).sum())
     return result, gt, mask

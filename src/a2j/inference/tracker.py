@@ -103,13 +103,15 @@ class TrackedHand:
 
     def to_record(self, depth_unit: str) -> dict[str, Any]:
         """JSON-ready: ``id``, ``score``, ``handedness`` ("left", "right" or null), ``joints_uvd``, ``joints_xyz`` (mm
-        where the unit is metric), ``plausible``, ``redetected``."""
-        xyz = self.joints_xyz
+        where the unit is metric), ``joint_confidence`` (K values in (0, 1]), ``plausible``, ``redetected``."""
+        xyz, confidence = self.joints_xyz, self.prediction.joint_confidence
         if xyz is not None and depth_unit in MM_PER_UNIT:
             xyz = xyz * MM_PER_UNIT[depth_unit]
         return {"id": self.id, "score": self.score, "handedness": self.handedness,
                 "joints_uvd": np.round(self.joints_uvd, 4).tolist(),
-                "joints_xyz": None if xyz is None else np.round(xyz, 3).tolist(), "plausible": self.plausible,
+                "joints_xyz": None if xyz is None else np.round(xyz, 3).tolist(),
+                "joint_confidence": None if confidence is None else np.round(confidence, 4).tolist(),
+                "plausible": self.plausible,
                 "redetected": self.redetected}
 
 

@@ -6,9 +6,11 @@ The exported graph maps a normalised crop ``crop`` (B, 1, S, S) to
 - ``anchor_weights`` (B, A, K): softmax of the anchor responses over the anchors,
 - ``presence`` (B,): the presence head's probability that the crop holds a hand (person), only for
   a model with that head (:mod:`a2j.models.presence`),
+- ``joint_spread`` (B, K): how far the anchors' votes for each joint lie from it, crop pixels
+  (:func:`a2j.codec.joint_spread`: the per-joint confidence),
 
-with a dynamic batch dimension B. A graph without ``presence`` (no head, or a file from before it)
-gets a NaN presence from :func:`with_presence`, so every runner returns the three.
+with a dynamic batch dimension B. What a graph lacks (no presence head; a file exported before
+``joint_spread`` existed) is NaN after :func:`complete_outputs`, so every runner returns the four.
 The a2j checkpoint metadata (dataset, input size, normalisation, preprocessing mode) travels
 with the file under the names of :mod:`a2j.checkpoint.exported`, which reads it back, so that
 :class:`a2j.Predictor` can run it alone.
@@ -52,33 +54,35 @@ import torch
 from torch import nn
 
 from a2j.checkpoint.exported import ONNX_METADATA_KEY, TORCHSCRIPT_METADATA_FILE, read_torchscript
-from a2j.codec import anchor_weights
+from a2j.codec import anchor_weights, joint_spread
 from a2j.fileio import atomic_write
 
 if TYPE_CHECKING:
     import onnxruntime
 
 __all__ = ["DeployedA2J", "export_onnx", "export_torchscript", "check_export", "onnx_session", "onnx_outputs",
-           "quantize_onnx", "no_presence", "with_presence", "OUTPUT_NAMES"]
+           "quantize_onnx", "complete_outputs", "OUTPUT_NAMES"]
 
-OUTPUT_NAMES = ("joints", "anchor_weights", "presence")
-
-
-def no_presence(batch: int) -> np.ndarray:
-    """The presence (B,) of a graph without a presence head (or an older file): NaN, no score."""
-    return np.full(batch, np.nan, dtype=np.float32)
+OUTPUT_NAMES = ("joints", "anchor_weights", "presence", "joint_spread")
 
 
-def with_presence(outputs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(joints, anchor_weights[, presence]) -> the three, NaN presence where the graph has none."""
-    outputs = tuple(outputs)
-    return outputs if len(outputs) == 3 else (*outputs, no_presence(len(outputs[0])))
+def complete_outputs(outputs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A graph's (joints, anchor_weights[, presence][, joint_spread]) -> all four, in that order; what
+    the graph does not give is NaN (no score, never a made-up one). The two optional outputs are told
+    apart by their shapes, (B,) and (B, K), so a file of any age reads right."""
+    joints, weights, *rest = outputs
+    batch, k = joints.shape[:2]
+    presence = next((o for o in rest if o.ndim == 1), None)
+    spread = next((o for o in rest if o.ndim == 2), None)
+    return (joints, weights, np.full(batch, np.nan, np.float32) if presence is None else presence,
+            np.full((batch, k), np.nan, np.float32) if spread is None else spread)
 
 
 class DeployedA2J(nn.Module):
-    """``crop`` (B, 1, S, S) -> (joints (B, K, 3|2), anchor_weights (B, A, K)[, presence (B,)]): forward +
-    decoding; presence, the sigmoid of the presence head's logit, only for a model with that head
-    (a constant NaN output would be a NaN tensor in the file, which the readers refuse as corrupt)."""
+    """``crop`` (B, 1, S, S) -> (joints (B, K, 3|2), anchor_weights (B, A, K)[, presence (B,)], joint_spread
+    (B, K)): forward + decoding; presence, the sigmoid of the presence head's logit, only for a model with
+    that head (a constant NaN output would be a NaN tensor in the file, which the readers refuse as
+    corrupt)."""
 
     def __init__(self, model: nn.Module) -> None:
         super().__init__()
@@ -86,13 +90,18 @@ class DeployedA2J(nn.Module):
 
     @property
     def output_names(self) -> tuple[str, ...]:
-        return OUTPUT_NAMES if getattr(self.model, "presence_head", None) is not None else OUTPUT_NAMES[:2]
+        if getattr(self.model, "presence_head", None) is not None:
+            return OUTPUT_NAMES
+        return tuple(n for n in OUTPUT_NAMES if n != "presence")
 
     def forward(self, crop: torch.Tensor) -> tuple[torch.Tensor, ...]:
         out = self.model(crop)
+        anchors = self.model.anchors_for(crop.shape[-2], crop.shape[-1])
+        spread = joint_spread(anchors, out.anchor_logits, out.offsets, out.joints).to(out.joints.dtype)
         if out.presence_logit is None:
-            return out.joints, anchor_weights(out.anchor_logits)
-        return out.joints, anchor_weights(out.anchor_logits), torch.sigmoid(out.presence_logit.to(out.joints.dtype))
+            return out.joints, anchor_weights(out.anchor_logits), spread
+        presence = torch.sigmoid(out.presence_logit.to(out.joints.dtype))
+        return out.joints, anchor_weights(out.anchor_logits), presence, spread
 
 
 def _example(input_size: int, batch: int = 2) -> torch.Tensor:
@@ -165,13 +174,13 @@ def onnx_session(path: str | Path, *, threads: int | None = None,
 
 
 def onnx_outputs(session: onnxruntime.InferenceSession) -> Callable[[np.ndarray], tuple[np.ndarray, ...]]:
-    """``run(crops) -> (joints, anchor_weights, presence)`` of an a2j ONNX session; a file without the
-    ``presence`` output (exported before it existed) gives NaN presence."""
+    """``run(crops) -> (joints, anchor_weights, presence, joint_spread)`` of an a2j ONNX session; what
+    the file lacks is NaN (:func:`complete_outputs`)."""
     names = [o.name for o in session.get_outputs()]
     wanted = [n for n in OUTPUT_NAMES if n in names]
 
     def run(crops: np.ndarray) -> tuple[np.ndarray, ...]:
-        return with_presence(session.run(wanted, {"crop": crops}))
+        return complete_outputs(session.run(wanted, {"crop": crops}))
 
     return run
 

@@ -34,7 +34,7 @@ from a2j.data.specs import DatasetSpec
 from a2j.fileio import atomic_write
 from a2j.runtime.accuracy import camera_mm
 from a2j.runtime.evalset import EvalSet
-from a2j.runtime.export import no_presence
+from a2j.runtime.export import complete_outputs
 
 __all__ = ["save_ir", "openvino_session", "OpenVINORunner", "quantize_int8", "cpu_has_bf16",
            "nncf_module", "PRECISIONS"]
@@ -100,8 +100,8 @@ def openvino_session(model: Any, *, precision: str = "f32", threads: int | None 
 
 
 class OpenVINORunner:
-    """``runner(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights (B, A, K), presence (B,))``;
-    an IR without the ``presence`` output (exported before it existed) gives NaN presence."""
+    """``runner(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights (B, A, K), presence (B,),
+    joint_spread (B, K))``; what the IR lacks is NaN (:func:`a2j.runtime.export.complete_outputs`)."""
 
     def __init__(self, model: Any, *, precision: str = "f32", threads: int | None = None) -> None:
         self.compiled = openvino_session(model, precision=precision, threads=threads)
@@ -109,14 +109,12 @@ class OpenVINORunner:
         self._joints = self.compiled.output("joints")
         self._weights = self.compiled.output("anchor_weights")
         names = {name for port in self.compiled.outputs for name in port.get_names()}
-        self._presence = self.compiled.output("presence") if "presence" in names else None
+        self._more = [self.compiled.output(n) for n in ("presence", "joint_spread") if n in names]
 
-    def __call__(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def __call__(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         result = self.request.infer({0: np.ascontiguousarray(crops, dtype=np.float32)})
-        presence = (no_presence(len(crops)) if self._presence is None
-                    else np.array(result[self._presence], dtype=np.float32))
-        return (np.array(result[self._joints], dtype=np.float32), np.array(result[self._weights], dtype=np.float32),
-                presence)
+        return complete_outputs([np.array(result[port], dtype=np.float32)
+                                 for port in (self._joints, self._weights, *self._more)])
 
     def joints(self, crops: np.ndarray) -> np.ndarray:
         return self(crops)[0]

@@ -2,11 +2,12 @@
 :func:`time_call`.
 
 A runner's ``outputs(crops (B, 1, S, S) float32) -> (joints (B, K, 3|2), anchor_weights (B, A, K),
-presence (B,))`` gives NumPy arrays in crop coordinates (presence: the probability of a hand in the
-crop, NaN for a model without a presence head) (``runner(crops)``: the joints alone), with the work finished
-when it returns (CUDA synchronised), so wall-clock timing of the call is the latency. The decoding
-runs inside every graph (:class:`a2j.runtime.export.DeployedA2J`); mapping to the image is the
-codec's (:class:`a2j.codec.A2JCodec`).
+presence (B,), joint_spread (B, K))`` gives NumPy arrays in crop coordinates (presence: the probability
+of a hand in the crop, NaN for a model without a presence head; joint_spread: how far the anchors'
+votes lie from each joint, NaN for a file exported before it) (``runner(crops)``: the joints alone),
+with the work finished when it returns (CUDA synchronised), so wall-clock timing of the call is the
+latency. The decoding runs inside every graph (:class:`a2j.runtime.export.DeployedA2J`); mapping to
+the image is the codec's (:class:`a2j.codec.A2JCodec`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import numpy as np
 
 __all__ = ["Outputs", "Runner", "run_batched", "time_call", "batch1_ms", "interleaved_ms"]
 
-Outputs = tuple[np.ndarray, np.ndarray, np.ndarray]  # joints (B, K, 3|2), anchor weights (B, A, K), presence (B,)
+# joints (B, K, 3|2), anchor weights (B, A, K), presence (B,), joint spread (B, K)
+Outputs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass
@@ -39,7 +41,7 @@ class Runner:
         return self.fn(crops)[0]
 
     def outputs(self, crops: np.ndarray) -> Outputs:
-        """(joints (B, K, 3|2), anchor weights (B, A, K), presence (B,)) of crops (B, 1, S, S)."""
+        """(joints (B, K, 3|2), anchor weights (B, A, K), presence (B,), joint spread (B, K)) of crops (B, 1, S, S)."""
         return self.fn(crops)
 
 

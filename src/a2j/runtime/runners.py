@@ -38,7 +38,7 @@ from a2j.checkpoint.metadata import Metadata, preprocessing_of, spec_from_metada
 from a2j.data.specs import DATASETS, DatasetSpec
 from a2j.runtime.accuracy import AccuracyRule, joint_change
 from a2j.runtime.evalset import EvalSet, synthetic_crops, synthetic_eval_set
-from a2j.runtime.export import DeployedA2J, export_onnx, onnx_outputs, onnx_session, quantize_onnx, with_presence
+from a2j.runtime.export import DeployedA2J, complete_outputs, export_onnx, onnx_outputs, onnx_session, quantize_onnx
 from a2j.runtime.lowprec import export_checked
 from a2j.runtime.openvino import OpenVINORunner, cpu_has_bf16, nncf_module, quantize_int8
 from a2j.runtime.registry import CHOICES, CPU_BACKENDS, NATIVE, OPENVINO_BACKENDS, PROBED, RULE_FRAMES, backend_info
@@ -78,7 +78,7 @@ def _eager(model: nn.Module, channels_last: bool = False, threads: int | None = 
         finally:
             if switch:
                 torch.set_num_threads(before)
-        return with_presence([t.float().cpu().numpy() for t in outs])
+        return complete_outputs([t.float().cpu().numpy() for t in outs])
 
     return run
 
@@ -95,7 +95,7 @@ def _torchscript(model: nn.Module, input_size: int) -> Callable[[np.ndarray], Ou
     def run(crops: np.ndarray) -> Outputs:
         with torch.no_grad():
             outs = module(torch.from_numpy(crops))
-        return with_presence([t.numpy() for t in outs])
+        return complete_outputs([t.numpy() for t in outs])
 
     return run
 
@@ -115,7 +115,7 @@ def _cuda(model: nn.Module, dtype: torch.dtype | None, graphs: bool) -> Callable
         return tuple(t.float() for t in outs)
 
     def to_numpy(out: tuple[torch.Tensor, ...]) -> Outputs:
-        return with_presence([t.cpu().numpy() for t in out])  # .cpu() synchronises
+        return complete_outputs([t.cpu().numpy() for t in out])  # .cpu() synchronises
 
     if not graphs:
         def run(crops: np.ndarray) -> Outputs:
@@ -255,7 +255,7 @@ def file_runner(file: ModelFile, *, threads: int | None = None,
         def run(crops: np.ndarray) -> Outputs:
             with torch.inference_mode():
                 outs = [t.float().cpu().numpy() for t in module(torch.from_numpy(crops).to(device))]
-            return with_presence(outs)
+            return complete_outputs(outs)
 
         return Runner(backend, run, device=device.type, from_file=True), meta
     if backend == "onnxruntime":
