@@ -82,6 +82,7 @@ def fit_background_planes(
     d_rel = d / scale                                   # unit-free: planes fitted to scale / d
     X = _normalised_uv(us.astype(np.float64), vs.astype(np.float64), W, H)
     q = 1.0 / d_rel
+    X32, d32 = X.astype(np.float32), d_rel.astype(np.float32)
     n = len(d)
     band = max(2 * stride, 0.03 * min(W, H))
     sides = np.stack([us < band, us >= W - band, vs < band, vs >= H - band], axis=1).astype(np.float32)  # (n, 4)
@@ -103,12 +104,13 @@ def fit_background_planes(
         if not solvable.any():
             break
         P = np.linalg.solve(A[solvable], q[tri[solvable]][..., None])[..., 0]  # (M, 3)
-        # relative residual: > 0 nearer than the plane (also where the plane lies behind the camera)
-        r = (1.0 - (P @ X.T) * d_rel[None]).astype(np.float32)               # (M, n)
+        # relative residual: > 0 nearer than the plane (also where the plane lies behind the camera);
+        # float32 is ample for a 3 % tolerance, and twice as fast over M x n
+        r = 1.0 - (P.astype(np.float32) @ X32.T) * d32[None]                   # (M, n)
         on = (np.abs(r) <= tol) & alive[None]
-        n_on = on.sum(axis=1)
-        front = (r > tol).sum(axis=1)
-        behind = (r < -tol).sum(axis=1)
+        n_on = np.count_nonzero(on, axis=1)
+        front = np.count_nonzero(r > tol, axis=1)
+        behind = np.count_nonzero(r < -tol, axis=1)
         cover = (on.astype(np.float32) @ sides) / side_counts                   # (M, 4)
         background = ((n_on >= min_share * n) & (front >= MIN_FRONT * n) & (behind <= MAX_BEHIND * n)
                       & (behind <= 0.1 * n_on) & (cover.max(axis=1) >= MIN_EDGE_COVER))

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
+from a2j.data.modes import boundary_length, mean_shift, settle
 from a2j.data.planes import background_mask, smooth_depth
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
@@ -123,34 +124,6 @@ def _nearest_region(depth: np.ndarray, smooth: np.ndarray, usable: np.ndarray, s
     return labels == labels[nearest]
 
 
-def _mean_shift(points: np.ndarray, weights: np.ndarray, start: np.ndarray, radius: float) -> np.ndarray:
-    """(N, 3) points, (N,) weights, (3,) start -> (3,) the weighted mean of the points within ``radius``,
-    iterated from ``start`` to a fixed point (a local mode of the point density)."""
-    c = start
-    # |p - c|² = |p|² - 2 p·c + |c|²: one matrix-vector product per step instead of a difference array
-    norms = np.einsum("ij,ij->i", points, points)
-    for _ in range(30):
-        w = np.where(norms - 2.0 * (points @ c) + c @ c <= radius * radius, weights, 0.0)
-        total = w.sum()
-        if total <= 0:
-            break
-        new = (w @ points) / total
-        moved = float(np.linalg.norm(new - c))
-        c = new
-        if moved < 0.5:
-            break
-    return c
-
-
-def _boundary_length(us: np.ndarray, vs: np.ndarray) -> float:
-    """Outer boundary length (px) of the pixel set (us, vs) (N,): contour lengths of its parts."""
-    u0, v0 = int(us.min()), int(vs.min())
-    mask = np.zeros((int(vs.max()) - v0 + 3, int(us.max()) - u0 + 3), np.uint8)
-    mask[vs - v0 + 1, us - u0 + 1] = 1
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    return float(sum(cv2.arcLength(c, True) for c in contours))
-
-
 def auto_center(
     depth: np.ndarray,
     spec: DatasetSpec,
@@ -239,7 +212,7 @@ def auto_centers(
                 break
         xyz = uvd_to_xyz(np.stack([us, vs, ds], axis=1).astype(np.float64), intr)  # (N, 3)
         center = _hand_mode(xyz, us, vs, ds, cube, abs(intr.fx))
-        inside = _settle(xyz, center, _FINAL_RADIUS * cube, iterations)
+        inside = settle(xyz, center, _FINAL_RADIUS * cube, iterations)
         if inside is None:
             inside = np.ones(len(ds), dtype=bool)
         centers.append(np.array([us[inside].mean(), vs[inside].mean(), ds[inside].mean()]))
@@ -266,24 +239,6 @@ def _clear_around(usable: np.ndarray, depth: np.ndarray, center: np.ndarray, rad
     usable[vv[near], uu[near]] = False
 
 
-def _settle(xyz: np.ndarray, center: np.ndarray, radius: float, iterations: int) -> np.ndarray | None:
-    """(N,) bool: the points of ``xyz`` (N, 3) within ``radius`` of the centre, after moving the centre
-    (3,) to their mean until it settles (by < 0.1) or ``iterations`` times; None when none is near."""
-    inside = None
-    norms = np.einsum("ij,ij->i", xyz, xyz)  # |p - c|² = |p|² - 2 p·c + |c|², as in _mean_shift
-    for _ in range(max(iterations, 1)):
-        near = norms - 2.0 * (xyz @ center) + center @ center <= radius * radius
-        if not near.any():
-            break
-        inside = near
-        new = xyz[inside].mean(axis=0)
-        moved = float(np.linalg.norm(new - center))
-        center = new
-        if moved < 0.1:
-            break
-    return inside
-
-
 def _hand_mode(xyz: np.ndarray, us: np.ndarray, vs: np.ndarray, ds: np.ndarray, cube: float, focal: float
                ) -> np.ndarray:
     """(N, 3) region points (and their pixels (N,) us, vs, depths ds) -> (3,) a start inside the hand:
@@ -293,16 +248,18 @@ def _hand_mode(xyz: np.ndarray, us: np.ndarray, vs: np.ndarray, ds: np.ndarray, 
     pts, weights = xyz[pick], ds[pick] ** 2              # metric area of a pixel ~ d^2
     if len(pts) < 3:
         return xyz.mean(axis=0)
-    mean = np.average(pts, axis=0, weights=weights)
-    axis = np.linalg.eigh(np.cov((pts - mean).T, aweights=weights))[1][:, -1]
-    s = (pts - mean) @ axis
-    modes = [_mean_shift(pts, weights, pts[i], _MODE_RADIUS * cube) for i in (int(np.argmin(s)), int(np.argmax(s)))]
+    mean = (weights @ pts) / weights.sum()
+    centred = pts - mean
+    # the main axis: the top eigenvector of the weighted scatter (np.cov's, up to its scale)
+    axis = np.linalg.eigh((centred * weights[:, None]).T @ centred)[1][:, -1]
+    s = centred @ axis
+    modes = [mean_shift(pts, weights, pts[i], _MODE_RADIUS * cube) for i in (int(np.argmin(s)), int(np.argmax(s)))]
     if np.linalg.norm(modes[0] - modes[1]) < _MODE_RADIUS * cube:
         return (modes[0] + modes[1]) / 2.0
     scores = []
     for m in modes:
         near = np.einsum("ij,ij->i", xyz - m, xyz - m) <= (_SCORE_RADIUS * cube) ** 2
-        scores.append(_boundary_length(us[near], vs[near]) * m[2] / focal)  # px -> mm at the mode's depth
+        scores.append(boundary_length(us[near], vs[near]) * m[2] / focal)  # px -> mm at the mode's depth
     return modes[int(np.argmax(scores))]
 
 
@@ -356,7 +313,7 @@ def track_center(depth: np.ndarray, start: np.ndarray, spec: DatasetSpec, intrin
             there = uvd_to_xyz(np.asarray(other, np.float64)[:3], intr)
             mine &= near <= np.einsum("ij,ij->i", xyz - there, xyz - there)
         uvd, xyz = uvd[mine], xyz[mine]
-    inside = _settle(xyz, here, radius, iterations)
+    inside = settle(xyz, here, radius, iterations)
     if inside is None:
         raise NoPriorError(f"{name}: nothing within {radius:g} of the tracked centre ({u0:.0f}, {v0:.0f}, {d0:.0f})")
     return uvd[inside].mean(axis=0)
