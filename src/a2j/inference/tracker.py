@@ -29,13 +29,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
-from a2j.data.priors import NoPriorError, box_from_joints, track_center
+from a2j.data.priors import NoPriorError, box_from_joints, detect_priors, track_center
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec
 from a2j.inference.handedness import handedness
 from a2j.inference.prediction import Prediction, one_hand, pose_centre
@@ -49,6 +50,8 @@ __all__ = ["Tracker", "TrackedHand", "TrackFrame", "CHECK_EVERY", "default_max_h
 CHECK_EVERY = 10
 #: A track this many frames old or younger is checked every 2 frames.
 YOUNG = 30
+#: The whole-frame searches of every tracker run here, beside the network (``Tracker.update``).
+_SEARCH = ThreadPoolExecutor(max_workers=1, thread_name_prefix="a2j-search")
 #: A tracked crop whose centre moved more than this many cube_xy (beyond the pose's own last step)
 #: from the last one left its hand: the track is lost.
 _JUMP = 0.5
@@ -213,6 +216,12 @@ class Tracker:
         lost_ms, timing = 0.0, {}
         self._track_ms = 0.0
         found: list[tuple[_Track, Prediction, bool]] = []
+        # a whole-frame search due this frame needs only the frame: it runs on a thread of its own while
+        # the network runs on the tracked crops (the runtimes release the GIL), and its answer is the same
+        search = None
+        if self.track and self.tracks and self._check_due(self.tracks[0].age + 1, self.tracks[0].since_check + 1,
+                                                          len(self.tracks)):
+            search = _SEARCH.submit(self._search, depth, intrinsics, name)
         if self.track and self.tracks:
             for track in list(self.tracks):
                 others = [t.prior for t in self.tracks if t is not track and t.prior is not None]
@@ -226,22 +235,19 @@ class Tracker:
                 track.age += 1
                 found.append((track, prediction, False))
             found = self._distinct(found, intrinsics)
-            if found:
-                lead = found[0][0]
-                # a young track (just found, perhaps on the wrong object while the hand is away) is checked
-                # more often, so that a hand coming back is found within two frames
-                # so is a frame with fewer hands than asked for: a second hand coming into view is found soon
-                young = lead.age < YOUNG or len(found) < self.max_hands
-                every = min(2, self.check_every) if young else self.check_every
-                if every and lead.since_check >= every:
-                    found, checked = self._check(depth, intrinsics, name, found)
-                    timing = _added(timing, checked)
+            if found and self._check_due(found[0][0].age, found[0][0].since_check, len(found)):
+                found, checked = self._check(depth, intrinsics, name, found, self._searched(search, depth,
+                                                                                            intrinsics, name))
+                timing = _added(timing, checked)
+                search = None
         if not found:  # (re)detect on the whole frame
             previous = [] if self.track else self.tracks
             self.tracks = []
+            priors = None if search is None else self._searched(search, depth, intrinsics, name)
+            search = None
             try:
                 predictions = self.predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=self.max_hands,
-                                                           name=name, checked=True)
+                                                           name=name, checked=True, priors=priors)
             except NoPriorError:  # nothing to see: no hand in this frame
                 predictions = []
             timing = _added(timing, self.predictor.last_timing) if predictions else timing
@@ -249,6 +255,8 @@ class Tracker:
                 track.since_check = 0
                 found.append((track, prediction, True))
             self.redetections += bool(found)
+        if search is not None:  # searched for a check that the frame did not need after all
+            search.cancel()
         t1 = time.perf_counter()
         hands = [self._hand(track, prediction, intrinsics, t, redetected) for track, prediction, redetected in found]
         self.tracks = [track for track, prediction, _ in found if prediction.plausible]
@@ -258,6 +266,35 @@ class Tracker:
                             "smooth_ms": 1000 * (time.perf_counter() - t1),
                             "total_ms": 1000 * (time.perf_counter() - t0)}
         return TrackFrame(name, index, t, hands)
+
+    def _check_due(self, age: int, since_check: int, followed: int) -> bool:
+        """Whether the lead track (``age`` frames old, ``since_check`` since the last search, with
+        ``followed`` tracks in all) gets a whole-frame search: a young track (just found, perhaps on the
+        wrong object while the hand is away) every 2 frames, so that a hand coming back is found within
+        two; so does a frame with fewer hands than asked for (a second hand coming into view is found
+        soon); else every ``check_every``."""
+        every = min(2, self.check_every) if age < YOUNG or followed < self.max_hands else self.check_every
+        return bool(every) and since_check >= every
+
+    def _search(self, depth: np.ndarray, intrinsics: Intrinsics | None, name: str) -> tuple[list[np.ndarray], float]:
+        """The whole-frame candidates of a checked frame (those :meth:`Predictor.predict_hands` would take)
+        and the ms the search took. Pure: it may run on another thread."""
+        t0 = time.perf_counter()
+        wanted = self.max_hands + SPARE_CANDIDATES if self.max_hands > 1 else 1
+        try:
+            priors = detect_priors(depth, self.predictor.spec, intrinsics, max_objects=wanted, name=name)
+        except NoPriorError:
+            priors = []
+        return priors, 1000 * (time.perf_counter() - t0)
+
+    def _searched(self, search: Future | None, depth: np.ndarray, intrinsics: Intrinsics | None,
+                  name: str) -> list[np.ndarray]:
+        """The candidates of this frame: from the search started beside the network, else searched now;
+        the ms the frame waited for them count as finding."""
+        t0 = time.perf_counter()
+        priors = (search.result() if search is not None else self._search(depth, intrinsics, name))[0]
+        self._track_ms += 1000 * (time.perf_counter() - t0)
+        return priors
 
     def _distinct(self, found: list, intrinsics: Intrinsics | None) -> list:
         """Two tracks that came onto one hand (:func:`one_hand`): the older one stays."""
@@ -321,8 +358,8 @@ class Tracker:
             return prediction, 0.0
         return None, 1000 * (time.perf_counter() - t0)
 
-    def _check(self, depth: np.ndarray, intrinsics: Intrinsics | None, name: str,
-               found: list) -> tuple[list, dict[str, float]]:
+    def _check(self, depth: np.ndarray, intrinsics: Intrinsics | None, name: str, found: list,
+               priors: list[np.ndarray]) -> tuple[list, dict[str, float]]:
         """Every ``check_every`` tracked frames the whole frame is searched again (the detector alone): a
         hand found more than half a cube (bodies: half the box) from every track is run through the
         network; it becomes a new track while fewer than ``max_hands`` are followed, else it takes the
@@ -331,10 +368,6 @@ class Tracker:
         the poses it added."""
         for track, _, _ in found:
             track.since_check = 0
-        t0 = time.perf_counter()
-        wanted = self.max_hands + SPARE_CANDIDATES if self.max_hands > 1 else 1
-        priors = self.predictor.find_all(depth, intrinsics=intrinsics, max_hands=wanted, name=name, checked=True)
-        self._track_ms += 1000 * (time.perf_counter() - t0)
         unseen = [item for item in found if not any(self._near(p, item[1], intrinsics) for p in priors)]
         new = [p for p in priors if not any(self._near(p, item[1], intrinsics) for item in found)]
         timing: dict[str, float] = {}
