@@ -41,6 +41,12 @@ CASES = {
     "test/device-typo": (["test", "--dataset", "nyu", "--data-root", "{t}", "--checkpoint", "{ckpt}", "--out",
                           "{t}/p.txt", "--device", "cdua"], "--device cdua"),
     "live/device-gpu": (["live", "{ckpt}", "--source", "folder", "--path", "{t}", "--device", "gpu"], "--device gpu"),
+    # a typo is named, not the required option it left out (argparse alone says "required: --out")
+    "predict/typo-hides-out": (["predict", "{ckpt}", "{t}/f.npy", "--ovewrite"], "unrecognized arguments: --ovewrite"),
+    "benchmark-live/typo": (["benchmark", "live", "--chekpoint", "{ckpt}", "--data-root", "{t}"],
+                            "unrecognized arguments: --chekpoint"),
+    "test/typo=value": (["test", "--dataset", "nyu", "--data-root", "{t}", "--checkpoint", "{ckpt}", "--bach-size=4"],
+                        "unrecognized arguments: --bach-size"),
 }
 
 

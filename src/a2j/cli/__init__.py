@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 from concurrent.futures.process import BrokenProcessPool
 
@@ -85,6 +86,35 @@ def error_line(err: BaseException) -> str:
     return " ".join(text.split("\n")).strip()
 
 
+_NUMBER = re.compile(r"^-\d+$|^-\d*\.\d+$")  # argparse's negative numbers: values, not options
+
+
+def _unknown_option(parser: argparse.ArgumentParser, argv: list[str]) -> tuple[str, str] | None:
+    """(the command as typed, the first word of ``argv`` written as an option that its command takes in
+    no spelling, abbreviations included), or None. Looked for before argparse runs, which would name a
+    missing required option first and hide the typo that caused it (`--ovewrite` for `--overwrite`)."""
+    words, command = list(argv), []
+    while True:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        pick = next((i for i, w in enumerate(words) if subs and w in subs[0].choices), None)
+        if pick is None or any(w.startswith("-") for w in words[:pick]):
+            break
+        command.append(words[pick])
+        parser, words = subs[0].choices[words[pick]], words[pick + 1:]
+    if not command:
+        return None
+    known = list(parser._option_string_actions)
+    for word in words:
+        if word == "--":
+            break
+        if not word.startswith("-") or word == "-" or _NUMBER.match(word):
+            continue
+        key = word.split("=", 1)[0]
+        if key not in known and not (key.startswith("--") and any(k.startswith(key) for k in known)):
+            return " ".join(command), key
+    return None
+
+
 def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
     """``argv`` parsed as ``a2j`` does: argparse, then the words it could not place. A positional after
     an option (`a2j predict M --out o frames/`, `a2j live M --source folder frames/`) is left over
@@ -93,6 +123,10 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argpa
     error is one line, ``a2j CMD: error: ...``, and SystemExit(2)."""
     from a2j.cli.common import is_override, merge_either
 
+    typo = _unknown_option(parser, sys.argv[1:] if argv is None else list(argv))
+    if typo is not None:
+        print(f"a2j {typo[0]}: error: unrecognized arguments: {typo[1]}", file=sys.stderr)
+        raise SystemExit(2)
     args, extra = parser.parse_known_args(argv)
     spill = any(entry[3] for entry in getattr(args, "_either", None) or ())
     words = [w for w in extra if spill and not w.startswith("-") and not is_override(w)]
