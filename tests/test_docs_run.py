@@ -70,6 +70,9 @@ EDIT: dict[str, dict] = {
     # alternatives to a run made earlier on the page, into the same run folder: that run is moved aside
     "a2j train --config my_hands.yaml": {"fresh": "runs/my_hands"},
     "a2j train --config nyu data.packed=/data/nyu-pack": {"fresh": "runs/nyu"},
+    # a two-step training validates never, so it exports last.safetensors and no best one
+    "a2j test --data-root data/synth-nyu --checkpoint runs/det/best.safetensors --centers det_test.txt --out det.txt": {
+        "replace": [("runs/det/best.safetensors", "runs/det/last.safetensors")]},
     "R=../shared/reference": {"replace": [("../shared/reference", "$A2J_REFERENCE")]},
     "a2j compare --dataset nyu --ground-truth '$R/nyu/groundtruth_uvd.txt' '$R/nyu/predictions/*.txt' --highlight "
     "A2J --out report_nyu": {"expect": "report_nyu/report.md"},

@@ -10,7 +10,7 @@ from a2j.cli import common
 from a2j.fileio import write_json_atomic
 
 HELP = ("dataset tools: `stats` (crop mean/std for normalisation), `check` (what is wrong in a folder), "
-        "`pack` (a streamable training set)")
+        "`pack` (a streamable training set), `priors` (the automatic detector's centres or boxes)")
 
 
 def _parents() -> list[argparse.ArgumentParser]:
@@ -20,7 +20,7 @@ def _parents() -> list[argparse.ArgumentParser]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="data_command", metavar="{stats,check,pack}", required=True)
+    sub = parser.add_subparsers(dest="data_command", metavar="{stats,check,pack,priors}", required=True)
     stats = sub.add_parser("stats", help="mean/std of the crops the network sees (spec §5 normalisation)",
                            description="Crop each frame at its prior and report the mean/std of the crop depth: "
                                        "clamped and centre-subtracted for hands, raw for bodies.",
@@ -34,6 +34,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            parents=_parents())
     check.add_argument("--limit", type=int, help="open only this many depth frames (labels are always all checked)")
     _pack_arguments(sub)
+    priors = sub.add_parser(
+        "priors", help="the automatic detector's centre (hands) or box (bodies) of every frame, as a prior file",
+        description="Find each frame's hand centre or body box as `a2j predict` does without --center/--box, "
+                    "and write them as a prior file (one 'u v d' or 'x0 y0 x1 y1' line per frame). Train on it "
+                    "(`a2j train ... data.centers=FILE`) and test on it (`a2j test --centers FILE`) so that the "
+                    "model sees the crops that per-frame detection gives it (docs/training.md).",
+        parents=[common.dataset(), common.data_root(), common.reader(split="train"), common.progress(),
+                 common.overwrite("an existing --out file")])
+    priors.add_argument("--out", required=True, metavar="FILE", help="the prior file to write (.txt or .npy)")
 
 
 _PACK_EPILOG = """\
@@ -177,5 +186,28 @@ def _pack(args: argparse.Namespace) -> int:
     return 2 if written == 0 else 0
 
 
+def _priors(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from a2j.data.priors import detect_split
+    from a2j.data.readers import open_dataset
+    from a2j.fileio import atomic_write, write_text
+
+    common.check_input_dir(args.data_root, "--data-root")
+    out = common.check_out_file(args.out, "--out", suffixes=(".txt", ".npy"), overwrite=args.overwrite)
+    reader = open_dataset(args.dataset, args.data_root, args.split, **common.parse_options(args.option))
+    rows, kept = detect_split(reader, progress=not args.no_progress)
+    what = "centre (u v d)" if reader.spec.kind == "hand" else "box (x0 y0 x1 y1)"
+    if out.suffix.lower() == ".npy":
+        with atomic_write(out) as f:
+            np.save(f, rows)
+    else:
+        lines = [f"# a2j data priors: the automatic {what} of each frame of {reader.spec.name}/{args.split}, in order"]
+        write_text(out, "\n".join([*lines, *(" ".join(f"{v:.4f}" for v in row) for row in rows)]) + "\n")
+    print(f"a2j data priors: {len(rows)} frame(s) of {reader.spec.name}/{args.split} -> {out}"
+          + (f"; {len(kept)} where nothing was found keep the dataset's own prior (first: {kept[0]})" if kept else ""))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"stats": _stats, "check": _check, "pack": _pack}[args.data_command](args)
+    return {"stats": _stats, "check": _check, "pack": _pack, "priors": _priors}[args.data_command](args)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -37,6 +38,7 @@ __all__ = [
     "detection_step",
     "detect_prior",
     "detect_priors",
+    "detect_split",
     "prior_for",
 ]
 
@@ -405,3 +407,24 @@ def prior_for(sample: Sample, depth: np.ndarray | None = None) -> np.ndarray:
     if spec.kind == "hand":
         return auto_center(frame, spec, sample.intrinsics, name=sample.name)
     return auto_box(frame, spec, name=sample.name)
+
+
+def detect_split(reader: Any, *, progress: bool = False) -> tuple[np.ndarray, list[str]]:
+    """The automatic prior of every frame of ``reader``, as ``a2j predict`` finds it: (N, 3) centres
+    (u, v, d) for hands, (N, 4) boxes for bodies. Training on them (``data.centers=``) gives the model
+    the crops that per-frame detection will give it. A frame where nothing is found keeps the reader's
+    own prior; their names are returned. Without one, NoPriorError naming the frame."""
+    from tqdm import tqdm
+
+    spec = reader.spec
+    own = reader.centers if spec.kind == "hand" else reader.boxes
+    rows, kept = [], []
+    for i in tqdm(range(len(reader)), desc=f"priors {spec.name}", unit="frame", disable=not progress):
+        try:
+            rows.append(detect_prior(reader.load_depth(i), spec, name=reader.names[i]))
+        except NoPriorError:
+            if own is None:
+                raise
+            rows.append(np.asarray(own[i], np.float64))
+            kept.append(reader.names[i])
+    return np.array(rows, dtype=np.float64).reshape(len(reader), 3 if spec.kind == "hand" else 4), kept
