@@ -268,16 +268,16 @@ def _hands(predictor, depths, names, intrinsics, max_hands, skip_bad, failures):
     """Each frame's hands on their own (``--max-hands`` without ``--track``): the nearest as the frame's
     pose, every one in its ``"hands"``; a frame where none is kept gets the nearest candidate's pose, whose
     presence score says why (``"hands": []``)."""
-    from a2j.inference.tracker import TrackedHand, side_of
+    from a2j.inference.tracker import TrackedHand
 
     spec = predictor.spec
 
     def step(depth, name):
-        found = predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=max_hands, name=name)
-        result = found[0] if found else predictor.predict(depth, intrinsics=intrinsics, name=name)
+        depth = predictor.check_frame(depth, intrinsics=intrinsics, name=name)  # once, for both calls
+        found = predictor.predict_hands(depth, intrinsics=intrinsics, max_hands=max_hands, name=name, checked=True)
+        result = found[0] if found else predictor.predict(depth, intrinsics=intrinsics, name=name, checked=True)
         if found:
-            result.extra["hands"] = [TrackedHand(k, p, p.joints_uvd, p.joints_xyz, True,
-                                                 side_of(p.joints_xyz, spec)).to_record(spec.depth_unit)
+            result.extra["hands"] = [TrackedHand.of(p, spec, id=k).to_record(spec.depth_unit)
                                      for k, p in enumerate(found)]
         return result
 

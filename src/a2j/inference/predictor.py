@@ -34,7 +34,7 @@ from a2j.inference.prediction import PRESENCE_THRESHOLD, Prediction, one_hand
 from a2j.runtime.runner import run_batched
 from a2j.runtime.runners import backend_for, open_runner
 
-__all__ = ["Predictor", "Prediction", "PRESENCE_THRESHOLD", "backend_for", "check_depth_units"]
+__all__ = ["Predictor", "Prediction", "PRESENCE_THRESHOLD", "backend_for", "check_depth_units", "candidates"]
 
 # Plausible median depth of a scene per depth unit: outside it, the frame is in another unit.
 _UNIT_RANGE = {"mm": (40.0, 20000.0), "m": (0.04, 20.0), "uint8": (0.0, 255.0)}
@@ -75,6 +75,12 @@ def check_depth_units(depth: np.ndarray, spec: DatasetSpec, name: str = "frame")
 
 #: Candidates beyond ``max_hands`` that :meth:`Predictor.predict_hands` runs the network on.
 SPARE_CANDIDATES = 2
+
+
+def candidates(max_hands: int) -> int:
+    """How many whole-frame candidates a search for ``max_hands`` hands takes: ``SPARE_CANDIDATES`` more
+    when there are several (a forearm or a ball nearer than a hand takes a candidate), else the one."""
+    return max_hands + SPARE_CANDIDATES if max_hands > 1 else 1
 
 
 class Predictor:
@@ -278,7 +284,7 @@ class Predictor:
         self._find_s = 0.0
         if not checked:
             depth = self.check_frame(depth, intrinsics=intrinsics, name=name)
-        wanted = max_hands + SPARE_CANDIDATES if max_hands > 1 else 1
+        wanted = candidates(max_hands)
         found = list(priors) if priors is not None else self.find_all(depth, intrinsics=intrinsics,
                                                                      max_hands=wanted, name=name, checked=True)
         if not found:

@@ -40,7 +40,7 @@ from a2j.data.priors import NoPriorError, box_from_joints, detect_priors, track_
 from a2j.data.specs import MM_PER_UNIT, DatasetSpec
 from a2j.inference.handedness import handedness
 from a2j.inference.prediction import Prediction, one_hand, pose_centre
-from a2j.inference.predictor import SPARE_CANDIDATES, Predictor
+from a2j.inference.predictor import Predictor, candidates
 from a2j.inference.smoothing import SMOOTH_BETA, SMOOTH_MIN_CUTOFF, OneEuroFilter
 
 __all__ = ["Tracker", "TrackedHand", "TrackFrame", "CHECK_EVERY", "default_max_hands", "side_of"]
@@ -69,8 +69,7 @@ def default_max_hands(predictor: Predictor) -> int:
     """Hands a tracker follows unless told: 2 for a hand model with a presence head, else 1. Without the
     head a second candidate cannot be told from a forearm, a ball or a box (the detector offers one in
     about a quarter of rendered one-hand frames: docs/benchmarks.md); bodies: 1."""
-    has_head = bool((predictor.metadata.get("model") or {}).get("presence"))
-    return 2 if predictor.spec.kind == "hand" and has_head else 1
+    return 2 if predictor.spec.kind == "hand" and predictor.has_presence else 1
 
 
 @dataclass
@@ -89,11 +88,11 @@ class TrackedHand:
     handedness: str | None = None
 
     @classmethod
-    def of(cls, prediction: Prediction, spec: DatasetSpec | None = None) -> TrackedHand:
-        """A per-frame prediction as a hand of its frame (id 0, detected, unsmoothed; its handedness
-        from the pose when ``spec`` is given)."""
+    def of(cls, prediction: Prediction, spec: DatasetSpec | None = None, id: int = 0) -> TrackedHand:
+        """A per-frame prediction as hand ``id`` of its frame (detected, unsmoothed; its handedness from
+        the pose when ``spec`` is given)."""
         side = None if spec is None else side_of(prediction.joints_xyz, spec)
-        return cls(0, prediction, prediction.joints_uvd, prediction.joints_xyz, True, side)
+        return cls(id, prediction, prediction.joints_uvd, prediction.joints_xyz, True, side)
 
     @property
     def plausible(self) -> bool:
@@ -280,9 +279,9 @@ class Tracker:
         """The whole-frame candidates of a checked frame (those :meth:`Predictor.predict_hands` would take)
         and the ms the search took. Pure: it may run on another thread."""
         t0 = time.perf_counter()
-        wanted = self.max_hands + SPARE_CANDIDATES if self.max_hands > 1 else 1
         try:
-            priors = detect_priors(depth, self.predictor.spec, intrinsics, max_objects=wanted, name=name)
+            priors = detect_priors(depth, self.predictor.spec, intrinsics, max_objects=candidates(self.max_hands),
+                                   name=name)
         except NoPriorError:
             priors = []
         return priors, 1000 * (time.perf_counter() - t0)
