@@ -30,9 +30,9 @@ N = 50  # frames per sequence
 def roots(tmp_path_factory):
     root = tmp_path_factory.mktemp("two")
     write_dataset("icvl", root / "seq", 4 * N, seed=0, split="test", progress=False, sequence_frames=N,
-                  two_hand_fraction=1.0)
+                  second_fraction=1.0)
     write_dataset("icvl", root / "one", 4 * N, seed=0, split="test", progress=False, sequence_frames=N)
-    write_dataset("nyu", root / "frames", 60, seed=3, split="test", progress=False, two_hand_fraction=0.5)
+    write_dataset("nyu", root / "frames", 60, seed=3, split="test", progress=False, second_fraction=0.5)
     return root
 
 
@@ -72,7 +72,7 @@ def test_handedness_of_the_labels(dataset, tmp_path) -> None:
     MSRA keep a negative focal length: their camera coordinates are a mirror image)."""
     options = {"test_subject": 0} if dataset == "msra" else {}
     write_dataset(dataset, tmp_path, 120 if dataset == "msra" else 2, seed=1, split="both" if dataset == "msra" else
-                  "test", test_frames=40, progress=False, two_hand_fraction=1.0)
+                  "test", test_frames=40, progress=False, second_fraction=1.0)
     reader = open_dataset(dataset, tmp_path, "test", **options)
     spec = reader.spec
     said = {"right": [side_of(_xyz(reader, j), spec) for j in reader.joints_uvd],

@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _add_model(sub)
     _add_accuracy(sub)
     _add_live(sub)
+    _add_people(sub)
     parser.set_defaults(_bench=None, _parser=parser)
 
 
@@ -131,6 +132,47 @@ def _add_live(sub) -> None:
                         "a split of a2j synth --two-hands adds the pair's columns")
     _json_out(v, "also write the rows to this JSON file")
     v.set_defaults(_bench=_run_live)
+
+
+def _add_people(sub) -> None:
+    p = sub.add_parser(
+        "people", help="several people per frame for a body model, on a split of a2j synth --two-people",
+        description="Each frame of a labelled body split that shows two people (a2j synth --two-people) through "
+                    "a2j predict's --max-hands path: the share of people the detector boxes, of frames with a "
+                    "pose on both, each person's mean error and mAP (10 cm), and with --alone the first "
+                    "person's figures when alone in the frame.",
+        parents=[common.dataset(required=False, help=common.DATASET_OF_HELP), common.data_root(), common.backend()])
+    common.flag_or_positional(p, "--checkpoint", metavar="CHECKPOINT", help=common.CHECKPOINT_HELP)
+    p.add_argument("--split", default="test", help="split to read (default: test)")
+    p.add_argument("--alone", default=None, metavar="DIR",
+                   help="the same split rendered without the second person (a2j synth with the same seed and "
+                        "frames, no --two-people): adds the first person's figures alone")
+    p.add_argument("--frames", type=common.positive_int, default=None, help="the first N frames only (default: all)")
+    p.add_argument("--threads", type=common.positive_int, default=1, help="CPU threads (default: 1)")
+    p.add_argument("--max-hands", type=common.positive_int, default=2, metavar="N",
+                   help="people found at once (default: 2)")
+    _json_out(p, "also write the row to this JSON file")
+    p.set_defaults(_bench=_run_people)
+
+
+def _run_people(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from a2j.fileio import write_json_atomic
+    from a2j.inference.people_benchmark import PeopleBenchmarkSettings, format_people, people_benchmark
+
+    if args.json_out:
+        common.check_out_file(args.json_out, "--json", overwrite=args.overwrite)
+    settings = PeopleBenchmarkSettings(checkpoint=args.checkpoint, data_root=args.data_root,
+                                       dataset=common.dataset_of(args), split=args.split, alone=args.alone,
+                                       backend=args.backend, threads=args.threads, frames=args.frames,
+                                       max_hands=args.max_hands)
+    row = people_benchmark(settings)
+    print(format_people(row))
+    if args.json_out:
+        write_json_atomic(args.json_out, {"row": row, "command": "a2j benchmark people",
+                                          "settings": dataclasses.asdict(settings)})
+    return 0
 
 
 def _run_live(args: argparse.Namespace) -> int:

@@ -213,8 +213,8 @@ def tracking(default: bool) -> argparse.ArgumentParser:
                         f"{SMOOTH_BETA:g}; higher: "
                         "less lag on fast moves)")
     p.add_argument("--max-hands", type=positive_int, default=None, metavar="N",
-                   help="hands found at once, each with its own crop and id (default: 2 for a hand model with a "
-                        "presence head, which tells a hand from a forearm or a ball, else 1)")
+                   help="hands (people, for a body model) found at once, each with its own crop and id (default: 2 "
+                        "for a hand model with a presence head, which tells a hand from a forearm or a ball, else 1)")
     return p
 
 

@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--two-hands", type=float, default=0.0, metavar="F",
                         help="share F of the frames (with --motion: of the sequences) that show a left hand beside the "
                              "right one, labelled in a2j_hands_<split>.json (hand layouts; default: 0)")
+    parser.add_argument("--two-people", type=float, default=0.0, metavar="F",
+                        help="share F of the frames that show a second person beside the first, labelled in "
+                             "a2j_people_<split>.json (body layouts; default: 0)")
     parser.add_argument("--empty-frames", type=float, default=0.0, metavar="F",
                         help="render this share of the frames (0 <= F < 1) without the hand or person: the scene "
                              "and a forearm, ball or box where it would be; named in a2j_empty_<split>.txt, which "
@@ -45,17 +48,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from a2j.data.synth import write_dataset
-    from a2j.data.synth.generate import default_workers
+    from a2j.data.synth.generate import default_workers, layout_kind
 
     common.check_out_dir(args.out)
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    kind = layout_kind(args.dataset, args.kind)
+    wrong = ("--two-people" if kind == "hand" and args.two_people
+             else "--two-hands" if kind == "body" and args.two_hands else None)
+    if wrong:
+        right = "--two-hands" if kind == "hand" else "--two-people"
+        raise ValueError(f"{wrong} is for {'body' if kind == 'hand' else 'hand'} layouts; {args.dataset} is a {kind} "
+                         f"layout: give {right}")
 
     summary = write_dataset(args.dataset, args.out, args.frames, seed=args.seed, split=args.split,
                             test_frames=args.test_frames, kind=args.kind, progress=not args.no_progress,
                             workers=default_workers() if args.workers is None else args.workers,
                             sequence_frames=args.sequence_frames if args.motion else 0,
                             empty_fraction=args.empty_frames,
-                            two_hand_fraction=args.two_hands)
+                            second_fraction=args.two_hands if kind == "hand" else args.two_people)
     print(summary.line())
     return 0

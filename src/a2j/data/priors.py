@@ -22,10 +22,12 @@ import cv2
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
+from a2j.data.boxes import auto_box, auto_boxes
 from a2j.data.modes import boundary_length, mean_shift, settle
 from a2j.data.planes import background_mask, smooth_depth
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
+from a2j.data.usable import NoPriorError, check_usable_frame, valid_depth
 
 __all__ = [
     "NoPriorError",
@@ -34,6 +36,7 @@ __all__ = [
     "auto_center",
     "auto_centers",
     "auto_box",
+    "auto_boxes",
     "track_center",
     "detection_step",
     "detect_prior",
@@ -41,10 +44,6 @@ __all__ = [
     "detect_split",
     "prior_for",
 ]
-
-class NoPriorError(ValueError):
-    """A frame has no usable localisation prior."""
-
 
 # --------------------------------------------------------------------------- labels
 def center_from_joints(joints_uvd: np.ndarray) -> np.ndarray:
@@ -83,28 +82,6 @@ _MODE_RADIUS = 0.5
 _SCORE_RADIUS = 1.0
 _FINAL_RADIUS = 0.8
 _MODE_SAMPLES = 2000  # region pixels the mode search looks at (a grid sample)
-
-
-def _valid(depth: np.ndarray) -> np.ndarray:
-    return np.isfinite(depth) & (depth > 0)
-
-
-#: Smallest frame side in which an object is looked for: below it no hand or body fits.
-MIN_FRAME_SIDE = 16
-
-
-def _usable_frame(depth: np.ndarray, valid: np.ndarray, name: str, what: str, give: str) -> None:
-    """Refuse a frame that cannot show an object: too small, no depth, or one depth everywhere."""
-    if depth.ndim != 2 or min(depth.shape) < MIN_FRAME_SIDE:
-        shape = "x".join(map(str, depth.shape[::-1]))
-        raise NoPriorError(f"{name}: frame {shape} is too small to hold a {what} (at least "
-                           f"{MIN_FRAME_SIDE}x{MIN_FRAME_SIDE} pixels; {give})")
-    if not valid.any():
-        raise NoPriorError(f"{name}: no valid depth pixel: cannot locate a {what} ({give})")
-    values = depth[valid]
-    if valid.all() and float(values.max()) == float(values.min()):
-        raise NoPriorError(f"{name}: every pixel has depth {float(values[0]):g}: a flat surface, no {what} in "
-                           f"front of it ({give})")
 
 
 def _nearest_region(depth: np.ndarray, smooth: np.ndarray, usable: np.ndarray, slab: float, name: str) -> np.ndarray:
@@ -190,8 +167,8 @@ def auto_centers(
         found = auto_centers(depth[::step, ::step], spec, small, max_hands=max_hands, name=name,
                              iterations=iterations)
         return [np.array([u * step, v * step, d]) for u, v, d in found]  # small (i, j) is the frame's (i·step, j·step)
-    valid = _valid(depth)
-    _usable_frame(depth, valid, name, "hand", "give a centre file")
+    valid = valid_depth(depth)
+    check_usable_frame(depth, valid, name, "hand", "give a centre file")
     smooth = smooth_depth(depth, valid)
     background, planes = background_mask(depth, valid, smooth=smooth)
     usable = valid & ~background if planes and (valid & ~background).any() else valid
@@ -321,61 +298,14 @@ def track_center(depth: np.ndarray, start: np.ndarray, spec: DatasetSpec, intrin
     return uvd[inside].mean(axis=0)
 
 
-def auto_box(depth: np.ndarray, spec: DatasetSpec, *, margin: float | None = None, name: str = "frame") -> np.ndarray:
-    """(H, W) depth -> (4,) box (x0, y0, x1, y1) of the foreground: a person in front of a background.
-
-    1. Background planes (floor, walls: :mod:`a2j.data.planes`) are removed; what is left is the
-       foreground. A frame without such planes is split in two by Otsu's threshold on depth
-       (unit-free, so it serves metres and 8-bit depth alike) and the nearer part is the foreground.
-    2. Of the connected foreground regions at least a tenth the size of the largest, the nearest
-       (mean depth) is the person -- so that a far wall left over at the sensor's range limit does
-       not win by size. Regions of 3 px or more within 2 px of it and not more than 10 % behind it
-       join it (limbs broken off by missing pixels; an arm reaching towards the camera is nearer).
-    3. Its pixel extent (x1, y1 exclusive) grows by ``margin`` (default ``spec.box_margin``) and is
-       clipped to the frame.
-    """
-    depth = np.asarray(depth, dtype=np.float32)
-    valid = _valid(depth)
-    _usable_frame(depth, valid, name, "body", "give a box file")
-    background, planes = background_mask(depth, valid)
-    fg = valid & ~background if planes else _otsu_foreground(depth, valid)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
-    if count < 2:
-        raise NoPriorError(f"{name}: no foreground found: cannot find a body (give a box file)")
-    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
-    area[0] = 0.0
-    mean_depth = np.bincount(labels[fg], weights=depth[fg], minlength=count) / np.maximum(area, 1.0)
-    best = int(np.argmin(np.where(area >= 0.1 * area.max(), mean_depth, np.inf)))
-    # pieces broken off by missing pixels: near it in the image and not behind it (an arm reaching out)
-    near = cv2.dilate((labels == best).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & fg
-    touching = np.unique(labels[near])
-    join = touching[(area[touching] >= 3) & (mean_depth[touching] <= 1.1 * mean_depth[best])]
-    vs, us = np.nonzero(np.isin(labels, join))
-    m = (spec.box_margin or 0.0) if margin is None else margin
-    H, W = depth.shape
-    return np.array([max(us.min() - m, 0.0), max(vs.min() - m, 0.0),
-                     min(us.max() + 1 + m, W), min(vs.max() + 1 + m, H)], dtype=np.float64)
-
-
-def _otsu_foreground(depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(H, W) bool: the valid pixels nearer than Otsu's threshold; all valid pixels of a one-layer frame."""
-    lo, hi = float(depth[valid].min()), float(depth[valid].max())
-    if hi - lo <= 1e-6 * max(abs(hi), 1.0):
-        return valid
-    scaled = np.zeros(depth.shape, np.uint8)
-    scaled[valid] = np.round((depth[valid] - lo) / (hi - lo) * 254 + 1).astype(np.uint8)
-    level, _ = cv2.threshold(scaled[valid].reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    return valid & (scaled <= level)
-
-
 def detect_priors(depth: np.ndarray, spec: DatasetSpec, intrinsics: Intrinsics | None = None, *,
                   max_objects: int = 1, name: str = "frame") -> list[np.ndarray]:
-    """:func:`detect_prior` for up to ``max_objects`` hands (:func:`auto_centers`, nearest first); a
-    body model finds its one foreground box."""
+    """:func:`detect_prior` for up to ``max_objects`` objects, nearest first: hands
+    (:func:`auto_centers`) or people (:func:`a2j.data.boxes.auto_boxes`)."""
     if spec.kind == "hand":
         return auto_centers(depth, spec, intrinsics or spec.intrinsics, max_hands=max_objects, name=name,
                             step=detection_step(depth.shape))
-    return [auto_box(depth, spec, name=name)]
+    return auto_boxes(depth, spec, max_people=max_objects, name=name)
 
 
 def detect_prior(depth: np.ndarray, spec: DatasetSpec, intrinsics: Intrinsics | None = None, *,

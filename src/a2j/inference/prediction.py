@@ -9,14 +9,17 @@ from typing import Any
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz
+from a2j.data.boxes import box_iou
 from a2j.data.crop import CropInfo
-from a2j.data.priors import center_from_joints
+from a2j.data.priors import box_from_joints, center_from_joints
 from a2j.data.specs import DatasetSpec
 
-__all__ = ["Prediction", "PRESENCE_THRESHOLD", "pose_centre", "one_hand"]
+__all__ = ["Prediction", "PRESENCE_THRESHOLD", "SAME_PERSON_IOU", "pose_centre", "one_object"]
 
 #: The presence score at or above which a crop holds a hand (person); ``--presence-threshold``.
 PRESENCE_THRESHOLD = 0.5
+#: Two body poses (or boxes) whose image boxes overlap by this IoU or more are of one person.
+SAME_PERSON_IOU = 0.3
 
 
 @dataclass
@@ -101,9 +104,13 @@ def pose_centre(prediction: Prediction, intrinsics: Intrinsics) -> np.ndarray:
     return uvd_to_xyz(center_from_joints(prediction.joints_uvd), intrinsics)
 
 
-def one_hand(a: Prediction, b: Prediction, spec: DatasetSpec, intrinsics: Intrinsics | None) -> bool:
-    """Whether two hand poses are of one hand: their midpoints lie within half a cube (3D). A hand
-    spans about half its cube, so two hands side by side are farther apart. False without intrinsics."""
+def one_object(a: Prediction, b: Prediction, spec: DatasetSpec, intrinsics: Intrinsics | None) -> bool:
+    """Whether two poses are of one hand (person). Hands: their midpoints lie within half a cube (3D);
+    a hand spans about half its cube, so two hands side by side are farther apart; False without
+    intrinsics. Bodies: the boxes of their joints overlap by ``SAME_PERSON_IOU`` or more in the image
+    (two people side by side hardly overlap; two poses of one person do)."""
+    if spec.kind != "hand":
+        return box_iou(box_from_joints(a.joints_uvd, 0.0), box_from_joints(b.joints_uvd, 0.0)) >= SAME_PERSON_IOU
     if intrinsics is None:
         return False
     return float(np.linalg.norm(pose_centre(a, intrinsics) - pose_centre(b, intrinsics))) <= spec.cube_xy / 2

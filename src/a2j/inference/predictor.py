@@ -30,7 +30,7 @@ from a2j.data.priors import NoPriorError, detect_prior, detect_priors
 from a2j.data.readers.files import finite_depth
 from a2j.data.specs import DatasetSpec
 from a2j.inference.plausible import implausibility
-from a2j.inference.prediction import PRESENCE_THRESHOLD, Prediction, one_hand
+from a2j.inference.prediction import PRESENCE_THRESHOLD, Prediction, one_object
 from a2j.runtime.runner import run_batched
 from a2j.runtime.runners import backend_for, open_runner
 
@@ -257,8 +257,9 @@ class Predictor:
 
     def find_all(self, depth: np.ndarray, *, intrinsics: Intrinsics | None = None, max_hands: int = 1,
                  name: str = "frame", checked: bool = False) -> list[np.ndarray]:
-        """Up to ``max_hands`` automatic priors of a frame (H, W), nearest hand first
-        (:func:`a2j.data.priors.auto_centers`); a body model gives its one box. [] when there is none."""
+        """Up to ``max_hands`` automatic priors of a frame (H, W), nearest first: hand centres
+        (:func:`a2j.data.priors.auto_centers`) or people's boxes (:func:`a2j.data.boxes.auto_boxes`).
+        [] when there is none."""
         if not checked:
             depth = self.check_frame(depth, intrinsics=intrinsics, name=name)
         t0 = time.perf_counter()
@@ -279,8 +280,8 @@ class Predictor:
         left to right, and keeps the view the head scores higher: the datasets label right hands, and a
         left hand seen in a mirror is one (its joints are mapped back, ``Prediction.mirrored``). A
         candidate is kept when the presence head (if the model has one) says it is a hand, and -- after
-        the first -- when its pose is plausible and its joints' midpoint is more than half a cube (3D)
-        from every hand kept before it."""
+        the first -- when its pose is plausible and is not of a hand (person) kept before it
+        (:func:`a2j.inference.prediction.one_object`). A body model counts people."""
         self._find_s = 0.0
         if not checked:
             depth = self.check_frame(depth, intrinsics=intrinsics, name=name)
@@ -306,7 +307,7 @@ class Predictor:
         for k, result in enumerate(results):
             if not result.present or (k and not result.plausible):
                 continue
-            if self.spec.kind == "hand" and any(one_hand(result, h, self.spec, intr) for h in kept):
+            if any(one_object(result, h, self.spec, intr) for h in kept):
                 continue
             kept.append(result)
         return kept[:max_hands]

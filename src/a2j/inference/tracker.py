@@ -4,7 +4,7 @@ As the hand trackers people use (MediaPipe Hands: palm detection once, then each
 previous landmarks), a hand is found once and then followed:
 
 - **first frame, or after a loss:** the automatic prior of the whole frame
-  (:meth:`Predictor.find`: the nearest hand, or the foreground box of a body); the frame is marked
+  (:meth:`Predictor.predict_hands`: the nearest hands, or the people's foreground boxes); the frame is marked
   ``redetected``;
 - **next frames:** the crop comes from the previous pose. Hands: the midpoint of its joints, carried
   on by its last step (constant velocity), then moved to the centre of the surface around it in this
@@ -31,17 +31,16 @@ import dataclasses
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
+from a2j.data.boxes import box_iou
 from a2j.data.priors import NoPriorError, box_from_joints, detect_priors, track_center
-from a2j.data.specs import MM_PER_UNIT, DatasetSpec
-from a2j.inference.handedness import handedness
-from a2j.inference.prediction import Prediction, one_hand, pose_centre
+from a2j.inference.prediction import SAME_PERSON_IOU, Prediction, one_object, pose_centre
 from a2j.inference.predictor import Predictor, candidates
 from a2j.inference.smoothing import SMOOTH_BETA, SMOOTH_MIN_CUTOFF, OneEuroFilter
+from a2j.inference.tracked import TrackedHand, TrackFrame, side_of
 
 __all__ = ["Tracker", "TrackedHand", "TrackFrame", "CHECK_EVERY", "default_max_hands", "side_of"]
 
@@ -57,90 +56,11 @@ _SEARCH = ThreadPoolExecutor(max_workers=1, thread_name_prefix="a2j-search")
 _JUMP = 0.5
 
 
-def side_of(joints_xyz: np.ndarray | None, spec: DatasetSpec) -> str | None:
-    """The handedness of a pose (:func:`a2j.inference.handedness.handedness`), None for bodies and 2D."""
-    if joints_xyz is None or spec.kind != "hand" or spec.intrinsics is None:
-        return None
-    return handedness(joints_xyz, spec.joint_names, mm_per_unit=MM_PER_UNIT.get(spec.depth_unit, 1.0),
-                      mirrored=spec.intrinsics.fx * spec.intrinsics.fy < 0)
-
-
 def default_max_hands(predictor: Predictor) -> int:
     """Hands a tracker follows unless told: 2 for a hand model with a presence head, else 1. Without the
     head a second candidate cannot be told from a forearm, a ball or a box (the detector offers one in
     about a quarter of rendered one-hand frames: docs/benchmarks.md); bodies: 1."""
     return 2 if predictor.spec.kind == "hand" and predictor.has_presence else 1
-
-
-@dataclass
-class TrackedHand:
-    """One hand (or body) of a frame. ``joints_uvd`` (K, 3|2) image px + depth unit and ``joints_xyz``
-    (K, 3) camera coordinates (None without intrinsics / in 2D) are the smoothed joints;
-    ``prediction`` the network's own, unsmoothed. ``score``: the presence head's probability of a hand
-    in the crop; for a model without that head 1.0 for a plausible pose, 0.0 otherwise.
-    ``redetected``: its crop came from detection on the whole frame."""
-
-    id: int
-    prediction: Prediction
-    joints_uvd: np.ndarray
-    joints_xyz: np.ndarray | None
-    redetected: bool
-    handedness: str | None = None
-
-    @classmethod
-    def of(cls, prediction: Prediction, spec: DatasetSpec | None = None, id: int = 0) -> TrackedHand:
-        """A per-frame prediction as hand ``id`` of its frame (detected, unsmoothed; its handedness from
-        the pose when ``spec`` is given)."""
-        side = None if spec is None else side_of(prediction.joints_xyz, spec)
-        return cls(id, prediction, prediction.joints_uvd, prediction.joints_xyz, True, side)
-
-    @property
-    def plausible(self) -> bool:
-        return self.prediction.plausible
-
-    @property
-    def score(self) -> float:
-        presence = self.prediction.presence
-        return (1.0 if self.plausible else 0.0) if presence is None else round(float(presence), 6)
-
-    def to_record(self, depth_unit: str) -> dict[str, Any]:
-        """JSON-ready: ``id``, ``score``, ``handedness`` ("left", "right" or null), ``joints_uvd``, ``joints_xyz`` (mm
-        where the unit is metric), ``joint_confidence`` (K values in (0, 1]), ``plausible``, ``redetected``."""
-        xyz, confidence = self.joints_xyz, self.prediction.joint_confidence
-        if xyz is not None and depth_unit in MM_PER_UNIT:
-            xyz = xyz * MM_PER_UNIT[depth_unit]
-        return {"id": self.id, "score": self.score, "handedness": self.handedness,
-                "joints_uvd": np.round(self.joints_uvd, 4).tolist(),
-                "joints_xyz": None if xyz is None else np.round(xyz, 3).tolist(),
-                "joint_confidence": None if confidence is None else np.round(confidence, 4).tolist(),
-                "plausible": self.plausible,
-                "redetected": self.redetected}
-
-
-@dataclass
-class TrackFrame:
-    """One frame's result: its ``name``, ``index`` in the stream, ``timestamp`` (s) and ``hands``."""
-
-    name: str
-    index: int
-    timestamp: float
-    hands: list[TrackedHand]
-
-    def pose(self) -> Prediction | None:
-        """The first hand as a :class:`Prediction` holding its smoothed joints (what is drawn, logged and
-        written as the frame's pose), or None when the frame has no hand. Its ``extra["hands"]`` holds
-        every hand's ``id`` and ``joints_uvd`` (the overlay draws them)."""
-        if not self.hands:
-            return None
-        hand = self.hands[0]
-        extra = {**hand.prediction.extra, "hands": [{"id": h.id, "joints_uvd": h.joints_uvd} for h in self.hands]}
-        return dataclasses.replace(hand.prediction, joints_uvd=hand.joints_uvd, joints_xyz=hand.joints_xyz,
-                                   extra=extra)
-
-    def to_record(self, depth_unit: str) -> dict[str, Any]:
-        """The JSON line of ``a2j live --jsonl``: ``frame``, ``index``, ``timestamp``, ``hands``."""
-        return {"frame": self.name, "index": self.index, "timestamp": round(self.timestamp, 6),
-                "hands": [h.to_record(depth_unit) for h in self.hands]}
 
 
 @dataclass
@@ -156,13 +76,15 @@ class _Track:
     age: int = 0
     since_check: int = 0
     crop: np.ndarray | None = None       # the centre (u, v, d) its last crop took
+    box: np.ndarray | None = None        # a body's: its last pose's joints' box (image px)
     sides: dict[str, int] = dataclasses.field(default_factory=dict)  # handedness votes of its poses
     mirror: bool = False                 # its crops go through the network mirrored (a left hand)
     step: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # the pose's last move (camera)
 
 
 class Tracker:
-    """Follow up to ``max_hands`` hands (or one body) through a stream of depth frames (module docstring).
+    """Follow up to ``max_hands`` hands (people, for a body model) through a stream of depth frames
+    (module docstring).
 
     ``track``: take each crop from the previous pose (False: detect on every frame); ``smooth``:
     One Euro filter with ``min_cutoff`` (Hz) and ``beta`` (1 / depth unit); ``rate``: frames per
@@ -182,7 +104,7 @@ class Tracker:
             raise ValueError(f"Tracker: max_hands must be >= 1, got {max_hands}")
         self.predictor, self.track, self.rate = predictor, bool(track), float(rate)
         self.check_every = int(check_every)
-        self.max_hands = 1 if predictor.spec.kind != "hand" else int(max_hands)
+        self.max_hands = int(max_hands)
         self._smooth = (float(min_cutoff), float(beta)) if smooth else None
         self.frames = self.redetections = 0
         self.last_timing: dict[str, float] = {}
@@ -296,28 +218,34 @@ class Tracker:
         return priors
 
     def _distinct(self, found: list, intrinsics: Intrinsics | None) -> list:
-        """Two tracks that came onto one hand (:func:`one_hand`): the older one stays."""
+        """Two tracks that came onto one hand or person (:func:`one_object`): the older one stays."""
         spec = self.predictor.spec
-        if len(found) < 2 or spec.kind != "hand":
+        if len(found) < 2:
             return found
         intr = intrinsics or spec.intrinsics
         kept: list = []
         for item in sorted(found, key=lambda f: f[0].id):
-            if not any(one_hand(item[1], k[1], spec, intr) for k in kept):
+            if not any(one_object(item[1], k[1], spec, intr) for k in kept):
                 kept.append(item)
         return kept
 
     def _assign(self, previous: list[_Track], predictions: list[Prediction],
                 intrinsics: Intrinsics | None) -> list[tuple[_Track, Prediction]]:
         """Detections of a frame to tracks: without tracking, a hand found where one was (within a cube;
-        for one hand anywhere) keeps its id and filter; every other detection is a new track."""
+        a person whose joints' box overlaps the one's last box by ``SAME_PERSON_IOU``; for one hand or
+        person anywhere) keeps its id and filter; every other detection is a new track."""
         spec = self.predictor.spec
         pairs, free = [], list(previous)
         for prediction in predictions:
             match = None
-            if free and (self.max_hands == 1 or spec.kind != "hand"):
+            if free and self.max_hands == 1:
                 match = free[0]
-            elif placed := [t for t in free if t.last is not None]:
+            elif spec.kind != "hand" and (boxed := [t for t in free if t.box is not None]):
+                here = box_from_joints(prediction.joints_uvd, 0.0)
+                overlap = [box_iou(here, t.box) for t in boxed]
+                if max(overlap) >= SAME_PERSON_IOU:
+                    match = boxed[int(np.argmax(overlap))]
+            elif spec.kind == "hand" and (placed := [t for t in free if t.last is not None]):
                 here = pose_centre(prediction, intrinsics or spec.intrinsics)
                 apart = [float(np.linalg.norm(here - t.last)) for t in placed]
                 if min(apart) <= spec.cube_xy:
@@ -393,16 +321,14 @@ class Tracker:
 
     def _near(self, prior: np.ndarray, prediction: Prediction, intrinsics: Intrinsics | None) -> bool:
         """Whether a whole-frame prior is the object ``prediction`` follows: hands within half a cube (3D),
-        bodies within half the box."""
+        bodies a box overlapping the track's by ``SAME_PERSON_IOU`` or more."""
         spec = self.predictor.spec
         if spec.kind == "hand":
             intr = intrinsics or spec.intrinsics
             # like with like: the detector's centre and the centre the track's crop took (both of the surface)
             apart = float(np.linalg.norm(uvd_to_xyz(prior, intr) - uvd_to_xyz(np.asarray(prediction.prior), intr)))
             return apart <= spec.cube_xy / 2
-        box = np.asarray(prediction.prior, np.float64)
-        middle = lambda b: np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2])  # noqa: E731
-        return bool(np.linalg.norm(middle(prior) - middle(box)) <= max(box[2] - box[0], box[3] - box[1]) / 2)
+        return box_iou(np.asarray(prior, np.float64), np.asarray(prediction.prior, np.float64)) >= SAME_PERSON_IOU
 
     def _hand(self, track: _Track, prediction: Prediction, intrinsics: Intrinsics | None, t: float,
               redetected: bool) -> TrackedHand:
@@ -421,6 +347,7 @@ class Tracker:
             track.prior = xyz_to_uvd(ahead, intr)
         else:
             track.prior = box_from_joints(prediction.joints_uvd, spec.box_margin or 0.0, image_size=self._size)
+            track.box = box_from_joints(prediction.joints_uvd, 0.0)
         uvd, xyz = prediction.joints_uvd, prediction.joints_xyz
         if track.filter is not None:
             if xyz is not None:

@@ -22,7 +22,8 @@ from a2j.data.readers.prior_files import read_boxes, read_centers
 from a2j.data.specs import DatasetSpec
 from a2j.data.types import Sample
 
-__all__ = ["Reader", "PathLike", "EMPTY_FILE", "EMPTY_FILE_ALL", "HANDS_FILE", "HANDS_FILE_ALL", "OtherHand"]
+__all__ = ["Reader", "PathLike", "EMPTY_FILE", "EMPTY_FILE_ALL", "HANDS_FILE", "HANDS_FILE_ALL", "PEOPLE_FILE",
+           "PEOPLE_FILE_ALL", "OtherHand", "OtherPerson"]
 
 PathLike = str | Path
 #: The frames of a split that show no hand (person), by frame name, one per line ("#" comments):
@@ -36,6 +37,12 @@ EMPTY_FILE_ALL = "a2j_empty.txt"
 #: --two-hands`` writes them.
 HANDS_FILE = "a2j_hands_{split}.json"
 HANDS_FILE_ALL = "a2j_hands.json"
+#: The other people of a body split's frames (the label files hold one person per frame), as JSON:
+#: ``{"frames": {NAME: [{"box", "joints_uvd", "visible"}, ...]}}``, box x0, y0, x1, y1 px
+#: (end-exclusive) and joints in the label file's units; per split, or one file. ``a2j synth
+#: --two-people`` writes them.
+PEOPLE_FILE = "a2j_people_{split}.json"
+PEOPLE_FILE_ALL = "a2j_people.json"
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,16 @@ class OtherHand:
     visible: np.ndarray
     center: np.ndarray
     handedness: str
+
+
+@dataclass(frozen=True)
+class OtherPerson:
+    """Another person of a frame: ``joints_uvd`` (K, C) and ``visible`` (K,) as the labels, ``box`` (4,)
+    x0, y0, x1, y1 of its pixels."""
+
+    joints_uvd: np.ndarray
+    visible: np.ndarray
+    box: np.ndarray
 
 
 class Reader(Sequence[Sample]):
@@ -64,6 +81,7 @@ class Reader(Sequence[Sample]):
             no hand (person), and their labels are not a pose to learn or score
         empty_source: that file, or None
         other_hands: (N,) lists of :class:`OtherHand`, from a hands file (``HANDS_FILE``); all empty without one
+        other_people: (N,) lists of :class:`OtherPerson` of a body dataset, from ``PEOPLE_FILE``; likewise
         labelled_hand: the handedness of the labels' hand that file states ("right"), or None
         skipped: messages about label lines left out at open (e.g. ICVL lines without a file)
     """
@@ -108,8 +126,9 @@ class Reader(Sequence[Sample]):
         self.empty_source: Path | None = None
         self._read_empty()
         self.other_hands: list[list[OtherHand]] = [[] for _ in self.names]
+        self.other_people: list[list[OtherPerson]] = [[] for _ in self.names]
         self.labelled_hand: str | None = None
-        self._read_hands()
+        self._read_others()
 
     # ------------------------------------------------------------------ per dataset
     def path(self, index: int) -> Path:
@@ -185,8 +204,10 @@ class Reader(Sequence[Sample]):
                                  f"'{self.split}' (the names are those a2j data check lists)")
         self.empty_source = path
 
-    def _read_hands(self) -> None:
-        path, split_file = self._side_file(HANDS_FILE, HANDS_FILE_ALL)
+    def _read_others(self) -> None:
+        """The other hands (``HANDS_FILE``) or, for a body dataset, people (``PEOPLE_FILE``) of the frames."""
+        hands = self.spec.kind == "hand"
+        path, split_file = self._side_file(*((HANDS_FILE, HANDS_FILE_ALL) if hands else (PEOPLE_FILE, PEOPLE_FILE_ALL)))
         if path is None:
             return
         try:
@@ -195,31 +216,38 @@ class Reader(Sequence[Sample]):
             if not isinstance(frames, dict):
                 raise TypeError("'frames' is not an object")
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
-            raise ValueError(f"{path}: unreadable hands file ({err})") from None
+            raise ValueError(f"{path}: unreadable {'hands' if hands else 'people'} file ({err})") from None
         row = {name: i for i, name in enumerate(self.names)}
         C = 2 if self.spec.is_2d else 3
-        for name, hands in frames.items():
+        for name, listed in frames.items():
             if name not in row:
                 if path == split_file:
                     raise ValueError(f"{path}: {name!r} is not a frame of {self.spec.name} '{self.split}'")
                 continue
-            for k, h in enumerate(hands):
+            for k, h in enumerate(listed):
                 where = f"{path}: frames[{name!r}][{k}]"
+                place = "center" if hands else "box"
                 try:
                     joints = np.asarray(h["joints_uvd"], dtype=np.float64)
-                    center = np.asarray(h["center"], dtype=np.float64)
+                    at = np.asarray(h[place], dtype=np.float64)
                     visible = np.asarray(h.get("visible", [True] * len(joints)), dtype=bool)
-                    side = str(h["handedness"])
+                    side = str(h["handedness"]) if hands else ""
                 except (KeyError, TypeError, ValueError) as err:
                     raise ValueError(f"{where}: {err}") from None
-                if joints.shape != (self.spec.num_joints, C) or center.shape != (3,) or visible.shape != (len(joints),):
-                    raise ValueError(f"{where}: joints_uvd must be ({self.spec.num_joints}, {C}), center (3,), "
-                                     f"visible ({self.spec.num_joints},); got {joints.shape}, {center.shape}, "
+                size = 3 if hands else 4
+                if joints.shape != (self.spec.num_joints, C) or at.shape != (size,) or visible.shape != (len(joints),):
+                    raise ValueError(f"{where}: joints_uvd must be ({self.spec.num_joints}, {C}), {place} ({size},), "
+                                     f"visible ({self.spec.num_joints},); got {joints.shape}, {at.shape}, "
                                      f"{visible.shape}")
-                if side not in ("left", "right"):
+                if not np.all(np.isfinite(at)) or (not hands and (at[2] <= at[0] or at[3] <= at[1])):
+                    raise ValueError(f"{where}: {place} {at.tolist()} is not a finite, non-empty {place}")
+                if hands and side not in ("left", "right"):
                     raise ValueError(f"{where}: handedness must be 'left' or 'right', got {side!r}")
-                self.other_hands[row[name]].append(OtherHand(joints, visible, center, side))
-        self.labelled_hand = record.get("labelled_hand")
+                if hands:
+                    self.other_hands[row[name]].append(OtherHand(joints, visible, at, side))
+                else:
+                    self.other_people[row[name]].append(OtherPerson(joints, visible, at))
+        self.labelled_hand = record.get("labelled_hand") if hands else None
 
     # ------------------------------------------------------------------ priors
     def _attach_priors(self, centers: PathLike | None, boxes: PathLike | None, label_priors: bool) -> None:

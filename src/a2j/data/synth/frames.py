@@ -13,13 +13,14 @@ from a2j.data.synth import body, hand
 from a2j.data.synth.geometry import Capsules, random_rotation
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.motion import place_hand_in_sequence, sequence_plan
+from a2j.data.synth.people import LABEL_SECOND, second_person
 from a2j.data.synth.placement import LABEL_BACKGROUND, LABEL_DISTRACTOR, SceneGeometry, place_body, place_hand
 from a2j.data.synth.render import DepthCanvas
 from a2j.data.synth.scene import ScenePreset, preset, preset_for_spec
-from a2j.data.synth.second import LABEL_LEFT_HAND, has_second_hand, second_hand, second_in_sequence
+from a2j.data.synth.second import LABEL_LEFT_HAND, has_second, second_hand, second_in_sequence
 from a2j.data.synth.sensor import apply_sensor
 
-__all__ = ["SynthFrame", "HandLabels", "render_frame", "synth_frame", "render_hand_frame", "render_body_frame",
+__all__ = ["SynthFrame", "OtherLabels", "render_frame", "synth_frame", "render_hand_frame", "render_body_frame",
            "frame_rng", "is_empty_frame", "SPLIT_CODES", "EMPTY_SCENES"]
 
 SPLIT_CODES = {"train": 0, "test": 1}
@@ -32,15 +33,17 @@ EMPTY_SCENES = {"hand": {"forearm": 0.3, "ball": 0.25, "box": 0.25, "scene": 0.2
 
 
 @dataclass
-class HandLabels:
-    """Another hand of a frame (``a2j synth --two-hands``), in the frame's label units: ``joints_uvd``
-    (K, 3), ``joints_xyz`` (K, 3), ``visible`` (K,), ``center`` (3,) u, v, d of its pixels, ``handedness``."""
+class OtherLabels:
+    """Another hand (``a2j synth --two-hands``) or person (``--two-people``) of a frame, in the frame's
+    label units: ``joints_uvd`` (K, 3; K, 2 for 8-bit 2D data), ``joints_xyz`` (K, 3), ``visible`` (K,);
+    a hand's ``center`` (3,) u, v, d of its pixels and ``handedness``; a person's ``box`` (4,)."""
 
     joints_uvd: np.ndarray
     joints_xyz: np.ndarray
     visible: np.ndarray
-    center: np.ndarray
-    handedness: str = "left"
+    center: np.ndarray | None = None
+    box: np.ndarray | None = None
+    handedness: str | None = None
 
 
 @dataclass
@@ -59,8 +62,8 @@ class SynthFrame:
     - ``valid``: False for frames flagged invalid (their labels are deliberately wrong);
     - ``present``: False for an empty frame (``a2j synth --empty-frames``): the hand (person) was placed
       but not drawn, so its labels are those of an unseen model, and ``visible`` is all False;
-    - ``second``: the left hand's labels in a frame that shows one (``a2j synth --two-hands``); the
-      labels above are the right hand's."""
+    - ``second``: the left hand's labels in a frame that shows one (``a2j synth --two-hands``; the
+      labels above are the right hand's), or the second person's (``--two-people``)."""
 
     depth: np.ndarray
     surface: np.ndarray
@@ -73,7 +76,7 @@ class SynthFrame:
     box: np.ndarray | None
     valid: bool = True
     present: bool = True
-    second: HandLabels | None = None
+    second: OtherLabels | None = None
 
 
 def _unit_scale(p: ScenePreset) -> float:
@@ -185,15 +188,23 @@ def render_frame(p: ScenePreset, rng: np.random.Generator, *, extended: tuple[bo
     s = _unit_scale(p)
     scaled = np.array([1.0, 1.0, s])
     other = None
-    if second is not None:
-        j2, uvd2, visible2, center2 = labels(second[0] * flip, LABEL_LEFT_HAND)
-        other = HandLabels(joints_uvd=uvd2 * scaled, joints_xyz=j2 * s, visible=visible2, center=center2 * scaled)
-    if p.kind != "hand":
-        rows, cols = np.nonzero((canvas.label >= 0) & (noisy_mm > 0))
+
+    def pixel_box(mask: np.ndarray) -> np.ndarray:
+        rows, cols = np.nonzero(mask & (noisy_mm > 0))
         if len(rows):
-            box = np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], dtype=np.float64)
-        else:
-            box = np.array([0.0, 0.0, w, h])
+            return np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], dtype=np.float64)
+        return np.array([0.0, 0.0, w, h])
+
+    if second is not None and p.kind == "hand":
+        j2, uvd2, visible2, center2 = labels(second[0] * flip, LABEL_LEFT_HAND)
+        other = OtherLabels(joints_uvd=uvd2 * scaled, joints_xyz=j2 * s, visible=visible2, center=center2 * scaled,
+                            handedness="left")
+    elif second is not None:
+        j2, uvd2, visible2, _ = labels(second[0] * flip, LABEL_SECOND)
+        other = OtherLabels(joints_uvd=uvd2[:, :2].copy() if p.depth_unit == "uint8" else uvd2 * scaled,
+                            joints_xyz=j2 * s, visible=visible2, box=pixel_box(canvas.label >= LABEL_SECOND))
+    if p.kind != "hand":
+        box = pixel_box((canvas.label >= 0) & (canvas.label < LABEL_SECOND))
 
     joints_uvd = uvd.copy()
     if p.depth_unit == "uint8":
@@ -223,12 +234,15 @@ def synth_frame(p: ScenePreset, seed: int, split: str, index: int, **hints) -> S
         sequence, t = divmod(int(index), int(p.sequence_frames))
         plan = sequence_plan(p, int(seed), code, sequence, int(p.sequence_frames))
         hints = {**hints, "geometry": place_hand_in_sequence(p, plan, t)}
-        if has_second_hand(p, seed, code, sequence):
+        if has_second(p, seed, code, sequence):
             hints["second"] = second_in_sequence(p, hints["geometry"], seed, code, sequence, t, int(p.sequence_frames))
-    elif p.kind == "hand" and not empty and has_second_hand(p, seed, code, index):
+    elif p.kind == "hand" and not empty and has_second(p, seed, code, index):
         # the first hand placed as render_frame would place it (same draws), then the left one beside it
         geo = place_hand(p, rng, extended=hints.pop("extended", None), full_rotation=hints.pop("full_rotation", False))
         hints = {**hints, "geometry": geo, "second": second_hand(p, geo, seed, code, index)}
+    elif p.kind == "body" and not empty and has_second(p, seed, code, index):
+        geo = place_body(p, rng)  # as render_frame would place it, then the second person beside it
+        hints = {**hints, "geometry": geo, "second": second_person(p, geo, seed, code, index)}
     frame = render_frame(p, rng, **hints)
     if p.invalid_every and index % p.invalid_every == 1:
         frame.valid = False

@@ -8,7 +8,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from a2j.data.readers.base import EMPTY_FILE, EMPTY_FILE_ALL, HANDS_FILE, HANDS_FILE_ALL
+from a2j.data.readers.base import EMPTY_FILE, EMPTY_FILE_ALL, HANDS_FILE, HANDS_FILE_ALL, PEOPLE_FILE, PEOPLE_FILE_ALL
 from a2j.data.synth.scene import preset
 from a2j.data.synth.writers import WRITERS
 from a2j.data.synth.writers.common import Rendering, frame_notes, journal, write_bytes, write_text
@@ -60,10 +60,19 @@ def _splits(split: str, frames: int, test_frames: int | None) -> dict[str, int]:
     return {"train": {"train": frames}, "test": {"test": test}, "both": {"train": frames, "test": test}}[split]
 
 
+def layout_kind(name: str, kind: str = "hand") -> str:
+    """"hand" or "body": what ``a2j synth --dataset name`` renders (``kind`` for ``custom``)."""
+    key = name.strip().lower().replace("_", "-")
+    if key not in WRITERS:
+        raise ValueError(f"a2j synth: unknown dataset {name!r}; known: {', '.join(WRITERS)}")
+    preset_name = WRITERS[key][0]
+    return kind if preset_name is None else preset(preset_name).kind
+
+
 def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split: str = "both", *,
                   test_frames: int | None = None, kind: str = "hand", progress: bool = True,
                   workers: int = 1, sequence_frames: int = 0, empty_fraction: float = 0.0,
-                  two_hand_fraction: float = 0.0) -> SynthSummary:
+                  second_fraction: float = 0.0) -> SynthSummary:
     """Generate ``frames`` synthetic frames per split and write them under ``out`` in the native
     layout of dataset ``name`` (``nyu icvl msra hands2017 itop-side itop-top k2hpd custom``).
 
@@ -80,9 +89,11 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     the frames (each drawn on its own) shows no hand (person), only the scene and a confuser
     (:data:`a2j.data.synth.frames.EMPTY_SCENES`); their labels are those of the unseen model, and
     their names go into ``a2j_empty_<split>.txt`` in ``out`` (``a2j_empty.txt`` for MSRA), the file
-    every reader reads to mark them (``Reader.present``). ``two_hand_fraction`` in [0, 1]: that share
+    every reader reads to mark them (``Reader.present``). ``second_fraction`` in [0, 1]: that share
     of the frames (of the sequences, with ``sequence_frames``) shows a left hand beside the right one
-    (:mod:`a2j.data.synth.second`); its labels go into ``a2j_hands_<split>.json`` (``Reader.other_hands``)."""
+    (:mod:`a2j.data.synth.second`; its labels go into ``a2j_hands_<split>.json``, ``Reader.other_hands``)
+    or, in a body layout, a second person beside the first (:mod:`a2j.data.synth.people`;
+    ``a2j_people_<split>.json``, ``Reader.other_people``)."""
     key = name.strip().lower().replace("_", "-")
     if key not in WRITERS:
         raise ValueError(f"a2j synth: unknown dataset {name!r}; known: {', '.join(WRITERS)}")
@@ -104,11 +115,10 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     if empty_fraction and sequence_frames:
         raise ValueError("--empty-frames renders independent frames; a --motion sequence already has frames "
                          "without the hand (it leaves the image and comes back)")
-    if not 0.0 <= float(two_hand_fraction) <= 1.0:
-        raise ValueError(f"--two-hands must be a fraction in [0, 1], got {two_hand_fraction}")
-    if two_hand_fraction and scene.kind != "hand":
-        raise ValueError(f"a2j synth --two-hands renders hands; {key} is a body layout")
-    scene = replace(scene, empty_fraction=float(empty_fraction), two_hand_fraction=float(two_hand_fraction))
+    flag = "--two-hands" if scene.kind == "hand" else "--two-people"
+    if not 0.0 <= float(second_fraction) <= 1.0:
+        raise ValueError(f"{flag} must be a fraction in [0, 1], got {second_fraction}")
+    scene = replace(scene, empty_fraction=float(empty_fraction), second_fraction=float(second_fraction))
     root = Path(out)
     if root.exists() and not root.is_dir():
         raise ValueError(f"output {root} exists and is not a folder")
@@ -124,12 +134,12 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
                 written = writer(root, scene, int(seed), splits, run)
             if empty_fraction:
                 _write_empty_lists(root, notes.empty, written)
-            if two_hand_fraction:
-                _write_hand_lists(root, notes.hands, written)
+            if second_fraction:
+                _write_other_lists(root, notes.others, written, scene.kind)
         _write_marker(root, {"complete": True, "dataset": key, "seed": int(seed), "frames": written,
                              "sequence_frames": int(sequence_frames) or None,
                              "empty_fraction": float(empty_fraction) or None,
-                             "two_hand_fraction": float(two_hand_fraction) or None,
+                             "second_fraction": float(second_fraction) or None,
                              "kind": kind if preset_name.startswith("custom") else None,
                              "files": _journaled(root)})
         (root / JOURNAL).unlink(missing_ok=True)
@@ -145,14 +155,21 @@ def _write_empty_lists(root: Path, empty: dict[str, list[str]], splits: dict[str
                                  "--empty-frames: one reader frame name per line", *names])
 
 
-def _write_hand_lists(root: Path, hands: dict[str, dict[str, list[dict]]], splits: dict[str, int]) -> None:
-    """One file per split: the other hands of its frames (the label files hold the right hand)."""
+def _write_other_lists(root: Path, others: dict[str, dict[str, list[dict]]], splits: dict[str, int],
+                       kind: str) -> None:
+    """One file per split: the other hands (the label files hold the right hand) or people of its frames."""
     for split in splits:
-        name = HANDS_FILE_ALL if split == "all" else HANDS_FILE.format(split=split)
-        frames = hands.get(split, {})
-        record = {"format": "a2j hands 1", "written_by": "a2j synth --two-hands",
-                  "units": "joints_uvd and center as the label file's: u, v px and d in the depth unit",
-                  "labelled_hand": "right", "frames": frames}
+        frames = others.get(split, {})
+        if kind == "hand":
+            name = HANDS_FILE_ALL if split == "all" else HANDS_FILE.format(split=split)
+            record = {"format": "a2j hands 1", "written_by": "a2j synth --two-hands",
+                      "units": "joints_uvd and center as the label file's: u, v px and d in the depth unit",
+                      "labelled_hand": "right", "frames": frames}
+        else:
+            name = PEOPLE_FILE_ALL if split == "all" else PEOPLE_FILE.format(split=split)
+            record = {"format": "a2j people 1", "written_by": "a2j synth --two-people",
+                      "units": "joints_uvd as the label file's (u, v px and d in the depth unit); box x0, y0, x1, "
+                               "y1 px, end-exclusive", "frames": frames}
         write_text(root / name, [json.dumps(record, indent=None, separators=(",", ":"))])
 
 

@@ -17,7 +17,8 @@ from a2j.data.synth.geometry import Capsules, deg, random_rotation, rot_x, rot_y
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.scene import ScenePreset
 
-__all__ = ["SceneGeometry", "place_hand", "add_hand_background", "place_body", "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
+__all__ = ["SceneGeometry", "place_hand", "add_hand_background", "place_body", "body_required", "body_yaw",
+           "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
 
 LABEL_BACKGROUND = -1   # walls, floor, table
 LABEL_DISTRACTOR = 3    # the person's torso behind a hand
@@ -26,12 +27,14 @@ LABEL_DISTRACTOR = 3    # the person's torso behind a hand
 @dataclass
 class SceneGeometry:
     """Model points (P, 3), the model's capsules, other capsules and planes ``(point, normal, label)``,
-    all in OpenCV camera coordinates (mm)."""
+    all in OpenCV camera coordinates (mm); for a body scene ``camera`` (R (3, 3), C (3,)), with
+    p_cam = R (p_world - C) in the world of :func:`place_body` (y up, floor y = 0)."""
 
     points: np.ndarray
     model: Capsules
     others: Capsules = field(default_factory=Capsules.empty)
     planes: list[tuple[np.ndarray, np.ndarray, int]] = field(default_factory=list)
+    camera: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _abs_intrinsics(intr: Intrinsics) -> Intrinsics:
@@ -154,6 +157,20 @@ def _body_camera(preset: ScenePreset, rng: np.random.Generator, target: np.ndarr
     return _look_at(cam, aim, deg(rng.uniform(-3, 3))), cam
 
 
+def body_required(preset: ScenePreset) -> list[int]:
+    """The body points that must project inside the image: every labelled one with
+    ``preset.require_all_joints``, else head, neck, spine and pelvis."""
+    if preset.require_all_joints:
+        return list(np.flatnonzero(joint_set(preset.joint_set).weights.any(axis=0)))
+    return [body.point_index(n) for n in _REQUIRED]
+
+
+def body_yaw(preset: ScenePreset, rng: np.random.Generator) -> float:
+    """A person's heading (degrees about the world's up axis): any from above or in a fifth of the
+    frames, else facing the camera within about ±35°."""
+    return float(rng.uniform(-180, 180) if (preset.view == "top" or rng.random() < 0.2) else 180.0 + rng.normal(0, 35))
+
+
 def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
     """A random body pose on the floor, seen from the front/side or from above, with walls.
 
@@ -168,12 +185,8 @@ def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
     for _ in range(_BODY_DRAWS):
         pose = body.sample_body_pose(rng)
         pts, caps = body.build_body(pose, height_scale=rng.uniform(0.86, 1.1), girth=rng.uniform(0.85, 1.2))
-        if preset.require_all_joints:
-            required = list(np.flatnonzero(joint_set(preset.joint_set).weights.any(axis=0)))
-        else:
-            required = [body.point_index(n) for n in _REQUIRED]
-        yaw = rng.uniform(-180, 180) if (top or rng.random() < 0.2) else 180.0 + rng.normal(0, 35)
-        r_body = rot_y(deg(yaw))
+        required = body_required(preset)
+        r_body = rot_y(deg(body_yaw(preset, rng)))
         dist = rng.uniform(*preset.distance_mm)
         fits = False
         for attempt in range(40):
@@ -191,7 +204,7 @@ def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
             break
     points = (pts @ r_body.T + pos - cam) @ rot_c.T
     model = caps.transformed(r_body, pos).transformed(np.eye(3), -cam).transformed(rot_c, np.zeros(3))
-    scene = SceneGeometry(points=points, model=model)
+    scene = SceneGeometry(points=points, model=model, camera=(rot_c, cam))
 
     def plane(point_w: np.ndarray, normal_w: np.ndarray) -> None:
         scene.planes.append((rot_c @ (point_w - cam), rot_c @ normal_w, LABEL_BACKGROUND))

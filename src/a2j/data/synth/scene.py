@@ -40,7 +40,7 @@ class ScenePreset:
     spec_name: str | None = None                # the a2j.data.specs record, where there is one
     sequence_frames: int = 0                    # > 0: continuous sequences of this many frames (a2j.data.synth.motion)
     empty_fraction: float = 0.0                 # share of frames without the hand / person (a2j.data.synth.frames)
-    two_hand_fraction: float = 0.0              # share of frames (sequences) with a left hand too (.second)
+    second_fraction: float = 0.0                # share of frames (sequences) with a left hand / second person (.second)
 
 
 _HAND_SENSOR = SensorModel(min_range_mm=150.0, max_range_mm=3000.0, noise_mm=0.6, noise_quad=1.5)

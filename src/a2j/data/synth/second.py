@@ -23,7 +23,7 @@ from a2j.data.synth.motion import place_hand_in_sequence, sequence_plan
 from a2j.data.synth.placement import SceneGeometry, _abs_intrinsics, _inside, _project, place_hand
 from a2j.data.synth.scene import ScenePreset
 
-__all__ = ["LABEL_LEFT_HAND", "LABEL_LEFT_FOREARM", "has_second_hand", "mirrored", "second_hand",
+__all__ = ["LABEL_LEFT_HAND", "LABEL_LEFT_FOREARM", "has_second", "mirrored", "second_hand",
            "second_in_sequence"]
 
 #: Label-map values of the left hand's pixels (the right hand keeps hand.LABEL_HAND / LABEL_FOREARM).
@@ -33,12 +33,13 @@ _SEQUENCE_SHIFT = 10_007  # the left hand's plan is that of sequence s + this, m
 _GAP_MM = 30.0       # the two hands' outlines stay at least this far apart across the view
 
 
-def has_second_hand(p: ScenePreset, seed: int, split_code: int, index: int) -> bool:
-    """Whether frame ``index`` (for sequences: sequence ``index``) shows the left hand too."""
-    if p.two_hand_fraction <= 0.0:
+def has_second(p: ScenePreset, seed: int, split_code: int, index: int) -> bool:
+    """Whether frame ``index`` (for sequences: sequence ``index``) shows the left hand (a body frame: a
+    second person) too."""
+    if p.second_fraction <= 0.0:
         return False
     draw = np.random.default_rng([int(seed), int(split_code), _STREAM, int(index)]).random()
-    return bool(draw < p.two_hand_fraction)
+    return bool(draw < p.second_fraction)
 
 
 def mirrored(points: np.ndarray, model: Capsules) -> tuple[np.ndarray, Capsules]:

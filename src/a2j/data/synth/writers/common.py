@@ -85,11 +85,12 @@ def journal(root: Path, path: Path) -> Iterator[None]:
 @dataclass
 class FrameNotes:
     """What the layout writers note of the frames they write, by split ("all" for a layout without
-    splits), under the readers' frame names: ``empty`` the frames without a hand (person), ``hands``
-    the other hands of a frame (``a2j synth --two-hands``) as JSON-ready records."""
+    splits), under the readers' frame names: ``empty`` the frames without a hand (person), ``others``
+    the other hands (``a2j synth --two-hands``) or people (``--two-people``) of a frame as JSON-ready
+    records."""
 
     empty: dict[str, list[str]]
-    hands: dict[str, dict[str, list[dict]]]
+    others: dict[str, dict[str, list[dict]]]
 
 
 _NOTES: list[FrameNotes | None] = [None]
@@ -109,17 +110,21 @@ def frame_notes() -> Iterator[FrameNotes]:
 
 def note_frame(frame: SynthFrame, split: str, name: str) -> None:
     """Note ``name`` (the frame's name as the layout's reader gives it) when ``frame`` is empty or
-    shows another hand."""
+    shows another hand or person."""
     notes = _NOTES[0]
     if notes is None:
         return
     if not frame.present:
         notes.empty.setdefault(split, []).append(name)
-    if frame.second is not None:
+    if frame.second is not None and frame.valid:  # an invalid frame is no reader's frame (ITOP)
         other = frame.second
-        notes.hands.setdefault(split, {})[name] = [{
-            "handedness": other.handedness, "center": [round(float(x), 4) for x in other.center],
-            "joints_uvd": np.round(other.joints_uvd, 4).tolist(), "visible": other.visible.astype(bool).tolist()}]
+        record: dict = {"joints_uvd": np.round(other.joints_uvd, 4).tolist(),
+                        "visible": other.visible.astype(bool).tolist()}
+        if other.box is not None:
+            record["box"] = [round(float(x), 4) for x in other.box]
+        else:
+            record.update(handedness=other.handedness, center=[round(float(x), 4) for x in other.center])
+        notes.others.setdefault(split, {})[name] = [record]
 
 
 def _note(path: Path) -> None:

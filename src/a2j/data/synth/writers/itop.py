@@ -12,6 +12,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from a2j.data.synth.people import LABEL_SECOND
 from a2j.data.synth.scene import ScenePreset
 from a2j.data.synth.writers.common import Rendering, frames, note_frame, save_mat, write_bytes
 
@@ -54,7 +55,7 @@ def write_itop(out: Path, p: ScenePreset, seed: int, splits: dict[str, int],
         for i, f in frames(p, seed, split, n, f"itop-{p.view} {split}", run):
             note_frame(f, split, ids[i].decode())
             depth[i] = f.depth.astype(np.float16)
-            seg[i] = f.label
+            seg[i] = np.where(f.label >= LABEL_SECOND, f.label - LABEL_SECOND, f.label)  # both people's parts
             valid[i] = int(f.valid)
             visible[i] = f.visible
             image[i] = np.round(f.joints_uvd[:, :2]).astype(np.int32)
