@@ -39,11 +39,12 @@ def colorize_depth(depth: np.ndarray, depth_range: tuple[float, float] | None = 
     near, far = depth_range
     far = max(far, near + 1e-6)
     # Invert so that the object in front is bright, as depth figures usually show it; 256 levels
-    # through a table are what a uint8 image holds anyway, at a fraction of the colormap's cost.
-    level = np.clip((far - depth) * np.float32(255.0 / (far - near)), 0.0, 255.0)
-    image = cv2.applyColorMap((level + 0.5).astype(np.uint8), _depth_lut())
-    image[~valid] = 0
-    return image
+    # through a table are what a uint8 image holds anyway, at a fraction of the colormap's cost. One
+    # OpenCV pass scales, rounds and saturates to uint8 (NumPy's clip-round-cast took three).
+    scale = 255.0 / (far - near)
+    level = cv2.addWeighted(depth, -scale, depth, 0.0, far * scale, dtype=cv2.CV_8U)
+    image = cv2.applyColorMap(level, _depth_lut())
+    return cv2.bitwise_and(image, image, mask=valid.view(np.uint8))
 
 
 _RANGE_SAMPLES = 65536
@@ -73,6 +74,7 @@ def draw_overlay(
     out_size: int | None = None,
     label: str | Sequence[str] | None = None,
     more_hands: Sequence[np.ndarray] = (),
+    colored: np.ndarray | None = None,
 ) -> np.ndarray:
     """Draw one frame's result; returns an (H', W', 3) uint8 BGR image.
 
@@ -85,7 +87,8 @@ def draw_overlay(
     ``region`` (x0, y0, x1, y1) is the part of the frame to show (default: all of it), scaled so
     that its long side is ``out_size`` pixels (default: the frame at an integer scale >= 640 px).
     ``label``: one line or several, written top-left on a dark band. ``more_hands``: the joints (K, >=2)
-    of the frame's other hands, drawn in cyan.
+    of the frame's other hands, drawn in cyan. ``colored``: the frame already coloured by
+    :func:`colorize_depth` with this ``depth_range`` (H, W, 3), when several panels show one frame.
     """
     h, w = depth.shape
     rx0, ry0, rx1, ry1 = (0.0, 0.0, float(w), float(h)) if region is None else (float(v) for v in region)
@@ -94,7 +97,8 @@ def draw_overlay(
     out_w, out_h = int(round((rx1 - rx0) * s)), int(round((ry1 - ry0) * s))
     # image pixel centre u lands on output pixel (u + 0.5 - x0)·s - 0.5
     matrix = np.array([[s, 0.0, (0.5 - rx0) * s - 0.5], [0.0, s, (0.5 - ry0) * s - 0.5]])
-    image = cv2.warpAffine(colorize_depth(depth, depth_range), matrix, (out_w, out_h), flags=cv2.INTER_NEAREST)
+    colored = colorize_depth(depth, depth_range) if colored is None else colored
+    image = cv2.warpAffine(colored, matrix, (out_w, out_h), flags=cv2.INTER_NEAREST)
     unit = max(1, int(round(max(out_w, out_h) / 400)))  # line widths and dot sizes follow the image size
 
     def pts(uv: np.ndarray) -> list[tuple[int, int]]:

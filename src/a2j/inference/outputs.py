@@ -19,7 +19,7 @@ import numpy as np
 from a2j.codec import A2JCodec
 from a2j.data.specs import DatasetSpec
 from a2j.fileio import pid_alive, write_bytes, write_json, write_npz, write_png
-from a2j.inference.draw import OVERLAY_PNG_COMPRESSION, OVERLAY_PNG_FILTERED, draw_overlay
+from a2j.inference.draw import OVERLAY_PNG_COMPRESSION, OVERLAY_PNG_FILTERED, colorize_depth, draw_overlay
 from a2j.inference.prediction import Prediction
 
 __all__ = ["TABLES", "earlier_results", "write_table", "overlay_image", "write_overlay",
@@ -281,15 +281,16 @@ def overlay_image(depth: np.ndarray, result: Prediction, spec: DatasetSpec, join
     box = (crop.x0, crop.y0, crop.x1, crop.y1)
     # the frame's other hands (--max-hands): every record after the first, which is this pose
     others = [np.asarray(h["joints_uvd"], np.float64) for h in result.extra.get("hands", [])[1:]]
+    colored = colorize_depth(depth, depth_range)  # once for both panels
     full = draw_overlay(depth, result.joints_uvd, spec.skeleton, crop_box=box, depth_range=depth_range,
-                        label=result.name, more_hands=others)
+                        label=result.name, more_hands=others, colored=colored)
     grid = A2JCodec(crop.size).anchors_in_image(crop.to_array())[0]                  # (A, 2) image px
     largest = f", max {w.max():.2f}" if len(w) else ""
     legend = [f"{spec.joint_names[joint]}: {len(w)} informative anchors (w > {result.threshold:g}{largest})",
               "yellow: joint  red: informative (size ~ w)  grey: anchors"]
     zoom = draw_overlay(depth, result.joints_uvd, spec.skeleton, anchors_uv=uv, anchor_weights=w, highlight=joint,
                         grid_uv=grid, faint_skeleton=True, depth_range=depth_range, region=box,
-                        out_size=full.shape[0], label=legend)
+                        out_size=full.shape[0], label=legend, colored=colored)
     zoom = zoom[: full.shape[0]]
     if zoom.shape[0] < full.shape[0]:
         zoom = np.vstack([zoom, np.zeros((full.shape[0] - zoom.shape[0], zoom.shape[1], 3), np.uint8)])
