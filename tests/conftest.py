@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -71,3 +72,46 @@ def random_icvl_predictor(folder: Path):
     ckpt = save_checkpoint(folder / "icvl.safetensors", a2j_resnet18(num_joints=spec.num_joints, input_size=64),
                            metadata_for(spec, "resnet18", input_size=64))
     return Predictor(ckpt, device="cpu")
+
+
+@pytest.fixture(scope="module")
+def body_oracle(tmp_path_factory):
+    """A Predictor of a random ITOP side-view R-18 at 64² whose network is an oracle: each crop gets the
+    labels of the person (``state["truths"]``: (joints (K, 3), box (4,)) per person) whose box holds the
+    crop's centre, encoded by the codec in the crop's coordinates; the first person's where none does."""
+    import torch
+
+    from a2j import Predictor
+    from a2j.checkpoint import metadata_for, save_checkpoint
+    from a2j.data.specs import get_spec
+    from a2j.models import a2j_resnet18
+
+    ITOP = get_spec("itop-side")
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path_factory.mktemp("oracle") / "itop.safetensors",
+                           a2j_resnet18(num_joints=ITOP.num_joints, input_size=64),
+                           metadata_for(ITOP, "resnet18", input_size=64))
+    predictor = Predictor(ckpt, device="cpu")
+    state: dict = {"crops": [], "truths": []}
+    prepare = predictor.prepare
+
+    def spy(depth, **kwargs):
+        out = prepare(depth, **kwargs)
+        state["crops"].append(out[1])
+        return out
+
+    def run(crops: np.ndarray):
+        made, state["crops"] = state["crops"][-len(crops):], []
+        rows = []
+        for crop in made:
+            u, v = (crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2
+            holds = [j for j, b in state["truths"] if b[0] <= u < b[2] and b[1] <= v < b[3]]
+            joints = holds[0] if holds else state["truths"][0][0]
+            rows.append(predictor.codec.encode(joints[None], crop.to_array()[None])[0])
+        joints = np.stack(rows).astype(np.float32)
+        k = joints.shape[1]
+        return (joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32),
+                np.full(len(crops), np.nan, np.float32), np.zeros((len(crops), k), np.float32))
+
+    predictor.prepare, predictor._run = spy, run
+    return predictor, state

@@ -17,7 +17,6 @@ from a2j.data.boxes import auto_box, auto_boxes, box_iou
 from a2j.data.readers import open_dataset
 from a2j.data.specs import get_spec
 from a2j.data.synth import write_dataset
-from a2j.inference import Predictor
 from a2j.inference.tracker import Tracker
 from a2j.models import a2j_resnet18
 
@@ -105,38 +104,6 @@ def test_the_detector_finds_both_rendered_people(roots) -> None:
     assert np.mean(found) >= 0.9, found
 
 
-@pytest.fixture(scope="module")
-def oracle(tmp_path_factory):
-    torch.manual_seed(0)
-    ckpt = save_checkpoint(tmp_path_factory.mktemp("oracle") / "itop.safetensors",
-                           a2j_resnet18(num_joints=ITOP.num_joints, input_size=64),
-                           metadata_for(ITOP, "resnet18", input_size=64))
-    predictor = Predictor(ckpt, device="cpu")
-    state: dict = {"crops": [], "truths": []}
-    prepare = predictor.prepare
-
-    def spy(depth, **kwargs):
-        out = prepare(depth, **kwargs)
-        state["crops"].append(out[1])
-        return out
-
-    def run(crops: np.ndarray):
-        made, state["crops"] = state["crops"][-len(crops):], []
-        rows = []
-        for crop in made:
-            u, v = (crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2
-            holds = [j for j, b in state["truths"] if b[0] <= u < b[2] and b[1] <= v < b[3]]
-            joints = holds[0] if holds else state["truths"][0][0]
-            rows.append(predictor.codec.encode(joints[None], crop.to_array()[None])[0])
-        joints = np.stack(rows).astype(np.float32)
-        k = joints.shape[1]
-        return (joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32),
-                np.full(len(crops), np.nan, np.float32), np.zeros((len(crops), k), np.float32))
-
-    predictor.prepare, predictor._run = spy, run
-    return predictor, state
-
-
 def _truths(reader, i: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(reader.joints_uvd[i], reader.boxes[i])] + [(p.joints_uvd, p.box) for p in reader.other_people[i]]
 
@@ -145,8 +112,8 @@ def _on(pose: np.ndarray, truth: np.ndarray) -> bool:
     return float(np.abs(pose[:, :2] - truth[:, :2]).max()) < 1.0
 
 
-def test_the_predictor_gives_each_person_a_pose(roots, oracle) -> None:
-    predictor, state = oracle
+def test_the_predictor_gives_each_person_a_pose(roots, body_oracle) -> None:
+    predictor, state = body_oracle
     reader = open_dataset("itop-side", roots / "two", "test")
     both = []
     for i in _pairs(reader):
@@ -162,10 +129,10 @@ def test_the_predictor_gives_each_person_a_pose(roots, oracle) -> None:
 
 
 @pytest.mark.parametrize("track", [True, False])
-def test_the_tracker_follows_two_people_each_with_its_own_id(roots, oracle, track) -> None:
+def test_the_tracker_follows_two_people_each_with_its_own_id(roots, body_oracle, track) -> None:
     """A scene that slides 2 px a frame: both people are found once and then followed, ids kept; without
     tracking each frame is detected again, and a person found where one was keeps the id."""
-    predictor, state = oracle
+    predictor, state = body_oracle
     reader = open_dataset("itop-side", roots / "two", "test")
     i = next(i for i in _pairs(reader) if max(b[2] for _, b in _truths(reader, i)) < 320 - 30)  # room to slide
     depth, truths = reader.load_depth(i), _truths(reader, i)
@@ -184,11 +151,11 @@ def test_the_tracker_follows_two_people_each_with_its_own_id(roots, oracle, trac
     assert tracker.redetections == (1 if track else 12)
 
 
-def test_a_person_who_comes_into_view_beside_a_followed_one_is_found(roots, oracle) -> None:
+def test_a_person_who_comes_into_view_beside_a_followed_one_is_found(roots, body_oracle) -> None:
     """The whole-frame search tells a new person from the followed one by their boxes' overlap, however
     near the two stand: the pair that stands closest for its size is taken (the middles of the two boxes
     nearer than the first box is high)."""
-    predictor, state = oracle
+    predictor, state = body_oracle
     two, one = open_dataset("itop-side", roots / "two", "test"), open_dataset("itop-side", roots / "one", "test")
 
     def closeness(i: int) -> float:
@@ -213,12 +180,12 @@ def test_a_person_who_comes_into_view_beside_a_followed_one_is_found(roots, orac
     assert found_at is not None and found_at - 3 <= 2, found_at
 
 
-def test_benchmark_people_scores_an_exact_network_as_exact(roots, oracle, monkeypatch) -> None:
+def test_benchmark_people_scores_an_exact_network_as_exact(roots, body_oracle, monkeypatch) -> None:
     """With the oracle as the network every person found gets the labels back: the figures must say
     so (errors of the codec's rounding only, every joint within 10 cm), alone and beside another."""
     import a2j.inference.people_benchmark as bench
 
-    predictor, state = oracle
+    predictor, state = body_oracle
     two = open_dataset("itop-side", roots / "two", "test")
     load = type(two).load_depth  # the benchmark opens the splits again: the oracle learns each frame's people here
 
@@ -258,3 +225,20 @@ def test_a_missed_person_counts_against_the_map_and_not_in_the_error() -> None:
 
     assert _figures([np.array([50.0, 150.0]), None]) == (100.0, 0.25)
     assert _figures([None, None]) == (None, 0.0)
+
+
+def test_each_followed_person_claims_one_box_so_an_overlapping_one_is_new(body_oracle) -> None:
+    """Hand-computed: the followed person's box A = [100, 40, 200, 220]; the search finds A again
+    (IoU 0.92) and a second person's box overlapping A by IoU 9000 / 27000 = 0.33, over the 0.3 that
+    says "one person". A claims its own box only, so the second is new and nobody is unseen."""
+    from types import SimpleNamespace
+
+    predictor, _ = body_oracle
+    tracker = Tracker(predictor, max_hands=2)
+    followed = [(None, SimpleNamespace(prior=np.array([100.0, 40.0, 200.0, 220.0])), False)]
+    again, other = np.array([102.0, 42.0, 198.0, 218.0]), np.array([150.0, 40.0, 250.0, 220.0])
+    assert box_iou(followed[0][1].prior, other) == pytest.approx(1 / 3)
+    new, unseen = tracker._new_and_unseen(followed, [other, again], None)
+    assert [list(b) for b in new] == [list(other)] and unseen == []
+    new, unseen = tracker._new_and_unseen(followed, [other], None)  # only the other one: it is taken as A's
+    assert new == [] and unseen == []

@@ -209,9 +209,8 @@ def tracking(default: bool) -> argparse.ArgumentParser:
                    help=f"One Euro filter: cutoff of a still hand, Hz (default {SMOOTH_MIN_CUTOFF:g}; lower: "
                         "less jitter, more lag)")
     p.add_argument("--smooth-beta", type=non_negative_float, default=SMOOTH_BETA, metavar="BETA",
-                   help=f"One Euro filter: cutoff rise per unit of speed, 1 / the depth unit (mm: hands) (default "
-                        f"{SMOOTH_BETA:g}; higher: "
-                        "less lag on fast moves)")
+                   help=f"One Euro filter: cutoff rise per mm/s of the joints' speed, whatever the model's depth "
+                        f"unit (default {SMOOTH_BETA:g}; higher: less lag on fast moves)")
     p.add_argument("--max-hands", type=positive_int, default=None, metavar="N",
                    help="hands (people, for a body model) found at once, each with its own crop and id (default: 2 "
                         "for a hand model with a presence head, which tells a hand from a forearm or a ball, else 1)")

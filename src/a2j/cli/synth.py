@@ -27,9 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="rendering processes (default: one per CPU core, at most 8; any number gives the "
                              "same bytes)")
     parser.add_argument("--motion", action="store_true",
-                        help="hand layouts: render continuous sequences (a hand that moves, turns and articulates, "
-                             "sometimes a ball beside it or the hand leaving the image and coming back) in frame "
-                             "order, for tracking")
+                        help="render continuous sequences in frame order, for tracking: a hand that moves, turns and "
+                             "articulates (sometimes a ball beside it, or the hand leaving the image and coming "
+                             "back), or a person who steps, turns and moves the limbs (sometimes walking out of "
+                             "the image and back)")
     parser.add_argument("--sequence-frames", type=common.positive_int, default=100,
                         help="with --motion: frames per sequence (default 100)")
     parser.add_argument("--two-hands", type=float, default=0.0, metavar="F",

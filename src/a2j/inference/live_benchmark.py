@@ -25,6 +25,11 @@ hand's, and four more are the pair's, on the frames where both lie wholly in the
 one is not mostly hidden: ``both_found`` (the share with a pose on each), ``id_swaps`` (an id that was
 one hand's later on the other), ``left_error_mm`` and ``handedness`` (the share of the poses on a
 hand that name its side). ``max_hands`` follows the checkpoint (``default_max_hands``) unless given.
+
+On body sequences (``a2j synth --motion`` on a body layout) the columns are the person's: a pose is on
+the person when its mean joint error is under ``_BODY_REACH_MM``, ``center_off`` is the share of crops
+whose box misses the labelled box's middle, ``fast`` is faster than 600 mm/s; with a second person
+(``--two-people``) the pair's columns are ``both_found``, ``id_swaps`` and ``second_error_mm``.
 """
 
 from __future__ import annotations
@@ -51,7 +56,14 @@ __all__ = ["LiveBenchmarkSettings", "MODES", "live_benchmark", "format_live", "w
 
 #: mode name -> (track, smooth)
 MODES = {"per-frame detection": (False, False), "tracking": (True, False), "tracking + filter": (True, True)}
-_FAST_MM_PER_S = 300.0
+_FAST_MM_PER_S = {"hand": 300.0, "body": 600.0}
+#: A body pose whose mean joint error is under this is on the person (a hand's: under its cube).
+_BODY_REACH_MM = 500.0
+
+
+def _reach_mm(spec: Any) -> float:
+    """How near (mean joint error, mm) a pose must be to a labelled hand or person to be on it."""
+    return float(spec.cube_xy) * MM_PER_UNIT[spec.depth_unit] if spec.kind == "hand" else _BODY_REACH_MM
 
 
 @dataclass(frozen=True)
@@ -73,11 +85,11 @@ class LiveBenchmarkSettings:
 class _Truth:
     uvd: np.ndarray          # (N, K, 3) labels, image px + depth unit
     xyz_mm: np.ndarray       # (N, K, 3)
-    centers_mm: np.ndarray   # (N, 3) labelled crop centres in camera mm
+    priors: np.ndarray       # (N, 3) labelled crop centres in camera mm (hands), (N, 4) boxes px (bodies)
     in_view: np.ndarray      # (N,) every joint inside the image
-    fast: np.ndarray         # (N,) palm faster than 300 mm/s
-    left_mm: np.ndarray | None = None  # (N, K, 3) the second (left) hand's joints, NaN where there is none
-    both: np.ndarray | None = None     # (N,) both hands wholly in the image, the left one mostly visible
+    fast: np.ndarray         # (N,) the joints' middle faster than _FAST_MM_PER_S
+    left_mm: np.ndarray | None = None  # (N, K, 3) the second hand's (person's) joints, NaN where there is none
+    both: np.ndarray | None = None     # (N,) both wholly in the image, the second mostly visible
 
 
 def _truth(reader: Any, n: int, rate: float) -> _Truth:
@@ -85,8 +97,10 @@ def _truth(reader: Any, n: int, rate: float) -> _Truth:
     if reader.joints_uvd is None or spec.intrinsics is None or spec.is_2d or spec.depth_unit not in MM_PER_UNIT:
         raise ValueError(f"{reader.root}: a2j benchmark live needs labelled 3D frames with a camera (a hand or body "
                          "layout with metric depth, e.g. a2j synth --motion)")
-    if reader.centers is None:
-        raise ValueError(f"{reader.root}: a2j benchmark live needs the split's centre file (a2j synth writes one)")
+    priors = reader.centers if spec.kind == "hand" else reader.boxes
+    if priors is None:
+        raise ValueError(f"{reader.root}: a2j benchmark live needs the split's centre (box) file (a2j synth "
+                         "writes one)")
     scale = MM_PER_UNIT[spec.depth_unit]
     uvd = np.asarray(reader.joints_uvd[:n], np.float64)
     xyz = uvd_to_xyz(uvd, spec.intrinsics) * scale
@@ -94,9 +108,10 @@ def _truth(reader: Any, n: int, rate: float) -> _Truth:
     in_view = ((uvd[..., 0] >= 0) & (uvd[..., 0] < w) & (uvd[..., 1] >= 0) & (uvd[..., 1] < h)).all(axis=1)
     palm = xyz.mean(axis=1)
     speed = np.r_[0.0, np.linalg.norm(np.diff(palm, axis=0), axis=-1) * rate]
-    truth = _Truth(uvd, xyz, uvd_to_xyz(np.asarray(reader.centers[:n], np.float64), spec.intrinsics) * scale,
-                   in_view, speed > _FAST_MM_PER_S)
-    others = getattr(reader, "other_hands", [[]] * n)[:n]
+    priors = np.asarray(priors[:n], np.float64)
+    truth = _Truth(uvd, xyz, uvd_to_xyz(priors, spec.intrinsics) * scale if spec.kind == "hand" else priors,
+                   in_view, speed > _FAST_MM_PER_S[spec.kind])
+    others = (reader.other_hands if spec.kind == "hand" else reader.other_people)[:n]
     if any(others):
         left = np.full_like(xyz, np.nan)
         both = np.zeros(n, dtype=bool)
@@ -124,18 +139,24 @@ def _row(name: str, frames: Sequence[TrackFrame], stats: dict, truth: _Truth, pr
                                                                  axis=-1).mean()))
             pose[f.index] = near.joints_xyz * scale
             ids[f.index] = near.id
-            prior = uvd_to_xyz(near.prediction.prior, spec.intrinsics) * scale
-            off[f.index] = np.linalg.norm(prior - truth.centers_mm[f.index])
+            prior = np.asarray(near.prediction.prior, np.float64)
+            if spec.kind == "hand":  # the crop's centre, from the labelled one (mm)
+                off[f.index] = np.linalg.norm(uvd_to_xyz(prior, spec.intrinsics) * scale - truth.priors[f.index])
+            else:  # whether the labelled box's middle lies outside the crop's box
+                box = truth.priors[f.index]
+                u, v = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+                off[f.index] = 0.0 if prior[0] <= u < prior[2] and prior[1] <= v < prior[3] else np.inf
     error = np.linalg.norm(pose - truth.xyz_mm, axis=-1).mean(axis=1)         # (N,) NaN where not found
     view = truth.in_view
     err = pose - truth.xyz_mm                                                  # (N, K, 3)
     second = err[2:] - 2 * err[1:-1] + err[:-2]
     # on the hand (mean error within the cube) in three frames of one track: a jump to another object is
     # a miss, not jitter
-    on = view & (np.nan_to_num(error, nan=np.inf) < spec.cube_xy)
+    reach = _reach_mm(spec)
+    on = view & (np.nan_to_num(error, nan=np.inf) < reach)
     ok = on[2:] & on[1:-1] & on[:-2] & (ids[2:] == ids[:-2]) & np.isfinite(second).all(axis=(1, 2))
     jitter = float(np.sqrt(np.mean(np.sum(second[ok] ** 2, axis=-1)))) if ok.any() else None
-    found = np.nan_to_num(error, nan=np.inf) < spec.cube_xy  # a pose on the hand, not on what lies beside it
+    found = np.nan_to_num(error, nan=np.inf) < reach  # a pose on the hand, not on what lies beside it
     returns = [i for i in range(1, n) if view[i] and not view[i - 1]]
     reacquire = [next((j - i for j in range(i, n) if found[j]), n - i) for i in returns]
     return {
@@ -143,7 +164,7 @@ def _row(name: str, frames: Sequence[TrackFrame], stats: dict, truth: _Truth, pr
         "mean_error_mm": _round(np.nanmean(error[view]) if (view & found).any() else None),
         "fast_error_mm": _round(np.nanmean(error[view & truth.fast]) if (view & truth.fast & found).any() else None),
         "jitter_mm": _round(jitter), "missed": int((view & ~found).sum()), "in_view": int(view.sum()),
-        "center_off": _round(float(np.mean(off[view & found] > spec.cube_xy / 2)) if (view & found).any() else None, 4),
+        "center_off": _round(float(np.mean(off[view & found] > reach / 2)) if (view & found).any() else None, 4),
         "reacquire_frames": max(reacquire) if reacquire else None, "detections": int(stats["redetections"]),
         "latency_ms": round(stats["latency_ms"], 2),
         **{k: round(stats[k], 3) for k in ("read_ms", "find_ms", "crop_ms", "forward_decode_ms", "output_ms")},
@@ -152,8 +173,10 @@ def _row(name: str, frames: Sequence[TrackFrame], stats: dict, truth: _Truth, pr
 
 
 def _pair(frames: Sequence[TrackFrame], truth: _Truth, spec: Any) -> dict:
-    """The two-hand columns (module docstring)."""
+    """The two-hand (two-person) columns (module docstring). Hands: "right" is the labelled hand,
+    "left" the other; people: the label files' person and the second one."""
     scale = MM_PER_UNIT[spec.depth_unit]
+    reach = _reach_mm(spec)
     both = found = swaps = 0
     left_errors, sides, last = [], [], {}
     for f in frames:
@@ -162,9 +185,10 @@ def _pair(frames: Sequence[TrackFrame], truth: _Truth, spec: Any) -> dict:
         for hand in (h for h in f.hands if h.plausible and h.joints_xyz is not None):
             for side, joints in labelled.items():
                 error = float(np.linalg.norm(hand.joints_xyz * scale - joints, axis=-1).mean())
-                if np.isfinite(error) and error < spec.cube_xy:
+                if np.isfinite(error) and error < reach:
                     on[side] = hand.id
-                    sides.append(hand.handedness == side)
+                    if spec.kind == "hand":
+                        sides.append(hand.handedness == side)
                     if side == "left" and truth.both[f.index]:
                         left_errors.append(error)
         for side, ident in on.items():
@@ -173,8 +197,11 @@ def _pair(frames: Sequence[TrackFrame], truth: _Truth, spec: Any) -> dict:
         if truth.both[f.index]:
             both += 1
             found += len(on) == 2
-    return {"both_found": _round(found / both if both else None, 4), "id_swaps": int(swaps),
-            "left_error_mm": _round(float(np.mean(left_errors)) if left_errors else None),
+    other = _round(float(np.mean(left_errors)) if left_errors else None)
+    if spec.kind != "hand":
+        return {"both_found": _round(found / both if both else None, 4), "id_swaps": int(swaps),
+                "second_error_mm": other, "both_in_view": int(both)}
+    return {"both_found": _round(found / both if both else None, 4), "id_swaps": int(swaps), "left_error_mm": other,
             "handedness": _round(float(np.mean(sides)) if sides else None, 4), "both_in_view": int(both)}
 
 
@@ -195,10 +222,11 @@ def live_benchmark(settings: LiveBenchmarkSettings, log: Callable[[str], None] =
     crop = predictor.prepare(depths[int(np.argmax(truth.in_view))], name=names[0])[0][None, None]
     ms = batch1_ms(predictor.run_crops, crop, warmup=3, iters=50)
     log(f"{n} frames of {settings.data_root} ({settings.dataset} {settings.split}), {int(truth.in_view.sum())} "
-        f"with the hand wholly in view; {predictor.backend} at batch 1, {settings.threads} thread(s)")
+        f"with the {'hand' if reader.spec.kind == 'hand' else 'person'} wholly in view; {predictor.backend} at "
+        f"batch 1, {settings.threads} thread(s)")
     rows = [{"mode": "network only", "fps": round(1000.0 / ms, 2), "forward_decode_ms": round(ms, 3)}]
-    pair = truth.both is not None
-    log(format_live(rows, pair=pair))
+    pair, people = truth.both is not None, reader.spec.kind != "hand"
+    log(format_live(rows, pair=pair, people=people))
 
     def source() -> Iterator[tuple[str, np.ndarray, None]]:
         yield from ((name, depth, None) for name, depth in zip(names, depths, strict=True))
@@ -209,7 +237,7 @@ def live_benchmark(settings: LiveBenchmarkSettings, log: Callable[[str], None] =
                           max_hands=settings.max_hands or default_max_hands(predictor))
         stats = run_live(predictor, source(), tracker=tracker, log=lambda _: None, on_frame=frames.append)
         rows.append(_row(name, frames, stats, truth, predictor))
-        log(format_live(rows[-1:], header=False, pair=pair))
+        log(format_live(rows[-1:], header=False, pair=pair, people=people))
     return rows
 
 
@@ -221,13 +249,17 @@ _COLUMNS = (("mode", "mode", "{}", 20), ("fps", "FPS", "{:.1f}", 7), ("mean_erro
             ("forward_decode_ms", "net", "{:.2f}", 6), ("output_ms", "out", "{:.2f}", 6))
 _PAIR_COLUMNS = (("both_found", "both", "{:.1%}", 6), ("id_swaps", "swaps", "{}", 5),
                  ("left_error_mm", "left mm", "{:.2f}", 7), ("handedness", "side", "{:.1%}", 6))
+_PEOPLE_COLUMNS = (("both_found", "both", "{:.1%}", 6), ("id_swaps", "swaps", "{}", 5),
+                   ("second_error_mm", "2nd mm", "{:.2f}", 7))
 
 
-def format_live(rows: Sequence[dict], header: bool = True, pair: bool | None = None) -> str:
-    """Fixed-width text table of :func:`live_benchmark` rows; ``pair``: with the two-hand columns
-    (default: when a row has them)."""
+def format_live(rows: Sequence[dict], header: bool = True, pair: bool | None = None,
+                people: bool | None = None) -> str:
+    """Fixed-width text table of :func:`live_benchmark` rows; ``pair``: with the two-hand (two-person)
+    columns (default: when a row has them); ``people``: those of two people (default: likewise)."""
     pair = any("both_found" in r for r in rows) if pair is None else pair
-    columns = _COLUMNS + (_PAIR_COLUMNS if pair else ())
+    people = any("second_error_mm" in r for r in rows) if people is None else people
+    columns = _COLUMNS + ((_PEOPLE_COLUMNS if people else _PAIR_COLUMNS) if pair else ())
     lines = [" ".join(f"{title:>{w}}" for _, title, _, w in columns)] if header else []
     for row in rows:
         lines.append(" ".join(f"{'-' if row.get(k) is None else fmt.format(row[k]):>{w}}" for k, _, fmt, w in columns))

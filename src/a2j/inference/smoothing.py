@@ -24,7 +24,8 @@ import numpy as np
 
 __all__ = ["OneEuroFilter", "SMOOTH_MIN_CUTOFF", "SMOOTH_BETA"]
 
-#: Defaults of ``--smooth-min-cutoff`` (Hz) and ``--smooth-beta`` (1/mm), chosen on rendered sequences
+#: Defaults of ``--smooth-min-cutoff`` (Hz) and ``--smooth-beta`` (per mm/s; the Tracker converts it to
+#: the model's depth unit), chosen on rendered hand sequences
 #: (docs/benchmarks.md, "Tracking").
 SMOOTH_MIN_CUTOFF = 1.0
 SMOOTH_BETA = 0.05

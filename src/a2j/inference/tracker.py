@@ -37,6 +37,7 @@ import numpy as np
 from a2j.camera import Intrinsics, uvd_to_xyz, xyz_to_uvd
 from a2j.data.boxes import box_iou
 from a2j.data.priors import NoPriorError, box_from_joints, detect_priors, track_center
+from a2j.data.specs import MM_PER_UNIT
 from a2j.inference.prediction import SAME_PERSON_IOU, Prediction, one_object, pose_centre
 from a2j.inference.predictor import Predictor, candidates
 from a2j.inference.smoothing import SMOOTH_BETA, SMOOTH_MIN_CUTOFF, OneEuroFilter
@@ -87,7 +88,8 @@ class Tracker:
     (module docstring).
 
     ``track``: take each crop from the previous pose (False: detect on every frame); ``smooth``:
-    One Euro filter with ``min_cutoff`` (Hz) and ``beta`` (1 / depth unit); ``rate``: frames per
+    One Euro filter with ``min_cutoff`` (Hz) and ``beta`` (per mm/s of the 3D joints whatever the depth
+    unit, so one value serves mm hands and metre bodies; per px/s for image joints); ``rate``: frames per
     second assumed when :meth:`update` gets no timestamp (a folder replay); ``max_hands``: hands
     followed at once, each with its own crop, id and filter (further hands are looked for at the
     whole-frame searches).
@@ -105,7 +107,10 @@ class Tracker:
         self.predictor, self.track, self.rate = predictor, bool(track), float(rate)
         self.check_every = int(check_every)
         self.max_hands = int(max_hands)
-        self._smooth = (float(min_cutoff), float(beta)) if smooth else None
+        spec = predictor.spec
+        # the filter runs on joints in the depth unit: beta per mm, as given, becomes per unit
+        per_unit = MM_PER_UNIT.get(spec.depth_unit, 1.0) if spec.intrinsics is not None and not spec.is_2d else 1.0
+        self._smooth = (float(min_cutoff), float(beta) * per_unit) if smooth else None
         self.frames = self.redetections = 0
         self.last_timing: dict[str, float] = {}
         self._track_ms = 0.0
@@ -257,9 +262,9 @@ class Tracker:
 
     def _follow(self, track: _Track, depth: np.ndarray, intrinsics: Intrinsics | None, name: str,
                 others: list[np.ndarray]) -> tuple[Prediction | None, float]:
-        """The pose from a crop at ``track``'s previous pose (the pixels nearer to the ``others``' priors
-        left to them), else None (the track is lost: then also the ms spent finding that out, which the
-        detection's own time does not count)."""
+        """The pose from a crop at ``track``'s previous pose (a hand's: the pixels nearer to the ``others``'
+        priors left to them), else None (the track is lost: then also the ms spent finding that out,
+        which the detection's own time does not count)."""
         spec = self.predictor.spec
         t0 = time.perf_counter()
         centre_ms = 0.0
@@ -288,15 +293,15 @@ class Tracker:
     def _check(self, depth: np.ndarray, intrinsics: Intrinsics | None, name: str, found: list,
                priors: list[np.ndarray]) -> tuple[list, dict[str, float]]:
         """Every ``check_every`` tracked frames the whole frame is searched again (the detector alone): a
-        hand found more than half a cube (bodies: half the box) from every track is run through the
+        hand found more than half a cube from every track (a person's box that no track claims: each
+        claims the box it overlaps most) is run through the
         network; it becomes a new track while fewer than ``max_hands`` are followed, else it takes the
         place of a track that the search did not find again -- a track that went to the torso or the wall
         when the hand left the image comes back to the hand. Returns the frame's hands and the timing of
         the poses it added."""
         for track, _, _ in found:
             track.since_check = 0
-        unseen = [item for item in found if not any(self._near(p, item[1], intrinsics) for p in priors)]
-        new = [p for p in priors if not any(self._near(p, item[1], intrinsics) for item in found)]
+        new, unseen = self._new_and_unseen(found, priors, intrinsics)
         timing: dict[str, float] = {}
         for prior in new:
             if len(found) >= self.max_hands and not unseen:
@@ -319,16 +324,31 @@ class Tracker:
             self.redetections += 1
         return self._distinct(found, intrinsics), timing
 
-    def _near(self, prior: np.ndarray, prediction: Prediction, intrinsics: Intrinsics | None) -> bool:
-        """Whether a whole-frame prior is the object ``prediction`` follows: hands within half a cube (3D),
-        bodies a box overlapping the track's by ``SAME_PERSON_IOU`` or more."""
+    def _new_and_unseen(self, found: list, priors: list[np.ndarray], intrinsics: Intrinsics | None
+                        ) -> tuple[list[np.ndarray], list]:
+        """The whole-frame priors that no followed object is at (new), and the followed ones no prior is
+        at (unseen). Hands: a prior within half a cube (3D) of the centre the track's crop took (both
+        of the surface). People: their boxes overlap when they stand close, so each track claims the
+        one box it overlaps most, by ``SAME_PERSON_IOU`` or more."""
         spec = self.predictor.spec
         if spec.kind == "hand":
             intr = intrinsics or spec.intrinsics
-            # like with like: the detector's centre and the centre the track's crop took (both of the surface)
-            apart = float(np.linalg.norm(uvd_to_xyz(prior, intr) - uvd_to_xyz(np.asarray(prediction.prior), intr)))
-            return apart <= spec.cube_xy / 2
-        return box_iou(np.asarray(prior, np.float64), np.asarray(prediction.prior, np.float64)) >= SAME_PERSON_IOU
+
+            def near(prior: np.ndarray, prediction: Prediction) -> bool:
+                apart = uvd_to_xyz(prior, intr) - uvd_to_xyz(np.asarray(prediction.prior), intr)
+                return float(np.linalg.norm(apart)) <= spec.cube_xy / 2
+
+            return ([p for p in priors if not any(near(p, item[1]) for item in found)],
+                    [item for item in found if not any(near(p, item[1]) for p in priors)])
+        unseen, claimed = [], set()
+        for item in found:
+            overlap = [-1.0 if k in claimed else box_iou(np.asarray(p, np.float64), np.asarray(item[1].prior))
+                       for k, p in enumerate(priors)]
+            if overlap and max(overlap) >= SAME_PERSON_IOU:
+                claimed.add(int(np.argmax(overlap)))
+            else:
+                unseen.append(item)
+        return [p for k, p in enumerate(priors) if k not in claimed], unseen
 
     def _hand(self, track: _Track, prediction: Prediction, intrinsics: Intrinsics | None, t: float,
               redetected: bool) -> TrackedHand:

@@ -10,6 +10,7 @@ import numpy as np
 from a2j.camera import uvd_to_xyz, xyz_to_uvd
 from a2j.data.specs import DatasetSpec
 from a2j.data.synth import body, hand
+from a2j.data.synth.body_motion import body_plan, place_body_in_sequence, second_person_in_sequence
 from a2j.data.synth.geometry import Capsules, random_rotation
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.motion import place_hand_in_sequence, sequence_plan
@@ -232,10 +233,15 @@ def synth_frame(p: ScenePreset, seed: int, split: str, index: int, **hints) -> S
         hints = {**hints, "empty": True}
     if p.sequence_frames:
         sequence, t = divmod(int(index), int(p.sequence_frames))
-        plan = sequence_plan(p, int(seed), code, sequence, int(p.sequence_frames))
-        hints = {**hints, "geometry": place_hand_in_sequence(p, plan, t)}
-        if has_second(p, seed, code, sequence):
-            hints["second"] = second_in_sequence(p, hints["geometry"], seed, code, sequence, t, int(p.sequence_frames))
+        n = int(p.sequence_frames)
+        if p.kind == "hand":
+            hints = {**hints, "geometry": place_hand_in_sequence(p, sequence_plan(p, int(seed), code, sequence, n), t)}
+            if has_second(p, seed, code, sequence):
+                hints["second"] = second_in_sequence(p, hints["geometry"], seed, code, sequence, t, n)
+        else:
+            hints = {**hints, "geometry": place_body_in_sequence(p, body_plan(p, int(seed), code, sequence, n), t)}
+            if has_second(p, seed, code, sequence):
+                hints["second"] = second_person_in_sequence(p, int(seed), code, sequence, t, n)
     elif p.kind == "hand" and not empty and has_second(p, seed, code, index):
         # the first hand placed as render_frame would place it (same draws), then the left one beside it
         geo = place_hand(p, rng, extended=hints.pop("extended", None), full_rotation=hints.pop("full_rotation", False))
@@ -244,7 +250,7 @@ def synth_frame(p: ScenePreset, seed: int, split: str, index: int, **hints) -> S
         geo = place_body(p, rng)  # as render_frame would place it, then the second person beside it
         hints = {**hints, "geometry": geo, "second": second_person(p, geo, seed, code, index)}
     frame = render_frame(p, rng, **hints)
-    if p.invalid_every and index % p.invalid_every == 1:
+    if p.invalid_every and index % p.invalid_every == 1 and not p.sequence_frames:  # a sequence has no gaps
         frame.valid = False
         frame.joints_xyz = frame.joints_xyz + rng.normal(0.0, 300.0, frame.joints_xyz.shape) * _unit_scale(p)
         uvd = xyz_to_uvd(frame.joints_xyz, p.intrinsics)

@@ -84,8 +84,9 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     there (``a2j synth`` and ``a2j demo`` use :func:`default_workers`).
     ``out`` must be new, empty, or an earlier output of this function (whose files are replaced);
     the folder also gets ``a2j-synth.json`` listing what was written. ``sequence_frames`` > 0: each
-    split is rendered as continuous hand sequences of that many frames, in frame order
-    (:mod:`a2j.data.synth.motion`; hand layouts only). ``empty_fraction`` in [0, 1): that share of
+    split is rendered as continuous sequences of that many frames, in frame order (hands:
+    :mod:`a2j.data.synth.motion`; bodies: :mod:`a2j.data.synth.body_motion`, without ITOP's invalid frames).
+    ``empty_fraction`` in [0, 1): that share of
     the frames (each drawn on its own) shows no hand (person), only the scene and a confuser
     (:data:`a2j.data.synth.frames.EMPTY_SCENES`); their labels are those of the unseen model, and
     their names go into ``a2j_empty_<split>.txt`` in ``out`` (``a2j_empty.txt`` for MSRA), the file
@@ -107,8 +108,6 @@ def write_dataset(name: str, out: str | Path, frames: int, seed: int = 0, split:
     if sequence_frames:
         if int(sequence_frames) < 2:
             raise ValueError(f"--sequence-frames must be >= 2, got {sequence_frames}")
-        if scene.kind != "hand":
-            raise ValueError(f"a2j synth --motion renders hand sequences; {key} is a body layout")
         scene = replace(scene, sequence_frames=int(sequence_frames))
     if not 0.0 <= float(empty_fraction) < 1.0:
         raise ValueError(f"--empty-frames must be a fraction in [0, 1), got {empty_fraction}")

@@ -15,8 +15,16 @@ from __future__ import annotations
 import numpy as np
 
 from a2j.data.synth import body
-from a2j.data.synth.geometry import Capsules, deg, rot_y
-from a2j.data.synth.placement import SceneGeometry, _abs_intrinsics, _inside, _project, body_required, body_yaw
+from a2j.data.synth.geometry import Capsules
+from a2j.data.synth.placement import (
+    SceneGeometry,
+    _abs_intrinsics,
+    _inside,
+    _project,
+    body_in_camera,
+    body_required,
+    body_yaw,
+)
 from a2j.data.synth.scene import ScenePreset
 
 __all__ = ["LABEL_SECOND", "second_person"]
@@ -38,8 +46,8 @@ def _extent(caps: Capsules, fx: float, fy: float, cx: float, cy: float) -> np.nd
     return np.array([(u - ru).min(), (v - rv).min(), (u + ru).max(), (v + rv).max()])
 
 
-def _apart(a: np.ndarray, b: np.ndarray) -> bool:
-    return bool(a[2] + _GAP_PX <= b[0] or b[2] + _GAP_PX <= a[0] or a[3] + _GAP_PX <= b[1] or b[3] + _GAP_PX <= a[1])
+def _apart(a: np.ndarray, b: np.ndarray, gap: float = _GAP_PX) -> bool:
+    return bool(a[2] + gap <= b[0] or b[2] + gap <= a[0] or a[3] + gap <= b[1] or b[3] + gap <= a[1])
 
 
 def second_person(p: ScenePreset, first: SceneGeometry, seed: int, split_code: int, index: int
@@ -61,16 +69,15 @@ def second_person(p: ScenePreset, first: SceneGeometry, seed: int, split_code: i
     required = body_required(p)
     for attempt in range(_TRIES):
         pose = body.sample_body_pose(rng)
-        pts, caps = body.build_body(pose, height_scale=rng.uniform(0.86, 1.1), girth=rng.uniform(0.85, 1.2))
-        r_body = rot_y(deg(body_yaw(p, rng)))
+        height, girth = rng.uniform(0.86, 1.1), rng.uniform(0.85, 1.2)
+        yaw = body_yaw(p, rng)
         if p.view == "top":
             turn = rng.uniform(0.0, 2.0 * np.pi)
             direction = np.cos(turn) * across + np.sin(turn) * along
         else:
             direction = (room if attempt % 2 == 0 else -room) * across + rng.uniform(-0.4, 0.4) * along
         pos = np.array([pelvis[0], 0.0, pelvis[2]]) + direction * rng.uniform(600.0, 1400.0)
-        points = (pts @ r_body.T + pos - cam) @ rot_c.T
-        model = caps.transformed(r_body, pos).transformed(np.eye(3), -cam).transformed(rot_c, np.zeros(3))
+        points, model = body_in_camera(pose, height, girth, yaw, pos, first.camera)
         if not _inside(_project(points[required], intr), p.image_size, 2.0):
             continue
         if _apart(_extent(model, *fixed), taken):

@@ -17,8 +17,8 @@ from a2j.data.synth.geometry import Capsules, deg, random_rotation, rot_x, rot_y
 from a2j.data.synth.joints import joint_set
 from a2j.data.synth.scene import ScenePreset
 
-__all__ = ["SceneGeometry", "place_hand", "add_hand_background", "place_body", "body_required", "body_yaw",
-           "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
+__all__ = ["SceneGeometry", "place_hand", "add_hand_background", "place_body", "BodyPlacement", "body_placement",
+           "body_planes", "body_in_camera", "body_required", "body_yaw", "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
 
 LABEL_BACKGROUND = -1   # walls, floor, table
 LABEL_DISTRACTOR = 3    # the person's torso behind a hand
@@ -171,8 +171,35 @@ def body_yaw(preset: ScenePreset, rng: np.random.Generator) -> float:
     return float(rng.uniform(-180, 180) if (preset.view == "top" or rng.random() < 0.2) else 180.0 + rng.normal(0, 35))
 
 
-def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
-    """A random body pose on the floor, seen from the front/side or from above, with walls.
+@dataclass
+class BodyPlacement:
+    """Where :func:`place_body` put a person: ``pose``, ``height`` and ``girth`` (``build_body``'s
+    scales), heading ``yaw`` (degrees), floor ``position`` (world mm), the camera (``rotation``,
+    ``centre``: p_cam = R (p_world - C)) and the ``distance`` drawn for it."""
+
+    pose: body.BodyPose
+    height: float
+    girth: float
+    yaw: float
+    position: np.ndarray
+    rotation: np.ndarray
+    centre: np.ndarray
+    distance: float
+
+
+def body_in_camera(pose: body.BodyPose, height: float, girth: float, yaw: float, position: np.ndarray,
+                   camera: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, Capsules]:
+    """A posed body's points (P, 3) and capsules in OpenCV camera mm: built, turned by ``yaw`` about the
+    world's up axis, stood at ``position`` on the floor and seen by ``camera`` (R, C)."""
+    rot_c, cam = camera
+    pts, caps = body.build_body(pose, height_scale=height, girth=girth)
+    r_body = rot_y(deg(yaw))
+    points = (pts @ r_body.T + position - cam) @ rot_c.T
+    return points, caps.transformed(r_body, position).transformed(np.eye(3), -cam).transformed(rot_c, np.zeros(3))
+
+
+def body_placement(preset: ScenePreset, rng: np.random.Generator) -> BodyPlacement:
+    """A random body pose on the floor and a camera that sees it, seen from the front/side or from above.
 
     The required joints (all labelled ones with ``preset.require_all_joints``) must project inside
     the image: up to 40 positions are tried per drawn pose, distance and heading, and when none
@@ -184,9 +211,11 @@ def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
     rot_c, cam = np.eye(3), np.zeros(3)
     for _ in range(_BODY_DRAWS):
         pose = body.sample_body_pose(rng)
-        pts, caps = body.build_body(pose, height_scale=rng.uniform(0.86, 1.1), girth=rng.uniform(0.85, 1.2))
+        height, girth = rng.uniform(0.86, 1.1), rng.uniform(0.85, 1.2)
+        pts, _ = body.build_body(pose, height_scale=height, girth=girth)
         required = body_required(preset)
-        r_body = rot_y(deg(body_yaw(preset, rng)))
+        yaw = body_yaw(preset, rng)
+        r_body = rot_y(deg(yaw))
         dist = rng.uniform(*preset.distance_mm)
         fits = False
         for attempt in range(40):
@@ -202,18 +231,32 @@ def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
                 break
         if fits:
             break
-    points = (pts @ r_body.T + pos - cam) @ rot_c.T
-    model = caps.transformed(r_body, pos).transformed(np.eye(3), -cam).transformed(rot_c, np.zeros(3))
-    scene = SceneGeometry(points=points, model=model, camera=(rot_c, cam))
+    return BodyPlacement(pose, float(height), float(girth), float(yaw), pos, rot_c, cam, float(dist))
+
+
+def body_planes(preset: ScenePreset, rng: np.random.Generator, placed: BodyPlacement
+                ) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """The floor, a wall behind (side views) and sometimes one to the side, in the camera's frame."""
+    rot_c, cam = placed.rotation, placed.centre
+    planes = []
 
     def plane(point_w: np.ndarray, normal_w: np.ndarray) -> None:
-        scene.planes.append((rot_c @ (point_w - cam), rot_c @ normal_w, LABEL_BACKGROUND))
+        planes.append((rot_c @ (point_w - cam), rot_c @ normal_w, LABEL_BACKGROUND))
 
     plane(np.zeros(3), np.array([0.0, 1.0, 0.0]))  # floor
-    if not top:
+    if preset.view != "top":
         back = rot_y(deg(rng.uniform(-25, 25))) @ np.array([0.0, 0.0, -1.0])
-        plane(np.array([0.0, 0.0, dist + rng.uniform(600.0, 2500.0)]), back)
+        plane(np.array([0.0, 0.0, placed.distance + rng.uniform(600.0, 2500.0)]), back)
     if rng.random() < 0.35:
         side = 1.0 if rng.random() < 0.5 else -1.0
         plane(np.array([side * rng.uniform(1500.0, 3000.0), 0.0, 0.0]), np.array([-side, 0.0, 0.0]))
-    return scene
+    return planes
+
+
+def place_body(preset: ScenePreset, rng: np.random.Generator) -> SceneGeometry:
+    """A random body pose on the floor, seen from the front/side or from above, with walls
+    (:func:`body_placement`, :func:`body_planes`)."""
+    placed = body_placement(preset, rng)
+    camera = (placed.rotation, placed.centre)
+    points, model = body_in_camera(placed.pose, placed.height, placed.girth, placed.yaw, placed.position, camera)
+    return SceneGeometry(points=points, model=model, planes=body_planes(preset, rng, placed), camera=camera)
