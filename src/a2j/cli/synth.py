@@ -37,8 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="share F of the frames (with --motion: of the sequences) that show a left hand beside the "
                              "right one, labelled in a2j_hands_<split>.json (hand layouts; default: 0)")
     parser.add_argument("--two-people", type=float, default=0.0, metavar="F",
-                        help="share F of the frames that show a second person beside the first, labelled in "
-                             "a2j_people_<split>.json (body layouts; default: 0)")
+                        help="share F of the frames (with --motion: of the sequences) that show a second person beside "
+                             "the first, labelled in a2j_people_<split>.json (body layouts; default: 0)")
     parser.add_argument("--empty-frames", type=float, default=0.0, metavar="F",
                         help="render this share of the frames (0 <= F < 1) without the hand or person: the scene "
                              "and a forearm, ball or box where it would be; named in a2j_empty_<split>.txt, which "
