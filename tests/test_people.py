@@ -242,3 +242,17 @@ def test_each_followed_person_claims_one_box_so_an_overlapping_one_is_new(body_o
     assert [list(b) for b in new] == [list(other)] and unseen == []
     new, unseen = tracker._new_and_unseen(followed, [other], None)  # only the other one: it is taken as A's
     assert new == [] and unseen == []
+
+
+def test_benchmark_people_refuses_an_alone_split_of_other_frames(roots, tmp_path, capsys) -> None:
+    from a2j.cli import main
+
+    other = tmp_path / "other"
+    write_dataset("itop-side", other, FRAMES, seed=6, split="test", progress=False)  # another seed: other people
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "itop.safetensors", a2j_resnet18(num_joints=ITOP.num_joints, input_size=64),
+                           metadata_for(ITOP, "resnet18", input_size=64))
+    assert main(["benchmark", "people", "--checkpoint", str(ckpt), "--data-root", str(roots / "two"),
+                 "--dataset", "itop-side", "--alone", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert f"--alone {other}: not the same frames" in err and "Traceback" not in err

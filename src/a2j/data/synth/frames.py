@@ -54,7 +54,7 @@ class SynthFrame:
     - ``depth`` (H, W) float32: the sensor's reading (``depth_unit``; 0 = no measurement);
     - ``surface`` (H, W) float32: the noise-free rendered depth, 0 where no surface was hit;
     - ``label`` (H, W) int16: -1 background; hands 1 hand, 2 forearm, 3 torso behind;
-      bodies the ITOP part index 0..14;
+      bodies the ITOP part index 0..14 (a second person's ``LABEL_SECOND`` + part);
     - ``joints_uvd`` (K, 3) u, v px and d (K, 2 for 8-bit 2D data); ``joints_xyz`` (K, 3)
       camera coordinates (m for metre datasets, mm otherwise); ``points_xyz`` (P, 3) all model points;
     - ``visible`` (K,) bool: inside the image and not hidden behind another surface;
