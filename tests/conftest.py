@@ -92,7 +92,22 @@ def body_oracle(tmp_path_factory):
                            a2j_resnet18(num_joints=ITOP.num_joints, input_size=64),
                            metadata_for(ITOP, "resnet18", input_size=64))
     predictor = Predictor(ckpt, device="cpu")
-    state: dict = {"crops": [], "truths": []}
+    state: dict = {"truths": []}
+
+    def answer(crop):
+        u, v = (crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2
+        holds = [j for j, b in state["truths"] if b[0] <= u < b[2] and b[1] <= v < b[3]]
+        return (holds[0] if holds else state["truths"][0][0]), np.nan
+
+    install_oracle(predictor, state, answer)
+    return predictor, state
+
+
+def install_oracle(predictor, state: dict, answer) -> None:
+    """Make ``predictor``'s network an oracle: every crop it prepares is remembered (``state["crops"]``),
+    and the network answers each with ``answer(crop) -> (joints_uvd (K, 3) image px + depth, presence
+    score)``, encoded by the codec in the crop's coordinates (uniform anchor weights, no spread)."""
+    state["crops"] = []
     prepare = predictor.prepare
 
     def spy(depth, **kwargs):
@@ -102,16 +117,14 @@ def body_oracle(tmp_path_factory):
 
     def run(crops: np.ndarray):
         made, state["crops"] = state["crops"][-len(crops):], []
-        rows = []
+        rows, scores = [], []
         for crop in made:
-            u, v = (crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2
-            holds = [j for j, b in state["truths"] if b[0] <= u < b[2] and b[1] <= v < b[3]]
-            joints = holds[0] if holds else state["truths"][0][0]
-            rows.append(predictor.codec.encode(joints[None], crop.to_array()[None])[0])
+            joints, score = answer(crop)
+            rows.append(predictor.codec.encode(np.asarray(joints)[None], crop.to_array()[None])[0])
+            scores.append(score)
         joints = np.stack(rows).astype(np.float32)
         k = joints.shape[1]
         return (joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32),
-                np.full(len(crops), np.nan, np.float32), np.zeros((len(crops), k), np.float32))
+                np.array(scores, np.float32), np.zeros((len(crops), k), np.float32))
 
     predictor.prepare, predictor._run = spy, run
-    return predictor, state

@@ -19,7 +19,7 @@ from a2j.data.specs import get_spec
 from a2j.data.synth import write_dataset
 from a2j.inference.tracker import Tracker, side_of
 from a2j.models import a2j_resnet18
-from conftest import random_icvl_predictor
+from conftest import install_oracle, random_icvl_predictor
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -117,35 +117,20 @@ def test_the_detector_finds_both_hands(roots) -> None:
 def oracle(tmp_path_factory):
     spec = get_spec("icvl")
     predictor = random_icvl_predictor(tmp_path_factory.mktemp("oracle"))
-    state: dict = {"crops": []}
-    prepare = predictor.prepare
+    state: dict = {}
 
-    def spy(depth, **kwargs):
-        out = prepare(depth, **kwargs)
-        state["crops"].append(out[1])
-        return out
+    def answer(crop):
+        # the labels of the hand on which this crop is centred; a crop beside every hand (a forearm) gets
+        # a hand's shape around its centre: a plausible pose where there is no hand, as a network gives
+        here = uvd_to_xyz(np.array([(crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2, crop.center_depth]),
+                          spec.intrinsics)
+        joints, centre = min(((uvd_to_xyz(j, spec.intrinsics), uvd_to_xyz(c, spec.intrinsics))
+                              for j, c in state["truths"]), key=lambda t: np.linalg.norm(t[1] - here))
+        on_hand = np.linalg.norm(centre - here) <= spec.cube_xy / 2  # as the tracker tells crops apart
+        xyz = joints if on_hand else joints - joints.mean(0) + here
+        return xyz_to_uvd(xyz, spec.intrinsics), (float(on_hand) if state.get("presence_head") else np.nan)
 
-    def run(crops: np.ndarray):
-        made, state["crops"] = state["crops"][-len(crops):], []
-        rows, scores = [], []
-        for crop in made:
-            # the labels of the hand on which this crop is centred; a crop beside every hand (a forearm) gets
-            # a hand's shape around its centre: a plausible pose where there is no hand, as a network gives
-            here = uvd_to_xyz(np.array([(crop.x0 + crop.x1) / 2, (crop.y0 + crop.y1) / 2, crop.center_depth]),
-                              spec.intrinsics)
-            joints, centre = min(((uvd_to_xyz(j, spec.intrinsics), uvd_to_xyz(c, spec.intrinsics))
-                                  for j, c in state["truths"]), key=lambda t: np.linalg.norm(t[1] - here))
-            on_hand = np.linalg.norm(centre - here) <= spec.cube_xy / 2  # as the tracker tells crops apart
-            xyz = joints if on_hand else joints - joints.mean(0) + here
-            truth = xyz_to_uvd(xyz, spec.intrinsics)
-            rows.append(predictor.codec.encode(truth[None], crop.to_array()[None])[0])
-            scores.append(float(on_hand) if state.get("presence_head") else np.nan)
-        joints = np.stack(rows).astype(np.float32)
-        k = joints.shape[1]
-        return (joints, np.full((len(crops), len(predictor.anchors), k), 1.0 / len(predictor.anchors), np.float32),
-                np.array(scores, np.float32), np.zeros((len(crops), k), np.float32))
-
-    predictor.prepare, predictor._run = spy, run
+    install_oracle(predictor, state, answer)
     return predictor, state
 
 

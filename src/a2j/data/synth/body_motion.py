@@ -33,12 +33,11 @@ from a2j.data.synth.placement import (
     BodyPlacement,
     SceneGeometry,
     _abs_intrinsics,
-    _inside,
-    _project,
     body_in_camera,
+    body_in_view,
     body_placement,
     body_planes,
-    body_required,
+    floor_across,
 )
 from a2j.data.synth.scene import ScenePreset
 
@@ -83,16 +82,9 @@ def _pose(a: np.ndarray) -> body.BodyPose:
     return body.BodyPose(spine=a[:3], neck=a[3:4], arms=a[4:12].reshape(2, 4), legs=a[12:18].reshape(2, 3))
 
 
-def _across(camera: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """The image's x axis laid on the floor (world, unit)."""
-    v = camera[0][0] * np.array([1.0, 0.0, 1.0])
-    return v / max(float(np.linalg.norm(v)), 1e-9)
-
-
 def _fits(p: ScenePreset, angles: np.ndarray, yaw: float, place: np.ndarray, height: float, girth: float,
           camera: tuple[np.ndarray, np.ndarray]) -> bool:
-    points, _ = body_in_camera(_pose(angles), height, girth, yaw, place, camera)
-    return _inside(_project(points[body_required(p)], _abs_intrinsics(p.intrinsics)), p.image_size, 2.0)
+    return body_in_view(p, body_in_camera(_pose(angles), height, girth, yaw, place, camera)[0])
 
 
 def _keys(p: ScenePreset, rng: np.random.Generator, pace: str, frames: int, first: BodyPlacement,
@@ -149,7 +141,7 @@ def second_plan(p: ScenePreset, seed: int, split_code: int, sequence: int, frame
     lead = body_plan(p, seed, split_code, sequence, frames)
     rng = _sequence_rng(seed, split_code, int(sequence) + _SECOND_SHIFT)
     own = body_placement(p, rng)
-    across = _across(lead.camera)
+    across = floor_across(lead.camera)
     intr = _abs_intrinsics(p.intrinsics)
     fixed = (intr.fx, intr.fy, intr.cx, intr.cy)
     taken = _extent(body_in_camera(_pose(lead.angles[0]), lead.height, lead.girth, lead.yaws[0], lead.places[0],
@@ -160,8 +152,7 @@ def second_plan(p: ScenePreset, seed: int, split_code: int, sequence: int, frame
     for distance, sign in ((d, s) for d in (1000.0, 1200.0, 1400.0, 1700.0, 2000.0) for s in sides):
         here = lead.places[0] + sign * distance * across
         points, model = body_in_camera(own.pose, own.height, own.girth, own.yaw, here, lead.camera)
-        if _fits(p, _angles(own.pose), own.yaw, here, own.height, own.girth, lead.camera) and _apart(
-                _extent(model, *fixed), taken, _SEQUENCE_GAP_PX):
+        if body_in_view(p, points) and _apart(_extent(model, *fixed), taken, _SEQUENCE_GAP_PX):
             offset = sign * distance * across
             break
     placed = replace(own, position=lead.places[0] + offset)
@@ -187,7 +178,7 @@ def _posed(p: ScenePreset, plan: BodyPlan, t: int) -> tuple[np.ndarray, Capsules
         if out > 0:  # sideways out of the image: 1.6 image half-widths at the person's depth
             depth = float((plan.camera[0] @ (place - plan.camera[1]))[2])
             half = p.image_size[0] / 2 * depth / _abs_intrinsics(p.intrinsics).fx
-            place = place + plan.leave_side * _ease(out) * 1.6 * half * _across(plan.camera)
+            place = place + plan.leave_side * _ease(out) * 1.6 * half * floor_across(plan.camera)
     return body_in_camera(_pose(angles), plan.height, plan.girth, yaw, place, plan.camera)
 
 

@@ -19,11 +19,10 @@ from a2j.data.synth.geometry import Capsules
 from a2j.data.synth.placement import (
     SceneGeometry,
     _abs_intrinsics,
-    _inside,
-    _project,
     body_in_camera,
-    body_required,
+    body_in_view,
     body_yaw,
+    floor_across,
 )
 from a2j.data.synth.scene import ScenePreset
 
@@ -62,11 +61,9 @@ def second_person(p: ScenePreset, first: SceneGeometry, seed: int, split_code: i
     fixed = (intr.fx, intr.fy, intr.cx, intr.cy)
     taken = _extent(first.model, *fixed)
     pelvis = first.points[body.point_index("pelvis")] @ rot_c + cam  # world
-    across = rot_c[0] * np.array([1.0, 0.0, 1.0])  # the image's x axis, on the floor
-    across /= max(np.linalg.norm(across), 1e-9)
+    across = floor_across(first.camera)
     along = np.cross(across, np.array([0.0, 1.0, 0.0]))
     room = 1.0 if (taken[0] + taken[2]) / 2 < p.image_size[0] / 2 else -1.0  # the side with more room first
-    required = body_required(p)
     for attempt in range(_TRIES):
         pose = body.sample_body_pose(rng)
         height, girth = rng.uniform(0.86, 1.1), rng.uniform(0.85, 1.2)
@@ -78,7 +75,7 @@ def second_person(p: ScenePreset, first: SceneGeometry, seed: int, split_code: i
             direction = (room if attempt % 2 == 0 else -room) * across + rng.uniform(-0.4, 0.4) * along
         pos = np.array([pelvis[0], 0.0, pelvis[2]]) + direction * rng.uniform(600.0, 1400.0)
         points, model = body_in_camera(pose, height, girth, yaw, pos, first.camera)
-        if not _inside(_project(points[required], intr), p.image_size, 2.0):
+        if not body_in_view(p, points):
             continue
         if _apart(_extent(model, *fixed), taken):
             return points, Capsules(model.a, model.b, model.radius, (model.label + LABEL_SECOND).astype(np.int16))

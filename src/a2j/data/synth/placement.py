@@ -18,7 +18,8 @@ from a2j.data.synth.joints import joint_set
 from a2j.data.synth.scene import ScenePreset
 
 __all__ = ["SceneGeometry", "place_hand", "add_hand_background", "place_body", "BodyPlacement", "body_placement",
-           "body_planes", "body_in_camera", "body_required", "body_yaw", "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
+           "body_planes", "body_in_camera", "body_in_view", "body_required", "body_yaw", "floor_across",
+           "LABEL_BACKGROUND", "LABEL_DISTRACTOR"]
 
 LABEL_BACKGROUND = -1   # walls, floor, table
 LABEL_DISTRACTOR = 3    # the person's torso behind a hand
@@ -165,6 +166,19 @@ def body_required(preset: ScenePreset) -> list[int]:
     return [body.point_index(n) for n in _REQUIRED]
 
 
+def body_in_view(preset: ScenePreset, points: np.ndarray) -> bool:
+    """Whether a body's required points (:func:`body_required`; ``points`` (P, 3) OpenCV camera mm)
+    project inside the image, 2 px from its edges."""
+    uv = _project(points[body_required(preset)], _abs_intrinsics(preset.intrinsics))
+    return _inside(uv, preset.image_size, 2.0)
+
+
+def floor_across(camera: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(3,) the image's x axis laid on the floor (world, unit) of ``camera`` (R, C)."""
+    v = camera[0][0] * np.array([1.0, 0.0, 1.0])
+    return v / max(float(np.linalg.norm(v)), 1e-9)
+
+
 def body_yaw(preset: ScenePreset, rng: np.random.Generator) -> float:
     """A person's heading (degrees about the world's up axis): any from above or in a fifth of the
     frames, else facing the camera within about ±35°."""
@@ -204,8 +218,6 @@ def body_placement(preset: ScenePreset, rng: np.random.Generator) -> BodyPlaceme
     The required joints (all labelled ones with ``preset.require_all_joints``) must project inside
     the image: up to 40 positions are tried per drawn pose, distance and heading, and when none
     fits (a near person or outstretched arms) a new pose is drawn, up to ``_BODY_DRAWS`` times."""
-    intr = _abs_intrinsics(preset.intrinsics)
-    w, h = preset.image_size
     top = preset.view == "top"
     pos = np.zeros(3)
     rot_c, cam = np.eye(3), np.zeros(3)
@@ -213,7 +225,6 @@ def body_placement(preset: ScenePreset, rng: np.random.Generator) -> BodyPlaceme
         pose = body.sample_body_pose(rng)
         height, girth = rng.uniform(0.86, 1.1), rng.uniform(0.85, 1.2)
         pts, _ = body.build_body(pose, height_scale=height, girth=girth)
-        required = body_required(preset)
         yaw = body_yaw(preset, rng)
         r_body = rot_y(deg(yaw))
         dist = rng.uniform(*preset.distance_mm)
@@ -225,8 +236,7 @@ def body_placement(preset: ScenePreset, rng: np.random.Generator) -> BodyPlaceme
             else:
                 pos = np.array([rng.uniform(-0.3, 0.3) * dist * spread, 0.0, dist])
             rot_c, cam = _body_camera(preset, rng, pts[body.point_index("spine")] @ r_body.T + pos)
-            cam_pts = (pts @ r_body.T + pos - cam) @ rot_c.T
-            fits = _inside(_project(cam_pts[required], intr), (w, h), 2.0)
+            fits = body_in_view(preset, (pts @ r_body.T + pos - cam) @ rot_c.T)
             if fits:
                 break
         if fits:
